@@ -1,0 +1,45 @@
+# The one entry point for people and CI. `make demo` and `make test` build .venv first if it is missing.
+PYTHON ?= python3.11
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+export OMP_NUM_THREADS ?= 1
+
+.PHONY: setup demo test lint typecheck unit integration bench schemas clean
+
+setup: $(STAMP)
+
+$(STAMP): pyproject.toml constraints.txt schemas/mavlink/rssiloc.xml
+	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "need $(PYTHON) (Python 3.11) on PATH"; exit 1; }
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -c constraints.txt -e '.[dev]'
+	$(PY) -m services.runtime.mavlink_dialect
+	touch $(STAMP)
+
+demo: setup
+	$(VENV)/bin/rssiloc demo
+
+lint: setup
+	$(VENV)/bin/ruff check schemas services tests bench
+	$(VENV)/bin/mypy
+
+typecheck: lint
+
+test: setup lint
+	$(VENV)/bin/pytest -q
+
+unit: setup
+	$(VENV)/bin/pytest -q tests/unit tests/contract
+
+integration: setup
+	$(VENV)/bin/pytest -q -m integration
+
+bench: setup
+	$(PY) -m bench
+
+schemas: setup
+	$(PY) -m schemas.export
+
+clean:
+	rm -rf $(VENV) services/runtime/_generated .pytest_cache .mypy_cache .ruff_cache

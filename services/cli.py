@@ -1,0 +1,48 @@
+"""`rssiloc <command> ...`: one console command dispatching to each service's `main(argv)`.
+
+Every command is also `python -m services.<package>` (see COMMANDS), with identical flags.
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+from collections.abc import Sequence
+
+# command -> (module with main(argv), one-line help)
+COMMANDS: dict[str, tuple[str, str]] = {
+    "simulate": ("services.simulator.__main__", "fly a simulated UAV and send its MAVLink (and CSV/tlog/truth)"),
+    "ingest": ("services.ingest.__main__", "MAVLink from the aircraft -> RSSI samples and positions on Zenoh"),
+    "estimator": ("services.estimator.__main__", "live estimator: samples + calibration -> estimates on Zenoh"),
+    "calibrate": ("services.estimator.calibrate", "publish a calibration (P0, d0, n) by hand"),
+    "estimate": ("services.estimator.offline", "offline estimate from a CSV, MCAP or tlog file"),
+    "recorder": ("services.recorder.__main__", "record Zenoh keys into an MCAP file"),
+    "replay": ("services.recorder.replay", "republish an MCAP recording on its original keys"),
+    "report": ("services.recorder.report", "map and error table of a recording or CSV"),
+    "router": ("services.runtime.router", "a Zenoh router (a Python session in router mode)"),
+    "demo": ("services.demo", "simulator -> ingest -> estimator -> recorder as processes, then a result table"),
+}
+
+
+def usage() -> str:
+    width = max(len(c) for c in COMMANDS)
+    lines = ["usage: rssiloc <command> [options]   (rssiloc <command> --help for its options)", "", "commands:"]
+    lines += [f"  {name:<{width}}  {text}" for name, (_mod, text) in COMMANDS.items()]
+    return "\n".join(lines)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = list(sys.argv[1:] if argv is None else argv)
+    if not args or args[0] in ("-h", "--help", "help"):
+        print(usage())
+        return 0
+    name, rest = args[0], args[1:]
+    if name not in COMMANDS:
+        print(f"rssiloc: unknown command {name!r}\n\n{usage()}", file=sys.stderr)
+        return 2
+    module = importlib.import_module(COMMANDS[name][0])
+    return int(module.main(rest) or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

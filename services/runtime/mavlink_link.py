@@ -1,0 +1,29 @@
+"""Open any pymavlink connection string with the rssiloc dialect.
+
+mavutil keeps the dialect in a module global, `mavutil.mavlink`, chosen by `set_dialect` among the dialects shipped
+inside pymavlink. Ours is generated outside site-packages, so we install it there before opening a link; every link
+in an rssiloc process uses the same dialect, so the global is set once and never changes.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from pymavlink import mavutil
+
+from services.runtime import mavlink_dialect
+
+
+def dialect() -> Any:
+    module = mavlink_dialect.load()
+    if mavutil.mavlink is not module:
+        mavutil.mavlink = module
+        mavutil.current_dialect = "rssiloc"
+    return module
+
+
+def open_link(conn: str, source_system: int = 255, source_component: int = 0, **kwargs: Any) -> Any:
+    """mavutil.mavlink_connection(conn) speaking MAVLink 2 with the rssiloc dialect (RSSI_SCAN included)."""
+    dialect()
+    link = mavutil.mavlink_connection(conn, source_system=source_system, source_component=source_component, **kwargs)
+    return link

@@ -1,0 +1,83 @@
+"""What every service's `main()` shares: common flags, logging, signals, the bus, the liveliness token.
+
+A service module provides `build_parser()` and `run(bus, args, stop)`; `run` declares what it needs, calls
+`ready()` (which declares `rssiloc/alive/{service}/{instance}`), and loops until `stop` is set. SIGINT and SIGTERM
+set `stop`, so every service finishes its files and closes its session on either.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import re
+import signal
+import socket
+import sys
+import threading
+from collections.abc import Callable, Sequence
+from typing import Protocol
+
+from services.runtime.bus import Bus
+from services.runtime.counters import Counters
+from services.runtime.zenoh_flags import add_zenoh_args, config_from_args
+
+
+class Ready(Protocol):
+    def __call__(self) -> None: ...
+
+
+RunFn = Callable[[Bus, argparse.Namespace, threading.Event, Ready], int | None]
+
+
+def default_instance() -> str:
+    host = re.sub(r"[^A-Za-z0-9_\-]", "-", socket.gethostname())[:40] or "host"
+    return f"{host}-{os.getpid()}"
+
+
+def add_common_args(parser: argparse.ArgumentParser, zenoh_flags: bool = True) -> None:
+    parser.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"),
+                        help="logging level (default: INFO)")
+    if zenoh_flags:
+        parser.add_argument("--instance", default=None,
+                            help="instance id in the liveliness token (default: HOST-PID)")
+        add_zenoh_args(parser)
+
+
+def setup_logging(level: str) -> None:
+    logging.basicConfig(level=getattr(logging, level), stream=sys.stderr,
+                        format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+
+
+def install_stop_handlers(stop: threading.Event) -> None:
+    def handler(signum: int, _frame: object) -> None:
+        logging.getLogger("rssiloc").info("signal %d: stopping", signum)
+        stop.set()
+
+    signal.signal(signal.SIGINT, handler)
+    signal.signal(signal.SIGTERM, handler)
+
+
+def service_main(name: str, parser: argparse.ArgumentParser, run: RunFn, argv: Sequence[str] | None) -> int:
+    """Parse flags, open the bus, run the service until a signal; return the process exit code."""
+    args = parser.parse_args(argv)
+    setup_logging(args.log_level)
+    log = logging.getLogger(f"rssiloc.{name}")
+    stop = threading.Event()
+    install_stop_handlers(stop)
+    try:
+        config = config_from_args(args)
+    except ValueError as exc:
+        log.error("%s", exc)
+        return 2
+    instance = args.instance or default_instance()
+    bus = Bus.open(config, Counters(log))
+    try:
+        def ready() -> None:
+            bus.declare_alive(name, instance)
+            log.info("ready (rssiloc/alive/%s/%s)", name, instance)
+
+        code = run(bus, args, stop, ready)
+        return int(code or 0)
+    finally:
+        bus.close()
