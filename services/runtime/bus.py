@@ -53,7 +53,8 @@ class Bus:
                         self.session, key, encoding=encoding_for(cls),
                         congestion_control=zenoh.CongestionControl.BLOCK,
                         cache=zext.CacheConfig(max_samples=cache),
-                        sample_miss_detection=zext.MissDetectionConfig(heartbeat=0.5),
+                        # sporadic: a heartbeat only when the last sequence number changed; cheap on a thin radio link
+                        sample_miss_detection=zext.MissDetectionConfig(heartbeat=None, sporadic_heartbeat=0.5),
                         publisher_detection=True,
                     )
                 else:
@@ -90,11 +91,12 @@ class Bus:
         """Subscribe to `key_expr`, decoding each payload as `cls`. With `history`, an AdvancedSubscriber also
         fetches what AdvancedPublishers cached (late join) and recovers missed samples."""
         handler = self._decoder(cls, callback)
+        sub: Any
         if history:
             sub = zext.declare_advanced_subscriber(
                 self.session, key_expr, handler,
                 history=zext.HistoryConfig(detect_late_publishers=True),
-                recovery=zext.RecoveryConfig(heartbeat=True),
+                recovery=zext.RecoveryConfig(periodic_queries=None, heartbeat=True),
                 subscriber_detection=True,
             )
         else:
