@@ -47,7 +47,10 @@ def _check_number(name: str, value: Any, tp: type, meta: Mapping[str, Any]) -> f
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise MessageError(f"field {name!r}: expected {tp.__name__}, got {type(value).__name__}")
     if tp is int and not isinstance(value, int):
-        raise MessageError(f"field {name!r}: expected integer, got {value!r}")
+        # JSON Schema counts 1.0 as an integer; so do we, but nothing with a fraction (or too big to be exact)
+        if not (math.isfinite(value) and value.is_integer() and abs(value) <= 2**53):
+            raise MessageError(f"field {name!r}: expected integer, got {value!r}")
+        value = int(value)
     if tp is float:
         value = float(value)
         if not math.isfinite(value):

@@ -23,8 +23,16 @@ T = TypeVar("T")
 log = logging.getLogger(__name__)
 
 
-def encoding_for(cls: type) -> zenoh.Encoding:
-    return zenoh.Encoding.APPLICATION_JSON.with_schema(cls.__name__)
+def encoding_for(schema: type | str) -> zenoh.Encoding:
+    """`application/json;<MessageName>` for a message class or a schema name."""
+    return zenoh.Encoding.APPLICATION_JSON.with_schema(schema if isinstance(schema, str) else schema.__name__)
+
+
+def schema_name(encoding: zenoh.Encoding | str) -> str | None:
+    """The message name of an `application/json;<Name>` encoding, None for anything else."""
+    text = str(encoding)
+    prefix = "application/json;"
+    return (text[len(prefix):] or None) if text.startswith(prefix) else None
 
 
 class Bus:
@@ -42,7 +50,7 @@ class Bus:
         return cls(zenoh.open(config), counters)
 
     # -- publishing ---------------------------------------------------------------------------------------------
-    def declare_publisher(self, key: str, cls: type, cache: int | None = None) -> Any:
+    def declare_publisher(self, key: str, cls: type | str, cache: int | None = None) -> Any:
         """Declare (once) the publisher of `key`. With `cache`, an AdvancedPublisher keeps the last `cache`
         samples for late joiners and gap recovery (heartbeat-based miss detection)."""
         with self._lock:
@@ -68,6 +76,10 @@ class Bus:
         """Validate and publish `msg` on `key` (a MessageError for an invalid message, before anything is sent)."""
         payload = encode(msg)
         self.declare_publisher(key, type(msg), cache).put(payload)
+
+    def publish_raw(self, key: str, schema: str, payload: bytes, cache: int | None = None) -> None:
+        """Publish an already-encoded payload (replay) with the encoding of message `schema`."""
+        self.declare_publisher(key, schema, cache).put(payload)
 
     # -- subscribing --------------------------------------------------------------------------------------------
     def _decoder(self, cls: type[T], callback: Callable[[str, T], None]) -> Callable[[zenoh.Sample], None]:

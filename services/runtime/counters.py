@@ -15,6 +15,10 @@ class Counters:
         self._counts: Counter[str] = Counter()
         self._log = logger
 
+    @property
+    def log(self) -> logging.Logger:
+        return self._log
+
     def add(self, name: str, n: int = 1) -> None:
         self._counts[name] += n
 

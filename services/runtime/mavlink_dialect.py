@@ -41,8 +41,9 @@ def _xml_digest() -> str:
     return digest.hexdigest()
 
 
-def generate(out_path: Path = MODULE_PATH) -> Path:
+def generate(out_path: Path | None = None) -> Path:
     """Generate the Python dialect module from the XML (and pymavlink's common.xml); returns its path."""
+    out_path = MODULE_PATH if out_path is None else out_path
     stock = Path(pymavlink.__file__).parent / "dialects" / "v20"
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
@@ -68,7 +69,7 @@ def load() -> ModuleType:
         if _module is not None:
             return _module
         if not MODULE_PATH.exists() or not HASH_PATH.exists() or HASH_PATH.read_text().strip() != _xml_digest():
-            generate()
+            generate(MODULE_PATH)
         spec = importlib.util.spec_from_file_location("rssiloc_mavlink", MODULE_PATH)
         if spec is None or spec.loader is None:
             raise ImportError(f"cannot load {MODULE_PATH}")

@@ -1,0 +1,184 @@
+"""`rssiloc demo`: the whole pipeline, for real, on this machine, then a table of results.
+
+A Zenoh router on a free loopback port; the recorder, two estimators (`onboard` running the paper's method and
+`gcs` running plain SVD, side by side on one bus), and ingest as separate processes, all clients of the router with
+multicast scouting off; once their liveliness tokens are up, the simulator flies the `demo` scenario and sends its
+MAVLink over UDP to ingest. When the flight is over and the last estimates are in, everything is stopped cleanly
+(SIGTERM: the MCAP is finished), the MCAP is read back, and the table is printed: site, method, estimated lat/lon,
+error to the simulated truth in metres, samples used, and the MCAP path.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import logging
+import socket
+import subprocess
+import sys
+import threading
+import time
+from collections import Counter
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import zenoh
+from mcap.reader import make_reader
+
+from schemas import keys
+from schemas.messages import Estimate
+from schemas.validation import MessageError, decode
+from services.runtime.geo import haversine_m
+from services.runtime.processes import LocalBus, free_port, spawn
+from services.runtime.service import setup_logging
+
+log = logging.getLogger("rssiloc.demo")
+SITES = (("onboard", "paper"), ("gcs", "svd"))
+EVERY = 50
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="rssiloc demo", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--scenario", default="demo", help="simulator scenario (default: demo)")
+    parser.add_argument("--seed", type=int, default=1, help="simulation seed (default: 1)")
+    parser.add_argument("--speed", type=float, default=40.0, help="simulation speed, times real time (default: 40)")
+    parser.add_argument("--out-dir", type=Path, default=Path("out/demo"), help="where files go (default: out/demo)")
+    parser.add_argument("--timeout", type=float, default=120.0, help="give up after this many seconds")
+    parser.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"))
+    return parser
+
+
+class EstimateCollector:
+    """The latest Estimate per (site, channel), as received on the bus."""
+
+    def __init__(self) -> None:
+        self.latest: dict[tuple[str, int], Estimate] = {}
+        self.cond = threading.Condition()
+
+    def on_sample(self, sample: zenoh.Sample) -> None:
+        try:
+            est = decode(Estimate, sample.payload.to_bytes())
+        except MessageError as exc:
+            log.warning("bad estimate on %s: %s", sample.key_expr, exc)
+            return
+        with self.cond:
+            self.latest[(est.site, est.channel)] = est
+            self.cond.notify_all()
+
+    def wait_for(self, expected: dict[tuple[str, int], int], deadline: float) -> bool:
+        """Wait until every (site, channel) has an estimate with at least the expected samples."""
+        with self.cond:
+            while True:
+                done = all(k in self.latest and self.latest[k].n_samples >= n for k, n in expected.items())
+                if done:
+                    return True
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    return False
+                self.cond.wait(min(left, 0.2))
+
+
+def readings_per_channel(csv_path: Path) -> Counter[int]:
+    with open(csv_path, newline="") as f:
+        return Counter(int(row["channel"]) for row in csv.DictReader(f))
+
+
+def mcap_summary(path: Path) -> Counter[str]:
+    counts: Counter[str] = Counter()
+    with open(path, "rb") as stream:
+        for _schema, channel, _message in make_reader(stream).iter_messages():
+            counts[channel.topic.split("/")[2] if channel.topic.count("/") >= 2 else channel.topic] += 1
+    return counts
+
+
+def format_table(rows: list[dict[str, Any]]) -> str:
+    head = f"{'site':<8} {'method':<7} {'ch':>2} {'lat':>12} {'lon':>13} {'error_m':>8} {'samples':>7} {'iter':>4}"
+    lines = [head, "-" * len(head)]
+    for r in rows:
+        lines.append(f"{r['site']:<8} {r['method']:<7} {r['channel']:>2} {r['lat']:>12.7f} {r['lon']:>13.7f} "
+                     f"{r['error_m']:>8.1f} {r['n_samples']:>7} {r['iteration']:>4}")
+    return "\n".join(lines)
+
+
+def run_demo(args: argparse.Namespace) -> int:
+    out = args.out_dir.resolve()
+    out.mkdir(parents=True, exist_ok=True)
+    logs = out / "logs"
+    truth_path, csv_path, mcap_path = out / "truth.json", out / "flight.csv", out / "flight.mcap"
+    t_start = time.monotonic()
+    deadline = t_start + args.timeout
+    sim_common = ["--scenario", args.scenario, "--seed", str(args.seed)]
+
+    prep = spawn("simulate-truth", ["services.cli", "simulate", *sim_common, "--truth", str(truth_path),
+                                    "--csv", str(csv_path), "--truth-only", "--no-multicast-scouting"], logs)
+    if prep.wait(60) != 0:
+        print(f"simulator failed:\n{prep.log()}", file=sys.stderr)
+        return 1
+    truth = json.loads(truth_path.read_text())
+    beacon = truth["beacon"]
+    targets = {t["channel"]: t for t in truth["transmitters"]}
+    expected_readings = readings_per_channel(csv_path)
+
+    udp_port = free_port(socket.SOCK_DGRAM)
+    bus = LocalBus.start_router(logs)
+    collector = EstimateCollector()
+    try:
+        bus.session.declare_subscriber(keys.estimate_all(), collector.on_sample)
+        recorder = bus.start("recorder", "services.cli", "recorder", "--out", str(mcap_path))
+        beacon_arg = f"{beacon['channel']},{beacon['lat']},{beacon['lon']},{beacon.get('height_m', 0.0)}"
+        for site, method in SITES:
+            bus.start(f"estimator-{site}", "services.cli", "estimator", "--site", site, "--method", method,
+                      "--every", str(EVERY), "--beacon", beacon_arg, "--instance", site)
+        bus.start("ingest", "services.cli", "ingest", "--mavlink", f"udpin:127.0.0.1:{udp_port}")
+        bus.wait_alive("recorder", proc=recorder)
+        bus.wait_alive("estimator", count=len(SITES))
+        bus.wait_alive("ingest")
+        log.info("all services ready after %.1f s; flying %s at %gx", time.monotonic() - t_start,
+                 args.scenario, args.speed)
+        sim = bus.start("simulator", "services.cli", "simulate", *sim_common, "--speed", str(args.speed),
+                        "--mavlink", f"udpout:127.0.0.1:{udp_port}")
+        try:
+            code = sim.wait(max(1.0, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            print("demo timed out while flying", file=sys.stderr)
+            return 1
+        if code != 0:
+            print(f"simulator failed:\n{sim.log()}", file=sys.stderr)
+            return 1
+        expected = {(site, ch): (expected_readings[ch] // EVERY) * EVERY
+                    for site, _m in SITES for ch in targets if expected_readings[ch] >= EVERY}
+        if not collector.wait_for(expected, min(deadline, time.monotonic() + 30.0)):
+            log.warning("not every estimate reached its expected sample count: %s",
+                        {k: v.n_samples for k, v in collector.latest.items()})
+    finally:
+        bus.close()
+
+    rows = []
+    for (site, ch), est in sorted(collector.latest.items()):
+        tx = targets.get(ch)
+        if tx is None:
+            continue
+        err = float(haversine_m(est.lat, est.lon, tx["lat"], tx["lon"]))
+        rows.append({"site": site, "method": est.method, "channel": ch, "lat": est.lat, "lon": est.lon,
+                     "error_m": err, "n_samples": est.n_samples, "iteration": est.iteration})
+    counts = mcap_summary(mcap_path) if mcap_path.exists() else Counter()
+    print(f"\nrssiloc demo: scenario {args.scenario!r}, seed {args.seed}, "
+          f"{sum(expected_readings[c] for c in targets)} target readings, {time.monotonic() - t_start:.1f} s\n")
+    print(format_table(rows) if rows else "no estimates were received")
+    print(f"\nMCAP: {mcap_path} ({sum(counts.values())} messages: "
+          + ", ".join(f"{k} {v}" for k, v in sorted(counts.items())) + ")")
+    print(f"truth: {truth_path}   csv: {csv_path}   logs: {logs}")
+    return 0 if rows and counts else 1
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    setup_logging(args.log_level)
+    return run_demo(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""Recorder, replay and report: Zenoh keys into MCAP files and back."""

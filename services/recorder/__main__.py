@@ -1,0 +1,129 @@
+"""`rssiloc recorder`: record Zenoh keys into MCAP.
+
+Consumes: `--keys` (default `rssiloc/**`, which covers every key of the registry). Produces: FILE.mcap (and
+`rssiloc/all/status/recorder` counters). Zenoh callbacks only enqueue; one thread writes, so the file is never
+touched concurrently. The open chunk is flushed at least once per second (`--flush-s`), so a crash loses at most
+about a second; SIGINT/SIGTERM finish the file (summary and index written). A write error stops the recorder with
+exit code 1 and a clear message, never silently.
+"""
+
+from __future__ import annotations
+
+import argparse
+import queue
+import sys
+import threading
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import zenoh
+
+from schemas import keys
+from schemas.messages import ServiceStatus
+from services.recorder.mcap_sink import McapSink
+from services.runtime.bus import Bus
+from services.runtime.service import Ready, add_common_args, service_main
+
+STATUS_VEHICLE = "all"
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="rssiloc recorder", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--out", type=Path, required=True, metavar="FILE.mcap", help="the MCAP file to write")
+    parser.add_argument("--keys", default=keys.ALL, help=f"key expression to record (default: {keys.ALL})")
+    parser.add_argument("--split-mb", type=float, default=0.0,
+                        help="start a new file FILE-NNNN.mcap after this many MB (default: 0 = one file)")
+    parser.add_argument("--flush-s", type=float, default=1.0, help="flush the open chunk at least this often (s)")
+    parser.add_argument("--status-period-s", type=float, default=1.0,
+                        help=f"publish counters on {keys.status(STATUS_VEHICLE, 'recorder')} this often (s)")
+    add_common_args(parser)
+    return parser
+
+
+def check_writable(path: Path) -> str | None:
+    """A clear reason why `path` cannot be recorded to, or None."""
+    parent = path.parent if str(path.parent) else Path(".")
+    if path.is_dir():
+        return f"{path} is a directory"
+    if not parent.exists():
+        try:
+            parent.mkdir(parents=True)
+        except OSError as exc:
+            return f"cannot create {parent}: {exc.strerror}"
+    try:
+        with open(path, "ab"):
+            pass
+    except OSError as exc:
+        return f"cannot write {path}: {exc.strerror}"
+    return None
+
+
+def run(bus: Bus, args: argparse.Namespace, stop: threading.Event, ready: Ready) -> int:
+    log = bus.counters.log
+    problem = check_writable(args.out)
+    if problem:
+        log.error("%s", problem)
+        return 2
+    try:
+        sink = McapSink(args.out, split_bytes=int(args.split_mb * 1e6))
+    except OSError as exc:
+        log.error("cannot open %s: %s", args.out, exc)
+        return 2
+    inbox: queue.SimpleQueue[tuple[str, str, bytes, int]] = queue.SimpleQueue()
+
+    def on_sample(sample: zenoh.Sample) -> None:
+        inbox.put((str(sample.key_expr), str(sample.encoding), sample.payload.to_bytes(), time.time_ns()))
+
+    instance = args.instance or "recorder"
+
+    def publish_status() -> None:
+        status = ServiceStatus(0, STATUS_VEHICLE, "recorder", instance, bus.counters.snapshot())
+        bus.publish(keys.status(STATUS_VEHICLE, "recorder"), status)
+
+    bus.subscribe_raw(args.keys, on_sample)
+    ready()
+    code = 0
+    last_flush = last_status = time.monotonic()
+    try:
+        while True:
+            try:
+                item = inbox.get(timeout=0.1)
+            except queue.Empty:
+                item = None
+            if item is not None:
+                sink.write(*item)
+                bus.counters.add("recorded")
+            now = time.monotonic()
+            if now - last_flush >= args.flush_s:
+                sink.flush()
+                last_flush = now
+            if now - last_status >= args.status_period_s:
+                publish_status()
+                last_status = now
+            if stop.is_set() and item is None:
+                break
+    except OSError as exc:
+        log.error("write error, recording stopped: %s", exc)
+        code = 1
+    finally:
+        try:
+            sink.close()
+        except OSError as exc:
+            log.error("could not finish %s: %s", sink.paths[-1], exc)
+            code = 1
+        log.info("recorded %d messages into %s", sink.messages, ", ".join(map(str, sink.paths)))
+        try:
+            publish_status()
+        except Exception:  # the session may already be going down; the log line above has the figures
+            log.debug("final status not published", exc_info=True)
+    return code
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    return service_main("recorder", build_parser(), run, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

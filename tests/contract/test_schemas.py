@@ -1,0 +1,84 @@
+"""Messages: the JSON Schema files mirror the dataclasses, and decode rejects exactly what the schema rejects."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+
+import jsonschema
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from schemas import export
+from schemas.messages import MESSAGES, Calibration, Estimate, RssiSample, ServiceStatus, VehiclePosition
+from schemas.validation import MessageError, decode, encode
+
+SAMPLE = RssiSample(t_ns=1_700_000_000_000_000_000, vehicle="v1", channel=3, lat=40.8, lon=29.36,
+                    alt_m=150.0, rel_alt_m=100.0, rssi_dbm=-71.5)
+EXAMPLES = [
+    SAMPLE,
+    VehiclePosition(1, "v1", 40.8, 29.36, 150.0, 100.0, 1.0, -2.0, 0.5, 270.0),
+    Calibration(1, "v1", 0, -55.0, 100.0, 2.7, 4.0, 120, "first-loiter", 0.4, 0.05, False),
+    Estimate(1, "v1", 0, "gcs", "paper", 40.8, 29.36, 500, iteration=10, iteration_error=12.5, n_nodes=14),
+    ServiceStatus(1, "v1", "ingest", "host-1", {"published_rssi": 10, "rejected_bad_crc": 2}),
+]
+
+
+@pytest.mark.parametrize("cls", MESSAGES, ids=lambda c: c.__name__)
+def test_schema_file_is_up_to_date(cls: type) -> None:
+    assert export.schema_path(cls).read_text() == export.render(cls), "run `make schemas`"
+
+
+@pytest.mark.parametrize("msg", EXAMPLES, ids=lambda m: type(m).__name__)
+def test_roundtrip_and_schema_accepts(msg: object) -> None:
+    payload = encode(msg)
+    assert decode(type(msg), payload) == msg
+    jsonschema.validate(json.loads(payload), json.loads(export.schema_path(type(msg)).read_text()))
+
+
+@pytest.mark.parametrize(
+    ("payload", "why"),
+    [
+        (b"not json", "invalid JSON"),
+        (b"[1, 2]", "expected a JSON object"),
+        (b'{"t_ns": 1}', "missing field"),
+        (json.dumps({**dataclasses.asdict(SAMPLE), "rssi_dbm": "loud"}).encode(), "expected float"),
+        (json.dumps({**dataclasses.asdict(SAMPLE), "channel": True}).encode(), "expected int"),
+        (json.dumps({**dataclasses.asdict(SAMPLE), "channel": 1.5}).encode(), "expected integer"),
+        (json.dumps({**dataclasses.asdict(SAMPLE), "lat": 91.0}).encode(), "above the maximum"),
+        (json.dumps({**dataclasses.asdict(SAMPLE), "vehicle": "a/b"}).encode(), "does not match"),
+        (json.dumps({**dataclasses.asdict(SAMPLE), "extra": 1}).encode(), "unknown field"),
+        (json.dumps({**dataclasses.asdict(SAMPLE), "rssi_dbm": math.nan}).encode(), "non-finite"),
+        (json.dumps({**dataclasses.asdict(SAMPLE), "rssi_dbm": math.inf}).encode(), "non-finite"),
+        (b"\xff\xfe", "invalid JSON"),
+    ],
+)
+def test_decode_rejects_with_a_clear_error(payload: bytes, why: str) -> None:
+    with pytest.raises(MessageError, match=why):
+        decode(RssiSample, payload)
+
+
+def test_encode_refuses_what_a_receiver_would_reject() -> None:
+    with pytest.raises(MessageError, match="not a finite number"):
+        encode(dataclasses.replace(SAMPLE, rssi_dbm=math.nan))
+
+
+finite = st.floats(allow_nan=False, allow_infinity=False, width=64)
+json_values = st.one_of(st.none(), st.booleans(), st.integers(-(2**70), 2**70), finite, st.text(max_size=8))
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.fixed_dictionaries({}, optional={name: json_values for name in
+                                           [f.name for f in dataclasses.fields(RssiSample)]}))
+def test_decode_agrees_with_jsonschema(data: dict[str, object]) -> None:
+    """Our decoder and a reference JSON Schema validator accept and reject the same documents."""
+    schema = json.loads(export.schema_path(RssiSample).read_text())
+    schema_ok = jsonschema.Draft202012Validator(schema).is_valid(data)
+    try:
+        decode(RssiSample, json.dumps(data))
+        ours = True
+    except MessageError:
+        ours = False
+    assert ours == schema_ok, data

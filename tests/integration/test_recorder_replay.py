@@ -1,0 +1,82 @@
+"""Recorder and replay as real processes over a real router: every message into MCAP, and back out unchanged."""
+
+from __future__ import annotations
+
+import threading
+import time
+from pathlib import Path
+
+import pytest
+import zenoh
+from mcap.reader import make_reader
+
+from schemas import keys
+from schemas.messages import RssiSample, ServiceStatus
+from schemas.validation import decode, encode
+from services.runtime.bus import Bus
+from tests.harness import LocalBus, spawn
+
+pytestmark = [pytest.mark.integration, pytest.mark.timeout(90)]
+N = 300
+
+
+def samples() -> list[RssiSample]:
+    t0 = 1_714_554_000_000_000_000
+    return [RssiSample(t0 + i * 1_000_000_000, "v1", i % 3, 40.8 + i * 1e-5, 29.36, 150.0, 100.0, -60.0 - i % 40)
+            for i in range(N)]
+
+
+class Waiter:
+    """Collects decoded messages from a callback and lets the test wait, with a deadline, for a condition."""
+
+    def __init__(self) -> None:
+        self.items: list[tuple[str, object]] = []
+        self.cond = threading.Condition()
+
+    def __call__(self, key: str, msg: object) -> None:
+        with self.cond:
+            self.items.append((key, msg))
+            self.cond.notify_all()
+
+    def wait(self, predicate: object, timeout: float) -> bool:
+        deadline = time.monotonic() + timeout
+        with self.cond:
+            while not predicate():  # type: ignore[operator]
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    return False
+                self.cond.wait(left)
+            return True
+
+
+def test_record_then_replay_reproduces_the_stream(bus: LocalBus, tmp_path: Path) -> None:
+    out = tmp_path / "rec.mcap"
+    recorder = bus.start("recorder", "services.recorder", "--out", str(out), "--status-period-s", "0.2")
+    bus.wait_alive("recorder", proc=recorder)
+    me = Bus(bus.session)
+    status = Waiter()
+    me.subscribe(keys.status("all", "recorder"), ServiceStatus, status)
+    sent = samples()
+    for s in sent:
+        me.publish(keys.rssi(s.vehicle, s.channel), s)
+    bus.session.put("rssiloc/v1/junk", b"\x00not json", encoding=zenoh.Encoding.TEXT_PLAIN)
+    assert status.wait(lambda: any(m.counters.get("recorded", 0) >= N + 1 for _k, m in status.items), 30)
+    assert recorder.stop() == 0
+
+    with open(out, "rb") as f:
+        rows = list(make_reader(f).iter_messages(log_time_order=True))
+    rssi_rows = [(c.topic, m) for s, c, m in rows if "/rssi/" in c.topic]
+    assert [decode(RssiSample, m.data) for _t, m in rssi_rows] == sent
+    assert all(m.publish_time == decode(RssiSample, m.data).t_ns for _t, m in rssi_rows)
+    assert [t for t, _m in rssi_rows] == [keys.rssi("v1", s.channel) for s in sent]
+    junk = [m.data for s, c, m in rows if c.topic == "rssiloc/v1/junk"]
+    assert junk == [b"\x00not json"]
+
+    got = Waiter()
+    me.subscribe(keys.rssi_all(), RssiSample, got)
+    replay = spawn("replay", ["services.recorder.replay", str(out), "--max", "--keys", "rssiloc/*/rssi/*",
+                              *bus.client_flags()], tmp_path)
+    assert replay.wait(60) == 0, replay.log()
+    assert got.wait(lambda: len(got.items) >= N, 30), len(got.items)
+    assert [m for _k, m in got.items] == sent
+    assert [encode(m) for _k, m in got.items] == [encode(s) for s in sent]
