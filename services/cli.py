@@ -17,6 +17,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "calibrate": ("services.estimator.calibrate", "publish a calibration (P0, d0, n) by hand"),
     "estimate": ("services.estimator.offline", "offline estimate from a CSV, MCAP or tlog file"),
     "recorder": ("services.recorder.__main__", "record Zenoh keys into an MCAP file"),
+    "recover": ("services.recorder.recover", "rewrite a truncated MCAP recording into a complete one"),
     "replay": ("services.recorder.replay", "republish an MCAP recording on its original keys"),
     "report": ("services.recorder.report", "map and error table of a recording or CSV"),
     "router": ("services.runtime.router", "a Zenoh router (a Python session in router mode)"),

@@ -15,42 +15,15 @@ import argparse
 import sys
 import threading
 import time
-from collections.abc import Iterator, Sequence
-from dataclasses import dataclass
+from collections.abc import Sequence
 from pathlib import Path
-
-import zenoh
-from mcap.reader import make_reader
 
 from schemas import keys
 from services.runtime.bus import Bus
+from services.runtime.recording import read_recording
 from services.runtime.service import Ready, add_common_args, service_main
 
 CACHED_KINDS = frozenset({"calibration", "estimate"})  # what live publishers keep for late joiners
-
-
-@dataclass(frozen=True, slots=True)
-class Recorded:
-    key: str
-    schema: str | None
-    encoding: str
-    payload: bytes
-    publish_time: int
-    log_time: int
-
-
-def read_recording(path: Path, key_filters: Sequence[str] = ()) -> Iterator[Recorded]:
-    """Messages of an MCAP file in log-time order (the order they were received); with `key_filters`, only keys
-    intersecting one of those key expressions."""
-    selectors = [zenoh.KeyExpr(k) for k in key_filters]
-    with open(path, "rb") as stream:
-        reader = make_reader(stream)
-        for schema, channel, message in reader.iter_messages(log_time_order=True):
-            if selectors and not any(s.intersects(zenoh.KeyExpr(channel.topic)) for s in selectors):
-                continue
-            encoding = channel.metadata.get("zenoh_encoding", "")
-            name = schema.name if schema is not None else None
-            yield Recorded(channel.topic, name, encoding, message.data, message.publish_time, message.log_time)
 
 
 def build_parser() -> argparse.ArgumentParser:
