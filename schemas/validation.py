@@ -29,8 +29,33 @@ def _reject_constant(name: str) -> float:
     raise MessageError(f"non-finite number {name} is not valid JSON")
 
 
+@dataclasses.dataclass(frozen=True)
+class _FieldSpec:
+    name: str
+    tp: Any
+    meta: Mapping[str, Any]
+    required: bool
+
+
+_SPECS: dict[type, tuple[_FieldSpec, ...]] = {}
+
+
 def _field_types(cls: type) -> dict[str, Any]:
     return typing.get_type_hints(cls)
+
+
+def _specs(cls: type) -> tuple[_FieldSpec, ...]:
+    """The fields of a message class, resolved once (get_type_hints is far too slow to call per message)."""
+    specs = _SPECS.get(cls)
+    if specs is None:
+        hints = _field_types(cls)
+        specs = tuple(
+            _FieldSpec(f.name, hints[f.name], f.metadata,
+                       f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING)
+            for f in dataclasses.fields(cls)
+        )
+        _SPECS[cls] = specs
+    return specs
 
 
 def _split_optional(tp: Any) -> tuple[Any, bool]:
@@ -103,18 +128,23 @@ def from_dict(cls: type[T], data: Any) -> T:
     """Build and validate a message of type `cls` from a decoded JSON object."""
     if not isinstance(data, dict):
         raise MessageError(f"{cls.__name__}: expected a JSON object, got {type(data).__name__}")
-    hints = _field_types(cls)
-    fields = {f.name: f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
-    unknown = set(data) - set(fields)
-    if unknown:
-        raise MessageError(f"{cls.__name__}: unknown field(s) {sorted(unknown)}")
+    specs = _specs(cls)
+    if len(data) > len(specs) or not all(k in data for k in (s.name for s in specs if s.required)):
+        names = {s.name for s in specs}
+        unknown = set(data) - names
+        if unknown:
+            raise MessageError(f"{cls.__name__}: unknown field(s) {sorted(unknown)}")
+        missing = [s.name for s in specs if s.required and s.name not in data]
+        raise MessageError(f"{cls.__name__}: missing field {missing[0]!r}")
     kwargs: dict[str, Any] = {}
-    for name, field in fields.items():
-        if name not in data:
-            if field.default is dataclasses.MISSING and field.default_factory is dataclasses.MISSING:
-                raise MessageError(f"{cls.__name__}: missing field {name!r}")
-            continue
-        kwargs[name] = _check_value(name, data[name], hints[name], field.metadata)
+    seen = 0
+    for spec in specs:
+        if spec.name in data:
+            kwargs[spec.name] = _check_value(spec.name, data[spec.name], spec.tp, spec.meta)
+            seen += 1
+    if seen != len(data):
+        unknown = set(data) - {s.name for s in specs}
+        raise MessageError(f"{cls.__name__}: unknown field(s) {sorted(unknown)}")
     return cls(**kwargs)
 
 
@@ -130,16 +160,15 @@ def decode(cls: type[T], payload: bytes | str) -> T:
 
 
 def to_dict(msg: Any) -> dict[str, Any]:
-    out = dataclasses.asdict(msg)
-    return {k: list(v) if isinstance(v, tuple) else v for k, v in out.items()}
+    out = {spec.name: getattr(msg, spec.name) for spec in _specs(type(msg))}
+    return {k: list(v) if isinstance(v, tuple) else dict(v) if isinstance(v, dict) else v for k, v in out.items()}
 
 
 def encode(msg: Any) -> bytes:
     """Validate and serialise a message; raises MessageError for a message that its receiver would reject."""
     cls = type(msg)
     data = to_dict(msg)
-    validated = from_dict(cls, data)  # the sender checks exactly what the receiver will check
-    del validated
+    from_dict(cls, data)  # the sender checks exactly what the receiver will check
     try:
         return json.dumps(data, allow_nan=False, separators=(",", ":")).encode()
     except ValueError as exc:
