@@ -8,7 +8,15 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 
-from schemas.messages import ID_PATTERN, Calibration, Estimate, RssiSample, ServiceStatus, VehiclePosition
+from schemas.messages import (
+    ID_PATTERN,
+    Calibration,
+    Estimate,
+    RssiSample,
+    ServiceStatus,
+    SimTruth,
+    VehiclePosition,
+)
 
 ROOT = "rssiloc"
 ALL = f"{ROOT}/**"  # the recorder's default: covers every key below (proved by a contract test)
@@ -54,6 +62,10 @@ def status(vehicle: str, service: str) -> str:
     return f"{ROOT}/{_id(vehicle, 'vehicle')}/status/{_id(service, 'service')}"
 
 
+def truth(vehicle: str) -> str:
+    return f"{ROOT}/{_id(vehicle, 'vehicle')}/truth"
+
+
 def alive(service: str, instance: str) -> str:
     return f"{ALIVE_PREFIX}/{_id(service, 'service')}/{_id(instance, 'instance')}"
 
@@ -86,6 +98,7 @@ REGISTRY: tuple[KeySpec, ...] = (
     KeySpec("calibration", f"{ROOT}/{{vehicle}}/calibration/{{channel}}", Calibration, "estimator or operator"),
     KeySpec("estimate", f"{ROOT}/{{vehicle}}/estimate/{{channel}}/{{site}}", Estimate, "estimator"),
     KeySpec("status", f"{ROOT}/{{vehicle}}/status/{{service}}", ServiceStatus, "every service"),
+    KeySpec("truth", f"{ROOT}/{{vehicle}}/truth", SimTruth, "simulator"),
     KeySpec("alive", f"{ALIVE_PREFIX}/{{service}}/{{instance}}", None, "every service (liveliness token)"),
 )
 

@@ -107,7 +107,38 @@ class ServiceStatus:
     counters: dict[str, int] = meta("counter name -> count")
 
 
-MESSAGES: tuple[type, ...] = (RssiSample, VehiclePosition, Calibration, Estimate, ServiceStatus)
+@dataclass(frozen=True, slots=True)
+class TransmitterTruth:
+    """A simulated transmitter: where it is and the channel the simulator gave it."""
+
+    channel: int = meta("receiver channel index", min=0, max=MAX_CHANNEL)
+    role: str = meta("target or beacon (the known-position reference for calibration)", pattern=ID_PATTERN)
+    lat: float = meta("latitude, degrees WGS84", min=-90.0, max=90.0)
+    lon: float = meta("longitude, degrees WGS84", min=-180.0, max=180.0)
+    height_m: float = meta("antenna height above home, m")
+    p0_dbm: float = meta("mean received power at d0_m, dBm", min=-200.0, max=50.0)
+    d0_m: float = meta("reference distance, m", min=0.001)
+    n: float = meta("path-loss exponent", min=0.5, max=10.0)
+    sigma_db: float = meta("shadowing standard deviation, dB", min=0.0)
+
+
+@dataclass(frozen=True, slots=True)
+class SimTruth:
+    """The ground truth of a simulated flight, published by the simulator so recordings carry it."""
+
+    t_ns: int = meta("source time of the flight's start, UNIX epoch ns", min=0)
+    vehicle: str = meta("vehicle id", pattern=ID_PATTERN)
+    scenario: str = meta("scenario name", pattern=ID_PATTERN)
+    seed: int = meta("simulation seed")
+    transmitters: tuple[TransmitterTruth, ...] = meta("targets and the beacon")
+    loiter_lat: float | None = meta("first loiter centre latitude", default=None, min=-90.0, max=90.0)
+    loiter_lon: float | None = meta("first loiter centre longitude", default=None, min=-180.0, max=180.0)
+    loiter_radius_m: float | None = meta("first loiter radius, m", default=None, min=0.0)
+    loiter_t_start_ns: int | None = meta("first loiter start, UNIX epoch ns", default=None, min=0)
+    loiter_t_end_ns: int | None = meta("first loiter end, UNIX epoch ns", default=None, min=0)
+
+
+MESSAGES: tuple[type, ...] = (RssiSample, VehiclePosition, Calibration, Estimate, ServiceStatus, SimTruth)
 BY_NAME: dict[str, type] = {cls.__name__: cls for cls in MESSAGES}
 
 __all__ = [
@@ -117,6 +148,8 @@ __all__ = [
     "Estimate",
     "RssiSample",
     "ServiceStatus",
+    "SimTruth",
+    "TransmitterTruth",
     "VehiclePosition",
     "decode",
     "encode",

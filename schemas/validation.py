@@ -108,6 +108,11 @@ def _check_value(name: str, value: Any, tp: Any, meta: Mapping[str, Any]) -> Any
         if pattern is not None and not re.fullmatch(pattern, value):
             raise MessageError(f"field {name!r}: {value!r} does not match {pattern}")
         return value
+    if dataclasses.is_dataclass(inner) and isinstance(inner, type):
+        try:
+            return from_dict(inner, value)
+        except MessageError as exc:
+            raise MessageError(f"field {name!r}: {exc}") from None
     if origin is tuple:
         (item_tp, _ellipsis) = typing.get_args(inner)
         if not isinstance(value, list | tuple):
@@ -159,9 +164,18 @@ def decode(cls: type[T], payload: bytes | str) -> T:
     return from_dict(cls, data)
 
 
+def _plain(value: Any) -> Any:
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return to_dict(value)
+    if isinstance(value, tuple | list):
+        return [_plain(v) for v in value]
+    if isinstance(value, dict):
+        return dict(value)
+    return value
+
+
 def to_dict(msg: Any) -> dict[str, Any]:
-    out = {spec.name: getattr(msg, spec.name) for spec in _specs(type(msg))}
-    return {k: list(v) if isinstance(v, tuple) else dict(v) if isinstance(v, dict) else v for k, v in out.items()}
+    return {spec.name: _plain(getattr(msg, spec.name)) for spec in _specs(type(msg))}
 
 
 def encode(msg: Any) -> bytes:
@@ -179,7 +193,11 @@ def _schema_of_type(tp: Any, meta: Mapping[str, Any]) -> dict[str, Any]:
     inner, nullable = _split_optional(tp)
     origin = typing.get_origin(inner)
     out: dict[str, Any]
-    if inner is int:
+    if dataclasses.is_dataclass(inner) and isinstance(inner, type):
+        nested = jsonschema_of(inner)
+        del nested["$schema"]
+        out = nested
+    elif inner is int:
         out = {"type": "integer"}
     elif inner is float:
         out = {"type": "number"}

@@ -21,6 +21,7 @@ import threading
 import time
 from collections import Counter
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -103,7 +104,21 @@ def format_table(rows: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
-def run_demo(args: argparse.Namespace) -> int:
+@dataclass
+class DemoResult:
+    """What a demo run produced: one row per (site, channel) estimate, and its files."""
+
+    rows: list[dict[str, Any]]
+    mcap_path: Path
+    mcap_counts: Counter[str]
+    truth: dict[str, Any]
+    target_readings: int
+    seconds: float
+    complete: bool  # every estimator reached the expected sample count
+
+
+def run_pipeline(args: argparse.Namespace) -> DemoResult:
+    """Run the pipeline as processes; raise RuntimeError with the failing process's log when one fails."""
     out = args.out_dir.resolve()
     out.mkdir(parents=True, exist_ok=True)
     logs = out / "logs"
@@ -115,8 +130,7 @@ def run_demo(args: argparse.Namespace) -> int:
     prep = spawn("simulate-truth", ["services.cli", "simulate", *sim_common, "--truth", str(truth_path),
                                     "--csv", str(csv_path), "--truth-only", "--no-multicast-scouting"], logs)
     if prep.wait(60) != 0:
-        print(f"simulator failed:\n{prep.log()}", file=sys.stderr)
-        return 1
+        raise RuntimeError(f"simulator failed:\n{prep.log()}")
     truth = json.loads(truth_path.read_text())
     beacon = truth["beacon"]
     targets = {t["channel"]: t for t in truth["transmitters"]}
@@ -143,14 +157,13 @@ def run_demo(args: argparse.Namespace) -> int:
         try:
             code = sim.wait(max(1.0, deadline - time.monotonic()))
         except subprocess.TimeoutExpired:
-            print("demo timed out while flying", file=sys.stderr)
-            return 1
+            raise RuntimeError("timed out while flying") from None
         if code != 0:
-            print(f"simulator failed:\n{sim.log()}", file=sys.stderr)
-            return 1
+            raise RuntimeError(f"simulator failed:\n{sim.log()}")
         expected = {(site, ch): (expected_readings[ch] // EVERY) * EVERY
                     for site, _m in SITES for ch in targets if expected_readings[ch] >= EVERY}
-        if not collector.wait_for(expected, min(deadline, time.monotonic() + 30.0)):
+        complete = collector.wait_for(expected, min(deadline, time.monotonic() + 30.0))
+        if not complete:
             log.warning("not every estimate reached its expected sample count: %s",
                         {k: v.n_samples for k, v in collector.latest.items()})
     finally:
@@ -165,19 +178,26 @@ def run_demo(args: argparse.Namespace) -> int:
         rows.append({"site": site, "method": est.method, "channel": ch, "lat": est.lat, "lon": est.lon,
                      "error_m": err, "n_samples": est.n_samples, "iteration": est.iteration})
     counts = mcap_summary(mcap_path) if mcap_path.exists() else Counter()
-    print(f"\nrssiloc demo: scenario {args.scenario!r}, seed {args.seed}, "
-          f"{sum(expected_readings[c] for c in targets)} target readings, {time.monotonic() - t_start:.1f} s\n")
-    print(format_table(rows) if rows else "no estimates were received")
-    print(f"\nMCAP: {mcap_path} ({sum(counts.values())} messages: "
-          + ", ".join(f"{k} {v}" for k, v in sorted(counts.items())) + ")")
-    print(f"truth: {truth_path}   csv: {csv_path}   logs: {logs}")
-    return 0 if rows and counts else 1
+    return DemoResult(rows, mcap_path, counts, truth, sum(expected_readings[c] for c in targets),
+                      time.monotonic() - t_start, complete)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     setup_logging(args.log_level)
-    return run_demo(args)
+    try:
+        result = run_pipeline(args)
+    except (RuntimeError, TimeoutError) as exc:
+        print(f"rssiloc demo failed: {exc}", file=sys.stderr)
+        return 1
+    print(f"\nrssiloc demo: scenario {args.scenario!r}, seed {args.seed}, {result.target_readings} target readings, "
+          f"{result.seconds:.1f} s\n")
+    print(format_table(result.rows) if result.rows else "no estimates were received")
+    counts = result.mcap_counts
+    print(f"\nMCAP: {result.mcap_path} ({sum(counts.values())} messages: "
+          + ", ".join(f"{k} {v}" for k, v in sorted(counts.items())) + ")")
+    print(f"files: {args.out_dir.resolve()} (truth.json, flight.csv, logs/)")
+    return 0 if result.rows and counts and result.complete else 1
 
 
 if __name__ == "__main__":

@@ -6,7 +6,7 @@ import pytest
 import zenoh
 
 from schemas import keys
-from schemas.messages import Calibration, Estimate, RssiSample, ServiceStatus, VehiclePosition
+from schemas.messages import Calibration, Estimate, RssiSample, ServiceStatus, SimTruth, VehiclePosition
 
 CONCRETE = [
     (keys.rssi("v1", 0), "rssi", RssiSample, {"vehicle": "v1", "channel": "0"}),
@@ -14,6 +14,7 @@ CONCRETE = [
     (keys.calibration("v1", 7), "calibration", Calibration, {"vehicle": "v1", "channel": "7"}),
     (keys.estimate("v1", 2, "gcs"), "estimate", Estimate, {"vehicle": "v1", "channel": "2", "site": "gcs"}),
     (keys.status("v1", "ingest"), "status", ServiceStatus, {"vehicle": "v1", "service": "ingest"}),
+    (keys.truth("v1"), "truth", SimTruth, {"vehicle": "v1"}),
     (keys.alive("estimator", "host-12"), "alive", None, {"service": "estimator", "instance": "host-12"}),
 ]
 

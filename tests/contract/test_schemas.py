@@ -12,7 +12,16 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from schemas import export
-from schemas.messages import MESSAGES, Calibration, Estimate, RssiSample, ServiceStatus, VehiclePosition
+from schemas.messages import (
+    MESSAGES,
+    Calibration,
+    Estimate,
+    RssiSample,
+    ServiceStatus,
+    SimTruth,
+    TransmitterTruth,
+    VehiclePosition,
+)
 from schemas.validation import MessageError, decode, encode
 
 SAMPLE = RssiSample(t_ns=1_700_000_000_000_000_000, vehicle="v1", channel=3, lat=40.8, lon=29.36,
@@ -23,7 +32,17 @@ EXAMPLES = [
     Calibration(1, "v1", 0, -55.0, 100.0, 2.7, 4.0, 120, "first-loiter", 0.4, 0.05, False),
     Estimate(1, "v1", 0, "gcs", "paper", 40.8, 29.36, 500, iteration=10, iteration_error=12.5, n_nodes=14),
     ServiceStatus(1, "v1", "ingest", "host-1", {"published_rssi": 10, "rejected_bad_crc": 2}),
+    SimTruth(1, "v1", "demo", 3, (TransmitterTruth(0, "target", 40.8, 29.36, 2.0, -55.0, 100.0, 2.5, 4.0),
+                                  TransmitterTruth(7, "beacon", 40.79, 29.35, 2.0, -55.0, 100.0, 2.5, 4.0)),
+             40.79, 29.35, 250.0, 10, 20),
 ]
+
+
+def test_nested_messages_are_validated_too() -> None:
+    good = json.loads(encode(EXAMPLES[-1]))
+    good["transmitters"][1]["lat"] = 123.0
+    with pytest.raises(MessageError, match="transmitters.*lat.*above the maximum"):
+        decode(SimTruth, json.dumps(good))
 
 
 @pytest.mark.parametrize("cls", MESSAGES, ids=lambda c: c.__name__)
