@@ -1,0 +1,88 @@
+"""`rssiloc simulate`: fly a scenario and send its MAVLink as ArduPlane + the onboard RSSI computer would.
+
+Zenoh: consumes nothing and publishes nothing (for now); declares rssiloc/alive/simulator/{instance} once the
+flight is computed and the link is open. Outputs: MAVLink on `--mavlink` (any pymavlink connection string),
+optionally a tlog, the offline CSV contract and the truth JSON.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import logging
+import sys
+import threading
+from collections.abc import Sequence
+from pathlib import Path
+
+from services.runtime.bus import Bus
+from services.runtime.mavlink_link import open_link
+from services.runtime.service import Ready, add_common_args, service_main
+from services.simulator.api import iso_to_ns, simulate
+from services.simulator.mavlink_out import AUTOPILOT_COMP, SYSID, Encoders, send
+from services.simulator.scenarios import SCENARIOS
+
+log = logging.getLogger("rssiloc.simulator")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="rssiloc simulate", description=__doc__.splitlines()[0])
+    p.add_argument("--scenario", default="demo", choices=sorted(SCENARIOS), help="scenario name (default: demo)")
+    p.add_argument("--seed", type=int, default=0, help="random seed: targets, gusts, GPS error, channel (default 0)")
+    p.add_argument("--duration", type=float, default=None, metavar="SIM_SECONDS",
+                   help="fly at most this long; a longer duration repeats the survey (default: the whole plan)")
+    pace = p.add_mutually_exclusive_group()
+    pace.add_argument("--speed", type=float, default=1.0, metavar="X", help="run X times real time (default 1)")
+    pace.add_argument("--max", action="store_true", help="no pacing: send as fast as possible")
+    p.add_argument("--mavlink", default="udpout:127.0.0.1:14550", metavar="CONN",
+                   help="pymavlink connection string: udpout:HOST:PORT, tcp:HOST:PORT, /dev/ttyUSB0,57600 ... "
+                        "(default udpout:127.0.0.1:14550)")
+    p.add_argument("--tlog", type=Path, help="also write every frame to this tlog (8-byte BE UNIX µs + frame)")
+    p.add_argument("--csv", type=Path, help="write the offline CSV time_s,lat,lon,alt_m,channel,rssi_dbm")
+    p.add_argument("--truth", type=Path, help="write transmitters, beacon, channel parameters and plan as JSON")
+    p.add_argument("--truth-only", action="store_true", help="write --truth/--csv and exit without sending")
+    p.add_argument("--start-time", metavar="ISO8601", help="sim clock start (default 2024-05-01T09:00:00Z)")
+    p.add_argument("--onboard-sensor", action="store_true",
+                   help="RSSI_SCAN without position (lat = lon = INT32_MAX): positions from GLOBAL_POSITION_INT")
+    add_common_args(p)
+    return p
+
+
+def run(bus: Bus, args: argparse.Namespace, stop: threading.Event, ready: Ready) -> int:
+    del bus  # nothing on Zenoh yet beyond the liveliness token
+    if args.speed is not None and args.speed <= 0:
+        log.error("--speed must be > 0")
+        return 2
+    try:
+        t0 = iso_to_ns(args.start_time) if args.start_time else None
+    except ValueError:
+        log.error("bad --start-time %r: expected ISO 8601, e.g. 2024-05-01T09:00:00Z", args.start_time)
+        return 2
+    result = simulate(args.scenario, args.seed, args.duration, t0_ns=t0)
+    if args.truth:
+        args.truth.write_text(json.dumps(result.truth, indent=1))
+    if args.csv:
+        rows = result.write_csv(args.csv)
+        log.info("wrote %d CSV rows to %s", rows, args.csv)
+    if args.truth_only:
+        ready()
+        return 0
+    link = open_link(args.mavlink, source_system=SYSID, source_component=AUTOPILOT_COMP, input=False)
+    with contextlib.ExitStack() as files:
+        files.callback(link.close)
+        tlog = files.enter_context(open(args.tlog, "wb")) if args.tlog else None
+        ready()
+        stats = send(result, link.write, tlog, Encoders(link.mav), stop, None if args.max else args.speed,
+                     args.onboard_sensor)
+    log.info("%s seed %d: %d scans, %d frames (%d bytes), %.0f sim s in %.2f s wall%s", args.scenario, args.seed,
+             stats.scans, stats.frames, stats.bytes, stats.sim_s, stats.wall_s, " (stopped)" if stats.stopped else "")
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    return service_main("simulator", build_parser(), run, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

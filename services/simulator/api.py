@@ -1,0 +1,201 @@
+"""`simulate()`: a whole flight as arrays and a truth dict; pure (no I/O, no Zenoh), deterministic for a seed.
+
+Time: the sim clock starts at the scenario's epoch (default 2024-05-01T09:00:00Z) with the aircraft on the runway.
+Sensor window k covers [k-1, k) s and is reported at t = k s with the GPS fix of that instant, as the paper's
+onboard computer marshals the latest fix with each report (so a report's position lags the reads by up to 1 s).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from datetime import datetime
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from services.runtime.geo import LocalFrame
+from services.simulator import sensor as S
+from services.simulator.channel import Link, ShadowingField, received_power_dbm
+from services.simulator.flight import Trajectory, fly
+from services.simulator.gps import gps_fixes
+from services.simulator.plan import Leg, leg_dict
+from services.simulator.scenarios import Scenario, Streams, build
+
+N_CHANNELS = 8  # RSSI_SCAN carries int16[8]
+DT_S = 0.1  # physics step: the sensor's read rate, and 2 steps per 5 Hz GPS fix
+VEHICLE_SYSID = 1
+
+Array = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.int64]
+
+
+def iso_to_ns(iso: str) -> int:
+    return int(datetime.fromisoformat(iso.replace("Z", "+00:00")).timestamp()) * 1_000_000_000
+
+
+@dataclass
+class Scans:
+    """The sensor's 1 Hz reports; arrays (N,), rssi_dbm (N, 8) with NaN = no reading."""
+
+    t_ns: IntArray
+    lat: Array
+    lon: Array
+    alt_m: Array  # MSL
+    rel_alt_m: Array  # above home
+    rssi_dbm: Array
+
+
+@dataclass
+class GpsFixes:
+    """The 5 Hz GPS fixes; arrays (F,). Velocities NED m/s; heading = yaw, degrees from north."""
+
+    t_ns: IntArray
+    lat: Array
+    lon: Array
+    alt_m: Array
+    rel_alt_m: Array
+    vn: Array
+    ve: Array
+    vd: Array
+    heading_deg: Array
+
+
+@dataclass
+class Attitude:
+    """Attitude and mode at every physics step (10 Hz); arrays (S,). Angles rad, rates rad/s."""
+
+    t_ns: IntArray
+    roll: Array
+    pitch: Array
+    yaw: Array
+    rollspeed: Array
+    pitchspeed: Array
+    yawspeed: Array
+    mode: IntArray  # ArduPlane custom_mode
+    airspeed: Array  # m/s
+    groundspeed: Array  # m/s
+    airborne: npt.NDArray[np.bool_]
+
+
+@dataclass
+class SimResult:
+    scans: Scans
+    fixes: GpsFixes
+    attitude: Attitude
+    truth: dict[str, Any]
+    trajectory: Trajectory  # the true flight, local frame (for tests and plots)
+    scenario: Scenario
+
+    def write_csv(self, path: str | Path) -> int:
+        """The offline contract `time_s,lat,lon,alt_m,channel,rssi_dbm` (alt_m above home), one row per scan and
+        channel with a reading, in time then channel order; returns the number of rows."""
+        s = self.scans
+        scan_i, chan = np.nonzero(np.isfinite(s.rssi_dbm))
+        rows = np.column_stack([
+            s.t_ns[scan_i] / 1e9, s.lat[scan_i], s.lon[scan_i], s.rel_alt_m[scan_i], chan,
+            s.rssi_dbm[scan_i, chan],
+        ])
+        np.savetxt(path, rows, fmt=["%.3f", "%.7f", "%.7f", "%.2f", "%d", "%.1f"], delimiter=",",
+                   header="time_s,lat,lon,alt_m,channel,rssi_dbm", comments="")
+        return int(rows.shape[0])
+
+
+def _link_truth(link: Link, frame: LocalFrame) -> dict[str, Any]:
+    lat, lon = frame.to_geodetic([link.x], [link.y])
+    patches = []
+    for px, py, radius, loss in link.nlos_patches:
+        plat, plon = frame.to_geodetic([px], [py])
+        patches.append({"lat": float(plat[0]), "lon": float(plon[0]), "radius_m": radius, "loss_db": loss})
+    return {
+        "channel": link.channel, "lat": float(lat[0]), "lon": float(lon[0]), "height_m": link.height_m,
+        "p0_dbm": round(link.p0_dbm, 3), "d0_m": link.d0_m, "n": round(link.n, 4), "sigma_db": link.sigma_db,
+        "shadowing_corr_m": link.shadowing_corr_m, "fading": link.fading, "k_factor": link.k_factor,
+        "freq_hz": link.freq_hz, "pt_dbm": round(link.pt_dbm, 3), "antenna_pattern": link.antenna_pattern,
+        "nlos_patches": patches, "role": link.role,
+    }
+
+
+def _leg_truth(leg: Leg, frame: LocalFrame) -> dict[str, Any]:
+    d: dict[str, Any] = leg_dict(leg)
+    if "x" in d:
+        lat, lon = frame.to_geodetic([d.pop("x")], [d.pop("y")])
+        d["lat"], d["lon"] = float(lat[0]), float(lon[0])
+    return d
+
+
+def simulate(scenario: str, seed: int = 0, duration_s: float | None = None, *, t0_ns: int | None = None
+             ) -> SimResult:
+    """Fly scenario `scenario` with `seed` for at most `duration_s` sim seconds (default: the whole plan)."""
+    sc = build(scenario, seed)
+    st = Streams.from_seed(seed)
+    t0 = iso_to_ns(sc.t0_iso) if t0_ns is None else int(t0_ns)
+    frame = LocalFrame(sc.home[0], sc.home[1])
+    home_alt = sc.home[2]
+
+    traj = fly(sc.plan, sc.airframe, sc.wind, st.flight, DT_S, duration_s)
+    fx = gps_fixes(traj, sc.gps, st.gps, DT_S)
+    fix_lat, fix_lon = frame.to_geodetic(fx.x, fx.y)
+
+    # raw sensor reads at every physics step (10 Hz), then 1 s window maxima
+    model = sc.sensor
+    per_window = int(round(model.read_hz * model.window_s))
+    read_every = max(1, int(round(1.0 / (model.read_hz * DT_S))))
+    r = np.arange(0, traj.t.size, read_every)
+    reads = np.full((r.size, N_CHANNELS), -np.inf)
+    for link in sc.links:
+        shadow = ShadowingField(link.sigma_db, link.shadowing_corr_m, st.shadowing)
+        p = received_power_dbm(link, shadow, st.fading, traj.x[r], traj.y[r], traj.h[r], traj.roll[r],
+                               traj.pitch[r], traj.yaw[r])
+        reads[:, link.channel] = S.add_noise(p, model, st.fading)
+    unused = np.ones(N_CHANNELS, dtype=bool)
+    unused[[link.channel for link in sc.links]] = False
+    maxima = S.window_max(reads, per_window)
+    rssi = S.quantise(maxima, model)
+    rssi[:, unused] = np.nan
+
+    # report k (1-based) at t = k * window with the fix of that instant
+    fixes_per_report = int(round(sc.gps.rate_hz / model.rate_hz))
+    fix_idx = np.arange(1, rssi.shape[0] + 1) * fixes_per_report
+    keep = fix_idx < fx.t.size
+    fix_idx, rssi = fix_idx[keep], rssi[keep]
+    fix_t_ns = t0 + np.round(fx.t * 1e9).astype(np.int64)
+    scans = Scans(t_ns=fix_t_ns[fix_idx], lat=fix_lat[fix_idx], lon=fix_lon[fix_idx],
+                  alt_m=home_alt + fx.h[fix_idx], rel_alt_m=fx.h[fix_idx].copy(), rssi_dbm=rssi)
+    fixes = GpsFixes(t_ns=fix_t_ns, lat=fix_lat, lon=fix_lon, alt_m=home_alt + fx.h, rel_alt_m=fx.h, vn=fx.vn,
+                     ve=fx.ve, vd=fx.vd, heading_deg=fx.heading_deg)
+    grad_t = np.gradient(traj.t) if traj.t.size > 1 else np.ones(1)
+    attitude = Attitude(
+        t_ns=t0 + np.round(traj.t * 1e9).astype(np.int64), roll=traj.roll, pitch=traj.pitch, yaw=traj.yaw,
+        rollspeed=np.gradient(traj.roll) / grad_t if traj.t.size > 1 else np.zeros(1),
+        pitchspeed=np.gradient(traj.pitch) / grad_t if traj.t.size > 1 else np.zeros(1),
+        yawspeed=traj.yaw_rate, mode=traj.mode, airspeed=traj.airspeed, groundspeed=np.hypot(traj.ve, traj.vn),
+        airborne=traj.airborne)
+
+    lo_start, lo_end = traj.first_loiter_t
+    first = sc.plan.first_loiter
+    lo_lat, lo_lon = frame.to_geodetic([first.x], [first.y])
+    truth: dict[str, Any] = {
+        "scenario": sc.name, "seed": int(seed), "vehicle_sysid": VEHICLE_SYSID, "t0_ns": int(t0),
+        "home": {"lat": sc.home[0], "lon": sc.home[1], "alt_m": home_alt},
+        "transmitters": [_link_truth(link, frame) for link in sc.targets],
+        "beacon": _link_truth(sc.beacon, frame),
+        "loiter": {"lat": float(lo_lat[0]), "lon": float(lo_lon[0]), "radius_m": first.radius_m,
+                   "alt_m": first.alt_m, "turns": first.turns,
+                   "t_start_ns": None if np.isnan(lo_start) else int(t0 + round(lo_start * 1e9)),
+                   "t_end_ns": None if np.isnan(lo_end) else int(t0 + round(lo_end * 1e9))},
+        "sensor": {"floor_dbm": model.floor_dbm, "ceiling_dbm": model.ceiling_dbm, "step_db": model.step_db,
+                   "window_s": model.window_s, "rate_hz": model.rate_hz, "read_hz": model.read_hz,
+                   "noise_dbm": model.noise_dbm},
+        "gps": dataclasses.asdict(sc.gps),
+        "wind": dataclasses.asdict(sc.wind),
+        "airframe": dataclasses.asdict(sc.airframe),
+        "survey_area": {"x_m": sc.area[0], "y_m": sc.area[1], "half_side_m": sc.area[2]},
+        "patterns": list(sc.plan.patterns),
+        "flight_plan": [_leg_truth(leg, frame) for leg in traj.legs],
+        "n_scans": int(scans.t_ns.size),
+        "duration_s": float(traj.t[-1]),
+    }
+    return SimResult(scans=scans, fixes=fixes, attitude=attitude, truth=truth, trajectory=traj, scenario=sc)

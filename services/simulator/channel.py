@@ -1,0 +1,148 @@
+"""The radio channel between a ground transmitter and the UAV's receiver, vectorised over receiver positions.
+
+Received power (dBm) = P0(d0) - 10 n log10(d / d0)        log-distance path loss on the SLANT range d
+                       + S(x, y)                         spatially correlated log-normal shadowing (Gudmundson)
+                       - L_nlos(x, y)                    excess loss inside NLOS patches (buildings, terrain)
+                       + G_rx(attitude, direction) - G_rx,max   receiver antenna pattern relative to its peak
+                       + F                               fast fading (Rician K, Rayleigh K = 0), per sensor read
+P0 comes from Friis at d0 (transmit power, gains, wavelength) plus a per-unit tolerance, so n = 2 is free space.
+
+Shadowing is a stationary Gaussian field with covariance sigma^2 exp(-|dr|/D), drawn by random Fourier features:
+the spectral measure of exp(-|r|/D) in 2-D is a bivariate Cauchy of scale 1/D (a Gaussian over |N(0,1)| * D), so
+S(r) = sigma sqrt(2/M) sum_m cos(k_m . r + phase_m) has exactly that covariance in expectation, is defined at
+any point of any area (no grid), and a revisit of the same place sees the same value, as in the real world.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import numpy.typing as npt
+
+Array = npt.NDArray[np.float64]
+C_LIGHT = 299_792_458.0
+N_FEATURES = 256  # random Fourier features per field: Gaussian marginals within a few %, cheap to evaluate
+CHUNK = 8192  # points per block when evaluating a field (bounds memory at CHUNK x N_FEATURES)
+
+
+def friis_p0_dbm(pt_dbm: float, gt_dbi: float, gr_dbi: float, freq_hz: float, d0_m: float) -> float:
+    """Free-space received power at d0: Pt + Gt + Gr + 20 log10(lambda / (4 pi d0)), dBm."""
+    lam = C_LIGHT / freq_hz
+    return pt_dbm + gt_dbi + gr_dbi + 20.0 * math.log10(lam / (4.0 * math.pi * d0_m))
+
+
+@dataclass(frozen=True)
+class Link:
+    """One transmitter and its propagation environment. Positions in the local frame (m); height above home."""
+
+    channel: int
+    x: float
+    y: float
+    height_m: float
+    p0_dbm: float
+    n: float
+    sigma_db: float
+    shadowing_corr_m: float
+    fading: str = "rician"  # "rician" | "rayleigh" | "none"
+    k_factor: float = 6.0  # linear Rician K (LOS power / scattered power)
+    freq_hz: float = 433.1e6
+    pt_dbm: float = 10.0
+    d0_m: float = 100.0
+    nlos_patches: tuple[tuple[float, float, float, float], ...] = field(default=())  # (x, y, radius m, loss dB)
+    antenna_pattern: bool = False
+    role: str = "target"
+
+
+class ShadowingField:
+    """A realisation of zero-mean shadowing with std `sigma_db` and correlation exp(-distance / `corr_m`)."""
+
+    def __init__(self, sigma_db: float, corr_m: float, rng: np.random.Generator,
+                 n_features: int = N_FEATURES) -> None:
+        self.sigma_db = float(sigma_db)
+        g = rng.standard_normal((n_features, 2))
+        z = np.abs(rng.standard_normal(n_features))
+        self.k = g / (corr_m * np.maximum(z, 1e-12))[:, None]  # (M, 2) rad/m, bivariate Cauchy
+        self.phase = rng.uniform(0.0, 2.0 * np.pi, n_features)
+        self.scale = self.sigma_db * math.sqrt(2.0 / n_features)
+
+    def __call__(self, x: npt.ArrayLike, y: npt.ArrayLike) -> Array:
+        """(N,) x, (N,) y metres -> (N,) shadowing dB."""
+        xa = np.asarray(x, dtype=float).ravel()
+        ya = np.asarray(y, dtype=float).ravel()
+        out = np.empty(xa.size)
+        if self.sigma_db == 0.0:
+            out[:] = 0.0
+            return out
+        for i in range(0, xa.size, CHUNK):
+            arg = np.outer(xa[i:i + CHUNK], self.k[:, 0]) + np.outer(ya[i:i + CHUNK], self.k[:, 1]) + self.phase
+            out[i:i + CHUNK] = np.cos(arg).sum(axis=1) * self.scale
+        return out
+
+
+def slant_range_m(link: Link, x: Array, y: Array, h: Array) -> Array:
+    """3-D distance (m) from the transmitter antenna to the receiver at (x, y, h above home); flat terrain."""
+    return np.sqrt((x - link.x) ** 2 + (y - link.y) ** 2 + (h - link.height_m) ** 2)
+
+
+def mean_power_dbm(link: Link, d_m: Array) -> Array:
+    """Log-distance mean received power at slant range d (m); d is floored at 1 m (near field)."""
+    return link.p0_dbm - 10.0 * link.n * np.log10(np.maximum(d_m, 1.0) / link.d0_m)
+
+
+def nlos_loss_db(link: Link, x: Array, y: Array, edge_m: float = 10.0) -> Array:
+    """Excess loss of the NLOS patches at receiver (x, y), with a soft edge `edge_m` wide; overlaps take the max."""
+    loss = np.zeros_like(x)
+    for px, py, radius, loss_db in link.nlos_patches:
+        inside = np.clip((radius - np.hypot(x - px, y - py)) / edge_m + 0.5, 0.0, 1.0)
+        np.maximum(loss, inside * loss_db, out=loss)
+    return loss
+
+
+def antenna_gain_db(link: Link, x: Array, y: Array, h: Array, roll: Array, pitch: Array, yaw: Array) -> Array:
+    """Gain of a half-wave dipole along the aircraft's body z axis toward the transmitter, relative to its peak
+    (<= 0 dB). Level flight sees a distant transmitter near the dipole's broadside; bank tilts the null toward it."""
+    cr, sr = np.cos(roll), np.sin(roll)
+    cp, sp = np.cos(pitch), np.sin(pitch)
+    cy, sy = np.cos(yaw), np.sin(yaw)
+    # body z axis (down) in NED for yaw-pitch-roll (ZYX) Euler angles: third column of R_nb
+    zn = cy * sp * cr + sy * sr
+    ze = sy * sp * cr - cy * sr
+    zd = cp * cr
+    dn, de, dd = link.y - y, link.x - x, h - link.height_m  # receiver -> transmitter, NED
+    norm = np.sqrt(dn * dn + de * de + dd * dd)
+    cos_a = np.clip((zn * dn + ze * de + zd * dd) / np.maximum(norm, 1e-9), -1.0, 1.0)
+    sin_a = np.sqrt(np.maximum(1.0 - cos_a * cos_a, 1e-6))
+    pattern = (np.cos(0.5 * np.pi * cos_a) / sin_a) ** 2  # dipole power pattern, 1 at broadside
+    return np.asarray(10.0 * np.log10(np.maximum(pattern, 1e-3)), dtype=float)  # deep null floored at -30 dB
+
+
+def fading_db(link: Link, rng: np.random.Generator, shape: tuple[int, ...],
+              in_nlos: npt.NDArray[np.bool_] | None = None) -> Array:
+    """Fast-fading power gain in dB (unit mean power) per independent read; NLOS reads fade as Rayleigh."""
+    if link.fading == "none":
+        return np.zeros(shape)
+    k = 0.0 if link.fading == "rayleigh" else float(link.k_factor)
+    kk = np.full(shape, k)
+    if in_nlos is not None:
+        kk = np.where(in_nlos, 0.0, kk)
+    los = np.sqrt(kk / (kk + 1.0))
+    s = np.sqrt(0.5 / (kk + 1.0))
+    re = los + s * rng.standard_normal(shape)
+    im = s * rng.standard_normal(shape)
+    return np.asarray(10.0 * np.log10(np.maximum(re * re + im * im, 1e-12)), dtype=float)
+
+
+def received_power_dbm(link: Link, shadow: ShadowingField, rng: np.random.Generator, x: Array, y: Array, h: Array,
+                       roll: Array, pitch: Array, yaw: Array) -> Array:
+    """Power at the receiver input (dBm) at each read position; all inputs shape (N,), output (N,)."""
+    p: Array = mean_power_dbm(link, slant_range_m(link, x, y, h)) + shadow(x, y)
+    in_nlos: npt.NDArray[np.bool_] | None = None
+    if link.nlos_patches:
+        loss = nlos_loss_db(link, x, y)
+        p = p - loss
+        in_nlos = loss > 0.5 * min(patch[3] for patch in link.nlos_patches)
+    if link.antenna_pattern:
+        p = p + antenna_gain_db(link, x, y, h, roll, pitch, yaw)
+    return np.asarray(p + fading_db(link, rng, x.shape, in_nlos), dtype=float)

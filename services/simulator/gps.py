@@ -1,0 +1,65 @@
+"""GPS fixes: the true trajectory sampled at the receiver rate plus a slowly wandering offset.
+
+Consumer GNSS error is dominated by a slowly varying bias (ionosphere, multipath, ephemeris), modelled per axis as a
+first-order Gauss-Markov process of std `offset_std_m` and correlation time `offset_tau_s`, plus small white noise.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+from scipy.signal import lfilter
+
+from services.simulator.flight import Trajectory
+
+Array = npt.NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class GpsModel:
+    rate_hz: float = 5.0
+    offset_std_m: float = 1.1  # per horizontal axis: about 1.5 m horizontal RMS
+    vertical_std_m: float = 2.0
+    offset_tau_s: float = 120.0
+    white_std_m: float = 0.15
+    velocity_std_mps: float = 0.1
+
+
+@dataclass
+class Fixes:
+    """GPS fixes in the local frame; arrays shape (F,). `step` indexes the trajectory sample of each fix."""
+
+    t: Array  # s since start
+    step: npt.NDArray[np.int64]
+    x: Array  # m east of home (reported, with error)
+    y: Array
+    h: Array  # m above home (reported)
+    ve: Array  # m/s
+    vn: Array
+    vd: Array
+    heading_deg: Array  # air heading (yaw), degrees [0, 360)
+
+
+def _gauss_markov(rng: np.random.Generator, n: int, std: float, rho: float) -> Array:
+    e = rng.standard_normal(n) * std * np.sqrt(1.0 - rho * rho)
+    e[0] = rng.standard_normal() * std  # start in the stationary distribution
+    return np.asarray(lfilter([1.0], [1.0, -rho], e), dtype=float)
+
+
+def gps_fixes(traj: Trajectory, model: GpsModel, rng: np.random.Generator, dt: float) -> Fixes:
+    """Sample `traj` (physics step `dt` s) at `model.rate_hz` and add the receiver's error."""
+    every = max(1, int(round(1.0 / (model.rate_hz * dt))))
+    step = np.arange(0, traj.t.size, every, dtype=np.int64)
+    n = step.size
+    rho = float(np.exp(-every * dt / model.offset_tau_s))
+    ex = _gauss_markov(rng, n, model.offset_std_m, rho) + rng.standard_normal(n) * model.white_std_m
+    ey = _gauss_markov(rng, n, model.offset_std_m, rho) + rng.standard_normal(n) * model.white_std_m
+    ez = _gauss_markov(rng, n, model.vertical_std_m, rho) + rng.standard_normal(n) * model.white_std_m
+    dv = rng.standard_normal((3, n)) * model.velocity_std_mps
+    return Fixes(
+        t=traj.t[step], step=step, x=traj.x[step] + ex, y=traj.y[step] + ey, h=traj.h[step] + ez,
+        ve=traj.ve[step] + dv[0], vn=traj.vn[step] + dv[1], vd=-traj.vu[step] + dv[2],
+        heading_deg=np.degrees(traj.yaw[step]) % 360.0,
+    )

@@ -1,0 +1,216 @@
+"""Named scenarios: site, aircraft, wind, radio environment, transmitters, beacon and flight plan, by seed.
+
+| name       | site                           | area        | character                                         |
+|------------|--------------------------------|-------------|---------------------------------------------------|
+| demo       | GTU campus, Gebze              | ~0.5 km^2   | 1 target + beacon, ~8 min: for `make demo`, tests |
+| gtu-sim    | GTU campus                     | pi km^2     | the paper's simulation: near free space (n = 2)   |
+| gtu-flight | GTU campus                     | 0.95 km^2   | heavy shadowing, NLOS patches, LOS <= ~150 m      |
+| konya      | Konya 3rd Main Jet Base        | 70.51 km^2  | open, line of sight beyond 7 km                   |
+The seed draws the target positions, NLOS patches, random waypoints, wind gusts, GPS error, shadowing and fading;
+the beacon (known position, channel 7) sits beside the first loiter, offset from its centre so that the loiter
+sees a spread of ranges (P0 and n are both identifiable from it). Every transmitter, the beacon included, is the
+same hardware: the same Pt and gains, so P0 at d0 agrees within the unit tolerance (`p0_tolerance_db`).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from services.simulator import plan as P
+from services.simulator.channel import Link, friis_p0_dbm
+from services.simulator.flight import Airframe, Wind
+from services.simulator.gps import GpsModel
+from services.simulator.sensor import SensorModel
+
+BEACON_CHANNEL = 7
+DEFAULT_T0 = "2024-05-01T09:00:00Z"
+GTU = (40.8060, 29.3590, 130.0)  # Gebze Technical University campus: lat, lon, ground MSL m
+KONYA = (37.9800, 32.5600, 1030.0)  # Konya 3rd Main Jet Base
+
+
+def channel_freq_hz(channel: int) -> float:
+    """433 MHz ISM band, 200 kHz apart (the SI4463 measures a 12.5 kHz channel at each)."""
+    return 433.1e6 + 0.2e6 * channel
+
+
+@dataclass(frozen=True)
+class Environment:
+    """The radio environment and the transmitter hardware of a scenario."""
+
+    n: float
+    sigma_db: float
+    corr_m: float
+    fading: str = "rician"
+    k_factor: float = 6.0
+    n_jitter: float = 0.0  # std of the per-transmitter exponent around n (site heterogeneity)
+    p0_tolerance_db: float = 0.3  # std of unit-to-unit transmit power
+    pt_dbm: float = 10.0
+    gt_dbi: float = 2.15
+    gr_dbi: float = 2.15
+    tx_height_m: float = 1.5
+    nlos_count: int = 0  # NLOS patches per transmitter
+    nlos_radius_m: tuple[float, float] = (25.0, 70.0)
+    nlos_loss_db: tuple[float, float] = (8.0, 18.0)
+    antenna_pattern: bool = False
+
+
+@dataclass
+class Scenario:
+    name: str
+    seed: int
+    home: tuple[float, float, float]  # lat, lon deg, ground MSL m
+    plan: P.Plan
+    links: list[Link]
+    airframe: Airframe = field(default_factory=Airframe)
+    wind: Wind = field(default_factory=Wind)
+    gps: GpsModel = field(default_factory=GpsModel)
+    sensor: SensorModel = field(default_factory=SensorModel)
+    t0_iso: str = DEFAULT_T0
+    area: tuple[float, float, float] = (0.0, 0.0, 0.0)  # survey square: centre x, y and half side, m
+
+    @property
+    def beacon(self) -> Link:
+        return next(link for link in self.links if link.role == "beacon")
+
+    @property
+    def targets(self) -> list[Link]:
+        return [link for link in self.links if link.role == "target"]
+
+
+@dataclass(frozen=True)
+class Streams:
+    """Independent random streams, so that changing one part (e.g. the survey) leaves the others unchanged."""
+
+    placement: np.random.Generator
+    plan: np.random.Generator
+    flight: np.random.Generator
+    gps: np.random.Generator
+    shadowing: np.random.Generator
+    fading: np.random.Generator
+
+    @classmethod
+    def from_seed(cls, seed: int) -> Streams:
+        return cls(*(np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(6)))
+
+
+def _link(env: Environment, rng: np.random.Generator, channel: int, x: float, y: float, role: str,
+          patches: tuple[tuple[float, float, float, float], ...] = ()) -> Link:
+    freq = channel_freq_hz(channel)
+    pt = env.pt_dbm + float(rng.normal(0.0, env.p0_tolerance_db))
+    n = env.n + (float(rng.normal(0.0, env.n_jitter)) if env.n_jitter else 0.0)
+    return Link(channel=channel, x=x, y=y, height_m=env.tx_height_m,
+                p0_dbm=friis_p0_dbm(pt, env.gt_dbi, env.gr_dbi, freq, 100.0), n=n, sigma_db=env.sigma_db,
+                shadowing_corr_m=env.corr_m, fading=env.fading, k_factor=env.k_factor, freq_hz=freq, pt_dbm=pt,
+                nlos_patches=patches, antenna_pattern=env.antenna_pattern, role=role)
+
+
+def _place_targets(rng: np.random.Generator, count: int, area: tuple[float, float, float], min_sep_m: float,
+                   avoid: tuple[float, float]) -> list[tuple[float, float]]:
+    """Uniform in the inner 70 % of the survey square, at least `min_sep_m` from each other and the beacon."""
+    cx, cy, half = area
+    pts: list[tuple[float, float]] = []
+    while len(pts) < count:
+        px, py = (float(v) for v in rng.uniform(-0.7 * half, 0.7 * half, 2))
+        cand = (cx + px, cy + py)
+        if all(math.dist(cand, q) >= min_sep_m for q in [*pts, avoid]):
+            pts.append(cand)
+    return pts
+
+
+def _patches(env: Environment, rng: np.random.Generator, area: tuple[float, float, float],
+             ) -> tuple[tuple[float, float, float, float], ...]:
+    cx, cy, half = area
+    out = []
+    for _ in range(env.nlos_count):
+        px, py = rng.uniform(-half, half, 2)
+        out.append((float(cx + px), float(cy + py), float(rng.uniform(*env.nlos_radius_m)),
+                    float(rng.uniform(*env.nlos_loss_db))))
+    return tuple(out)
+
+
+def _links(env: Environment, st: Streams, n_targets: int, area: tuple[float, float, float], min_sep_m: float,
+           beacon_xy: tuple[float, float]) -> list[Link]:
+    links = [_link(env, st.placement, ch, x, y, "target", _patches(env, st.placement, area))
+             for ch, (x, y) in enumerate(_place_targets(st.placement, n_targets, area, min_sep_m, beacon_xy))]
+    links.append(_link(env, st.placement, BEACON_CHANNEL, *beacon_xy, "beacon", _patches(env, st.placement, area)))
+    return links
+
+
+def demo(seed: int) -> Scenario:
+    st = Streams.from_seed(seed)
+    env = Environment(n=2.2, sigma_db=3.0, corr_m=40.0, k_factor=6.0)
+    area = (350.0, 350.0, 350.0)
+    beacon = (-250.0, 100.0)
+    alt = 100.0
+    plan = P.Plan(
+        takeoff=P.Takeoff(alt, 0.0),
+        first_loiter=P.Loiter(beacon[0] + 110.0, beacon[1], 150.0, alt, 2.0, first=True),
+        survey=tuple(P.lawnmower(area[0], area[1], 700.0, 700.0, 175.0, alt)),
+        land=P.Land(0.0, 0.0, 0.0), patterns=("lawnmower",))
+    return Scenario("demo", seed, GTU, plan, _links(env, st, 1, area, 150.0, beacon),
+                    wind=Wind(3.0, 240.0, 0.8), area=area)
+
+
+def gtu_sim(seed: int) -> Scenario:
+    st = Streams.from_seed(seed)
+    env = Environment(n=2.0, sigma_db=2.0, corr_m=50.0, k_factor=10.0)
+    half = math.sqrt(math.pi * 1e6) / 2.0  # pi km^2 square
+    area = (0.0, 700.0, half)
+    beacon = (-300.0, -250.0)
+    alt = 100.0
+    survey = [*P.lawnmower(area[0], area[1], 2 * half, 2 * half, 160.0, alt),
+              *P.concentric(area[0], area[1], [400.0, 800.0], alt)]
+    plan = P.Plan(P.Takeoff(alt, 0.0), P.Loiter(beacon[0] + 120.0, beacon[1], 180.0, alt, 2.0, first=True),
+                  tuple(survey), P.Land(0.0, 0.0, 0.0), patterns=("lawnmower", "concentric"))
+    return Scenario("gtu-sim", seed, GTU, plan, _links(env, st, 3, area, 250.0, beacon),
+                    wind=Wind(3.0, 45.0, 0.8), area=area)
+
+
+def gtu_flight(seed: int) -> Scenario:
+    st = Streams.from_seed(seed)
+    env = Environment(n=2.8, sigma_db=6.0, corr_m=25.0, k_factor=3.0, n_jitter=0.15, nlos_count=18,
+                      antenna_pattern=True)
+    half = math.sqrt(0.95e6) / 2.0
+    area = (100.0, 450.0, half)
+    beacon = (-200.0, -150.0)
+    alt = 80.0
+    targets_rng = st.plan
+    survey = [*P.racetrack(area[0], area[1], 1.6 * half, 1.0 * half, 3, alt),
+              *P.random_waypoints(targets_rng, area[0], area[1], 0.9 * half, 10, alt),
+              *P.loiter_at_points([(area[0] + float(a), area[1] + float(b))
+                                   for a, b in targets_rng.uniform(-0.6 * half, 0.6 * half, (3, 2))], 90.0, alt)]
+    plan = P.Plan(P.Takeoff(alt, 0.0), P.Loiter(beacon[0] + 100.0, beacon[1], 130.0, alt, 2.0, first=True),
+                  tuple(survey), P.Land(0.0, 0.0, 0.0), patterns=("racetrack", "random", "loiter-at-points"))
+    return Scenario("gtu-flight", seed, GTU, plan, _links(env, st, 2, area, 200.0, beacon),
+                    wind=Wind(5.0, 300.0, 1.5), area=area)
+
+
+def konya(seed: int) -> Scenario:
+    st = Streams.from_seed(seed)
+    env = Environment(n=2.1, sigma_db=3.0, corr_m=120.0, k_factor=15.0, n_jitter=0.05, pt_dbm=14.0,
+                      antenna_pattern=True)
+    half = math.sqrt(70.51e6) / 2.0
+    area = (0.0, 4500.0, half)
+    beacon = (-500.0, -400.0)
+    alt = 250.0
+    plan = P.Plan(P.Takeoff(alt, 0.0), P.Loiter(beacon[0] + 200.0, beacon[1], 250.0, alt, 2.0, first=True),
+                  tuple(P.lawnmower(area[0], area[1], 2 * half, 2 * half, 1200.0, alt, speed_mps=22.0)),
+                  P.Land(0.0, 0.0, 0.0, approach_m=900.0), patterns=("lawnmower",))
+    return Scenario("konya", seed, KONYA, plan, _links(env, st, 3, area, 1500.0, beacon),
+                    wind=Wind(6.0, 20.0, 1.2), area=area)
+
+
+SCENARIOS: dict[str, Callable[[int], Scenario]] = {
+    "demo": demo, "gtu-sim": gtu_sim, "gtu-flight": gtu_flight, "konya": konya,
+}
+
+
+def build(name: str, seed: int = 0) -> Scenario:
+    try:
+        return SCENARIOS[name](seed)
+    except KeyError:
+        raise ValueError(f"unknown scenario {name!r}; choose from {', '.join(SCENARIOS)}") from None
