@@ -1,7 +1,9 @@
 """`rssiloc simulate`: fly a scenario and send its MAVLink as ArduPlane + the onboard RSSI computer would.
 
-Zenoh: consumes nothing and publishes nothing (for now); declares rssiloc/alive/simulator/{instance} once the
-flight is computed and the link is open. Outputs: MAVLink on `--mavlink` (any pymavlink connection string),
+Zenoh: consumes nothing; publishes the flight's ground truth (SimTruth) on `rssiloc/{vehicle}/truth` through an
+AdvancedPublisher with a cache of 1, so a recorder or report started at any time gets it; declares
+rssiloc/alive/simulator/{instance} once the flight is computed and the link is open.
+Outputs: MAVLink on `--mavlink` (any pymavlink connection string),
 optionally a tlog, the offline CSV contract and the truth JSON.
 """
 
@@ -15,7 +17,10 @@ import sys
 import threading
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
+from schemas import keys
+from schemas.messages import SimTruth, TransmitterTruth
 from services.runtime.bus import Bus
 from services.runtime.mavlink_link import open_link
 from services.runtime.service import Ready, add_common_args, service_main
@@ -43,14 +48,30 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--truth", type=Path, help="write transmitters, beacon, channel parameters and plan as JSON")
     p.add_argument("--truth-only", action="store_true", help="write --truth/--csv and exit without sending")
     p.add_argument("--start-time", metavar="ISO8601", help="sim clock start (default 2024-05-01T09:00:00Z)")
+    p.add_argument("--vehicle", default=f"v{SYSID}",
+                   help=f"vehicle id of the truth key (default v{SYSID}: ingest's id for MAVLink system {SYSID})")
     p.add_argument("--onboard-sensor", action="store_true",
                    help="RSSI_SCAN without position (lat = lon = INT32_MAX): positions from GLOBAL_POSITION_INT")
     add_common_args(p)
     return p
 
 
+def truth_message(truth: dict[str, Any], vehicle: str) -> SimTruth:
+    """The truth dict of a simulation as the SimTruth message of the bus."""
+    def tx(t: dict[str, Any], role: str) -> TransmitterTruth:
+        return TransmitterTruth(int(t["channel"]), role, float(t["lat"]), float(t["lon"]), float(t["height_m"]),
+                                float(t["p0_dbm"]), float(t["d0_m"]), float(t["n"]), float(t["sigma_db"]))
+
+    loiter = truth.get("loiter") or {}
+    return SimTruth(
+        t_ns=int(truth["t0_ns"]), vehicle=vehicle, scenario=str(truth["scenario"]), seed=int(truth["seed"]),
+        transmitters=tuple([tx(t, "target") for t in truth["transmitters"]] + [tx(truth["beacon"], "beacon")]),
+        loiter_lat=loiter.get("lat"), loiter_lon=loiter.get("lon"), loiter_radius_m=loiter.get("radius_m"),
+        loiter_t_start_ns=loiter.get("t_start_ns"), loiter_t_end_ns=loiter.get("t_end_ns"),
+    )
+
+
 def run(bus: Bus, args: argparse.Namespace, stop: threading.Event, ready: Ready) -> int:
-    del bus  # nothing on Zenoh yet beyond the liveliness token
     if args.speed is not None and args.speed <= 0:
         log.error("--speed must be > 0")
         return 2
@@ -68,6 +89,7 @@ def run(bus: Bus, args: argparse.Namespace, stop: threading.Event, ready: Ready)
     if args.truth_only:
         ready()
         return 0
+    bus.publish(keys.truth(args.vehicle), truth_message(result.truth, args.vehicle), cache=1)
     link = open_link(args.mavlink, source_system=SYSID, source_component=AUTOPILOT_COMP, input=False)
     with contextlib.ExitStack() as files:
         files.callback(link.close)
