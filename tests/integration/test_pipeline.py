@@ -1,0 +1,84 @@
+"""The whole pipeline as separate processes over a real router: simulator -> ingest -> estimators -> recorder.
+
+This is `rssiloc demo` (services/demo.py) run by the test; the MCAP it leaves is then read back independently with
+the mcap library and checked against the simulator's own CSV and truth.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+from collections import Counter
+from pathlib import Path
+
+import pytest
+from mcap.reader import make_reader
+
+from schemas.messages import BY_NAME, Estimate, RssiSample, SimTruth
+from schemas.validation import decode
+from services.demo import EVERY, SITES, run_pipeline
+from services.estimator import __main__ as estimator_cli
+from services.estimator.engine import Estimator
+
+pytestmark = [pytest.mark.integration, pytest.mark.timeout(240)]
+
+
+def test_pipeline_end_to_end(tmp_path: Path) -> None:
+    args = argparse.Namespace(scenario="demo", seed=2, speed=40.0, out_dir=tmp_path, timeout=180.0)
+    result = run_pipeline(args)
+    assert result.complete, result.rows
+
+    with open(tmp_path / "flight.csv", newline="") as f:
+        csv_rows = list(csv.DictReader(f))
+    expected = Counter(int(r["channel"]) for r in csv_rows)
+
+    schemas_seen: dict[str, str] = {}
+    samples: list[RssiSample] = []
+    estimates: list[Estimate] = []
+    truths: list[SimTruth] = []
+    with open(result.mcap_path, "rb") as f:
+        for schema, channel, message in make_reader(f).iter_messages(log_time_order=True):
+            assert schema is not None and schema.encoding == "jsonschema" and channel.message_encoding == "json"
+            schemas_seen[channel.topic] = schema.name
+            msg = decode(BY_NAME[schema.name], message.data)  # every recorded payload is a valid message
+            if isinstance(msg, RssiSample):
+                samples.append(msg)
+                assert message.publish_time == msg.t_ns
+            elif isinstance(msg, Estimate):
+                estimates.append(msg)
+            elif isinstance(msg, SimTruth):
+                truths.append(msg)
+
+    # every reading the simulated sensor produced reached the recording through MAVLink, ingest and Zenoh, once
+    assert Counter(s.channel for s in samples) == expected
+    by_time = {(round(float(r["time_s"]) * 1e6), int(r["channel"])): float(r["rssi_dbm"]) for r in csv_rows}
+    for s in samples:
+        assert by_time[(s.t_ns // 1000, s.channel)] == pytest.approx(s.rssi_dbm, abs=1e-9)
+    assert {"RssiSample", "VehiclePosition", "Estimate", "Calibration", "SimTruth"} <= set(schemas_seen.values())
+
+    truth = json.loads((tmp_path / "truth.json").read_text())
+    assert len(truths) == 1 and {t.channel for t in truths[0].transmitters} == \
+        {t["channel"] for t in truth["transmitters"]} | {truth["beacon"]["channel"]}
+    # both sites estimated every target channel, from source-timed samples; estimates are in the survey area
+    assert {(e.site, e.method) for e in estimates} == set(SITES)
+    assert all(e.t_ns in {s.t_ns for s in samples} for e in estimates)
+    for row in result.rows:
+        assert row["error_m"] < 2000.0, row  # in the survey area; accuracy itself is measured in bench/
+
+    # replay = live: the recorded samples, fed in recorded order to a fresh in-process estimator configured with the
+    # demo's own flags, give the estimates the live processes published, to the last digit
+    beacon = truth["beacon"]
+    for site, method in SITES:
+        parser = estimator_cli.build_parser()
+        flags = parser.parse_args(["--site", site, "--method", method, "--every", str(EVERY), "--beacon",
+                                   f"{beacon['channel']},{beacon['lat']},{beacon['lon']},{beacon['height_m']}"])
+        engine = Estimator(estimator_cli.make_config(parser, flags))
+        offline: dict[int, Estimate] = {}
+        for s in samples:
+            for est in engine.on_sample(s).estimates:
+                offline[est.channel] = est
+        live = {r["channel"]: r for r in result.rows if r["site"] == site}
+        assert set(offline) == set(live)
+        for ch, est in offline.items():
+            assert (est.lat, est.lon, est.n_samples) == (live[ch]["lat"], live[ch]["lon"], live[ch]["n_samples"])
