@@ -1,0 +1,166 @@
+"""rssiloc ingest: MAVLink from the aircraft -> RSSI samples and positions on Zenoh.
+
+Consumes: MAVLink (RSSI_SCAN, GLOBAL_POSITION_INT, SYSTEM_TIME) from `--mavlink CONN`: udpin:/udp:/udpout:HOST:PORT,
+tcp:/tcpin:HOST:PORT, a serial DEVICE[,BAUD], or a .tlog file (`--rate asfast|realtime`).
+Produces: RssiSample on rssiloc/{vehicle}/rssi/{channel}, VehiclePosition on rssiloc/{vehicle}/position (both
+AdvancedPublishers with a cache of `--cache` samples per key), ServiceStatus (the counters) on
+rssiloc/{vehicle}/status/ingest every `--status-period-s` of wall time and once at exit.
+
+Live inputs run until SIGINT/SIGTERM; a .tlog input is a one-shot conversion that exits 0 at the end of the file.
+Nothing in the input can stop the service: every rejected byte, frame and value is counted by reason and logged.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import re
+import threading
+import time
+from collections.abc import Sequence
+from typing import Any
+
+from schemas import keys
+from schemas.messages import ID_PATTERN, ServiceStatus
+from services.ingest import wire
+from services.ingest.decoder import DEFAULT_POSITION_RATE_HZ, Decoder, Output
+from services.ingest.reader import MessageReader
+from services.ingest.signing import SignatureChecker, load_key
+from services.ingest.sources import open_source
+from services.runtime import mavlink_dialect
+from services.runtime.bus import Bus
+from services.runtime.service import Ready, add_common_args, default_instance, service_main
+
+log = logging.getLogger("rssiloc.ingest")
+
+SERVICE = "ingest"
+DEFAULT_CACHE = 3600  # an hour of 1 Hz scans per channel: a restarted estimator recovers the whole flight so far
+POLL_S = 0.2  # longest wait for input before the loop looks at the stop flag and the status clock
+NO_VEHICLE_YET = "unknown"  # status key before any vehicle has been heard (and no --vehicle given)
+GCS_SYSID, GCS_COMPID = 255, 190  # the ids a ground station uses (MAV_COMP_ID_MISSIONPLANNER)
+
+
+def vehicle_id(text: str) -> str:
+    if not re.fullmatch(ID_PATTERN, text) or text in keys.RESERVED_VEHICLE_IDS:
+        raise argparse.ArgumentTypeError(f"invalid vehicle id {text!r}: 1-64 of A-Z a-z 0-9 _ -, not 'alive'")
+    return text
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="rssiloc ingest", description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--mavlink", default="udpin:0.0.0.0:14550", metavar="CONN",
+                   help="udpin:/udpout:/tcp:/tcpin:HOST:PORT, DEVICE[,BAUD] or FILE.tlog (default: %(default)s)")
+    p.add_argument("--vehicle", type=vehicle_id, default=None,
+                   help="vehicle id in the keys (default: v{MAVLink system id} of each system heard)")
+    p.add_argument("--rate", choices=("asfast", "realtime"), default="asfast",
+                   help="for a .tlog input: as fast as possible, or at the recorded pace (default: %(default)s)")
+    p.add_argument("--signing-key", default=None, metavar="FILE",
+                   help="MAVLink 2 signing secret (32 raw bytes, 64 hex digits, or a passphrase); with it, unsigned "
+                        "or wrongly signed RSSI_SCAN frames are rejected")
+    p.add_argument("--cache", type=int, default=DEFAULT_CACHE,
+                   help="samples kept per key for late joiners and recovery (default: %(default)s)")
+    p.add_argument("--position-rate-hz", type=float, default=DEFAULT_POSITION_RATE_HZ,
+                   help="most VehiclePosition messages per second per vehicle, 0 = all (default: %(default)s)")
+    p.add_argument("--status-period-s", type=float, default=1.0,
+                   help="wall-time period of the status message (default: %(default)s)")
+    add_common_args(p)
+    return p
+
+
+def _gcs_heartbeat() -> bytes:
+    mod = mavlink_dialect.load()
+    mav = mod.MAVLink(None, srcSystem=GCS_SYSID, srcComponent=GCS_COMPID)
+    return bytes(mav.heartbeat_encode(mod.MAV_TYPE_GCS, mod.MAV_AUTOPILOT_INVALID, 0, 0, 0).pack(mav))
+
+
+class Publisher:
+    """Publishes decoder outputs and the status on the bus."""
+
+    def __init__(self, bus: Bus, cache: int, instance: str, fixed_vehicle: str | None) -> None:
+        self.bus = bus
+        self.cache = cache
+        self.instance = instance
+        self.fixed_vehicle = fixed_vehicle
+        self._publishers: dict[str, Any] = {}
+
+    def outputs(self, outs: list[Output]) -> None:
+        """Samples and positions: already validated by the decoder, serialised by `wire` (see there why)."""
+        for key, msg in outs:
+            pub = self._publishers.get(key)
+            if pub is None:
+                pub = self._publishers[key] = self.bus.declare_publisher(key, type(msg), self.cache)
+            pub.put(wire.payload(msg))
+
+    def status(self, decoder: Decoder) -> None:
+        counters = self.bus.counters.snapshot()
+        for vid in decoder.vehicle_ids or [self.fixed_vehicle or NO_VEHICLE_YET]:
+            msg = ServiceStatus(decoder.newest_t_ns, vid, SERVICE, self.instance, counters)
+            self.bus.publish(keys.status(vid, SERVICE), msg, cache=1)
+
+
+def run(bus: Bus, args: argparse.Namespace, stop: threading.Event, ready: Ready) -> int:
+    counters = bus.counters
+    try:
+        checker = SignatureChecker(load_key(args.signing_key)) if args.signing_key else None
+    except (OSError, ValueError) as exc:
+        log.error("signing key: %s", exc)
+        return 2
+    decoder = Decoder(counters, args.vehicle, args.position_rate_hz)
+    reader = MessageReader(counters, checker)
+    is_file = args.mavlink.lower().endswith(".tlog")
+
+    def on_error(detail: str) -> None:
+        if is_file:
+            counters.reject("garbage", detail)
+        else:
+            counters.add("link_errors")
+            log.warning("link: %s", detail)
+
+    try:
+        source = open_source(args.mavlink, args.rate, on_error, heartbeat=_gcs_heartbeat)
+    except (OSError, ValueError) as exc:
+        log.error("cannot open %s: %s", args.mavlink, exc)
+        return 2
+    pub = Publisher(bus, args.cache, args.instance or default_instance(), args.vehicle)
+    log.info("reading %s%s", args.mavlink, " (signed RSSI_SCAN required)" if checker else "")
+    ready()
+    generation = source.generation
+    next_status = time.monotonic() + args.status_period_s
+    try:
+        while not stop.is_set():
+            chunks = source.read(min(POLL_S, args.status_period_s))
+            if chunks is None:
+                log.info("end of %s", args.mavlink)
+                break
+            if source.generation != generation:
+                generation = source.generation
+                reader.framer.reset()
+            if source.units:
+                batches = [reader.unit(c) for c in chunks]
+            elif chunks:
+                batches = [reader.feed(c) for c in chunks]
+            else:  # a quiet stream: a false start byte must not hold back the frames behind it
+                batches = [reader.flush()]
+            for msgs in batches:
+                for msg in msgs:
+                    outs = decoder.on_message(msg)
+                    if outs:
+                        pub.outputs(outs)
+            if time.monotonic() >= next_status:
+                next_status = time.monotonic() + args.status_period_s
+                pub.status(decoder)
+    finally:
+        pub.outputs(decoder.finish())
+        pub.status(decoder)
+        source.close()
+        log.info("counters at exit: %s", dict(sorted(counters.snapshot().items())))
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    return service_main(SERVICE, build_parser(), run, argv)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,274 @@
+"""Decoded MAVLink messages -> the RssiSample and VehiclePosition messages to publish (no I/O, no Zenoh).
+
+- RSSI_SCAN with a position: one RssiSample per channel with a reading (rssi != INT16_MAX), t_ns = time_usec x 1000,
+  lat/lon = degE7 / 1e7, altitudes = mm / 1000, rssi_dbm = cdBm / 100.
+- RSSI_SCAN with lat = lon = INT32_MAX (the onboard sensor has no position): the position is interpolated at
+  time_usec between the two accepted GLOBAL_POSITION_INT fixes that bracket it (rejected as `interp_gap` when they
+  are more than 2 s apart). A scan newer than the newest fix waits for the next fix; it is rejected as
+  `no_position` if no fix has come once the scans are PENDING_HORIZON_S ahead of it, or at the end of the input.
+- GLOBAL_POSITION_INT: boot time is mapped to UNIX time by the newest SYSTEM_TIME of the same system (see `clock`).
+  Fixes that arrive before the first SYSTEM_TIME with a set UNIX time are validated, held (at most
+  MAX_PENDING_FIXES) and mapped once that SYSTEM_TIME comes; if it never comes they are rejected as `no_time_sync`.
+  Every accepted fix enters the interpolation track; VehiclePosition is published at most `position_rate_hz` per
+  vehicle (in source time, so a file conversion is deterministic).
+- Vehicles: each MAVLink system id is vehicle "v{sysid}", unless a fixed vehicle id is given; then the first system
+  that sends RSSI_SCAN or GLOBAL_POSITION_INT is that vehicle and others are rejected as `other_system`.
+  SYSTEM_TIME is kept per system, so a ground station's SYSTEM_TIME never sets the vehicle's clock.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Any
+
+from schemas import keys
+from schemas.messages import RssiSample, VehiclePosition
+from services.ingest.clock import BootClock
+from services.ingest.positions import MAX_GAP_S, Fix, Miss, PositionTrack
+from services.ingest.validate import JumpGuard, TimeGuard, check_position, check_rssi
+from services.runtime.counters import Counters
+
+INT16_MAX = 32767  # RSSI_SCAN: no reading on this channel
+INT32_MAX = 2147483647  # RSSI_SCAN: the scan carries no position
+UINT16_MAX = 65535  # GLOBAL_POSITION_INT.hdg: heading unknown
+PENDING_HORIZON_S = 5.0  # a position-less scan waits this long (in scan time) for a fix after it
+MAX_PENDING_SCANS = 2000  # ~ minutes of scans at the radio's rate; bounds memory if fixes stop altogether
+MAX_PENDING_FIXES = 600  # fixes held until the first SYSTEM_TIME: minutes at ArduPilot's 4 Hz
+REBOOT_BACKSTEP_MS = 10_000  # boot time going back more is a reboot; a real tlog repeats 1.2 s of old frames
+DEFAULT_POSITION_RATE_HZ = 5.0  # a map needs a few updates per second, not the autopilot's full stream
+
+Output = tuple[str, RssiSample | VehiclePosition]
+
+
+@dataclass(slots=True)
+class _Scan:
+    t_ns: int
+    readings: list[tuple[int, float]]  # (channel, rssi dBm)
+
+
+@dataclass(slots=True)
+class _Vehicle:
+    vid: str
+    track: PositionTrack
+    scan_time: TimeGuard = field(default_factory=TimeGuard)
+    fix_time: TimeGuard = field(default_factory=TimeGuard)
+    scan_jump: JumpGuard = field(default_factory=JumpGuard)
+    fix_jump: JumpGuard = field(default_factory=JumpGuard)
+    pending_scans: deque[_Scan] = field(default_factory=deque)
+    pending_fixes: deque[tuple[int, Any]] = field(default_factory=deque)  # (time_boot_ms, GLOBAL_POSITION_INT)
+    last_boot_ms: int | None = None
+    last_published_ns: int | None = None
+
+
+class Decoder:
+    """Feeds on decoded MAVLink messages (pymavlink objects or anything with the same attributes).
+
+    `on_message(msg)` takes an object with get_type() and get_srcSystem(); the typed entry points take the system id
+    and an object with the message's fields. Each returns the (key, message) pairs to publish, in source-time order.
+    """
+
+    def __init__(self, counters: Counters, vehicle: str | None = None,
+                 position_rate_hz: float = DEFAULT_POSITION_RATE_HZ, max_gap_s: float = MAX_GAP_S) -> None:
+        if vehicle is not None:
+            keys.position(vehicle)  # raises ValueError for an invalid or reserved id
+        self.counters = counters
+        self._fixed = vehicle
+        self._period_ns = int(1e9 / position_rate_hz) if position_rate_hz > 0 else 0
+        self._max_gap_s = max_gap_s
+        self._vehicles: dict[int, _Vehicle] = {}
+        self._clocks: dict[int, BootClock] = {}
+        self.newest_t_ns = 0
+
+    @property
+    def vehicle_ids(self) -> list[str]:
+        return [v.vid for v in self._vehicles.values()]
+
+    # -- dispatch -----------------------------------------------------------------------------------------------
+    def on_message(self, msg: Any) -> list[Output]:
+        kind = msg.get_type()
+        if kind == "RSSI_SCAN":
+            return self.on_rssi_scan(msg.get_srcSystem(), msg)
+        if kind == "GLOBAL_POSITION_INT":
+            return self.on_global_position(msg.get_srcSystem(), msg)
+        if kind == "SYSTEM_TIME":
+            return self.on_system_time(msg.get_srcSystem(), msg)
+        return []
+
+    def finish(self) -> list[Output]:
+        """End of input: whatever still waits for a fix or a clock is rejected and counted."""
+        for v in self._vehicles.values():
+            while v.pending_scans:
+                self.counters.reject("no_position", f"{v.vid}: input ended before a fix after the scan")
+                v.pending_scans.popleft()
+            while v.pending_fixes:
+                self.counters.reject("no_time_sync", f"{v.vid}: input ended before a SYSTEM_TIME with UNIX time")
+                v.pending_fixes.popleft()
+        return []
+
+    def _vehicle(self, sysid: int) -> _Vehicle | None:
+        v = self._vehicles.get(sysid)
+        if v is not None:
+            return v
+        if self._fixed is not None:
+            if self._vehicles:
+                self.counters.reject("other_system", f"system {sysid} is not vehicle {self._fixed}")
+                return None
+            vid = self._fixed
+        else:
+            vid = f"v{sysid}"
+        v = _Vehicle(vid, PositionTrack(self._max_gap_s))
+        self._vehicles[sysid] = v
+        return v
+
+    def _clock(self, sysid: int) -> BootClock:
+        clock = self._clocks.get(sysid)
+        if clock is None:
+            clock = self._clocks[sysid] = BootClock()
+        return clock
+
+    def _seen(self, t_ns: int) -> None:
+        if t_ns > self.newest_t_ns:
+            self.newest_t_ns = t_ns
+
+    # -- RSSI_SCAN ----------------------------------------------------------------------------------------------
+    def on_rssi_scan(self, sysid: int, m: Any) -> list[Output]:
+        v = self._vehicle(sysid)
+        if v is None:
+            return []
+        self.counters.add("scans")
+        t_us = int(m.time_usec)
+        if t_us <= 0:
+            self.counters.reject("bad_time", f"{v.vid}: RSSI_SCAN time_usec {t_us}")
+            return []
+        t_ns = t_us * 1000
+        reason = v.scan_time.check(t_ns)
+        if reason:
+            self.counters.reject(reason, f"{v.vid}: RSSI_SCAN at {t_us} us")
+            return []
+        readings: list[tuple[int, float]] = []
+        for channel, raw in enumerate(m.rssi):
+            if raw == INT16_MAX:
+                continue
+            dbm = raw / 100.0
+            bad = check_rssi(dbm)
+            if bad:
+                self.counters.reject(bad, f"{v.vid} channel {channel}: {dbm} dBm")
+                continue
+            readings.append((channel, dbm))
+        if m.lat == INT32_MAX and m.lon == INT32_MAX:
+            v.scan_time.accept(t_ns)
+            self._seen(t_ns)
+            return self._place(v, _Scan(t_ns, readings)) if readings else []
+        lat, lon = m.lat / 1e7, m.lon / 1e7
+        alt_m, rel_alt_m = m.alt / 1000.0, m.relative_alt / 1000.0
+        bad = check_position(lat, lon, alt_m, rel_alt_m) or v.scan_jump.check(t_ns, lat, lon)
+        if bad:
+            self.counters.reject(bad, f"{v.vid}: RSSI_SCAN at {lat}, {lon}, {alt_m} m")
+            return []
+        v.scan_time.accept(t_ns)
+        self._seen(t_ns)
+        return self._samples(v, _Scan(t_ns, readings), Fix(t_ns, lat, lon, alt_m, rel_alt_m))
+
+    def _samples(self, v: _Vehicle, scan: _Scan, at: Fix) -> list[Output]:
+        out: list[Output] = []
+        for channel, dbm in scan.readings:
+            out.append((keys.rssi(v.vid, channel),
+                        RssiSample(scan.t_ns, v.vid, channel, at.lat, at.lon, at.alt_m, at.rel_alt_m, dbm)))
+        self.counters.add("samples", len(out))
+        return out
+
+    def _place(self, v: _Vehicle, scan: _Scan) -> list[Output]:
+        """A position-less scan: interpolate now, wait for the next fix, or reject."""
+        horizon = scan.t_ns - int(PENDING_HORIZON_S * 1e9)
+        while v.pending_scans and v.pending_scans[0].t_ns < horizon:
+            v.pending_scans.popleft()
+            self.counters.reject("no_position", f"{v.vid}: no fix came within {PENDING_HORIZON_S} s of a scan")
+        where = v.track.at(scan.t_ns)
+        if where is Miss.PENDING:
+            if len(v.pending_scans) >= MAX_PENDING_SCANS:
+                v.pending_scans.popleft()
+                self.counters.reject("no_position", f"{v.vid}: more than {MAX_PENDING_SCANS} scans wait for a fix")
+            v.pending_scans.append(scan)
+            return []
+        return self._resolve(v, scan, where)
+
+    def _resolve(self, v: _Vehicle, scan: _Scan, where: Fix | Miss) -> list[Output]:
+        if isinstance(where, Miss):
+            self.counters.reject(where.value, f"{v.vid}: no position for the scan at {scan.t_ns} ns")
+            return []
+        self.counters.add("scans_interpolated")
+        return self._samples(v, scan, where)
+
+    # -- SYSTEM_TIME --------------------------------------------------------------------------------------------
+    def on_system_time(self, sysid: int, m: Any) -> list[Output]:
+        clock = self._clock(sysid)
+        was_known = clock.known
+        if not clock.update(int(m.time_unix_usec), int(m.time_boot_ms)):
+            self.counters.add("system_time_unset")
+            return []
+        v = self._vehicles.get(sysid)
+        if was_known or v is None or not v.pending_fixes:
+            return []
+        out: list[Output] = []
+        while v.pending_fixes:
+            boot_ms, fix_msg = v.pending_fixes.popleft()
+            t_ns = clock.to_unix_ns(boot_ms)
+            assert t_ns is not None
+            out += self._accept_fix(v, t_ns, fix_msg)
+        return out
+
+    # -- GLOBAL_POSITION_INT ------------------------------------------------------------------------------------
+    def on_global_position(self, sysid: int, m: Any) -> list[Output]:
+        v = self._vehicle(sysid)
+        if v is None:
+            return []
+        self.counters.add("fixes")
+        clock = self._clock(sysid)
+        boot_ms = int(m.time_boot_ms)
+        if v.last_boot_ms is not None and boot_ms + REBOOT_BACKSTEP_MS < v.last_boot_ms:
+            self.counters.add("autopilot_reboots")
+            clock.reset()
+            while v.pending_fixes:
+                v.pending_fixes.popleft()
+                self.counters.reject("no_time_sync", f"{v.vid}: autopilot rebooted before its clock was known")
+        v.last_boot_ms = boot_ms
+        lat, lon = m.lat / 1e7, m.lon / 1e7
+        bad = check_position(lat, lon, m.alt / 1000.0, m.relative_alt / 1000.0)
+        if bad:
+            self.counters.reject(bad, f"{v.vid}: GLOBAL_POSITION_INT at {lat}, {lon} (boot {boot_ms} ms)")
+            return []
+        t_ns = clock.to_unix_ns(boot_ms)
+        if t_ns is None:
+            if len(v.pending_fixes) >= MAX_PENDING_FIXES:
+                v.pending_fixes.popleft()
+                self.counters.reject("no_time_sync", f"{v.vid}: more than {MAX_PENDING_FIXES} fixes wait for a clock")
+            v.pending_fixes.append((boot_ms, m))
+            return []
+        return self._accept_fix(v, t_ns, m)
+
+    def _accept_fix(self, v: _Vehicle, t_ns: int, m: Any) -> list[Output]:
+        lat, lon = m.lat / 1e7, m.lon / 1e7
+        alt_m, rel_alt_m = m.alt / 1000.0, m.relative_alt / 1000.0
+        bad = v.fix_time.check(t_ns) or v.fix_jump.check(t_ns, lat, lon)
+        if bad:
+            self.counters.reject(bad, f"{v.vid}: GLOBAL_POSITION_INT at {t_ns} ns, {lat}, {lon}")
+            return []
+        v.fix_time.accept(t_ns)
+        self._seen(t_ns)
+        fix = Fix(t_ns, lat, lon, alt_m, rel_alt_m)
+        v.track.add(fix)
+        out: list[Output] = []
+        while v.pending_scans and v.pending_scans[0].t_ns <= t_ns:
+            scan = v.pending_scans.popleft()
+            out += self._resolve(v, scan, v.track.at(scan.t_ns))
+        if v.last_published_ns is None or t_ns - v.last_published_ns >= self._period_ns:
+            v.last_published_ns = t_ns
+            hdg = int(m.hdg)
+            out.append((keys.position(v.vid), VehiclePosition(
+                t_ns, v.vid, lat, lon, alt_m, rel_alt_m, m.vx / 100.0, m.vy / 100.0, m.vz / 100.0,
+                hdg / 100.0 if hdg < 36000 else None)))
+            self.counters.add("positions")
+        else:
+            self.counters.add("positions_decimated")
+        return out

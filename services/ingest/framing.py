@@ -1,0 +1,172 @@
+"""MAVLink framing that never lets one bad byte cost a good frame.
+
+pymavlink's parser keeps one buffer for the whole link and, after a CRC failure, skips the whole length the broken
+header claimed: garbage in one UDP datagram then eats the valid frames of the next ones (measured). Here:
+
+- a UDP datagram (or a .tlog record) is a unit (`Framer.unit`): parsing starts afresh at its first byte and whatever
+  is left unparsed at its end is dropped and counted, never carried into the next unit;
+- a byte stream (serial, TCP) keeps only an incomplete tail (`Framer.feed`), and after a CRC failure resynchronises
+  on the next start byte after the failed one, so a corrupted length byte costs at most the frame it hit; when the
+  stream goes quiet (`Framer.flush`), the tail is parsed as a unit, so such a frame never holds back later ones.
+
+A frame is accepted when its CRC (with the dialect's CRC_EXTRA) matches. A frame of a message id the dialect does not
+know cannot be checked: it is passed on (and counted as unknown by the caller) only when it ends exactly at the end
+of the unit or right before another start byte; otherwise its start byte is treated as garbage.
+"""
+
+from __future__ import annotations
+
+import struct
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+
+STX_V1 = 0xFE
+STX_V2 = 0xFD
+HEADER_V1 = 6  # stx, len, seq, sysid, compid, msgid
+HEADER_V2 = 10  # stx, len, incompat, compat, seq, sysid, compid, msgid(3)
+CRC_LEN = 2
+SIGNATURE_LEN = 13  # link id, 6-byte timestamp, 6-byte signature
+IFLAG_SIGNED = 0x01
+
+RejectFn = Callable[[str, str], None]
+CrcFn = Callable[[bytes], int]
+
+_U16 = struct.Struct("<H")
+
+
+@dataclass(frozen=True, slots=True)
+class Frame:
+    """One complete MAVLink frame as received: `data` is the whole frame (header to signature), bytes."""
+
+    data: bytes
+    msgid: int
+    sysid: int
+    compid: int
+    version: int  # 1 or 2
+    signed: bool
+    known: bool  # the dialect knows msgid, so the CRC was checked
+
+
+def _next_start(buf: bytes, i: int) -> int:
+    a = buf.find(STX_V2, i)
+    b = buf.find(STX_V1, i)
+    if a < 0:
+        return b
+    if b < 0:
+        return a
+    return min(a, b)
+
+
+class Framer:
+    """Split bytes into CRC-checked MAVLink frames; every rejected byte run is reported through `reject`.
+
+    `crc_extra` maps message id -> CRC_EXTRA (from the generated dialect); `crc` computes the X.25 CRC of bytes.
+    Rejection reasons: `garbage` (bytes that are no frame), `bad_crc`, `truncated` (a unit ended inside a frame).
+    """
+
+    def __init__(self, crc_extra: Mapping[int, int], crc: CrcFn, reject: RejectFn) -> None:
+        self._crc_extra = dict(crc_extra)
+        self._crc = crc
+        self._reject = reject
+        self._tail = b""
+
+    def unit(self, data: bytes) -> list[Frame]:
+        """Frames of one self-contained unit (a UDP datagram, a .tlog record); nothing carries over."""
+        frames, rest = self._scan(bytes(data), final=True)
+        del rest
+        return frames
+
+    def feed(self, data: bytes) -> list[Frame]:
+        """Frames of a byte stream: an incomplete frame at the end waits for the next call."""
+        frames, self._tail = self._scan(self._tail + bytes(data), final=False)
+        return frames
+
+    def flush(self) -> list[Frame]:
+        """The stream went quiet: parse the pending tail as a unit. A start byte in noise that claimed a long
+        frame then stops holding back the valid frames behind it (a real frame does not pause half-sent)."""
+        tail, self._tail = self._tail, b""
+        return self.unit(tail) if tail else []
+
+    def reset(self) -> None:
+        """Forget a pending stream tail (the link was closed and reopened); a non-empty tail is counted."""
+        if self._tail:
+            self._reject("truncated", f"{len(self._tail)} bytes pending when the link closed")
+        self._tail = b""
+
+    def _scan(self, buf: bytes, final: bool) -> tuple[list[Frame], bytes]:
+        frames: list[Frame] = []
+        n = len(buf)
+        i = 0
+        after_bad_crc = False  # the bytes right after a failed frame belong to that failure, not a new garbage run
+        while i < n:
+            j = _next_start(buf, i)
+            if j < 0:
+                if not after_bad_crc:
+                    self._reject("garbage", f"{n - i} bytes without a start byte")
+                return frames, b""
+            if j > i and not after_bad_crc:
+                self._reject("garbage", f"{j - i} bytes before a start byte")
+            after_bad_crc = False
+            i = j
+            if buf[j] == STX_V1:
+                header = HEADER_V1
+                if n - j < header:
+                    if final:
+                        i, after_bad_crc = self._truncated(j, n)
+                        continue
+                    break
+                signed = False
+                msgid = buf[j + 5]
+                sysid, compid = buf[j + 3], buf[j + 4]
+                version = 1
+            else:
+                header = HEADER_V2
+                if n - j < header:
+                    if final:
+                        i, after_bad_crc = self._truncated(j, n)
+                        continue
+                    break
+                incompat = buf[j + 2]
+                if incompat & ~IFLAG_SIGNED:
+                    self._reject("garbage", f"start byte with unknown incompat flags 0x{incompat:02x}")
+                    i = j + 1
+                    after_bad_crc = True
+                    continue
+                signed = bool(incompat & IFLAG_SIGNED)
+                msgid = buf[j + 7] | (buf[j + 8] << 8) | (buf[j + 9] << 16)
+                sysid, compid = buf[j + 5], buf[j + 6]
+                version = 2
+            plen = buf[j + 1]
+            total = header + plen + CRC_LEN + (SIGNATURE_LEN if signed else 0)
+            if n - j < total:
+                if final:
+                    i, after_bad_crc = self._truncated(j, n)
+                    continue
+                break
+            end = j + total
+            extra = self._crc_extra.get(msgid)
+            if extra is None:
+                if end == n or buf[end] in (STX_V1, STX_V2):
+                    frames.append(Frame(buf[j:end], msgid, sysid, compid, version, signed, known=False))
+                    i = end
+                else:
+                    i = j + 1  # an unverifiable frame that does not end on a boundary: its start byte is noise
+                continue
+            crc_at = j + header + plen
+            computed = self._crc(buf[j + 1:crc_at] + bytes((extra,)))
+            if computed != _U16.unpack_from(buf, crc_at)[0]:
+                self._reject("bad_crc", f"msgid {msgid} from {sysid}/{compid}")
+                i = j + 1
+                after_bad_crc = True
+                continue
+            frames.append(Frame(buf[j:end], msgid, sysid, compid, version, signed, known=True))
+            i = end
+        if i >= n or final:
+            return frames, b""
+        return frames, buf[i:]
+
+    def _truncated(self, j: int, n: int) -> tuple[int, bool]:
+        """A unit ends inside what looks like a frame at j: it may be a start byte in garbage before a real frame,
+        so count it and resume the search at the next byte (the skipped bytes belong to this rejection)."""
+        self._reject("truncated", f"{n - j} bytes of an incomplete frame at the end of a unit")
+        return j + 1, True

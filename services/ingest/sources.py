@@ -1,0 +1,329 @@
+"""MAVLink inputs: UDP (datagrams), TCP and serial (byte streams), .tlog files (records).
+
+Each source is opened by `open_source(conn)` from a pymavlink-style connection string and read with
+`read(timeout_s) -> list[bytes] | None`: a list of chunks (possibly empty after a quiet timeout), or None when a
+file has ended. `units` says whether each chunk is self-contained (a UDP datagram, a .tlog record) or a slice of a
+byte stream; `generation` grows each time a stream link is reopened, so the caller drops a partial frame.
+
+Silence and reconnects: UDP needs nothing (a sender that stops and starts again is simply heard again). A TCP
+connection that drops, a TCP client that goes away, or a serial device that disappears is closed, logged, counted
+(`link_errors`) and reopened every RECONNECT_S until it is back.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import re
+import select
+import socket
+import struct
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+log = logging.getLogger("rssiloc.ingest.sources")
+
+UDP_MAX = 65535
+UDP_RCVBUF = 8 << 20  # bursts from a fast sender must queue in the kernel, not be dropped (capped by rmem_max)
+STREAM_READ = 65536
+RECONNECT_S = 1.0  # a serial device or TCP peer that went away is retried this often
+GCS_HEARTBEAT_S = 1.0  # udpout: the remote end learns our address from the datagrams we send
+TLOG_STAMP = struct.Struct(">Q")  # .tlog record: 8-byte big-endian UNIX us, then one MAVLink frame
+SERIAL_RE = re.compile(r"^(?P<dev>[^,]+)(?:,(?P<baud>\d+))?$")
+
+
+def _host_port(spec: str) -> tuple[str, int]:
+    host, _, port = spec.rpartition(":")
+    if not host or not port.isdigit():
+        raise ValueError(f"expected HOST:PORT, got {spec!r}")
+    return host, int(port)
+
+
+def _wait_readable(fd: Any, timeout_s: float) -> bool:
+    ready, _, _ = select.select([fd], [], [], max(0.0, timeout_s))
+    return bool(ready)
+
+
+class UdpSource:
+    """udpin:HOST:PORT (listen) or udpout:HOST:PORT (send a GCS heartbeat to the remote, hear its replies)."""
+
+    units = True
+    finite = False
+    generation = 0
+
+    def __init__(self, spec: str, listen: bool, heartbeat: Callable[[], bytes] | None = None) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, UDP_RCVBUF)
+        host, port = _host_port(spec)
+        self._remote: tuple[str, int] | None = None
+        if listen:
+            self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            self.sock.bind((host, port))
+        else:
+            self._remote = (host, port)
+            self.sock.bind(("0.0.0.0", 0))
+        self.sock.setblocking(False)
+        self._heartbeat = heartbeat
+        self._next_heartbeat = 0.0
+        self.local_address = self.sock.getsockname()
+
+    def _send_heartbeat(self) -> None:
+        if self._remote is None or self._heartbeat is None:
+            return
+        now = time.monotonic()
+        if now >= self._next_heartbeat:
+            self._next_heartbeat = now + GCS_HEARTBEAT_S
+            try:
+                self.sock.sendto(self._heartbeat(), self._remote)
+            except OSError as exc:  # the remote is not up yet: keep trying, it is UDP
+                log.debug("heartbeat to %s failed: %s", self._remote, exc)
+
+    def read(self, timeout_s: float) -> list[bytes] | None:
+        self._send_heartbeat()
+        if not _wait_readable(self.sock, timeout_s):
+            return []
+        out: list[bytes] = []
+        while len(out) < 256:  # drain a burst, but come back to the loop for status and stop checks
+            try:
+                data, _addr = self.sock.recvfrom(UDP_MAX)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError as exc:  # e.g. ICMP port unreachable reported on udpout: the peer is not up yet
+                log.debug("udp receive: %s", exc)
+                break
+            out.append(data)
+        return out
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+class _ReconnectingStream:
+    """A byte stream that reopens itself after any error; subclasses implement _open() and _recv()."""
+
+    units = False
+    finite = False
+
+    def __init__(self, describe: str, on_error: Callable[[str], None]) -> None:
+        self.describe = describe
+        self._on_error = on_error
+        self.generation = 0
+        self._handle: Any = None
+        self._retry_at = 0.0
+
+    def _open(self) -> Any:
+        raise NotImplementedError
+
+    def _recv(self, handle: Any) -> bytes:
+        raise NotImplementedError
+
+    def _close_handle(self, handle: Any) -> None:
+        handle.close()
+
+    def _fail(self, what: str, exc: BaseException | str) -> None:
+        self._on_error(f"{self.describe}: {what}: {exc}")
+        if self._handle is not None:
+            try:
+                self._close_handle(self._handle)
+            except OSError:
+                log.debug("close failed", exc_info=True)
+        self._handle = None
+        self._retry_at = time.monotonic() + RECONNECT_S
+
+    def ensure_open(self) -> bool:
+        if self._handle is not None:
+            return True
+        if time.monotonic() < self._retry_at:
+            return False
+        try:
+            self._handle = self._open()
+        except (OSError, ValueError) as exc:
+            self._fail("open failed", exc)
+            return False
+        self.generation += 1
+        log.info("%s open", self.describe)
+        return True
+
+    def _fd(self, handle: Any) -> Any:
+        return handle
+
+    def read(self, timeout_s: float) -> list[bytes] | None:
+        if not self.ensure_open():
+            time.sleep(min(timeout_s, max(0.0, self._retry_at - time.monotonic())))  # waiting to retry a link
+            return []
+        handle = self._handle
+        try:
+            if not _wait_readable(self._fd(handle), timeout_s):
+                return []
+            data = self._recv(handle)
+        except (OSError, ValueError) as exc:  # pyserial raises SerialException (an OSError) when the device goes
+            self._fail("read failed", exc)
+            return []
+        if not data:
+            self._fail("closed", "end of stream")
+            return []
+        return [data]
+
+    def close(self) -> None:
+        if self._handle is not None:
+            self._close_handle(self._handle)
+            self._handle = None
+
+
+class TcpClientSource(_ReconnectingStream):
+    """tcp:HOST:PORT: connect, reconnect after a drop."""
+
+    def __init__(self, spec: str, on_error: Callable[[str], None]) -> None:
+        super().__init__(f"tcp:{spec}", on_error)
+        self._addr = _host_port(spec)
+
+    def _open(self) -> Any:
+        return socket.create_connection(self._addr, timeout=2.0)
+
+    def _recv(self, handle: Any) -> bytes:
+        return bytes(handle.recv(STREAM_READ))
+
+
+class TcpServerSource(_ReconnectingStream):
+    """tcpin:HOST:PORT: listen, serve one client at a time; the next client may connect after one leaves."""
+
+    def __init__(self, spec: str, on_error: Callable[[str], None]) -> None:
+        super().__init__(f"tcpin:{spec}", on_error)
+        self._listener = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        self._listener.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        self._listener.bind(_host_port(spec))
+        self._listener.listen(1)
+        self.local_address = self._listener.getsockname()
+
+    def ensure_open(self) -> bool:
+        return self._handle is not None
+
+    def read(self, timeout_s: float) -> list[bytes] | None:
+        if self._handle is None:
+            if not _wait_readable(self._listener, timeout_s):
+                return []
+            conn, addr = self._listener.accept()
+            self._handle = conn
+            self.generation += 1
+            log.info("%s: client %s connected", self.describe, addr)
+            return []
+        return super().read(timeout_s)
+
+    def close(self) -> None:
+        super().close()
+        self._listener.close()
+
+
+class SerialSource(_ReconnectingStream):
+    """DEVICE[,BAUD] (default 57600, the SiK telemetry radio): reopened when the device disappears and returns."""
+
+    DEFAULT_BAUD = 57600
+
+    def __init__(self, spec: str, on_error: Callable[[str], None]) -> None:
+        m = SERIAL_RE.match(spec)
+        if m is None:
+            raise ValueError(f"expected DEVICE[,BAUD], got {spec!r}")
+        self._device = m["dev"]
+        self._baud = int(m["baud"] or self.DEFAULT_BAUD)
+        super().__init__(f"serial:{self._device}@{self._baud}", on_error)
+
+    def _open(self) -> Any:
+        import serial  # pyserial: only needed for serial links
+
+        return serial.Serial(self._device, self._baud, timeout=0)
+
+    def _fd(self, handle: Any) -> Any:
+        return handle.fileno()
+
+    def _recv(self, handle: Any) -> bytes:
+        return bytes(handle.read(max(1, handle.in_waiting)))
+
+
+class TlogSource:
+    """A .tlog file: each record (8-byte big-endian UNIX us + one frame) is a unit.
+
+    `rate="realtime"` paces records by their recorded timestamps; `asfast` reads as fast as the consumer takes them.
+    A record that does not start with a MAVLink start byte (a damaged file) is skipped up to the next start byte and
+    counted through `on_garbage`.
+    """
+
+    units = True
+    finite = True
+    generation = 0
+    BATCH = 512
+
+    def __init__(self, path: str, rate: str, on_garbage: Callable[[str], None]) -> None:
+        self._data = Path(path).read_bytes()
+        self._pos = 0
+        self._record_start = 0
+        self._realtime = rate == "realtime"
+        self._on_garbage = on_garbage
+        self._t0_file: int | None = None
+        self._t0_wall = 0.0
+
+    def _next_record(self) -> tuple[int, bytes] | None:
+        data, n = self._data, len(self._data)
+        while self._pos + TLOG_STAMP.size < n:
+            p = self._pos + TLOG_STAMP.size
+            stx = data[p]
+            if stx in (0xFE, 0xFD):
+                plen = data[p + 1] if p + 1 < n else 0
+                if stx == 0xFE:
+                    total = 6 + plen + 2
+                else:
+                    signed = p + 2 < n and data[p + 2] & 0x01
+                    total = 10 + plen + 2 + (13 if signed else 0)
+                (stamp,) = TLOG_STAMP.unpack_from(data, self._pos)
+                self._record_start = self._pos
+                self._pos = p + total
+                return stamp, data[p:min(p + total, n)]
+            nxt = min((i for i in (data.find(b"\xfd", p), data.find(b"\xfe", p)) if i >= 0), default=n)
+            self._on_garbage(f"{nxt - p} bytes at offset {p} are not a tlog record")
+            self._pos = max(nxt - TLOG_STAMP.size, self._pos + 1)
+        return None
+
+    def read(self, timeout_s: float) -> list[bytes] | None:
+        out: list[bytes] = []
+        while len(out) < self.BATCH:
+            rec = self._next_record()
+            if rec is None:
+                return out if out else None
+            stamp, frame = rec
+            if self._realtime:
+                if self._t0_file is None:
+                    self._t0_file, self._t0_wall = stamp, time.monotonic()
+                delay = self._t0_wall + (stamp - self._t0_file) * 1e-6 - time.monotonic()
+                if delay > 0:
+                    self._pos = self._record_start  # not due yet: read it again next time
+                    if not out:
+                        time.sleep(min(delay, timeout_s))  # pacing a replay to its recorded timing
+                    return out
+            out.append(frame)
+        return out
+
+    def close(self) -> None:
+        self._data = b""
+
+
+def open_source(conn: str, rate: str = "asfast", on_error: Callable[[str], None] | None = None,
+                heartbeat: Callable[[], bytes] | None = None) -> Any:
+    """The source for a pymavlink-style connection string: udpin:, udp:, udpout:, tcp:, tcpin:, a .tlog file path,
+    or a serial DEVICE[,BAUD]. `on_error(detail)` is told about link errors and damaged file bytes."""
+    report = on_error or (lambda detail: log.warning("%s", detail))
+    if conn.startswith("udpin:"):
+        return UdpSource(conn[6:], listen=True)
+    if conn.startswith("udp:"):
+        return UdpSource(conn[4:], listen=True)
+    if conn.startswith("udpout:"):
+        return UdpSource(conn[7:], listen=False, heartbeat=heartbeat)
+    if conn.startswith("tcp:"):
+        return TcpClientSource(conn[4:], report)
+    if conn.startswith("tcpin:"):
+        return TcpServerSource(conn[6:], report)
+    if conn.lower().endswith(".tlog"):
+        if not os.path.isfile(conn):
+            raise ValueError(f"no such tlog file: {conn}")
+        return TlogSource(conn, rate, report)
+    return SerialSource(conn, report)
