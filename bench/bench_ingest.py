@@ -22,7 +22,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from services.ingest import wire
+from schemas.validation import encode
 from services.ingest.decoder import Decoder
 from services.ingest.reader import MessageReader
 from services.ingest.sources import TlogSource
@@ -57,7 +57,7 @@ def in_process(data: list[bytes]) -> float:
     for d in data:
         for m in reader.unit(d):
             for _key, msg in decoder.on_message(m):
-                wire.payload(msg)
+                encode(msg, check=False)
     return len(data) / (time.perf_counter() - t0)
 
 

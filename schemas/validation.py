@@ -178,11 +178,15 @@ def to_dict(msg: Any) -> dict[str, Any]:
     return {spec.name: _plain(getattr(msg, spec.name)) for spec in _specs(type(msg))}
 
 
-def encode(msg: Any) -> bytes:
-    """Validate and serialise a message; raises MessageError for a message that its receiver would reject."""
+def encode(msg: Any, check: bool = True) -> bytes:
+    """Validate and serialise a message; raises MessageError for a message that its receiver would reject.
+
+    `check=False` skips the validation (about half the cost) for a hot path whose values already passed stricter
+    checks of its own (ingest); the bytes are the same either way."""
     cls = type(msg)
     data = to_dict(msg)
-    from_dict(cls, data)  # the sender checks exactly what the receiver will check
+    if check:
+        from_dict(cls, data)  # the sender checks exactly what the receiver will check
     try:
         return json.dumps(data, allow_nan=False, separators=(",", ":")).encode()
     except ValueError as exc:

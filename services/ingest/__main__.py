@@ -18,11 +18,9 @@ import re
 import threading
 import time
 from collections.abc import Sequence
-from typing import Any
 
 from schemas import keys
 from schemas.messages import ID_PATTERN, ServiceStatus
-from services.ingest import wire
 from services.ingest.decoder import DEFAULT_POSITION_RATE_HZ, Decoder, Output
 from services.ingest.reader import MessageReader
 from services.ingest.signing import SignatureChecker, load_key
@@ -82,15 +80,13 @@ class Publisher:
         self.cache = cache
         self.instance = instance
         self.fixed_vehicle = fixed_vehicle
-        self._publishers: dict[str, Any] = {}
 
     def outputs(self, outs: list[Output]) -> None:
-        """Samples and positions: already validated by the decoder, serialised by `wire` (see there why)."""
+        """Samples and positions. The decoder's checks (`validate`) are stricter than the schema's, so the bus's
+        second validation is skipped: it was half of ingest's per-scan cost (a property test proves every decoder
+        output passes the schema)."""
         for key, msg in outs:
-            pub = self._publishers.get(key)
-            if pub is None:
-                pub = self._publishers[key] = self.bus.declare_publisher(key, type(msg), self.cache)
-            pub.put(wire.payload(msg))
+            self.bus.publish(key, msg, self.cache, check=False)
 
     def status(self, decoder: Decoder) -> None:
         counters = self.bus.counters.snapshot()

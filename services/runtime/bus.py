@@ -72,9 +72,10 @@ class Bus:
                 self._publishers[key] = pub
             return pub
 
-    def publish(self, key: str, msg: Any, cache: int | None = None) -> None:
-        """Validate and publish `msg` on `key` (a MessageError for an invalid message, before anything is sent)."""
-        payload = encode(msg)
+    def publish(self, key: str, msg: Any, cache: int | None = None, check: bool = True) -> None:
+        """Validate and publish `msg` on `key` (a MessageError for an invalid message, before anything is sent);
+        `check=False` only for values already validated more strictly by the caller (see `encode`)."""
+        payload = encode(msg, check)
         self.declare_publisher(key, type(msg), cache).put(payload)
 
     def publish_raw(self, key: str, schema: str, payload: bytes, cache: int | None = None) -> None:
