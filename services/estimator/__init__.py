@@ -1,0 +1,1 @@
+"""The estimator: RSSI samples + calibration -> transmitter position estimates (pure numpy algorithms + services)."""

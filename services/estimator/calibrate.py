@@ -1,0 +1,77 @@
+"""`rssiloc calibrate`: publish one Calibration entered by hand (source "manual").
+
+Produces  rssiloc/{vehicle}/calibration/{channel}  Calibration (AdvancedPublisher, cache 1)
+An estimator already running receives it live; one that starts while this command lingers fetches it from the
+cache. The command exits once a subscriber matched the key (plus a short grace for delivery) or after --linger s.
+t_ns is the time the operator entered it (this machine's clock: for a hand calibration the operator is the source).
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import threading
+import time
+from collections.abc import Sequence
+
+from schemas import keys
+from schemas.messages import Calibration
+from services.runtime.bus import Bus
+from services.runtime.service import Ready, add_common_args, service_main
+
+log = logging.getLogger("rssiloc.calibrate")
+DELIVERY_GRACE_S = 0.5  # after a match: time for the put (and a late subscriber's history query) to complete
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="rssiloc calibrate", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--channel", type=int, required=True, help="receiver channel, 0..255")
+    p.add_argument("--p0", type=float, required=True, metavar="DBM", help="received power at d0, dBm")
+    p.add_argument("--d0", type=float, required=True, metavar="M", help="reference distance, m (the paper: 100)")
+    p.add_argument("--n", type=float, required=True, metavar="N", help="path-loss exponent")
+    p.add_argument("--sigma", type=float, default=0.0, metavar="DB", help="shadowing standard deviation, dB")
+    p.add_argument("--vehicle", default="v1", help="vehicle id (default v1, the ingest's id of MAVLink system 1)")
+    p.add_argument("--linger", type=float, default=3.0, metavar="S",
+                   help="seconds to wait for a subscriber before exiting anyway (default 3)")
+    add_common_args(p)
+    return p
+
+
+def make_calibration(args: argparse.Namespace, t_ns: int) -> Calibration:
+    return Calibration(t_ns, args.vehicle, args.channel, args.p0, args.d0, args.n, args.sigma, 0, "manual")
+
+
+def run(bus: Bus, args: argparse.Namespace, stop: threading.Event, ready: Ready) -> int:
+    try:
+        key = keys.calibration(args.vehicle, args.channel)
+        cal = make_calibration(args, time.time_ns())
+        bus.publish(key, cal, cache=1)
+    except Exception as exc:  # invalid ids or values: a MessageError/ValueError the user must see
+        log.error("%s", exc)
+        return 2
+    # the AdvancedPublisher exposes no matching status; a plain publisher on the same key does
+    probe = bus.session.declare_publisher(key)
+    ready()
+    deadline = time.monotonic() + args.linger
+    matched = False
+    while not stop.is_set() and time.monotonic() < deadline:
+        status = probe.matching_status  # a MatchingStatus at runtime (the stub says bool)
+        if bool(getattr(status, "matching", status)):
+            matched = True
+            break
+        stop.wait(0.05)
+    if matched:
+        stop.wait(DELIVERY_GRACE_S)
+    probe.undeclare()
+    log.info("published %s: P0=%.1f dBm at %.0f m, n=%.2f (%s)", key, cal.p0_dbm, cal.d0_m, cal.n,
+             "a subscriber matched" if matched else "no subscriber matched")
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    return service_main("calibrate", build_parser(), run, argv)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

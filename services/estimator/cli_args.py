@@ -1,0 +1,74 @@
+"""Flag parsing shared by the live estimator and the offline `rssiloc estimate`."""
+
+from __future__ import annotations
+
+import argparse
+
+from services.estimator.engine import METHODS, Beacon, FixedCalibration
+
+
+def parse_methods(text: str) -> tuple[str, ...]:
+    """'svd' | 'svd,paper' | 'all' -> method names."""
+    if text.strip().lower() == "all":
+        return METHODS
+    names = tuple(m.strip() for m in text.split(",") if m.strip())
+    bad = [m for m in names if m not in METHODS]
+    if bad or not names:
+        raise argparse.ArgumentTypeError(f"unknown method {text!r}: choose from {', '.join(METHODS)} or all")
+    return names
+
+
+def parse_channels(text: str) -> frozenset[int] | None:
+    """'all' -> None; '0,1,3' -> {0, 1, 3}."""
+    if text.strip().lower() == "all":
+        return None
+    try:
+        chans = frozenset(int(c) for c in text.split(",") if c.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"channels: 'all' or a comma list of integers, not {text!r}") from None
+    if not chans or any(not 0 <= c <= 255 for c in chans):
+        raise argparse.ArgumentTypeError(f"channels must be 0..255: {text!r}")
+    return chans
+
+
+def parse_beacon(text: str) -> Beacon:
+    """'CHANNEL,LAT,LON[,HEIGHT_M]' -> Beacon."""
+    parts = text.split(",")
+    try:
+        if len(parts) not in (3, 4):
+            raise ValueError
+        b = Beacon(int(parts[0]), float(parts[1]), float(parts[2]), float(parts[3]) if len(parts) == 4 else 0.0)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"beacon: CHANNEL,LAT,LON[,HEIGHT_M], not {text!r}") from None
+    if not (-90 <= b.lat <= 90 and -180 <= b.lon <= 180 and 0 <= b.channel <= 255):
+        raise argparse.ArgumentTypeError(f"beacon out of range: {text!r}")
+    return b
+
+
+def add_calibration_args(parser: argparse.ArgumentParser) -> None:
+    g = parser.add_argument_group("calibration (all three of --p0 --d0 --n, or none)")
+    g.add_argument("--p0", type=float, metavar="DBM", help="received power at d0, dBm")
+    g.add_argument("--d0", type=float, metavar="M", help="reference distance of --p0, m (e.g. 100)")
+    g.add_argument("--n", dest="n_exp", type=float, metavar="EXP", help="path-loss exponent")
+    g.add_argument("--n-prior", type=float, default=2.0, metavar="N",
+                   help="n used when the first loiter's ranges are too uniform to fit it (default 2.0)")
+
+
+def add_method_args(parser: argparse.ArgumentParser) -> None:
+    g = parser.add_argument_group("method")
+    g.add_argument("--m-a", type=float, default=130.0, metavar="M",
+                   help="paper: metres per K-means cluster, kappa = diameter / m_a (130 simulation, 50 real flights)")
+    g.add_argument("--tx-height", type=float, default=0.0, metavar="M",
+                   help="transmitter height above home, m (default 0): ranges are slant ranges")
+    g.add_argument("--every", type=int, default=50, metavar="N", help="samples per iteration (default 50)")
+
+
+def fixed_calibration(parser: argparse.ArgumentParser, args: argparse.Namespace) -> FixedCalibration | None:
+    given = [v is not None for v in (args.p0, args.d0, args.n_exp)]
+    if any(given) and not all(given):
+        parser.error("--p0, --d0 and --n go together")
+    if not all(given):
+        return None
+    if args.d0 <= 0 or not 0.5 <= args.n_exp <= 10:
+        parser.error("need --d0 > 0 and 0.5 <= --n <= 10")
+    return FixedCalibration(args.p0, args.d0, args.n_exp)

@@ -1,0 +1,289 @@
+"""The estimator's logic, with no Zenoh: samples and calibrations in, estimates (and fitted calibrations) out.
+
+`Estimator.on_sample(sample)` / `on_calibration(cal)` return an `Outputs` of what to publish. State is per
+(vehicle, channel). Iteration i of a channel happens when its i*every-th sample arrives and uses exactly samples
+[0, i*every): so the same samples in the same order give the same estimates, live or replayed, whenever the
+calibration arrived (a calibration that arrives late, or changes, replays the iterations so far with it).
+
+Calibration per channel, best first: a Calibration received on the bus; the --p0/--d0/--n flags; the first-loiter
+fit on the beacon channel (published for every target channel: the targets are assumed to be the same hardware as
+the beacon, the paper's assumption). Until one exists, a channel's estimates wait; nothing is dropped.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from schemas.messages import Calibration, Estimate, RssiSample
+from services.estimator.calibration import D0_M, fit_pathloss
+from services.estimator.hull import hull_vertices, max_pairwise_haversine_m
+from services.estimator.loiter import LoiterParams, detect_first_loiter
+from services.estimator.paper import PaperParams, PaperTrack, paper_iteration, spread_ratio
+from services.estimator.svd import svd_estimate
+from services.estimator.track import Track
+from services.runtime.geo import geodesic_distance_m
+
+log = logging.getLogger(__name__)
+
+METHODS = ("svd", "paper", "paper-rms")
+RANK_BUS, RANK_FLAGS, RANK_LOITER = 0, 1, 2
+N_PLAUSIBLE = (1.5, 6.0)  # outdoor path-loss exponents; a loiter fit outside is shadowing, not propagation
+MAX_OFFSET_M = 500_000.0  # a solution this far from the first sample is a numerical runaway, not a transmitter
+
+
+@dataclass(frozen=True)
+class Beacon:
+    """A reference transmitter of known position: channel, lat/lon degrees, height above home m."""
+
+    channel: int
+    lat: float
+    lon: float
+    height_m: float = 0.0
+
+
+@dataclass(frozen=True)
+class FixedCalibration:
+    p0_dbm: float
+    d0_m: float
+    n: float
+    sigma_db: float = 0.0
+
+
+@dataclass(frozen=True)
+class EngineConfig:
+    """site: where this runs; methods: names from METHODS; every: samples per iteration; channels: None = all;
+    tx_height_m: transmitter height above home; n_prior: n when the loiter cannot fit it; paper: its parameters
+    (its `every` is overridden by this one)."""
+
+    site: str = "gcs"
+    methods: tuple[str, ...] = ("svd",)
+    every: int = 50
+    channels: frozenset[int] | None = None
+    beacon: Beacon | None = None
+    fixed: FixedCalibration | None = None
+    n_prior: float = 2.0
+    tx_height_m: float = 0.0
+    paper: PaperParams = field(default_factory=PaperParams)
+    loiter: LoiterParams = field(default_factory=LoiterParams)
+
+    def __post_init__(self) -> None:
+        bad = [m for m in self.methods if m not in METHODS]
+        if bad or not self.methods:
+            raise ValueError(f"unknown method(s) {bad}; choose from {', '.join(METHODS)}")
+        if self.every < 1:
+            raise ValueError("every must be >= 1")
+
+
+@dataclass
+class Outputs:
+    estimates: list[Estimate] = field(default_factory=list)
+    calibrations: list[Calibration] = field(default_factory=list)
+
+    def extend(self, other: Outputs) -> None:
+        self.estimates.extend(other.estimates)
+        self.calibrations.extend(other.calibrations)
+
+
+class _Channel:
+    def __init__(self, vehicle: str, channel: int, config: EngineConfig) -> None:
+        self.vehicle = vehicle
+        self.channel = channel
+        self.track = Track()
+        self.cals: dict[int, Calibration] = {}
+        self.active: Calibration | None = None
+        self.done = 0  # iterations computed with `active`
+        self.dmax: list[float] = []  # dmax[i-1]: diameter of samples [0, i*every)
+        self._hull: np.ndarray = np.zeros(0, dtype=np.intp)
+        self._hull_n = 0
+        self.papers = {m: PaperTrack(_paper_params(m, config)) for m in config.methods if m != "svd"}
+        self.waiting_logged = False
+
+    def note_boundary(self, n: int) -> None:
+        """Record the diameter of samples [0, n): the hull of the previous hull plus the new points (O(new))."""
+        cand = np.concatenate((self._hull, np.arange(self._hull_n, n, dtype=np.intp)))
+        tr = self.track
+        v = cand[hull_vertices(tr.x[cand], tr.y[cand])]
+        self._hull, self._hull_n = v, n
+        self.dmax.append(max_pairwise_haversine_m(tr.lat[v], tr.lon[v], tr.x[v], tr.y[v]))
+
+
+def _paper_params(method: str, config: EngineConfig) -> PaperParams:
+    p = config.paper
+    return dataclasses.replace(p, every=config.every, error_norm="rms" if method == "paper-rms" else p.error_norm)
+
+
+class Estimator:
+    """The pure estimator; see the module docstring. Not thread-safe: drive it from one thread."""
+
+    def __init__(self, config: EngineConfig) -> None:
+        self.config = config
+        self.channels: dict[tuple[str, int], _Channel] = {}
+        self.beacons: dict[str, Track] = {}
+        self.loiter_cal: dict[str, Calibration] = {}  # vehicle -> fitted (channel field = beacon channel)
+        self.newest_t_ns = 0
+        self.ignored = 0
+
+    # -- inputs -------------------------------------------------------------------------------------------------
+    def on_sample(self, s: RssiSample) -> Outputs:
+        out = Outputs()
+        self.newest_t_ns = max(self.newest_t_ns, s.t_ns)
+        cfg = self.config
+        if cfg.beacon is not None and s.channel == cfg.beacon.channel:
+            out.extend(self._on_beacon(s))
+            return out
+        if cfg.channels is not None and s.channel not in cfg.channels:
+            self.ignored += 1
+            return out
+        ch = self._channel(s.vehicle, s.channel, out)
+        ch.track.append(s.t_ns, s.lat, s.lon, s.rel_alt_m, s.rssi_dbm)
+        n = ch.track.n
+        if n % cfg.every == 0:
+            ch.note_boundary(n)
+            if ch.active is None:
+                if not ch.waiting_logged:
+                    log.info("%s channel %d: %d samples, waiting for a calibration", s.vehicle, s.channel, n)
+                    ch.waiting_logged = True
+            else:
+                out.estimates.extend(self._iterate(ch, n // cfg.every, final=True))
+                ch.done = n // cfg.every
+        return out
+
+    def on_calibration(self, cal: Calibration) -> Outputs:
+        """A Calibration from the bus: it outranks the flags and the loiter fit for its channel."""
+        out = Outputs()
+        if self.config.beacon is not None and cal.channel == self.config.beacon.channel:
+            return out
+        if self.config.channels is not None and cal.channel not in self.config.channels:
+            return out
+        ch = self._channel(cal.vehicle, cal.channel, out)
+        out.extend(self._set_cal(ch, RANK_BUS, cal))
+        return out
+
+    # -- calibration --------------------------------------------------------------------------------------------
+    def _channel(self, vehicle: str, channel: int, out: Outputs) -> _Channel:
+        key = (vehicle, channel)
+        ch = self.channels.get(key)
+        if ch is None:
+            ch = self.channels[key] = _Channel(vehicle, channel, self.config)
+            fixed = self.config.fixed
+            if fixed is not None:
+                ch.cals[RANK_FLAGS] = Calibration(0, vehicle, channel, fixed.p0_dbm, fixed.d0_m, fixed.n,
+                                                  fixed.sigma_db, 0, "manual")
+                ch.active = ch.cals[RANK_FLAGS]
+            fitted = self.loiter_cal.get(vehicle)
+            if fitted is not None:
+                cal = _for_channel(fitted, channel)
+                out.calibrations.append(cal)
+                ch.cals[RANK_LOITER] = cal
+                ch.active = ch.cals[min(ch.cals)]
+        return ch
+
+    def _set_cal(self, ch: _Channel, rank: int, cal: Calibration) -> Outputs:
+        ch.cals[rank] = cal
+        best = ch.cals[min(ch.cals)]
+        out = Outputs()
+        if ch.active is not None and _same(best, ch.active):
+            return out
+        ch.active = best
+        log.info("%s channel %d: calibration P0=%.1f dBm at %.0f m, n=%.2f (%s)", ch.vehicle, ch.channel,
+                 best.p0_dbm, best.d0_m, best.n, best.source)
+        for p in ch.papers.values():
+            p.iterations.clear()
+            p.best = None
+        last = ch.track.n // self.config.every
+        for i in range(1, last + 1):  # replay the iterations so far with this calibration
+            est = self._iterate(ch, i, final=(i == last))
+            if i == last:
+                out.estimates.extend(est)
+        ch.done = last
+        return out
+
+    def _on_beacon(self, s: RssiSample) -> Outputs:
+        out = Outputs()
+        beacon = self.config.beacon
+        assert beacon is not None
+        tr = self.beacons.setdefault(s.vehicle, Track())
+        tr.append(s.t_ns, s.lat, s.lon, s.rel_alt_m, s.rssi_dbm)
+        if s.vehicle in self.loiter_cal or tr.n % self.config.every != 0:
+            return out
+        lo = detect_first_loiter(tr.t_ns.astype(np.float64) * 1e-9, tr.x, tr.y, self.config.loiter)
+        if lo is None:
+            return out
+        sl = slice(lo.start, lo.end)
+        horiz = geodesic_distance_m(tr.lat[sl], tr.lon[sl], beacon.lat, beacon.lon)
+        slant = np.hypot(horiz, tr.rel_alt_m[sl] - beacon.height_m)
+        fit = fit_pathloss(slant, tr.rssi_dbm[sl], D0_M, self.config.n_prior)
+        if not N_PLAUSIBLE[0] <= fit.n <= N_PLAUSIBLE[1]:
+            log.warning("first-loiter n=%.2f is not plausible: n from the prior %.2f", fit.n, self.config.n_prior)
+            fit = fit_pathloss(slant, tr.rssi_dbm[sl], D0_M, self.config.n_prior, min_log10_spread=np.inf)
+        p0 = float(np.clip(fit.p0_dbm, -200.0, 50.0))
+        fitted = Calibration(int(tr.t_ns[lo.end - 1]), s.vehicle, beacon.channel, p0, fit.d0_m, fit.n,
+                             min(fit.sigma_db, 100.0), fit.n_samples, "first-loiter", fit.p0_se_db, fit.n_se,
+                             fit.n_from_prior)
+        self.loiter_cal[s.vehicle] = fitted
+        log.info("%s first loiter: samples %d-%d, radius %.0f m, %.1f turns; P0=%.1f±%.1f dBm at %.0f m, n=%.2f%s",
+                 s.vehicle, lo.start, lo.end, lo.radius_m, lo.turns, fit.p0_dbm, fit.p0_se_db, fit.d0_m, fit.n,
+                 " (n from the prior: the loiter's ranges do not determine it)" if fit.n_from_prior
+                 else f"±{fit.n_se:.2f}")
+        for (veh, _c), ch in sorted(self.channels.items()):
+            if veh == s.vehicle:
+                cal = _for_channel(fitted, ch.channel)
+                out.calibrations.append(cal)
+                out.extend(self._set_cal(ch, RANK_LOITER, cal))
+        return out
+
+    # -- estimation ---------------------------------------------------------------------------------------------
+    def _iterate(self, ch: _Channel, i: int, final: bool) -> list[Estimate]:
+        """Iteration i of a channel on samples [0, i*every); an Estimate per method when `final`."""
+        cal = ch.active
+        assert cal is not None
+        n = i * self.config.every
+        tr = ch.track
+        x, y, rssi = tr.x[:n], tr.y[:n], tr.rssi_dbm[:n]
+        dz = tr.rel_alt_m[:n] - self.config.tx_height_m
+        ests: list[Estimate] = []
+        for method in self.config.methods:
+            t0 = time.perf_counter()
+            if method == "svd":
+                if not final or spread_ratio(x, y) < self.config.paper.min_spread_ratio:
+                    continue  # samples on a line: the side of the line is unknown (see paper.PaperParams)
+                sol = svd_estimate(x, y, dz, rssi, cal.p0_dbm, cal.d0_m, cal.n)
+                ex, ey, it, err, nodes = sol.x, sol.y, i, sol.residual, sol.n_nodes
+            else:
+                track = ch.papers[method]
+                it_res = paper_iteration(x, y, dz, rssi, ch.dmax[i - 1], i, cal.p0_dbm, cal.d0_m, cal.n,
+                                         track.params)
+                best = track.add(it_res)
+                if not final or best is None:
+                    continue
+                ex, ey, it, err, nodes = best.x, best.y, best.iteration, best.error, best.n_nodes
+            assert tr.frame is not None
+            if not (np.isfinite(ex) and np.isfinite(ey) and np.isfinite(err) and np.hypot(ex, ey) < MAX_OFFSET_M):
+                log.warning("%s channel %d %s: no usable solution at iteration %d", ch.vehicle, ch.channel, method, i)
+                continue
+            lat, lon = tr.frame.to_geodetic([ex], [ey])
+            ms = (time.perf_counter() - t0) * 1e3
+            ests.append(Estimate(
+                t_ns=int(tr.t_ns[n - 1]), vehicle=ch.vehicle, channel=ch.channel, site=self.config.site,
+                method=method, lat=float(np.clip(lat[0], -90.0, 90.0)), lon=float(lon[0]), n_samples=n,
+                iteration=int(it), iteration_error=float(err), n_nodes=int(nodes), p0_dbm=cal.p0_dbm, d0_m=cal.d0_m,
+                n=cal.n, compute_ms=ms, calibration_source=cal.source,
+            ))
+        return ests
+
+
+def _for_channel(fitted: Calibration, channel: int) -> Calibration:
+    return Calibration(fitted.t_ns, fitted.vehicle, channel, fitted.p0_dbm, fitted.d0_m, fitted.n, fitted.sigma_db,
+                       fitted.n_samples, fitted.source, fitted.p0_se_db, fitted.n_se, fitted.n_from_prior)
+
+
+def _same(a: Calibration, b: Calibration) -> bool:
+    return (a.p0_dbm, a.d0_m, a.n, a.source) == (b.p0_dbm, b.d0_m, b.n, b.source)
+
+
+__all__ = ["METHODS", "Beacon", "EngineConfig", "Estimator", "FixedCalibration", "Outputs"]

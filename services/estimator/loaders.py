@@ -1,0 +1,104 @@
+"""Offline inputs -> RssiSamples (and any recorded Calibrations), one loader per file kind.
+
+CSV: `time_s,lat,lon,alt_m,channel,rssi_dbm` (header required; extra columns ignored; `channel` optional, default 0;
+alt_m above home). MCAP: written by rssiloc's recorder (JSON messages on rssiloc/{vehicle}/rssi/{channel} and
+.../calibration/{channel}). tlog: not yet (RSSI_SCAN decoding belongs with the ingest's decoder).
+Bad rows are skipped and counted by reason, never raised.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from schemas import keys
+from schemas.messages import Calibration, RssiSample
+from schemas.validation import MessageError, decode
+
+CSV_VEHICLE = "file"  # a CSV names no vehicle
+
+
+@dataclass
+class Loaded:
+    samples: list[RssiSample] = field(default_factory=list)
+    calibrations: list[Calibration] = field(default_factory=list)
+    rejected: Counter[str] = field(default_factory=Counter)
+
+
+def load_csv(path: Path) -> Loaded:
+    out = Loaded()
+    with open(path, newline="", encoding="utf-8", errors="replace") as fh:
+        reader = csv.DictReader(fh)
+        need = {"time_s", "lat", "lon", "alt_m", "rssi_dbm"}
+        missing = need - set(reader.fieldnames or [])
+        if missing:
+            raise ValueError(f"{path}: CSV header lacks {', '.join(sorted(missing))}")
+        for row in reader:
+            s = _csv_row(row, out.rejected)
+            if s is not None:
+                out.samples.append(s)
+    return out
+
+
+def _csv_row(row: dict[str, str | None], rejected: Counter[str]) -> RssiSample | None:
+    try:
+        t = float(row["time_s"] or "nan")
+        lat, lon = float(row["lat"] or "nan"), float(row["lon"] or "nan")
+        alt = float(row["alt_m"] or "nan")
+        rssi = float(row["rssi_dbm"] or "nan")
+        ch_text = (row.get("channel") or "0").strip()
+        ch = int(float(ch_text))
+    except (ValueError, TypeError):
+        rejected["unparsable"] += 1
+        return None
+    if not all(math.isfinite(v) for v in (t, lat, lon, alt, rssi)):
+        rejected["not_finite"] += 1
+        return None
+    if lat == 0.0 and lon == 0.0:
+        rejected["null_island"] += 1  # a GPS without a fix reports 0/0
+        return None
+    if not _in_range(t, lat, lon, alt, rssi, ch):
+        rejected["out_of_range"] += 1
+        return None
+    return RssiSample(int(round(t * 1e9)), CSV_VEHICLE, ch, lat, lon, alt, alt, rssi)
+
+
+def _in_range(t: float, lat: float, lon: float, alt: float, rssi: float, ch: int) -> bool:
+    return (0 <= t < 1e11 and -90 <= lat <= 90 and -180 <= lon <= 180 and -1000 <= alt <= 20000 and -200 <= rssi <= 50
+            and 0 <= ch <= 255)
+
+
+def load_mcap(path: Path) -> Loaded:
+    from mcap.reader import make_reader
+
+    out = Loaded()
+    with open(path, "rb") as fh:
+        for _schema, channel, message in make_reader(fh).iter_messages(log_time_order=True):
+            try:
+                spec, _ids = keys.parse(channel.topic)
+            except ValueError:
+                continue
+            if spec.name not in ("rssi", "calibration"):
+                continue
+            try:
+                if spec.name == "rssi":
+                    out.samples.append(decode(RssiSample, message.data))
+                else:
+                    out.calibrations.append(decode(Calibration, message.data))
+            except MessageError:
+                out.rejected["bad_message"] += 1
+    return out
+
+
+LOADERS: dict[str, Callable[[Path], Loaded]] = {".csv": load_csv, ".mcap": load_mcap}
+
+
+def load(path: Path) -> Loaded:
+    loader = LOADERS.get(path.suffix.lower())
+    if loader is None:
+        raise ValueError(f"{path}: unsupported input (known: {', '.join(sorted(LOADERS))})")
+    return loader(path)
