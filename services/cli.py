@@ -19,7 +19,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "recorder": ("services.recorder.__main__", "record Zenoh keys into an MCAP file"),
     "recover": ("services.recorder.recover", "rewrite a truncated MCAP recording into a complete one"),
     "replay": ("services.recorder.replay", "republish an MCAP recording on its original keys"),
-    "report": ("services.recorder.report", "map and error table of a recording or CSV"),
+    "report": ("services.report.__main__", "map and error table of a recording or CSV"),
     "router": ("services.runtime.router", "a Zenoh router (a Python session in router mode)"),
     "demo": ("services.demo", "simulator -> ingest -> estimator -> recorder as processes, then a result table"),
 }

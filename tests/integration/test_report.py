@@ -1,0 +1,57 @@
+"""`rssiloc report` on a simulated flight: the HTML, the map PNG and the GeoJSON a person (and QGIS) would open."""
+
+from __future__ import annotations
+
+import json
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from services.runtime.processes import REPO, child_env
+from services.simulator.api import simulate
+
+pytestmark = [pytest.mark.integration, pytest.mark.timeout(120)]
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+
+def test_report_of_a_simulated_csv(tmp_path: Path) -> None:
+    result = simulate("demo", seed=3)
+    csv_path, truth_path = tmp_path / "flight.csv", tmp_path / "truth.json"
+    result.write_csv(csv_path)
+    truth_path.write_text(json.dumps(result.truth))
+    out, geo = tmp_path / "r" / "report.html", tmp_path / "r.geojson"
+    run = subprocess.run([sys.executable, "-m", "services.cli", "report", str(csv_path), "--truth", str(truth_path),
+                          "--out", str(out), "--geojson", str(geo), "--log-level", "WARNING"],
+                         cwd=REPO, env=child_env(), capture_output=True, text=True, timeout=100)
+    assert run.returncode == 0, run.stderr
+
+    png = out.with_suffix(".png").read_bytes()
+    assert png.startswith(PNG_MAGIC) and len(png) > 50_000  # a real rendered map, not an empty canvas
+    page = out.read_text()
+    assert "data:image/png;base64," in page
+    target = result.truth["transmitters"][0]["channel"]
+    # one error row per method for the target channel, with a numeric error (the truth was known)
+    estimates = page[page.index('<table id="estimates">'):]
+    estimates = estimates[:estimates.index("</table>")]
+    row = r"<tr><td>(\d+)</td><td>([\w-]+)</td><td>[-\d.]+</td><td>[-\d.]+</td><td>([\d.]+)</td>"
+    rows = re.findall(row, estimates)
+    assert {(int(ch), m) for ch, m, _e in rows} == {(target, "svd"), (target, "paper")}
+    assert all(float(e) < 5000 for _c, _m, e in rows)
+    assert "first-loiter" in page  # the calibration came from the beacon at the first loiter
+
+    fc = json.loads(geo.read_text())
+    kinds = [f["properties"]["kind"] for f in fc["features"]]
+    assert kinds.count("track") == 1 and kinds.count("truth") == 1 and "first-loiter-centre" in kinds
+    finals = [f for f in fc["features"] if f["properties"]["kind"] == "estimate" and f["properties"]["final"]]
+    assert {f["properties"]["method"] for f in finals} == {"svd", "paper"}
+    lon, lat = fc["features"][0]["geometry"]["coordinates"][0]
+    assert abs(lat - result.truth["home"]["lat"]) < 0.05 and abs(lon - result.truth["home"]["lon"]) < 0.05
+
+
+def test_report_of_a_missing_file_is_a_clear_error(tmp_path: Path) -> None:
+    run = subprocess.run([sys.executable, "-m", "services.cli", "report", str(tmp_path / "nope.mcap")],
+                         cwd=REPO, env=child_env(), capture_output=True, text=True, timeout=60)
+    assert run.returncode == 2 and "no such file" in run.stderr
