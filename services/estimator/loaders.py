@@ -17,7 +17,8 @@ from pathlib import Path
 
 from schemas import keys
 from schemas.messages import Calibration, RssiSample
-from schemas.validation import MessageError, decode
+from schemas.validation import MessageError
+from services.runtime.recording import read_recording
 
 CSV_VEHICLE = "file"  # a CSV names no vehicle
 
@@ -73,24 +74,17 @@ def _in_range(t: float, lat: float, lon: float, alt: float, rssi: float, ch: int
 
 
 def load_mcap(path: Path) -> Loaded:
-    from mcap.reader import make_reader
-
     out = Loaded()
-    with open(path, "rb") as fh:
-        for _schema, channel, message in make_reader(fh).iter_messages(log_time_order=True):
-            try:
-                spec, _ids = keys.parse(channel.topic)
-            except ValueError:
-                continue
-            if spec.name not in ("rssi", "calibration"):
-                continue
-            try:
-                if spec.name == "rssi":
-                    out.samples.append(decode(RssiSample, message.data))
-                else:
-                    out.calibrations.append(decode(Calibration, message.data))
-            except MessageError:
-                out.rejected["bad_message"] += 1
+    for rec in read_recording(path, [keys.rssi_all(), keys.calibration_all()]):
+        try:
+            msg = rec.message()
+        except MessageError:
+            out.rejected["bad_message"] += 1
+            continue
+        if isinstance(msg, RssiSample):
+            out.samples.append(msg)
+        elif isinstance(msg, Calibration):
+            out.calibrations.append(msg)
     return out
 
 
