@@ -9,24 +9,36 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import threading
+import time
 from collections import Counter
 from pathlib import Path
 
 import pytest
 from mcap.reader import make_reader
 
+from schemas import keys
 from schemas.messages import BY_NAME, Estimate, RssiSample, SimTruth
 from schemas.validation import decode
-from services.demo import EVERY, SITES, run_pipeline
+from services.demo import EVERY, SITES, DemoResult, run_pipeline
 from services.estimator import __main__ as estimator_cli
 from services.estimator.engine import Estimator
+from services.runtime.bus import Bus
+from tests.harness import local_bus
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(240)]
 
 
-def test_pipeline_end_to_end(tmp_path: Path) -> None:
-    args = argparse.Namespace(scenario="demo", seed=2, speed=40.0, out_dir=tmp_path, timeout=180.0)
-    result = run_pipeline(args)
+@pytest.fixture(scope="module")
+def flown(tmp_path_factory: pytest.TempPathFactory) -> tuple[DemoResult, Path]:
+    """One demo flight through the real pipeline, shared by the tests of this module."""
+    out = tmp_path_factory.mktemp("pipeline")
+    args = argparse.Namespace(scenario="demo", seed=2, speed=40.0, out_dir=out, timeout=180.0)
+    return run_pipeline(args), out
+
+
+def test_pipeline_end_to_end(flown: tuple[DemoResult, Path]) -> None:
+    result, tmp_path = flown
     assert result.complete, result.rows
 
     with open(tmp_path / "flight.csv", newline="") as f:
@@ -82,3 +94,41 @@ def test_pipeline_end_to_end(tmp_path: Path) -> None:
         assert set(offline) == set(live)
         for ch, est in offline.items():
             assert (est.lat, est.lon, est.n_samples) == (live[ch]["lat"], live[ch]["lon"], live[ch]["n_samples"])
+
+
+def test_replay_into_a_fresh_estimator_gives_the_live_estimates(flown: tuple[DemoResult, Path], tmp_path: Path) -> None:
+    """`rssiloc replay` of the recording's samples into a fresh estimator process: the estimates of the live run."""
+    result, out = flown
+    beacon = result.truth["beacon"]
+    live: dict[tuple[int, str], Estimate] = {}
+    with open(result.mcap_path, "rb") as f:
+        for schema, _channel, message in make_reader(f).iter_messages(log_time_order=True):
+            if schema is not None and schema.name == "Estimate":
+                est = decode(Estimate, message.data)
+                if est.site == "gcs":
+                    live[(est.channel, est.method)] = est  # the last one of each
+    with local_bus(tmp_path) as bus:
+        got: dict[tuple[int, str], Estimate] = {}
+        cond = threading.Condition()
+
+        def on_estimate(_key: str, est: Estimate) -> None:
+            with cond:
+                got[(est.channel, est.method)] = est
+                cond.notify_all()
+
+        Bus(bus.session).subscribe(keys.estimate_all(site="replayed"), Estimate, on_estimate)
+        est_proc = bus.start("estimator", "services.estimator", "--site", "replayed", "--method", "svd",
+                             "--every", str(EVERY), "--beacon",
+                             f"{beacon['channel']},{beacon['lat']},{beacon['lon']},{beacon['height_m']}")
+        bus.wait_alive("estimator", proc=est_proc)
+        replay = bus.start("replay", "services.recorder.replay", str(result.mcap_path), "--max",
+                           "--keys", "rssiloc/*/rssi/*")
+        assert replay.wait(60) == 0, replay.log()
+        deadline = time.monotonic() + 60
+        with cond:
+            while not all(k in got and got[k].n_samples == v.n_samples for k, v in live.items()):
+                assert time.monotonic() < deadline, (got, live)
+                cond.wait(0.5)
+    for k, est in live.items():
+        assert abs(got[k].lat - est.lat) < 1e-6 and abs(got[k].lon - est.lon) < 1e-6
+        assert got[k].t_ns == est.t_ns  # source time: the replayed estimate is stamped like the live one
