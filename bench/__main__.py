@@ -1,0 +1,31 @@
+"""`make bench`: every benchmark in turn, each printing its figures under the command that made them.
+
+Benchmarks print; they never pass or fail on time. Those that read ../shared/data skip cleanly without it.
+    .venv/bin/python -m bench [NAME ...]     (names: the bench_<name>.py files here; default: all, quick variants)
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+QUICK_ARGS = {"paper_table": ["--quick"]}  # the full 20-seed table takes long: run it by hand
+
+
+def main(argv: list[str]) -> int:
+    names = argv or sorted(p.stem.removeprefix("bench_") for p in HERE.glob("bench_*.py"))
+    failed = []
+    for name in names:
+        cmd = [sys.executable, "-m", f"bench.bench_{name}", *QUICK_ARGS.get(name, [])]
+        print(f"\n$ {' '.join(['python', *cmd[1:]])}", flush=True)
+        if subprocess.run(cmd, cwd=HERE.parent).returncode != 0:
+            failed.append(name)
+    if failed:
+        print(f"\nbenchmarks that crashed: {', '.join(failed)}")
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
