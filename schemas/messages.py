@@ -94,6 +94,12 @@ class Estimate:
     n: float | None = meta("path-loss exponent used", default=None)
     compute_ms: float | None = meta("wall time this estimate took to compute, ms", default=None, min=0.0)
     calibration_source: str | None = meta("source of the calibration used", default=None)
+    cov_ee_m2: float | None = meta("position covariance, east-east, m^2 (local east/north at the estimate)",
+                                   default=None, min=0.0)
+    cov_en_m2: float | None = meta("position covariance, east-north, m^2", default=None)
+    cov_nn_m2: float | None = meta("position covariance, north-north, m^2", default=None, min=0.0)
+    radius95_m: float | None = meta("radius of the circle about the estimate holding the truth with 95% "
+                                    "probability, m", default=None, min=0.0)
 
 
 @dataclass(frozen=True, slots=True)

@@ -1,7 +1,8 @@
 """`rssiloc demo`: the whole pipeline, for real, on this machine, then a table of results.
 
-A Zenoh router on a free loopback port; the recorder, two estimators (`onboard` running the paper's method and
-`gcs` running plain SVD, side by side on one bus), and ingest as separate processes, all clients of the router with
+A Zenoh router on a free loopback port; the recorder, two estimators side by side on one bus (`onboard` running the
+default maximum-likelihood method, as a companion computer would, and `gcs` running it beside plain SVD and the
+paper's clustering method, for comparison), and ingest as separate processes, all clients of the router with
 multicast scouting off; once their liveliness tokens are up, the simulator flies the `demo` scenario and sends its
 MAVLink over UDP to ingest. When the flight is over and the last estimates are in, everything is stopped cleanly
 (SIGTERM: the MCAP is finished), the MCAP is read back, and the table is printed: site, method, estimated lat/lon,
@@ -36,7 +37,7 @@ from services.runtime.processes import LocalBus, free_port, spawn
 from services.runtime.service import setup_logging
 
 log = logging.getLogger("rssiloc.demo")
-SITES = (("onboard", "paper"), ("gcs", "svd"))
+SITES: tuple[tuple[str, tuple[str, ...]], ...] = (("onboard", ("ml",)), ("gcs", ("ml", "svd", "paper")))
 EVERY = 50
 
 
@@ -53,10 +54,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 class EstimateCollector:
-    """The latest Estimate per (site, channel), as received on the bus."""
+    """The latest Estimate per (site, channel, method), as received on the bus."""
 
     def __init__(self) -> None:
-        self.latest: dict[tuple[str, int], Estimate] = {}
+        self.latest: dict[tuple[str, int, str], Estimate] = {}
         self.cond = threading.Condition()
 
     def on_sample(self, sample: zenoh.Sample) -> None:
@@ -66,11 +67,11 @@ class EstimateCollector:
             log.warning("bad estimate on %s: %s", sample.key_expr, exc)
             return
         with self.cond:
-            self.latest[(est.site, est.channel)] = est
+            self.latest[(est.site, est.channel, est.method)] = est
             self.cond.notify_all()
 
-    def wait_for(self, expected: dict[tuple[str, int], int], deadline: float) -> bool:
-        """Wait until every (site, channel) has an estimate with at least the expected samples."""
+    def wait_for(self, expected: dict[tuple[str, int, str], int], deadline: float) -> bool:
+        """Wait until every (site, channel, method) has an estimate with at least the expected samples."""
         with self.cond:
             while True:
                 done = all(k in self.latest and self.latest[k].n_samples >= n for k, n in expected.items())
@@ -96,11 +97,13 @@ def mcap_summary(path: Path) -> Counter[str]:
 
 
 def format_table(rows: list[dict[str, Any]]) -> str:
-    head = f"{'site':<8} {'method':<7} {'ch':>2} {'lat':>12} {'lon':>13} {'error_m':>8} {'samples':>7} {'iter':>4}"
+    head = (f"{'site':<8} {'method':<7} {'ch':>2} {'lat':>12} {'lon':>13} {'error_m':>8} {'r95_m':>7} "
+            f"{'samples':>7} {'iter':>4}")
     lines = [head, "-" * len(head)]
     for r in rows:
+        r95 = "-" if r["radius95_m"] is None else f"{r['radius95_m']:.1f}"
         lines.append(f"{r['site']:<8} {r['method']:<7} {r['channel']:>2} {r['lat']:>12.7f} {r['lon']:>13.7f} "
-                     f"{r['error_m']:>8.1f} {r['n_samples']:>7} {r['iteration']:>4}")
+                     f"{r['error_m']:>8.1f} {r95:>7} {r['n_samples']:>7} {r['iteration']:>4}")
     return "\n".join(lines)
 
 
@@ -143,8 +146,8 @@ def run_pipeline(args: argparse.Namespace) -> DemoResult:
         bus.session.declare_subscriber(keys.estimate_all(), collector.on_sample)
         recorder = bus.start("recorder", "services.cli", "recorder", "--out", str(mcap_path))
         beacon_arg = f"{beacon['channel']},{beacon['lat']},{beacon['lon']},{beacon.get('height_m', 0.0)}"
-        for site, method in SITES:
-            bus.start(f"estimator-{site}", "services.cli", "estimator", "--site", site, "--method", method,
+        for site, methods in SITES:
+            bus.start(f"estimator-{site}", "services.cli", "estimator", "--site", site, "--method", ",".join(methods),
                       "--every", str(EVERY), "--beacon", beacon_arg, "--instance", site)
         bus.start("ingest", "services.cli", "ingest", "--mavlink", f"udpin:127.0.0.1:{udp_port}")
         bus.wait_alive("recorder", proc=recorder)
@@ -160,8 +163,8 @@ def run_pipeline(args: argparse.Namespace) -> DemoResult:
             raise RuntimeError("timed out while flying") from None
         if code != 0:
             raise RuntimeError(f"simulator failed:\n{sim.log()}")
-        expected = {(site, ch): (expected_readings[ch] // EVERY) * EVERY
-                    for site, _m in SITES for ch in targets if expected_readings[ch] >= EVERY}
+        expected = {(site, ch, m): (expected_readings[ch] // EVERY) * EVERY
+                    for site, methods in SITES for m in methods for ch in targets if expected_readings[ch] >= EVERY}
         complete = collector.wait_for(expected, min(deadline, time.monotonic() + 30.0))
         if not complete:
             log.warning("not every estimate reached its expected sample count: %s",
@@ -170,13 +173,14 @@ def run_pipeline(args: argparse.Namespace) -> DemoResult:
         bus.close()
 
     rows = []
-    for (site, ch), est in sorted(collector.latest.items()):
+    for (site, ch, _method), est in sorted(collector.latest.items()):
         tx = targets.get(ch)
         if tx is None:
             continue
         err = float(haversine_m(est.lat, est.lon, tx["lat"], tx["lon"]))
         rows.append({"site": site, "method": est.method, "channel": ch, "lat": est.lat, "lon": est.lon,
-                     "error_m": err, "n_samples": est.n_samples, "iteration": est.iteration})
+                     "error_m": err, "radius95_m": est.radius95_m, "n_samples": est.n_samples,
+                     "iteration": est.iteration})
     counts = mcap_summary(mcap_path) if mcap_path.exists() else Counter()
     return DemoResult(rows, mcap_path, counts, truth, sum(expected_readings[c] for c in targets),
                       time.monotonic() - t_start, complete)

@@ -27,7 +27,7 @@ from services.estimator.cli_args import (
     parse_channels,
     parse_methods,
 )
-from services.estimator.engine import METHODS, EngineConfig, Estimator, Outputs
+from services.estimator.engine import DEFAULT_METHOD, METHODS, EngineConfig, Estimator, Outputs
 from services.estimator.paper import PaperParams
 from services.runtime.bus import Bus
 from services.runtime.service import Ready, add_common_args, default_instance, service_main
@@ -42,7 +42,8 @@ def build_parser() -> argparse.ArgumentParser:
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--site", required=True, help="where this estimator runs: onboard, gcs, ... (a key chunk)")
     p.add_argument("--method", action="append", type=parse_methods, default=None, metavar="|".join(METHODS),
-                   help="estimation method(s): a name, a comma list or 'all' (repeatable; default svd); every method "
+                   help="estimation method(s): a name, a comma list or 'all' "
+                        f"(repeatable; default {DEFAULT_METHOD}); every method "
                         "publishes on the same estimate key, told apart by the Estimate's `method` field")
     p.add_argument("--channels", type=parse_channels, default=None, metavar="0,1|all",
                    help="channels to estimate (default all, except the beacon's)")
@@ -59,11 +60,11 @@ def build_parser() -> argparse.ArgumentParser:
 def make_config(parser: argparse.ArgumentParser, args: argparse.Namespace) -> EngineConfig:
     if args.every < 1:
         parser.error("--every must be >= 1")
-    methods = tuple(dict.fromkeys(m for ms in (args.method or [("svd",)]) for m in ms))
+    methods = tuple(dict.fromkeys(m for ms in (args.method or [(DEFAULT_METHOD,)]) for m in ms))
     return EngineConfig(
         site=args.site, methods=methods, every=args.every,
         channels=args.channels, beacon=args.beacon, fixed=fixed_calibration(parser, args), n_prior=args.n_prior,
-        tx_height_m=args.tx_height, paper=PaperParams(m_a=args.m_a, every=args.every),
+        tx_height_m=args.tx_height, paper=PaperParams(m_a=args.m_a, every=args.every), fuse=args.fuse,
     )
 
 

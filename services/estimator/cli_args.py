@@ -61,6 +61,8 @@ def add_method_args(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--tx-height", type=float, default=0.0, metavar="M",
                    help="transmitter height above home, m (default 0): ranges are slant ranges")
     g.add_argument("--every", type=int, default=50, metavar="N", help="samples per iteration (default 50)")
+    g.add_argument("--fuse", default=None, metavar="GROUP",
+                   help="fuse every vehicle's samples of a channel into one estimate, published as vehicle GROUP")
 
 
 def fixed_calibration(parser: argparse.ArgumentParser, args: argparse.Namespace) -> FixedCalibration | None:

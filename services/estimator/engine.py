@@ -7,7 +7,11 @@ calibration arrived (a calibration that arrives late, or changes, replays the it
 
 Calibration per channel, best first: a Calibration received on the bus; the --p0/--d0/--n flags; the first-loiter
 fit on the beacon channel (published for every target channel: the targets are assumed to be the same hardware as
-the beacon, the paper's assumption). Until one exists, a channel's estimates wait; nothing is dropped.
+the beacon, the paper's assumption). Until one exists, a channel's svd/paper estimates wait; nothing is dropped.
+The "ml" method (ml.py) fits P0 and n itself, with the calibration as a prior when there is one, so it never waits.
+
+Fusion: with `fuse` set, samples of a channel from every vehicle go into one track and one estimate whose vehicle
+field is the fuse group id (the fleet measures one transmitter; the channel plan is shared).
 """
 
 from __future__ import annotations
@@ -23,6 +27,7 @@ from schemas.messages import Calibration, Estimate, RssiSample
 from services.estimator.calibration import D0_M, fit_pathloss
 from services.estimator.hull import hull_vertices, max_pairwise_haversine_m
 from services.estimator.loiter import LoiterParams, detect_first_loiter
+from services.estimator.ml import MLSolution, Prior, ml_estimate, weak_prior
 from services.estimator.paper import PaperParams, PaperTrack, paper_iteration, spread_ratio
 from services.estimator.svd import svd_estimate
 from services.estimator.track import Track
@@ -30,7 +35,10 @@ from services.runtime.geo import geodesic_distance_m
 
 log = logging.getLogger(__name__)
 
-METHODS = ("svd", "paper", "paper-rms")
+METHODS = ("ml", "svd", "paper", "paper-rms")
+DEFAULT_METHOD = "ml"  # the best measured (bench/bench_accuracy.py); the paper's method stays available by name
+CAL_P0_SD_DB = 3.0  # a calibration's P0 as the ml prior: transmitter-to-transmitter spread of nominally equal units
+CAL_N_SD = 0.3  # ... and its n: a loiter's n is fitted on another link (the beacon's)
 RANK_BUS, RANK_FLAGS, RANK_LOITER = 0, 1, 2
 N_PLAUSIBLE = (1.5, 6.0)  # outdoor path-loss exponents; a loiter fit outside is shadowing, not propagation
 MAX_OFFSET_M = 500_000.0  # a solution this far from the first sample is a numerical runaway, not a transmitter
@@ -58,7 +66,8 @@ class FixedCalibration:
 class EngineConfig:
     """site: where this runs; methods: names from METHODS; every: samples per iteration; channels: None = all;
     tx_height_m: transmitter height above home; n_prior: n when the loiter cannot fit it; paper: its parameters
-    (its `every` is overridden by this one)."""
+    (its `every` is overridden by this one); fuse: a group id under which every vehicle's samples of a channel are
+    estimated together (None: per vehicle)."""
 
     site: str = "gcs"
     methods: tuple[str, ...] = ("svd",)
@@ -70,6 +79,7 @@ class EngineConfig:
     tx_height_m: float = 0.0
     paper: PaperParams = field(default_factory=PaperParams)
     loiter: LoiterParams = field(default_factory=LoiterParams)
+    fuse: str | None = None
 
     def __post_init__(self) -> None:
         bad = [m for m in self.methods if m not in METHODS]
@@ -100,7 +110,7 @@ class _Channel:
         self.dmax: list[float] = []  # dmax[i-1]: diameter of samples [0, i*every)
         self._hull: np.ndarray = np.zeros(0, dtype=np.intp)
         self._hull_n = 0
-        self.papers = {m: PaperTrack(_paper_params(m, config)) for m in config.methods if m != "svd"}
+        self.papers = {m: PaperTrack(_paper_params(m, config)) for m in config.methods if m.startswith("paper")}
         self.waiting_logged = False
 
     def note_boundary(self, n: int) -> None:
@@ -139,12 +149,14 @@ class Estimator:
         if cfg.channels is not None and s.channel not in cfg.channels:
             self.ignored += 1
             return out
-        ch = self._channel(s.vehicle, s.channel, out)
+        ch = self._channel(cfg.fuse or s.vehicle, s.channel, out)
         ch.track.append(s.t_ns, s.lat, s.lon, s.rel_alt_m, s.rssi_dbm)
         n = ch.track.n
         if n % cfg.every == 0:
             ch.note_boundary(n)
             if ch.active is None:
+                if "ml" in cfg.methods:
+                    out.estimates.extend(self._iterate(ch, n // cfg.every, final=True))
                 if not ch.waiting_logged:
                     log.info("%s channel %d: %d samples, waiting for a calibration", s.vehicle, s.channel, n)
                     ch.waiting_logged = True
@@ -160,7 +172,7 @@ class Estimator:
             return out
         if self.config.channels is not None and cal.channel not in self.config.channels:
             return out
-        ch = self._channel(cal.vehicle, cal.channel, out)
+        ch = self._channel(self.config.fuse or cal.vehicle, cal.channel, out)
         out.extend(self._set_cal(ch, RANK_BUS, cal))
         return out
 
@@ -239,9 +251,9 @@ class Estimator:
 
     # -- estimation ---------------------------------------------------------------------------------------------
     def _iterate(self, ch: _Channel, i: int, final: bool) -> list[Estimate]:
-        """Iteration i of a channel on samples [0, i*every); an Estimate per method when `final`."""
+        """Iteration i of a channel on samples [0, i*every); an Estimate per method when `final`. Without a
+        calibration only "ml" runs."""
         cal = ch.active
-        assert cal is not None
         n = i * self.config.every
         tr = ch.track
         x, y, rssi = tr.x[:n], tr.y[:n], tr.rssi_dbm[:n]
@@ -249,11 +261,27 @@ class Estimator:
         ests: list[Estimate] = []
         for method in self.config.methods:
             t0 = time.perf_counter()
-            if method == "svd":
+            cov: MLSolution | None = None
+            if method == "ml":
+                if not final:
+                    continue  # a pure function of the samples: no history to keep
+                try:
+                    cov = sol_ml = ml_estimate(x, y, dz, rssi, _ml_prior(cal, self.config.n_prior),
+                                               cal.d0_m if cal is not None else D0_M, starts=self._ml_starts(ch, n))
+                except ValueError as exc:
+                    log.debug("%s channel %d ml: %s", ch.vehicle, ch.channel, exc)
+                    continue
+                ex, ey, it, err, nodes = sol_ml.x, sol_ml.y, i, sol_ml.sigma_db, sol_ml.n_used
+                p0, d0, n_exp = sol_ml.p0_dbm, sol_ml.d0_m, sol_ml.n
+                source = cal.source if cal is not None and cal.source != "self" else "ml-self"
+            elif cal is None:
+                continue
+            elif method == "svd":
                 if not final or spread_ratio(x, y) < self.config.paper.min_spread_ratio:
                     continue  # samples on a line: the side of the line is unknown (see paper.PaperParams)
                 sol = svd_estimate(x, y, dz, rssi, cal.p0_dbm, cal.d0_m, cal.n)
                 ex, ey, it, err, nodes = sol.x, sol.y, i, sol.residual, sol.n_nodes
+                p0, d0, n_exp, source = cal.p0_dbm, cal.d0_m, cal.n, cal.source
             else:
                 track = ch.papers[method]
                 it_res = paper_iteration(x, y, dz, rssi, ch.dmax[i - 1], i, cal.p0_dbm, cal.d0_m, cal.n,
@@ -262,6 +290,7 @@ class Estimator:
                 if not final or best is None:
                     continue
                 ex, ey, it, err, nodes = best.x, best.y, best.iteration, best.error, best.n_nodes
+                p0, d0, n_exp, source = cal.p0_dbm, cal.d0_m, cal.n, cal.source
             assert tr.frame is not None
             if not (np.isfinite(ex) and np.isfinite(ey) and np.isfinite(err) and np.hypot(ex, ey) < MAX_OFFSET_M):
                 log.warning("%s channel %d %s: no usable solution at iteration %d", ch.vehicle, ch.channel, method, i)
@@ -271,10 +300,33 @@ class Estimator:
             ests.append(Estimate(
                 t_ns=int(tr.t_ns[n - 1]), vehicle=ch.vehicle, channel=ch.channel, site=self.config.site,
                 method=method, lat=float(np.clip(lat[0], -90.0, 90.0)), lon=float(lon[0]), n_samples=n,
-                iteration=int(it), iteration_error=float(err), n_nodes=int(nodes), p0_dbm=cal.p0_dbm, d0_m=cal.d0_m,
-                n=cal.n, compute_ms=ms, calibration_source=cal.source,
+                iteration=int(it), iteration_error=float(err), n_nodes=int(nodes), p0_dbm=p0, d0_m=d0,
+                n=n_exp, compute_ms=ms, calibration_source=source,
+                cov_ee_m2=None if cov is None else float(cov.cov_xy[0, 0]),
+                cov_en_m2=None if cov is None else float(cov.cov_xy[0, 1]),
+                cov_nn_m2=None if cov is None else float(cov.cov_xy[1, 1]),
+                radius95_m=None if cov is None else cov.radius95_m,
             ))
         return ests
+
+    def _ml_starts(self, ch: _Channel, n: int) -> list[tuple[float, float]]:
+        """The svd solution as an extra start for ml, when a calibration exists (the grid covers the rest)."""
+        cal = ch.active
+        tr = ch.track
+        if cal is None or spread_ratio(tr.x[:n], tr.y[:n]) < self.config.paper.min_spread_ratio:
+            return []
+        sol = svd_estimate(tr.x[:n], tr.y[:n], tr.rel_alt_m[:n] - self.config.tx_height_m, tr.rssi_dbm[:n],
+                           cal.p0_dbm, cal.d0_m, cal.n)
+        return [(sol.x, sol.y)] if np.isfinite(sol.x) and np.isfinite(sol.y) else []
+
+
+def _ml_prior(cal: Calibration | None, n_prior: float) -> Prior:
+    """A calibration is a prior for ml, not a constraint (it may be stale, or from another link); a self-calibration
+    comes from these same samples, so it is no prior at all."""
+    if cal is None or cal.source == "self":
+        return weak_prior(n_prior)
+    n_sd = max(cal.n_se or 0.0, CAL_N_SD) if not cal.n_from_prior else weak_prior(n_prior).n_sd
+    return Prior(cal.p0_dbm, max(cal.p0_se_db or 0.0, CAL_P0_SD_DB), cal.n, n_sd)
 
 
 def _for_channel(fitted: Calibration, channel: int) -> Calibration:
@@ -286,4 +338,4 @@ def _same(a: Calibration, b: Calibration) -> bool:
     return (a.p0_dbm, a.d0_m, a.n, a.source) == (b.p0_dbm, b.d0_m, b.n, b.source)
 
 
-__all__ = ["METHODS", "Beacon", "EngineConfig", "Estimator", "FixedCalibration", "Outputs"]
+__all__ = ["DEFAULT_METHOD", "METHODS", "Beacon", "EngineConfig", "Estimator", "FixedCalibration", "Outputs"]

@@ -27,7 +27,7 @@ from services.estimator.cli_args import (
     parse_channels,
     parse_methods,
 )
-from services.estimator.engine import EngineConfig, Estimator
+from services.estimator.engine import DEFAULT_METHOD, EngineConfig, Estimator
 from services.estimator.loaders import load
 from services.estimator.paper import PaperParams
 from services.estimator.selfcal import self_calibrate
@@ -42,7 +42,8 @@ CALIBRATION_HELP = """calibration, first found wins:
   3. with --beacon CHANNEL,LAT,LON[,H]: P0 at d0=100 m and n fitted on the beacon's samples during the first
      loiter (circling detected in the track), n from --n-prior when the loiter's ranges are too uniform;
   4. otherwise a self-calibration per channel: P0, n and the transmitter position fitted jointly to all that
-     channel's samples by robust non-linear least squares (source "self"; only P0 and n are kept)."""
+     channel's samples by robust non-linear least squares (source "self"; only P0 and n are kept).
+The default method, ml, fits P0 and n itself (a calibration above is only its prior) and reports a 95% radius."""
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -51,7 +52,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("file", type=Path, metavar="FILE",
                    help="CSV (time_s,lat,lon,alt_m,channel,rssi_dbm; alt_m above home) or rssiloc MCAP")
     p.add_argument("--method", action="append", type=parse_methods, default=None, metavar="svd|paper|...|all",
-                   help="method(s), comma list or all (repeatable; default svd,paper)")
+                   help=f"method(s), comma list or all (repeatable; default {DEFAULT_METHOD})")
     p.add_argument("--channels", type=parse_channels, default=None, metavar="0,1|all", help="default all")
     p.add_argument("--beacon", type=parse_beacon, default=None, metavar="CHANNEL,LAT,LON[,HEIGHT_M]",
                    help="reference transmitter of known position (see calibration below)")
@@ -91,7 +92,7 @@ def estimate_file(path: Path, config: EngineConfig) -> tuple[list[Estimate], dic
     engine = Estimator(config)
     if config.fixed is None:
         cals = loaded.calibrations
-        if not cals and config.beacon is None:
+        if not cals and config.beacon is None and set(config.methods) != {"ml"}:  # ml self-calibrates
             cals = self_calibrations(loaded.samples, config)
         for cal in cals:
             engine.on_calibration(cal)
@@ -108,10 +109,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     setup_logging(args.log_level if not args.json else max(args.log_level, "WARNING", key=_level))
     if args.every < 1:
         parser.error("--every must be >= 1")
-    methods = tuple(dict.fromkeys(m for ms in (args.method or [("svd", "paper")]) for m in ms))
+    methods = tuple(dict.fromkeys(m for ms in (args.method or [(DEFAULT_METHOD,)]) for m in ms))
     config = EngineConfig(site="offline", methods=methods, every=args.every, channels=args.channels,
                           beacon=args.beacon, fixed=fixed_calibration(parser, args), n_prior=args.n_prior,
-                          tx_height_m=args.tx_height, paper=PaperParams(m_a=args.m_a, every=args.every))
+                          tx_height_m=args.tx_height, paper=PaperParams(m_a=args.m_a, every=args.every),
+                          fuse=args.fuse)
     try:
         estimates, rejected = estimate_file(args.file, config)
     except (OSError, ValueError) as exc:
@@ -126,9 +128,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         json.dump({"estimates": rows}, sys.stdout)
         sys.stdout.write("\n")
     else:
-        print(f"{'channel':>7} {'method':<10} {'lat':>12} {'lon':>13} {'iter':>5} {'nodes':>6} {'samples':>8} cal")
+        print(f"{'channel':>7} {'method':<10} {'lat':>12} {'lon':>13} {'r95_m':>7} {'iter':>5} {'nodes':>6} "
+              f"{'samples':>8} cal")
         for e in estimates:
-            print(f"{e.channel:>7} {e.method:<10} {e.lat:>12.7f} {e.lon:>13.7f} {e.iteration:>5} {e.n_nodes:>6} "
+            r95 = f"{e.radius95_m:7.1f}" if e.radius95_m is not None else f"{'-':>7}"
+            print(f"{e.channel:>7} {e.method:<10} {e.lat:>12.7f} {e.lon:>13.7f} {r95} {e.iteration:>5} {e.n_nodes:>6} "
                   f"{e.n_samples:>8} {e.calibration_source} (P0 {e.p0_dbm:.1f} dBm at {e.d0_m:.0f} m, n {e.n:.2f})")
     if not estimates:
         print(f"rssiloc estimate: no estimate (fewer than {args.every} samples per channel, or no calibration)",

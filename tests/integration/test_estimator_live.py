@@ -30,7 +30,7 @@ def wait_for(pred, timeout: float, what: str) -> None:
 @pytest.mark.timeout(90)
 def test_late_calibration_and_two_sites(bus: LocalBus) -> None:
     gcs = bus.start("est-gcs", "services.estimator", "--site", "gcs", "--method", "svd,paper", "--log-level", "DEBUG")
-    onboard = bus.start("est-onboard", "services.estimator", "--site", "onboard")
+    onboard = bus.start("est-onboard", "services.estimator", "--site", "onboard", "--method", "svd")
     bus.wait_alive("estimator", 2, timeout=30, proc=gcs)
     got: list[tuple[str, Estimate]] = []
     lock = threading.Lock()

@@ -27,6 +27,7 @@ from services.runtime.bus import Bus
 from tests.harness import local_bus
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(240)]
+REPLAYED_METHODS = ("ml", "svd")
 
 
 @pytest.fixture(scope="module")
@@ -73,7 +74,7 @@ def test_pipeline_end_to_end(flown: tuple[DemoResult, Path]) -> None:
     assert len(truths) == 1 and {t.channel for t in truths[0].transmitters} == \
         {t["channel"] for t in truth["transmitters"]} | {truth["beacon"]["channel"]}
     # both sites estimated every target channel, from source-timed samples; estimates are in the survey area
-    assert {(e.site, e.method) for e in estimates} == set(SITES)
+    assert {(e.site, e.method) for e in estimates} == {(site, m) for site, methods in SITES for m in methods}
     assert all(e.t_ns in {s.t_ns for s in samples} for e in estimates)
     for row in result.rows:
         assert row["error_m"] < 2000.0, row  # in the survey area; accuracy itself is measured in bench/
@@ -81,19 +82,19 @@ def test_pipeline_end_to_end(flown: tuple[DemoResult, Path]) -> None:
     # replay = live: the recorded samples, fed in recorded order to a fresh in-process estimator configured with the
     # demo's own flags, give the estimates the live processes published, to the last digit
     beacon = truth["beacon"]
-    for site, method in SITES:
+    for site, methods in SITES:
         parser = estimator_cli.build_parser()
-        flags = parser.parse_args(["--site", site, "--method", method, "--every", str(EVERY), "--beacon",
+        flags = parser.parse_args(["--site", site, "--method", ",".join(methods), "--every", str(EVERY), "--beacon",
                                    f"{beacon['channel']},{beacon['lat']},{beacon['lon']},{beacon['height_m']}"])
         engine = Estimator(estimator_cli.make_config(parser, flags))
-        offline: dict[int, Estimate] = {}
+        offline: dict[tuple[int, str], Estimate] = {}
         for s in samples:
             for est in engine.on_sample(s).estimates:
-                offline[est.channel] = est
-        live = {r["channel"]: r for r in result.rows if r["site"] == site}
+                offline[(est.channel, est.method)] = est
+        live = {(r["channel"], r["method"]): r for r in result.rows if r["site"] == site}
         assert set(offline) == set(live)
-        for ch, est in offline.items():
-            assert (est.lat, est.lon, est.n_samples) == (live[ch]["lat"], live[ch]["lon"], live[ch]["n_samples"])
+        for k, est in offline.items():
+            assert (est.lat, est.lon, est.n_samples) == (live[k]["lat"], live[k]["lon"], live[k]["n_samples"])
 
 
 def test_replay_into_a_fresh_estimator_gives_the_live_estimates(flown: tuple[DemoResult, Path], tmp_path: Path) -> None:
@@ -105,7 +106,7 @@ def test_replay_into_a_fresh_estimator_gives_the_live_estimates(flown: tuple[Dem
         for schema, _channel, message in make_reader(f).iter_messages(log_time_order=True):
             if schema is not None and schema.name == "Estimate":
                 est = decode(Estimate, message.data)
-                if est.site == "gcs":
+                if est.site == "gcs" and est.method in REPLAYED_METHODS:
                     live[(est.channel, est.method)] = est  # the last one of each
     with local_bus(tmp_path) as bus:
         got: dict[tuple[int, str], Estimate] = {}
@@ -117,8 +118,8 @@ def test_replay_into_a_fresh_estimator_gives_the_live_estimates(flown: tuple[Dem
                 cond.notify_all()
 
         Bus(bus.session).subscribe(keys.estimate_all(site="replayed"), Estimate, on_estimate)
-        est_proc = bus.start("estimator", "services.estimator", "--site", "replayed", "--method", "svd",
-                             "--every", str(EVERY), "--beacon",
+        est_proc = bus.start("estimator", "services.estimator", "--site", "replayed",
+                             "--method", ",".join(REPLAYED_METHODS), "--every", str(EVERY), "--beacon",
                              f"{beacon['channel']},{beacon['lat']},{beacon['lon']},{beacon['height_m']}")
         bus.wait_alive("estimator", proc=est_proc)
         replay = bus.start("replay", "services.recorder.replay", str(result.mcap_path), "--max",

@@ -43,10 +43,10 @@ def test_glitchy_csv_json_contract(tmp_path: Path, capsys: pytest.CaptureFixture
     doc = json.loads(out)  # exactly one JSON object on stdout
     assert list(doc) == ["estimates"]
     got = {(e["channel"], e["method"]) for e in doc["estimates"]}
-    assert got == {(c, m) for c in (0, 2) for m in ("svd", "paper", "paper-rms")}
+    assert got == {(c, m) for c in (0, 2) for m in ("ml", "svd", "paper", "paper-rms")}
     for e in doc["estimates"]:
         assert {"lat", "lon", "iteration", "iteration_error", "n_samples", "n_nodes", "p0_dbm", "n"} <= set(e)
-        limit = 5.0 if e["method"] == "svd" else 40.0
+        limit = 5.0 if e["method"] in ("svd", "ml") else 40.0
         assert float(geodesic_distance_m(e["lat"], e["lon"], *TX)) < limit
     assert "skipped 6 bad rows" in err
 

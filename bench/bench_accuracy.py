@@ -1,0 +1,137 @@
+"""Accuracy of every method on the simulator, against the Cramér-Rao bound, with the coverage of ml's 95% region.
+
+    .venv/bin/python -m bench.bench_accuracy [--seeds 70] [--paper-seeds 10] [--scenarios gtu-sim,gtu-flight,konya]
+
+Per scenario and seed, every target: ml fitted on all the flight's samples with NO calibration (P0 and n fitted:
+the self-calibrating case, the hardest); svd and paper through the engine with the paper's first-loiter
+calibration (as bench_paper_table, on the first --paper-seeds seeds: they are ~20x slower). The bound: log-normal
+shadowing with the scenario's sigma and exp(-d/D) correlation plus the white part of the max-of-10 fading, P0
+unknown, n known (so ml, which also fits n, is compared with a bound that is easier than its problem); over the
+airborne samples (what ml uses). NLOS patches and the antenna pattern are outside the bound's model.
+Ratio = median error / median of the bound's 50% radius. Coverage: fraction of runs whose truth is inside the 95%
+ellipse of the reported covariance, and inside the reported 95% circle (radius95_m).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")  # process start, before numpy/sklearn load
+
+import numpy as np  # noqa: E402
+
+from services.estimator.crlb import (  # noqa: E402
+    bound_median_error_m,
+    fading_max_std_db,
+    fisher_information,
+    position_bound,
+)
+from services.estimator.ml import ml_estimate, weak_prior  # noqa: E402
+from services.estimator.segments import airborne_mask  # noqa: E402
+from services.estimator.uncertainty import inside_ellipse  # noqa: E402
+from services.runtime.geo import LocalFrame  # noqa: E402
+
+SCENARIOS = ("gtu-sim", "gtu-flight", "konya")
+M_A = {"gtu-sim": 130.0, "gtu-flight": 50.0, "konya": 50.0}
+
+
+def ml_runs(scenario: str, seed: int) -> list[dict[str, float]]:
+    from services.simulator.api import simulate
+
+    sim = simulate(scenario, seed)
+    sc, truth = sim.scans, sim.truth
+    frame = LocalFrame(truth["home"]["lat"], truth["home"]["lon"])
+    x, y = frame.to_local(sc.lat, sc.lon)
+    out = []
+    for tx in truth["transmitters"]:
+        ch = tx["channel"]
+        ok = np.isfinite(sc.rssi_dbm[:, ch])
+        tx_x, tx_y = frame.to_local([tx["lat"]], [tx["lon"]])
+        dz = sc.rel_alt_m[ok] - tx["height_m"]
+        t0 = time.perf_counter()
+        sol = ml_estimate(x[ok], y[ok], dz, sc.rssi_dbm[ok, ch], weak_prior())
+        ms = (time.perf_counter() - t0) * 1e3
+        err = np.array([sol.x - tx_x[0], sol.y - tx_y[0]])
+        air = airborne_mask(dz)
+        white = float(np.hypot(fading_max_std_db(tx["k_factor"]), 0.5 / np.sqrt(12)))  # + 0.5 dB quantisation
+        fim = fisher_information(x[ok][air], y[ok][air], dz[air], float(tx_x[0]), float(tx_y[0]), tx["n"],
+                                 tx["d0_m"], tx["sigma_db"], tx["shadowing_corr_m"], white)
+        bound = position_bound(fim)
+        out.append({"err": float(np.hypot(*err)), "in_ellipse": float(inside_ellipse(err, sol.cov_xy)),
+                    "in_circle": float(np.hypot(*err) <= sol.radius95_m), "r95": sol.radius95_m,
+                    "crlb_med": bound_median_error_m(bound), "ms": ms, "n_fit": sol.n, "n_true": tx["n"]})
+    return out
+
+
+def engine_runs(scenario: str, seed: int) -> dict[str, list[float]]:
+    from bench.bench_paper_table import run
+
+    errs, _eng, _t = run(scenario, seed, M_A[scenario], "loiter", methods=("svd", "paper"))
+    out: dict[str, list[float]] = {"svd": [], "paper": []}
+    for (_ch, m), e in errs.items():
+        out[m].append(e)
+    return out
+
+
+def q(v: list[float], p: float) -> float:
+    a = np.sort(np.asarray(v, dtype=float))
+    return float(a[min(int(np.ceil(p * a.size)) - 1, a.size - 1)]) if a.size else float("nan")
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="bench_accuracy", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--seeds", type=int, default=70, help="ml + bound seeds per scenario (default 70: >= 200 runs)")
+    p.add_argument("--paper-seeds", type=int, default=10, help="svd/paper seeds per scenario (default 10)")
+    p.add_argument("--scenarios", default=",".join(SCENARIOS))
+    args = p.parse_args(argv)
+    try:
+        import services.simulator.api  # noqa: F401
+    except ImportError:
+        print("services.simulator.api is not available: nothing to measure")
+        return 0
+    cmd = "python -m bench.bench_accuracy " + " ".join(argv if argv is not None else sys.argv[1:])
+    rows = []
+    total_in_e, total_in_c, total_n = 0.0, 0.0, 0
+    for scen in args.scenarios.split(","):
+        t0 = time.perf_counter()
+        ml = [r for seed in range(args.seeds) for r in ml_runs(scen, seed)]
+        eng: dict[str, list[float]] = {"svd": [], "paper": []}
+        for seed in range(args.paper_seeds):
+            for m, v in engine_runs(scen, seed).items():
+                eng[m].extend(v)
+        crlb_med = float(np.median([r["crlb_med"] for r in ml]))
+        errs = [r["err"] for r in ml]
+        cov_e = float(np.mean([r["in_ellipse"] for r in ml]))
+        cov_c = float(np.mean([r["in_circle"] for r in ml]))
+        total_in_e += sum(r["in_ellipse"] for r in ml)
+        total_in_c += sum(r["in_circle"] for r in ml)
+        total_n += len(ml)
+        rows.append((scen, "ml", len(ml), q(errs, 0.5), q(errs, 0.9), crlb_med, f"{cov_e:.3f}", f"{cov_c:.3f}"))
+        for m in ("svd", "paper"):
+            rows.append((scen, m, len(eng[m]), q(eng[m], 0.5), q(eng[m], 0.9), crlb_med, "-", "-"))
+        print(f"# {scen}: {len(ml)} ml runs, median ml compute {np.median([r['ms'] for r in ml]):.0f} ms, "
+              f"median r95 {np.median([r['r95'] for r in ml]):.0f} m, median |n_fit - n| "
+              f"{np.median([abs(r['n_fit'] - r['n_true']) for r in ml]):.2f}, "
+              f"bound median {crlb_med:.1f} m ({time.perf_counter() - t0:.0f} s)", file=sys.stderr)
+    print(f"command: {cmd.strip()}")
+    print("| scenario | method | runs | median m | p90 m | CRLB median m | median / CRLB | cover 95% ellipse "
+          "| cover 95% circle |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for scen, m, n, med, p90, cr, ce, cc in rows:
+        print(f"| {scen} | {m} | {n} | {med:.1f} | {p90:.1f} | {cr:.1f} | {med / cr:.2f} | {ce} | {cc} |")
+    if total_n:
+        print(f"ml coverage over all {total_n} runs: ellipse {total_in_e / total_n:.3f}, circle "
+              f"{total_in_c / total_n:.3f} (target 0.93-0.97)")
+    ml_vs_paper = {r[0]: r[3] for r in rows if r[1] == "paper"}
+    for r in rows:
+        if r[1] == "ml":
+            print(f"{r[0]}: paper median / ml median = {ml_vs_paper[r[0]] / r[3]:.1f}x")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
