@@ -15,11 +15,11 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "ingest": ("services.ingest.__main__", "MAVLink from the aircraft -> RSSI samples and positions on Zenoh"),
     "estimator": ("services.estimator.__main__", "live estimator: samples + calibration -> estimates on Zenoh"),
     "calibrate": ("services.estimator.calibrate", "publish a calibration (P0, d0, n) by hand"),
-    "estimate": ("services.estimator.offline", "offline estimate from a CSV, MCAP or tlog file"),
+    "estimate": ("services.offline.estimate", "offline estimate from a CSV, MCAP or tlog file"),
     "recorder": ("services.recorder.__main__", "record Zenoh keys into an MCAP file"),
     "recover": ("services.recorder.recover", "rewrite a truncated MCAP recording into a complete one"),
     "replay": ("services.recorder.replay", "republish an MCAP recording on its original keys"),
-    "report": ("services.report.__main__", "map and error table of a recording or CSV"),
+    "report": ("services.offline.report.__main__", "map and error table of a recording or CSV"),
     "router": ("services.runtime.router", "a Zenoh router (a Python session in router mode)"),
     "demo": ("services.demo", "simulator -> ingest -> estimator -> recorder as processes, then a result table"),
 }

@@ -7,7 +7,7 @@ from pathlib import Path
 from schemas import keys
 from schemas.messages import Calibration, RssiSample
 from schemas.validation import encode
-from services.estimator.loaders import load
+from services.offline.loaders import load
 from services.recorder.mcap_sink import McapSink
 
 

@@ -7,8 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from services.estimator import offline
 from services.estimator.synthetic import flight
+from services.offline import estimate as offline
 from services.runtime.geo import geodesic_distance_m
 
 TX = (69.65, 18.96)  # 69 N

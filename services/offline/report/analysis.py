@@ -10,9 +10,9 @@ import numpy.typing as npt
 from schemas.messages import Calibration, Estimate, TransmitterTruth
 from services.estimator.engine import EngineConfig, Estimator
 from services.estimator.loiter import Loiter, detect_first_loiter
-from services.estimator.offline import self_calibrations
 from services.estimator.paper import Iteration, cluster_labels
-from services.report.data import ReportInput
+from services.offline.estimate import self_calibrations
+from services.offline.report.data import ReportInput
 from services.runtime.geo import LocalFrame, haversine_m
 
 Array = npt.NDArray[np.float64]

@@ -9,7 +9,7 @@ from typing import Any
 
 from schemas.messages import Calibration, Estimate, RssiSample, SimTruth, TransmitterTruth
 from schemas.validation import MessageError
-from services.estimator.loaders import load
+from services.offline.loaders import load
 from services.runtime.recording import read_recording
 
 

@@ -24,11 +24,11 @@ from services.estimator.cli_args import (
 )
 from services.estimator.engine import EngineConfig
 from services.estimator.paper import PaperParams
-from services.report.analysis import analyse
-from services.report.data import load_report_input
-from services.report.figure import render
-from services.report.geojson import feature_collection
-from services.report.html import render_html
+from services.offline.report.analysis import analyse
+from services.offline.report.data import load_report_input
+from services.offline.report.figure import render
+from services.offline.report.geojson import feature_collection
+from services.offline.report.html import render_html
 from services.runtime.service import add_common_args, setup_logging
 
 log = logging.getLogger("rssiloc.report")

@@ -28,9 +28,9 @@ from services.estimator.cli_args import (
     parse_methods,
 )
 from services.estimator.engine import DEFAULT_METHOD, EngineConfig, Estimator
-from services.estimator.loaders import load
 from services.estimator.paper import PaperParams
 from services.estimator.selfcal import self_calibrate
+from services.offline.loaders import load
 from services.runtime.geo import LocalFrame
 from services.runtime.service import add_common_args, setup_logging
 

@@ -2,23 +2,32 @@
 
 CSV: `time_s,lat,lon,alt_m,channel,rssi_dbm` (header required; extra columns ignored; `channel` optional, default 0;
 alt_m above home). MCAP: written by rssiloc's recorder (JSON messages on rssiloc/{vehicle}/rssi/{channel} and
-.../calibration/{channel}). tlog: not yet (RSSI_SCAN decoding belongs with the ingest's decoder).
+.../calibration/{channel}). tlog: MAVLink telemetry with RSSI_SCAN, decoded by ingest's own reader and decoder, so a
+tlog gives exactly the samples the live ingest would publish from it (positions of position-less scans interpolated
+from GLOBAL_POSITION_INT, glitches rejected and counted by the same rules).
 Bad rows are skipped and counted by reason, never raised.
 """
 
 from __future__ import annotations
 
 import csv
+import logging
 import math
 from collections import Counter
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from schemas import keys
 from schemas.messages import Calibration, RssiSample
 from schemas.validation import MessageError
+from services.ingest.decoder import Decoder
+from services.ingest.reader import MessageReader
+from services.ingest.sources import TlogSource
+from services.runtime.counters import Counters
 from services.runtime.recording import read_recording
+
+log = logging.getLogger("rssiloc.estimate")
 
 CSV_VEHICLE = "file"  # a CSV names no vehicle
 
@@ -88,7 +97,26 @@ def load_mcap(path: Path) -> Loaded:
     return out
 
 
-LOADERS: dict[str, Callable[[Path], Loaded]] = {".csv": load_csv, ".mcap": load_mcap}
+def load_tlog(path: Path) -> Loaded:
+    out = Loaded()
+    counters = Counters(log)
+    source = TlogSource(str(path), "asfast", lambda detail: counters.reject("garbage", detail))
+    reader, decoder = MessageReader(counters), Decoder(counters)
+
+    def take(outputs: Sequence[tuple[str, object]]) -> None:
+        out.samples.extend(msg for _key, msg in outputs if isinstance(msg, RssiSample))
+
+    while (chunks := source.read(0.0)) is not None:
+        for chunk in chunks:
+            for msg in reader.unit(chunk):
+                take(decoder.on_message(msg))
+    take(decoder.finish())
+    out.rejected.update({k.removeprefix("rejected_"): v for k, v in counters.snapshot().items()
+                         if k.startswith("rejected_")})
+    return out
+
+
+LOADERS: dict[str, Callable[[Path], Loaded]] = {".csv": load_csv, ".mcap": load_mcap, ".tlog": load_tlog}
 
 
 def load(path: Path) -> Loaded:
