@@ -61,13 +61,14 @@ def whole_flight(method: str, n: int = 18_000) -> tuple[float, float, float, int
 
 
 def main() -> None:
-    print("per-update latency at N = 3,600 samples (60 updates, 2.5 km survey, sigma 4 dB):")
-    for m in ("svd", "paper"):
-        t = latency(m)
-        print(f"  {m:<6} p50 {np.percentile(t, 50):6.2f} ms  p99 {np.percentile(t, 99):6.2f} ms  max {t.max():6.2f} ms")
+    # the whole flight first, so the process's max RSS is the paper method's own
     secs, peak, rss, count = whole_flight("paper")
     print(f"paper over a whole N = 18,000 flight (4 km survey, {count} estimates): {secs:.1f} s, "
           f"tracemalloc peak {peak:.0f} MB, process max RSS {rss:.0f} MB")
+    print("per-update latency at N = 3,600 samples (60 updates, 2.5 km survey, sigma 4 dB):")
+    for m in ("svd", "paper", "ml"):
+        t = latency(m)
+        print(f"  {m:<6} p50 {np.percentile(t, 50):6.2f} ms  p99 {np.percentile(t, 99):6.2f} ms  max {t.max():6.2f} ms")
 
 
 if __name__ == "__main__":
