@@ -7,12 +7,47 @@ A real Zenoh router on `tcp/127.0.0.1:<free port>`, multicast and gossip scoutin
 from __future__ import annotations
 
 import contextlib
-from collections.abc import Iterator
+import threading
+import time
+from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import Any
 
 from services.runtime.processes import REPO, LocalBus, Proc, client_config, free_port, spawn
 
-__all__ = ["REPO", "LocalBus", "Proc", "client_config", "free_port", "local_bus", "spawn"]
+__all__ = ["REPO", "LocalBus", "Proc", "Waiter", "client_config", "free_port", "local_bus", "spawn", "wait_until"]
+
+
+class Waiter:
+    """A bus callback `(key, msg)` that keeps what it receives; `wait(pred, timeout)` blocks until pred() holds."""
+
+    def __init__(self) -> None:
+        self.items: list[tuple[str, Any]] = []
+        self.cond = threading.Condition()
+
+    def __call__(self, key: str, msg: Any) -> None:
+        with self.cond:
+            self.items.append((key, msg))
+            self.cond.notify_all()
+
+    def wait(self, predicate: Callable[[], bool], timeout: float) -> bool:
+        deadline = time.monotonic() + timeout
+        with self.cond:
+            while not predicate():
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    return False
+                self.cond.wait(left)
+            return True
+
+
+def wait_until(predicate: Callable[[], bool], timeout: float, what: str, poll_s: float = 0.05) -> None:
+    """Poll something that cannot notify (a child's log file) until it holds; TimeoutError(what) at the deadline."""
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        if time.monotonic() > deadline:
+            raise TimeoutError(what)
+        time.sleep(poll_s)
 
 
 @contextlib.contextmanager

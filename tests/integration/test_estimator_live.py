@@ -2,28 +2,16 @@
 
 from __future__ import annotations
 
-import threading
-import time
-
 import pytest
 
 from schemas import keys
 from schemas.messages import Estimate
-from schemas.validation import decode
 from services.estimator.synthetic import flight
 from services.runtime.bus import Bus
 from services.runtime.geo import geodesic_distance_m
-from tests.harness import LocalBus
+from tests.harness import LocalBus, Waiter, wait_until
 
 N = 200
-
-
-def wait_for(pred, timeout: float, what: str) -> None:
-    deadline = time.monotonic() + timeout
-    while not pred():
-        if time.monotonic() > deadline:
-            raise TimeoutError(what)
-        time.sleep(0.05)  # polling for data with a deadline, not a readiness sleep
 
 
 @pytest.mark.integration
@@ -32,22 +20,17 @@ def test_late_calibration_and_two_sites(bus: LocalBus) -> None:
     gcs = bus.start("est-gcs", "services.estimator", "--site", "gcs", "--method", "svd,paper", "--log-level", "DEBUG")
     onboard = bus.start("est-onboard", "services.estimator", "--site", "onboard", "--method", "svd")
     bus.wait_alive("estimator", 2, timeout=30, proc=gcs)
-    got: list[tuple[str, Estimate]] = []
-    lock = threading.Lock()
-
-    def on_est(sample) -> None:  # type: ignore[no-untyped-def]
-        with lock:
-            got.append((str(sample.key_expr), decode(Estimate, sample.payload.to_bytes())))
-
-    bus.session.declare_subscriber(keys.estimate_all(), on_est)
+    estimates = Waiter()
     pub = Bus(bus.session)
+    pub.subscribe(keys.estimate_all(), Estimate, estimates)
+    got: list[tuple[str, Estimate]] = estimates.items
     f = flight(40.806, 29.359, n=N)
     for s in f.samples(vehicle="7"):
         pub.publish(keys.rssi("7", 0), s)
     # every sample is kept while no calibration exists: the estimators say they wait, and publish nothing
-    wait_for(lambda: "waiting for a calibration" in gcs.log() and "waiting for a calibration" in onboard.log(),
-             30, "estimators did not report waiting")
-    with lock:
+    wait_until(lambda: "waiting for a calibration" in gcs.log() and "waiting for a calibration" in onboard.log(),
+               30, "estimators did not report waiting")
+    with estimates.cond:
         assert got == []
     # the calibration comes late, by hand: `rssiloc calibrate` (AdvancedPublisher with a cache)
     cal = bus.start("calibrate", "services.estimator.calibrate", "--channel", "0", "--p0", "-40", "--d0", "100",
@@ -56,12 +39,11 @@ def test_late_calibration_and_two_sites(bus: LocalBus) -> None:
     assert "a subscriber matched" in cal.log()
 
     def complete() -> bool:
-        with lock:
-            final = {(e.site, e.method) for _k, e in got if e.n_samples == N}
+        final = {(e.site, e.method) for _k, e in got if e.n_samples == N}
         return final >= {("gcs", "svd"), ("gcs", "paper"), ("onboard", "svd")}
 
-    wait_for(complete, 30, f"no final estimates; got {got}\n{gcs.log()}\n{onboard.log()}")
-    with lock:
+    assert estimates.wait(complete, 30), f"no final estimates; got {got}\n{gcs.log()}\n{onboard.log()}"
+    with estimates.cond:
         final = {(e.site, e.method): e for _k, e in got if e.n_samples == N}
         for key, e in got:
             assert key == keys.estimate("7", 0, e.site)  # each site on its own key: no interference

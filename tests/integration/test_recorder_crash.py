@@ -17,8 +17,7 @@ from schemas.validation import decode
 from services.recorder.recover import recover
 from services.runtime.bus import Bus
 from services.runtime.processes import child_env
-from tests.harness import REPO, LocalBus
-from tests.integration.test_recorder_replay import Waiter
+from tests.harness import REPO, LocalBus, Waiter
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(90)]
 RATE_HZ = 400

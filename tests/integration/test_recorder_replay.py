@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import threading
-import time
 from pathlib import Path
 
 import pytest
@@ -14,7 +12,7 @@ from schemas import keys
 from schemas.messages import RssiSample, ServiceStatus
 from schemas.validation import decode, encode
 from services.runtime.bus import Bus
-from tests.harness import LocalBus, spawn
+from tests.harness import LocalBus, Waiter, spawn
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(90)]
 N = 300
@@ -24,29 +22,6 @@ def samples() -> list[RssiSample]:
     t0 = 1_714_554_000_000_000_000
     return [RssiSample(t0 + i * 1_000_000_000, "v1", i % 3, 40.8 + i * 1e-5, 29.36, 150.0, 100.0, -60.0 - i % 40)
             for i in range(N)]
-
-
-class Waiter:
-    """Collects decoded messages from a callback and lets the test wait, with a deadline, for a condition."""
-
-    def __init__(self) -> None:
-        self.items: list[tuple[str, object]] = []
-        self.cond = threading.Condition()
-
-    def __call__(self, key: str, msg: object) -> None:
-        with self.cond:
-            self.items.append((key, msg))
-            self.cond.notify_all()
-
-    def wait(self, predicate: object, timeout: float) -> bool:
-        deadline = time.monotonic() + timeout
-        with self.cond:
-            while not predicate():  # type: ignore[operator]
-                left = deadline - time.monotonic()
-                if left <= 0:
-                    return False
-                self.cond.wait(left)
-            return True
 
 
 def test_record_then_replay_reproduces_the_stream(bus: LocalBus, tmp_path: Path) -> None:
