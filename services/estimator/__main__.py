@@ -70,11 +70,10 @@ def make_config(parser: argparse.ArgumentParser, args: argparse.Namespace) -> En
 
 def run(bus: Bus, args: argparse.Namespace, stop: threading.Event, ready: Ready) -> int:
     try:
-        keys.estimate("x", 0, args.site)
+        config = make_config(build_parser(), args)  # a bad --site or --fuse id is a ValueError here
     except ValueError as exc:
         log.error("%s", exc)
         return 2
-    config = make_config(build_parser(), args)
     engine = Estimator(config)
     inbox: queue.Queue[RssiSample | Calibration] = queue.Queue()
     counters = bus.counters

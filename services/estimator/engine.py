@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from schemas import keys
 from schemas.messages import Calibration, Estimate, RssiSample
 from services.estimator.calibration import D0_M, fit_pathloss
 from services.estimator.hull import hull_vertices, max_pairwise_haversine_m
@@ -87,6 +88,7 @@ class EngineConfig:
             raise ValueError(f"unknown method(s) {bad}; choose from {', '.join(METHODS)}")
         if self.every < 1:
             raise ValueError("every must be >= 1")
+        keys.estimate(self.fuse or "v", 0, self.site)  # ValueError for a site or group id that is no key chunk
 
 
 @dataclass
