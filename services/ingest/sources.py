@@ -211,6 +211,13 @@ class TcpServerSource(_ReconnectingStream):
             return []
         return super().read(timeout_s)
 
+    def _recv(self, handle: Any) -> bytes:
+        return bytes(handle.recv(STREAM_READ))
+
+    def _fail(self, what: str, exc: BaseException | str) -> None:
+        super()._fail(what, exc)
+        self._retry_at = 0.0  # a server does not wait to retry: the next client may connect at once
+
     def close(self) -> None:
         super().close()
         self._listener.close()

@@ -1,0 +1,34 @@
+"""The simulator's `--mavlink` takes any pymavlink connection string: over TCP into ingest, every reading arrives."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import pytest
+
+from schemas import keys
+from schemas.messages import RssiSample
+from services.runtime.bus import Bus
+from tests.harness import LocalBus, Waiter, free_port
+
+pytestmark = [pytest.mark.integration, pytest.mark.timeout(120)]
+
+
+def test_simulator_over_tcp_into_ingest(bus: LocalBus, tmp_path: Path) -> None:
+    port = free_port()
+    samples = Waiter()
+    Bus(bus.session).subscribe(keys.rssi_all(), RssiSample, samples)
+    ingest = bus.start("ingest", "services.ingest", "--mavlink", f"tcpin:127.0.0.1:{port}")
+    bus.wait_alive("ingest", proc=ingest)
+    csv_path = tmp_path / "f.csv"
+    sim = bus.start("simulator", "services.simulator", "--scenario", "demo", "--seed", "6", "--duration", "240",
+                    "--speed", "60", "--mavlink", f"tcp:127.0.0.1:{port}", "--csv", str(csv_path))
+    assert sim.wait(90) == 0, sim.log()
+    with open(csv_path, newline="") as f:
+        expected = {(round(float(r["time_s"]) * 1e6), int(r["channel"]), float(r["rssi_dbm"]))
+                    for r in csv.DictReader(f)}
+    assert samples.wait(lambda: len(samples.items) >= len(expected), 30), (len(samples.items), len(expected))
+    got = {(m.t_ns // 1000, m.channel, round(m.rssi_dbm, 2)) for _k, m in samples.items}
+    assert got == {(t, ch, round(r, 2)) for t, ch, r in expected}
+    assert len(samples.items) == len(expected)  # each once
