@@ -1,7 +1,10 @@
 """`rssiloc recorder`: record Zenoh keys into MCAP.
 
-Consumes: `--keys` (default `rssiloc/**`, which covers every key of the registry). Produces: FILE.mcap (and
-`rssiloc/all/status/recorder` counters). Zenoh callbacks only enqueue; one thread writes, so the file is never
+Consumes: `--keys` (default `rssiloc/**`, which covers every key of the registry) through an AdvancedSubscriber:
+what the publishers still cache when it starts (a recorder started mid-flight records the flight so far) and what a
+link outage made it miss are recovered, so the recording has no gap (`--live-only`: a plain subscriber, nothing
+recovered). Produces: FILE.mcap (and `rssiloc/all/status/recorder` counters).
+Zenoh callbacks only enqueue; one thread writes, so the file is never
 touched concurrently. The open chunk is flushed at least once per second (`--flush-s`), so a crash loses at most
 about a second; SIGINT/SIGTERM finish the file (summary and index written). A write error stops the recorder with
 exit code 1 and a clear message, never silently.
@@ -35,6 +38,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--keys", default=keys.ALL, help=f"key expression to record (default: {keys.ALL})")
     parser.add_argument("--split-mb", type=float, default=0.0,
                         help="start a new file FILE-NNNN.mcap after this many MB (default: 0 = one file)")
+    parser.add_argument("--live-only", action="store_true",
+                        help="record only what arrives live: no history from publishers' caches, no gap recovery")
     parser.add_argument("--flush-s", type=float, default=1.0, help="flush the open chunk at least this often (s)")
     parser.add_argument("--status-period-s", type=float, default=1.0,
                         help=f"publish counters on {keys.status(STATUS_VEHICLE, 'recorder')} this often (s)")
@@ -82,7 +87,7 @@ def run(bus: Bus, args: argparse.Namespace, stop: threading.Event, ready: Ready)
         status = ServiceStatus(0, STATUS_VEHICLE, "recorder", instance, bus.counters.snapshot())
         bus.publish(keys.status(STATUS_VEHICLE, "recorder"), status)
 
-    bus.subscribe_raw(args.keys, on_sample)
+    bus.subscribe_raw(args.keys, on_sample, history=not args.live_only)
     ready()
     code = 0
     last_flush = last_status = time.monotonic()

@@ -103,22 +103,20 @@ class Bus:
                   history: bool = False) -> Any:
         """Subscribe to `key_expr`, decoding each payload as `cls`. With `history`, an AdvancedSubscriber also
         fetches what AdvancedPublishers cached (late join) and recovers missed samples."""
-        handler = self._decoder(cls, callback)
+        return self.subscribe_raw(key_expr, self._decoder(cls, callback), history)
+
+    def subscribe_raw(self, key_expr: str, callback: Callable[[zenoh.Sample], None], history: bool = False) -> Any:
+        """Undecoded samples of `key_expr` (the recorder); `history` as in `subscribe`."""
         sub: Any
         if history:
             sub = zext.declare_advanced_subscriber(
-                self.session, key_expr, handler,
+                self.session, key_expr, callback,
                 history=zext.HistoryConfig(detect_late_publishers=True),
                 recovery=zext.RecoveryConfig(periodic_queries=None, heartbeat=True),
                 subscriber_detection=True,
             )
         else:
-            sub = self.session.declare_subscriber(key_expr, handler)
-        self._declared.append(sub)
-        return sub
-
-    def subscribe_raw(self, key_expr: str, callback: Callable[[zenoh.Sample], None]) -> Any:
-        sub = self.session.declare_subscriber(key_expr, callback)
+            sub = self.session.declare_subscriber(key_expr, callback)
         self._declared.append(sub)
         return sub
 
