@@ -5,7 +5,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 export OMP_NUM_THREADS ?= 1
 
-.PHONY: setup demo test lint typecheck unit integration bench schemas clean
+.PHONY: setup demo test lint typecheck unit integration e2e-netns bench schemas clean
 
 setup: $(STAMP)
 
@@ -27,6 +27,7 @@ lint: setup
 typecheck: lint
 
 test: setup lint
+	scripts/ensure_net_tools.sh
 	$(VENV)/bin/pytest -q
 
 unit: setup
@@ -34,6 +35,10 @@ unit: setup
 
 integration: setup
 	$(VENV)/bin/pytest -q -m integration
+
+# Onboard + ground station as two hosts: network namespaces, a veth pair, tbf at 57600 bit/s (root; a few minutes).
+e2e-netns: setup
+	scripts/e2e_netns.sh
 
 bench: setup
 	$(PY) -m bench

@@ -6,6 +6,8 @@ priors (a calibration's values when there is one, else a weak prior), so the fit
 calibration is absent or stale.
 
 Pipeline (each step is its own module):
+0. the power stream's latency behind the positions, self-calibrated (latency.py); an elevation-pattern term
+   tilt * 10 log10(cos^2 el) joins the model (linear, like P0 and n; a prior holds it near 0 unless the data ask);
 1. airborne samples only (segments.py); readings at the sensor's limits flagged as censored (censoring.py);
 2. repeated positions merged (dedup.py): a 30 Hz log against a 3 Hz GPS is not 10x the evidence;
 3. start: a coarse grid over the survey (and beyond it: the transmitter can be outside) where, for each grid
@@ -31,7 +33,8 @@ from scipy.optimize import least_squares
 
 from services.estimator.calibration import D0_M
 from services.estimator.censoring import censored_flags, detect_limits
-from services.estimator.dedup import merge_repeated
+from services.estimator.dedup import Merged, merge_repeated
+from services.estimator.latency import best_lag, shift
 from services.estimator.segments import airborne_mask
 from services.estimator.uncertainty import radius_for
 
@@ -47,23 +50,33 @@ BLOCK_CORR = 4.0  # cell side in correlation distances: exp(-4) leaves 2% correl
 BLOCK_STEPS = 3.0  # ... and at least this many sample steps, so a cell holds a piece of track
 COVERAGE_INFLATION = 3.2  # variance factor: bench_accuracy, 8 seeds x 3 scenarios needed 2.3-4.7 (see README)
 MIN_SAMPLES = 8
+# Elevation pattern: gain tilt * 10 log10(cos^2 el), cos el = horizontal / slant range. A vertical dipole (on the
+# rover and under the UAV) has its null overhead: the AERPAW runs read up to ~9 dB less directly above the rover
+# than 50 m off. Linear in tilt, so the grid still solves (P0, n, tilt) in closed form. The prior keeps it near 0
+# where the data do not ask for it (the simulator has an isotropic antenna).
+TILT_SD = 1.0  # two stacked half-wave dipoles: cos^2 each, so tilt ~ 1-2 is physical, > 3 is not
+COS2_MIN = 0.03  # cos^2 el floor (el ~ 80 deg): a real null is filled by the pattern's ripple and reflections
+N_THETA = 5  # x, y, P0, n, tilt
+LAG_GRID = 17  # per side of the latency scan's grid: a quarter of the start grid's cost, per candidate lag
 
 
 @dataclass(frozen=True)
 class Prior:
-    """Gaussian priors on P0 (dBm at d0) and n; sd in dB and unitless."""
+    """Gaussian priors on P0 (dBm at d0), n and the elevation-pattern exponent `tilt`; sd in dB and unitless."""
 
     p0_dbm: float
     p0_sd_db: float
     n: float
     n_sd: float
+    tilt: float = 0.0
+    tilt_sd: float = TILT_SD
 
 
 @dataclass(frozen=True)
 class MLSolution:
-    """x, y local m; p0_dbm at d0_m, n; cov (4, 4) of (x, y, P0, n); cov_xy (2, 2) m^2; radius95_m; sigma_db robust
-    residual scale; phi serial correlation used; n_used merged positions fitted (n_censored of them censored);
-    cost the final robust cost."""
+    """x, y local m; p0_dbm at d0_m, n; cov (5, 5) of (x, y, P0, n, tilt); cov_xy (2, 2) m^2; radius95_m;
+    sigma_db robust residual scale; phi serial correlation used; n_used merged positions fitted (n_censored of
+    them censored); cost the final robust cost."""
 
     x: float
     y: float
@@ -78,6 +91,8 @@ class MLSolution:
     n_used: int
     n_censored: int
     cost: float
+    tilt: float = 0.0  # the elevation-pattern exponent: gain tilt * 10 log10(cos^2 el), dB per dB
+    lag: int = 0  # samples the power stream was found to lag the positions (latency.py)
 
 
 def weak_prior(n_prior: float = 2.0, p0_guess_dbm: float = -60.0) -> Prior:
@@ -109,19 +124,26 @@ class _Problem:
     def set_phi(self, phi: float) -> None:
         self.phi_i = np.clip(phi, 0.0, PHI_MAX) ** (self.step / self.step_med)
 
-    def predict(self, th: Array) -> tuple[Array, Array]:
-        """Predicted rssi (M,) and its Jacobian (M, 4)."""
+    def predict(self, th: Array, pattern_locates: bool = True) -> tuple[Array, Array]:
+        """Predicted rssi (M,) and its Jacobian (M, 5) in (x_t, y_t, P0, n, tilt). `pattern_locates=False` drops the
+        elevation term's position derivative from the Jacobian (see _sandwich_cov)."""
         dx, dy = self.x - th[0], self.y - th[1]
-        d2 = np.maximum(dx * dx + dy * dy + self.dz2, MIN_RANGE_M**2)
+        h2 = dx * dx + dy * dy
+        d2 = np.maximum(h2 + self.dz2, MIN_RANGE_M**2)
         g = -5.0 * np.log10(d2) + 10.0 * np.log10(self.d0)  # -10 log10(d / d0)
-        pred = th[2] + th[3] * g
+        c2 = h2 / d2
+        live = c2 > COS2_MIN
+        q = 10.0 * np.log10(np.maximum(c2, COS2_MIN))  # 10 log10(cos^2 el)
+        pred = th[2] + th[3] * g + th[4] * q
         k = 10.0 * th[3] / LN10 / d2
-        jac = np.column_stack((k * dx, k * dy, np.ones_like(g), g))  # d pred / d(x_t, y_t, P0, n)
+        # d q / d x_t = 10/ln10 * (-2 dx / h2 + 2 dx / d2), zero on the floor
+        kq = np.where(live & pattern_locates, th[4] * 20.0 / LN10 * (1.0 / d2 - 1.0 / np.maximum(h2, 1e-9)), 0.0)
+        jac = np.column_stack(((k + kq) * dx, (k + kq) * dy, np.ones_like(g), g, q))
         return pred, jac
 
-    def residuals(self, th: Array) -> tuple[Array, Array]:
+    def residuals(self, th: Array, pattern_locates: bool = True) -> tuple[Array, Array]:
         """Whitened residuals and Jacobian: exact chain, then censored hinges, then the two prior rows."""
-        pred, jac = self.predict(th)
+        pred, jac = self.predict(th, pattern_locates)
         e = pred - self.r
         ex = self.ex
         ee, je = e[ex], jac[ex]
@@ -133,51 +155,59 @@ class _Problem:
         lo_e = np.maximum(pred[self.lo] - self.floor, 0.0)
         lo_j = jac[self.lo] * (pred[self.lo] > self.floor)[:, None]
         p = self.prior
-        pr_e = np.array([(th[2] - p.p0_dbm) / p.p0_sd_db, (th[3] - p.n) / p.n_sd]) * self.scale
-        pr_j = np.array([[0, 0, self.scale / p.p0_sd_db, 0], [0, 0, 0, self.scale / p.n_sd]], dtype=float)
+        pr_e = np.array([(th[2] - p.p0_dbm) / p.p0_sd_db, (th[3] - p.n) / p.n_sd, (th[4] - p.tilt) / p.tilt_sd])
+        pr_e = pr_e * self.scale
+        pr_j = np.zeros((3, N_THETA))
+        pr_j[0, 2], pr_j[1, 3], pr_j[2, 4] = self.scale / p.p0_sd_db, self.scale / p.n_sd, self.scale / p.tilt_sd
         return np.concatenate((we, hi_e, lo_e, pr_e)), np.vstack((wj, hi_j, lo_j, pr_j))
 
 
-def _closed_form_grid(pb: _Problem, gx: Array, gy: Array) -> tuple[Array, Array, Array]:
-    """For grid points (G,): the least-squares P0, n (with priors) and cost over the exact samples."""
+def _closed_form_grid(pb: _Problem, gx: Array, gy: Array) -> tuple[Array, Array, Array, Array]:
+    """For grid points (G,): the least-squares P0, n, tilt (with priors) and cost over the exact samples."""
     ex = pb.ex
     x, y, dz2, r = pb.x[ex], pb.y[ex], pb.dz2[ex], pb.r[ex]
-    d2 = (gx[:, None] - x[None, :]) ** 2 + (gy[:, None] - y[None, :]) ** 2 + dz2[None, :]
-    g = -5.0 * np.log10(np.maximum(d2, MIN_RANGE_M**2)) + 10.0 * np.log10(pb.d0)  # (G, M)
+    h2 = (gx[:, None] - x[None, :]) ** 2 + (gy[:, None] - y[None, :]) ** 2
+    d2 = np.maximum(h2 + dz2[None, :], MIN_RANGE_M**2)
+    g = -5.0 * np.log10(d2) + 10.0 * np.log10(pb.d0)  # (G, M)
+    q = 10.0 * np.log10(np.maximum(h2 / d2, COS2_MIN))  # (G, M)
+    del h2, d2
     m = float(x.size)
-    s = pb.scale
-    wp, wn = (s / pb.prior.p0_sd_db) ** 2, (s / pb.prior.n_sd) ** 2
-    sg, sgg, sgr = g.sum(1), (g * g).sum(1), g @ r
-    sr, srr = float(r.sum()), float(r @ r)
-    a11, a12, a22 = m + wp, sg, sgg + wn
-    b1, b2 = sr + wp * pb.prior.p0_dbm, sgr + wn * pb.prior.n
-    det = a11 * a22 - a12 * a12
-    p0 = (a22 * b1 - a12 * b2) / det
-    n = (a11 * b2 - a12 * b1) / det
-    # sum (r - p0 - n g)^2 expanded, plus the prior terms
-    cost = (srr - 2 * p0 * sr - 2 * n * sgr + m * p0 * p0 + 2 * p0 * n * sg + n * n * sgg
-            + wp * (p0 - pb.prior.p0_dbm) ** 2 + wn * (n - pb.prior.n) ** 2)
-    return p0, n, cost
+    s, p = pb.scale, pb.prior
+    w = np.array([(s / p.p0_sd_db) ** 2, (s / p.n_sd) ** 2, (s / p.tilt_sd) ** 2])
+    mu = np.array([p.p0_dbm, p.n, p.tilt])
+    sg, sq = g.sum(1), q.sum(1)
+    a = np.empty((gx.size, 3, 3))
+    a[:, 0, 0] = m + w[0]
+    a[:, 0, 1] = a[:, 1, 0] = sg
+    a[:, 0, 2] = a[:, 2, 0] = sq
+    a[:, 1, 1] = (g * g).sum(1) + w[1]
+    a[:, 1, 2] = a[:, 2, 1] = (g * q).sum(1)
+    a[:, 2, 2] = (q * q).sum(1) + w[2]
+    b = np.column_stack((np.full(gx.size, r.sum()), g @ r, q @ r)) + w * mu
+    th = np.linalg.solve(a, b[:, :, None])[:, :, 0]
+    # sum (r - P0 - n g - tilt q)^2 + sum w (th - mu)^2 = r'r + w mu'mu - 2 b'th + th' A th, and A th = b
+    cost = float(r @ r) + float(w @ (mu * mu)) - np.einsum("gi,gi->g", b, th)
+    return th[:, 0], th[:, 1], th[:, 2], cost
 
 
-def _grid_starts(pb: _Problem) -> list[Array]:
+def _grid_starts(pb: _Problem, size: int = GRID, n_starts: int = GRID_STARTS) -> list[Array]:
     x0, x1, y0, y1 = pb.x.min(), pb.x.max(), pb.y.min(), pb.y.max()
     span = max(x1 - x0, y1 - y0, 50.0)
     cx, cy = (x0 + x1) / 2, (y0 + y1) / 2
     half = span * (0.5 + GRID_MARGIN)
-    ax = np.linspace(cx - half, cx + half, GRID)
-    ay = np.linspace(cy - half, cy + half, GRID)
+    ax = np.linspace(cx - half, cx + half, size)
+    ay = np.linspace(cy - half, cy + half, size)
     gx, gy = (v.ravel() for v in np.meshgrid(ax, ay))
-    p0, n, cost = _closed_form_grid(pb, gx, gy)
+    p0, n, tilt, cost = _closed_form_grid(pb, gx, gy)
     n_lo, n_hi = 0.8, 8.0  # a grid point that needs an unphysical n is not a start
     cost = np.where((n >= n_lo) & (n <= n_hi), cost, np.inf)
     starts: list[Array] = []
-    cell = 2 * half / (GRID - 1)
+    cell = 2 * half / (size - 1)
     for k in np.argsort(cost):
-        if not np.isfinite(cost[k]) or len(starts) == GRID_STARTS:
+        if not np.isfinite(cost[k]) or len(starts) == n_starts:
             break
         if all(np.hypot(gx[k] - s[0], gy[k] - s[1]) > 2.5 * cell for s in starts):
-            starts.append(np.array([gx[k], gy[k], p0[k], n[k]]))
+            starts.append(np.array([gx[k], gy[k], p0[k], n[k], tilt[k]]))
     return starts
 
 
@@ -214,15 +244,20 @@ def _block_ids(pb: _Problem, cell_m: float) -> npt.NDArray[np.int64]:
 
 
 def _sandwich_cov(pb: _Problem, th: Array, f_scale: float, cell_m: float) -> Array:
-    """Cluster-robust sandwich covariance (4, 4): H = J' W J (Huber weights W), S = sum over spatial cells of the
-    cell's summed scores' outer product, plus the censored and prior rows as independent."""
-    e, j = pb.residuals(th)
+    """Cluster-robust sandwich covariance (5, 5): H = J' W J (Huber weights W), S = sum over spatial cells of the
+    cell's summed scores' outer product, plus the censored and prior rows as independent.
+
+    The elevation term's position derivative grows as 1 / horizontal range^2 near overhead: taken at face value, the
+    few samples that pass over the transmitter would claim to pin it to metres, which the antenna patterns of real
+    aircraft (and NLOS) do not honour. The covariance therefore credits the pattern with explaining power, not with
+    locating: its position derivative is left out here (the fit itself keeps it)."""
+    e, j = pb.residuals(th, pattern_locates=False)
     w = np.where(np.abs(e) <= f_scale, 1.0, f_scale / np.maximum(np.abs(e), 1e-12))
     h = j.T @ (w[:, None] * j)
-    sc = j * (w * e)[:, None]  # (R, 4) scores
+    sc = j * (w * e)[:, None]  # (R, 5) scores
     m_chain = pb.ex.size
     ids = _block_ids(pb, cell_m)
-    g = np.zeros((int(ids.max()) + 1, 4))
+    g = np.zeros((int(ids.max()) + 1, N_THETA))
     np.add.at(g, ids, sc[:m_chain])
     rest = sc[m_chain:]
     s = g.T @ g + rest.T @ rest
@@ -232,15 +267,21 @@ def _sandwich_cov(pb: _Problem, th: Array, f_scale: float, cell_m: float) -> Arr
     return np.asarray(hinv @ s @ hinv * n_blocks / max(n_blocks - 1.0, 1.0), dtype=float)
 
 
-def ml_estimate(x_m: Array, y_m: Array, dz_m: Array, rssi_dbm: Array, prior: Prior, d0_m: float = D0_M,
-                starts: list[tuple[float, float]] | None = None, ceiling_dbm: float | None = None,
-                floor_dbm: float | None = None) -> MLSolution:
-    """Fit (x, y, P0, n). x, y (N,) local m; dz (N,) receiver height above the transmitter, m; rssi (N,) dB(m);
-    prior on P0/n; starts: extra (x, y) starting points (e.g. the svd solution). Raises ValueError with fewer than
-    MIN_SAMPLES distinct airborne positions."""
-    x_m, y_m, dz_m, rssi_dbm = (np.asarray(v, dtype=float) for v in (x_m, y_m, dz_m, rssi_dbm))
-    ok = np.isfinite(x_m) & np.isfinite(y_m) & np.isfinite(dz_m) & np.isfinite(rssi_dbm)
-    x_m, y_m, dz_m, rssi_dbm = x_m[ok], y_m[ok], dz_m[ok], rssi_dbm[ok]
+def _local_scale(pb: _Problem, th: Array) -> float:
+    """Robust residual scale (dB) at the best point of a fine closed-form grid around a coarse grid point th: the
+    coarse grid's spacing alone (~10-20 m) changes the scale more than a wrong pairing does."""
+    half = max(pb.x.max() - pb.x.min(), pb.y.max() - pb.y.min(), 50.0) * (0.5 + GRID_MARGIN) / (LAG_GRID - 1)
+    ax = np.linspace(-half, half, 7)
+    gx, gy = (v.ravel() for v in np.meshgrid(th[0] + ax, th[1] + ax))
+    p0, n, tilt, cost = _closed_form_grid(pb, gx, gy)
+    k = int(np.argmin(cost))
+    return _robust_sigma(pb.predict(np.array([gx[k], gy[k], p0[k], n[k], tilt[k]]))[0][pb.ex] - pb.r[pb.ex])
+
+
+def _prepare(x_m: Array, y_m: Array, dz_m: Array, rssi_dbm: Array, prior: Prior, d0_m: float,
+             ceiling_dbm: float | None, floor_dbm: float | None
+             ) -> tuple[_Problem, Merged, npt.NDArray[np.bool_], npt.NDArray[np.bool_]]:
+    """Airborne samples, censoring, merged repeats -> the fit's problem (and the merge and censored groups)."""
     air = airborne_mask(dz_m)
     x_m, y_m, dz_m, rssi_dbm = x_m[air], y_m[air], dz_m[air], rssi_dbm[air]
     limits = detect_limits(rssi_dbm, ceiling_dbm, floor_dbm)
@@ -258,14 +299,40 @@ def ml_estimate(x_m: Array, y_m: Array, dz_m: Array, rssi_dbm: Array, prior: Pri
     pb = _Problem(mg.x, mg.y, mg.dz, mg.rssi_dbm, grp_hi, grp_lo, limits.ceiling_dbm, limits.floor_dbm, d0_m, prior)
     if pb.ex.size < MIN_SAMPLES:
         raise ValueError("too few uncensored readings")
+    return pb, mg, grp_hi, grp_lo
+
+
+def ml_estimate(x_m: Array, y_m: Array, dz_m: Array, rssi_dbm: Array, prior: Prior, d0_m: float = D0_M,
+                starts: list[tuple[float, float]] | None = None, ceiling_dbm: float | None = None,
+                floor_dbm: float | None = None, estimate_lag: bool = True) -> MLSolution:
+    """Fit (x, y, P0, n). x, y (N,) local m; dz (N,) receiver height above the transmitter, m; rssi (N,) dB(m);
+    prior on P0/n; starts: extra (x, y) starting points (e.g. the svd solution); estimate_lag: self-calibrate the
+    power stream's latency (latency.py; the arrays must then be in time order). Raises ValueError with fewer than
+    MIN_SAMPLES distinct airborne positions."""
+    x_m, y_m, dz_m, rssi_dbm = (np.asarray(v, dtype=float) for v in (x_m, y_m, dz_m, rssi_dbm))
+    ok = np.isfinite(x_m) & np.isfinite(y_m) & np.isfinite(dz_m) & np.isfinite(rssi_dbm)
+    x_m, y_m, dz_m, rssi_dbm = x_m[ok], y_m[ok], dz_m[ok], rssi_dbm[ok]
+
+    def quick_scale(x: Array, y: Array, dz: Array, r: Array) -> float:
+        try:
+            q = _prepare(x, y, dz, r, prior, d0_m, ceiling_dbm, floor_dbm)[0]
+        except ValueError:
+            return float("inf")
+        st = _grid_starts(q, LAG_GRID, 1)
+        return _local_scale(q, st[0]) if st else float("inf")
+
+    lag, _s, _s0 = best_lag(x_m, y_m, dz_m, rssi_dbm, quick_scale) if estimate_lag else (0, 0.0, 0.0)
+    x_m, y_m, dz_m, rssi_dbm = shift(x_m, y_m, dz_m, rssi_dbm, lag)
+    pb, mg, grp_hi, grp_lo = _prepare(x_m, y_m, dz_m, rssi_dbm, prior, d0_m, ceiling_dbm, floor_dbm)
 
     # pass 1: iid residuals, scale from the best grid point's closed-form fit
     cands = _grid_starts(pb)
     i0 = pb.ex[int(np.argmax(pb.r[pb.ex]))]
     for sx, sy in [(float(pb.x[i0]), float(pb.y[i0])), *(starts or [])]:
         if np.isfinite(sx) and np.isfinite(sy):
-            p0, n, _c = _closed_form_grid(pb, np.array([sx]), np.array([sy]))
-            cands.append(np.array([sx, sy, float(np.clip(p0[0], -200, 50)), float(np.clip(n[0], 1.0, 6.0))]))
+            p0, n, tilt, _c = _closed_form_grid(pb, np.array([sx]), np.array([sy]))
+            cands.append(np.array([sx, sy, float(np.clip(p0[0], -200, 50)), float(np.clip(n[0], 1.0, 6.0)),
+                                   float(np.clip(tilt[0], -3.0, 3.0))]))
     best: tuple[Array, float] | None = None
     for c in cands:
         e0 = pb.predict(c)[0][pb.ex] - pb.r[pb.ex]
@@ -293,4 +360,4 @@ def ml_estimate(x_m: Array, y_m: Array, dz_m: Array, rssi_dbm: Array, prior: Pri
     cov_xy = 0.5 * (cov[:2, :2] + cov[:2, :2].T)
     return MLSolution(float(th[0]), float(th[1]), float(th[2]), d0_m, float(th[3]), cov, cov_xy,
                       radius_for(cov_xy), float(_robust_sigma(e)), float(phi), int(mg.x.size),
-                      int(grp_hi.sum() + grp_lo.sum()), cost)
+                      int(grp_hi.sum() + grp_lo.sum()), cost, float(th[4]), int(lag))

@@ -1,9 +1,12 @@
 """`rssiloc recorder`: record Zenoh keys into MCAP.
 
-Consumes: `--keys` (default `rssiloc/**`, which covers every key of the registry) through an AdvancedSubscriber:
-what the publishers still cache when it starts (a recorder started mid-flight records the flight so far) and what a
-link outage made it miss are recovered, so the recording has no gap (`--live-only`: a plain subscriber, nothing
-recovered). Produces: FILE.mcap (and `rssiloc/all/status/recorder` counters).
+Consumes: `--keys` (default `rssiloc/**`, which covers every key of the registry). The keys of `--recover`
+(default: samples, calibrations and the simulator's truth) come through AdvancedSubscribers: what their publishers
+still cache when the recorder starts (a recorder started mid-flight records the flight so far) and what a link
+outage made it miss are recovered, so the recording of the samples has no gap. Everything else (positions at map
+rate, estimates, status) is recorded as it arrives: recovering it too would double the traffic that must cross a
+57600 bit/s radio after an outage, within the 10 s a recovery query is given. `--live-only`: recover nothing.
+Produces: FILE.mcap (and `rssiloc/all/status/recorder` counters).
 Zenoh callbacks only enqueue; one thread writes, so the file is never
 touched concurrently. The open chunk is flushed at least once per second (`--flush-s`), so a crash loses at most
 about a second; SIGINT/SIGTERM finish the file (summary and index written). A write error stops the recorder with
@@ -29,6 +32,7 @@ from services.runtime.bus import Bus
 from services.runtime.service import Ready, add_common_args, service_main
 
 STATUS_VEHICLE = "all"
+RECOVERED_KEYS = (keys.rssi_all(), keys.calibration_all(), f"{keys.ROOT}/*/truth")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -38,6 +42,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--keys", default=keys.ALL, help=f"key expression to record (default: {keys.ALL})")
     parser.add_argument("--split-mb", type=float, default=0.0,
                         help="start a new file FILE-NNNN.mcap after this many MB (default: 0 = one file)")
+    parser.add_argument("--recover", action="append", default=None, metavar="KEYEXPR",
+                        help="keys whose history and gaps are recovered from their publishers' caches (repeatable; "
+                             f"default: {', '.join(RECOVERED_KEYS)})")
     parser.add_argument("--live-only", action="store_true",
                         help="record only what arrives live: no history from publishers' caches, no gap recovery")
     parser.add_argument("--flush-s", type=float, default=1.0, help="flush the open chunk at least this often (s)")
@@ -87,7 +94,25 @@ def run(bus: Bus, args: argparse.Namespace, stop: threading.Event, ready: Ready)
         status = ServiceStatus(0, STATUS_VEHICLE, "recorder", instance, bus.counters.snapshot())
         bus.publish(keys.status(STATUS_VEHICLE, "recorder"), status)
 
-    bus.subscribe_raw(args.keys, on_sample, history=not args.live_only)
+    selected = zenoh.KeyExpr(args.keys)
+    recovered = []
+    for expr in ([] if args.live_only else [zenoh.KeyExpr(k) for k in (args.recover or RECOVERED_KEYS)]):
+        # recover exactly the selected part: the narrower of the two when one includes the other
+        narrower = expr if selected.includes(expr) else selected if expr.includes(selected) else None
+        if narrower is not None:
+            recovered.append(narrower)
+            bus.subscribe_raw(str(narrower), on_sample, history=True)
+    by_recovery: dict[str, bool] = {}
+
+    def on_live_sample(sample: zenoh.Sample) -> None:
+        key = str(sample.key_expr)
+        taken = by_recovery.get(key)
+        if taken is None:  # once per key: is it already delivered by a recovering subscriber?
+            taken = by_recovery[key] = any(expr.intersects(sample.key_expr) for expr in recovered)
+        if not taken:
+            on_sample(sample)
+
+    bus.subscribe_raw(args.keys, on_live_sample)
     ready()
     code = 0
     last_flush = last_status = time.monotonic()
