@@ -268,8 +268,11 @@ class Estimator:
                 if not final:
                     continue  # a pure function of the samples: no history to keep
                 try:
+                    dt = np.diff(tr.t_ns[:n]) / 1e9
+                    interval = float(np.median(dt)) if dt.size else None  # lag search only where it can matter
                     cov = sol_ml = ml_estimate(x, y, dz, rssi, _ml_prior(cal, self.config.n_prior),
-                                               cal.d0_m if cal is not None else D0_M, starts=self._ml_starts(ch, n))
+                                               cal.d0_m if cal is not None else D0_M, starts=self._ml_starts(ch, n),
+                                               sample_interval_s=interval)
                 except ValueError as exc:
                     log.debug("%s channel %d ml: %s", ch.vehicle, ch.channel, exc)
                     continue

@@ -16,7 +16,8 @@ import numpy as np
 import numpy.typing as npt
 
 Array = npt.NDArray[np.float64]
-LAG_CANDIDATES = tuple(range(0, 301, 30))  # samples: 0-10 s at 30 Hz, 0-5 min at 1 Hz (never that large: a cap)
+LAG_CANDIDATES = tuple(range(0, 301, 30))  # samples: 0-10 s at 30 Hz
+MAX_LAG_S = 10.0  # no receiver-to-logger latency beyond this is plausible: at 1 Hz no candidate fits, no search
 MIN_GAIN = 0.25  # a shifted pairing must cut the robust residual scale by 25% (AERPAW: 30-56%); on the simulator a
 # 10% bar let sampling noise pick lags and the 95% region lost coverage (gtu-flight 0.38)
 MIN_LEFT = 0.8  # a shift may not drop more than 20% of the readings
@@ -29,13 +30,24 @@ def shift(x: Array, y: Array, dz: Array, r: Array, lag: int) -> tuple[Array, Arr
     return x[:-lag], y[:-lag], dz[:-lag], r[lag:]
 
 
+def max_lag_samples(sample_interval_s: float | None) -> int:
+    """The largest candidate lag worth trying for readings `sample_interval_s` apart (None: unknown, try all)."""
+    if sample_interval_s is None or not np.isfinite(sample_interval_s) or sample_interval_s <= 0:
+        return LAG_CANDIDATES[-1]
+    return int(MAX_LAG_S / sample_interval_s)
+
+
 def best_lag(x: Array, y: Array, dz: Array, r: Array,
-             score_fn: Callable[[Array, Array, Array, Array], float]) -> tuple[int, float, float]:
+             score_fn: Callable[[Array, Array, Array, Array], float],
+             max_lag: int = LAG_CANDIDATES[-1]) -> tuple[int, float, float]:
     """(lag in samples, its score, the score at lag 0). Inputs (N,) in time order; score_fn gives the robust
-    residual scale (dB) of a quick fit, or inf when it cannot fit."""
+    residual scale (dB) of a quick fit, or inf when it cannot fit. Lags above `max_lag` samples are not tried."""
+    candidates = [lag for lag in LAG_CANDIDATES[1:] if lag <= max_lag]
+    if not candidates:
+        return 0, 0.0, 0.0
     base = score_fn(x, y, dz, r)
     best, best_score = 0, base
-    for lag in LAG_CANDIDATES[1:]:
+    for lag in candidates:
         if x.size - lag < MIN_LEFT * x.size:
             break
         s = score_fn(*shift(x, y, dz, r, lag))

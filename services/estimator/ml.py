@@ -34,7 +34,7 @@ from scipy.optimize import least_squares
 from services.estimator.calibration import D0_M
 from services.estimator.censoring import censored_flags, detect_limits
 from services.estimator.dedup import Merged, merge_repeated
-from services.estimator.latency import best_lag, shift
+from services.estimator.latency import best_lag, max_lag_samples, shift
 from services.estimator.segments import airborne_mask
 from services.estimator.uncertainty import radius_for
 
@@ -304,10 +304,12 @@ def _prepare(x_m: Array, y_m: Array, dz_m: Array, rssi_dbm: Array, prior: Prior,
 
 def ml_estimate(x_m: Array, y_m: Array, dz_m: Array, rssi_dbm: Array, prior: Prior, d0_m: float = D0_M,
                 starts: list[tuple[float, float]] | None = None, ceiling_dbm: float | None = None,
-                floor_dbm: float | None = None, estimate_lag: bool = True) -> MLSolution:
+                floor_dbm: float | None = None, estimate_lag: bool = True,
+                sample_interval_s: float | None = None) -> MLSolution:
     """Fit (x, y, P0, n). x, y (N,) local m; dz (N,) receiver height above the transmitter, m; rssi (N,) dB(m);
     prior on P0/n; starts: extra (x, y) starting points (e.g. the svd solution); estimate_lag: self-calibrate the
-    power stream's latency (latency.py; the arrays must then be in time order). Raises ValueError with fewer than
+    power stream's latency (latency.py; the arrays must then be in time order) up to MAX_LAG_S, given the median
+    `sample_interval_s` between readings (None: unknown, every candidate). Raises ValueError with fewer than
     MIN_SAMPLES distinct airborne positions."""
     x_m, y_m, dz_m, rssi_dbm = (np.asarray(v, dtype=float) for v in (x_m, y_m, dz_m, rssi_dbm))
     ok = np.isfinite(x_m) & np.isfinite(y_m) & np.isfinite(dz_m) & np.isfinite(rssi_dbm)
@@ -321,7 +323,8 @@ def ml_estimate(x_m: Array, y_m: Array, dz_m: Array, rssi_dbm: Array, prior: Pri
         st = _grid_starts(q, LAG_GRID, 1)
         return _local_scale(q, st[0]) if st else float("inf")
 
-    lag, _s, _s0 = best_lag(x_m, y_m, dz_m, rssi_dbm, quick_scale) if estimate_lag else (0, 0.0, 0.0)
+    lag, _s, _s0 = (best_lag(x_m, y_m, dz_m, rssi_dbm, quick_scale, max_lag_samples(sample_interval_s))
+                    if estimate_lag else (0, 0.0, 0.0))
     x_m, y_m, dz_m, rssi_dbm = shift(x_m, y_m, dz_m, rssi_dbm, lag)
     pb, mg, grp_hi, grp_lo = _prepare(x_m, y_m, dz_m, rssi_dbm, prior, d0_m, ceiling_dbm, floor_dbm)
 
