@@ -22,13 +22,12 @@ from schemas.messages import Calibration, RssiSample, ServiceStatus
 from services.estimator.cli_args import (
     add_calibration_args,
     add_method_args,
-    fixed_calibration,
+    engine_config,
     parse_beacon,
     parse_channels,
     parse_methods,
 )
 from services.estimator.engine import DEFAULT_METHOD, METHODS, EngineConfig, Estimator, Outputs
-from services.estimator.paper import PaperParams
 from services.runtime.bus import Bus
 from services.runtime.service import Ready, add_common_args, default_instance, service_main
 
@@ -58,14 +57,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def make_config(parser: argparse.ArgumentParser, args: argparse.Namespace) -> EngineConfig:
-    if args.every < 1:
-        parser.error("--every must be >= 1")
-    methods = tuple(dict.fromkeys(m for ms in (args.method or [(DEFAULT_METHOD,)]) for m in ms))
-    return EngineConfig(
-        site=args.site, methods=methods, every=args.every,
-        channels=args.channels, beacon=args.beacon, fixed=fixed_calibration(parser, args), n_prior=args.n_prior,
-        tx_height_m=args.tx_height, paper=PaperParams(m_a=args.m_a, every=args.every), fuse=args.fuse,
-    )
+    return engine_config(parser, args, args.site)
 
 
 def run(bus: Bus, args: argparse.Namespace, stop: threading.Event, ready: Ready) -> int:

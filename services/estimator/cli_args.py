@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import argparse
 
-from services.estimator.engine import METHODS, Beacon, FixedCalibration
+from services.estimator.engine import DEFAULT_METHOD, METHODS, Beacon, EngineConfig, FixedCalibration
+from services.estimator.paper import PaperParams
 
 
 def parse_methods(text: str) -> tuple[str, ...]:
@@ -74,3 +75,20 @@ def fixed_calibration(parser: argparse.ArgumentParser, args: argparse.Namespace)
     if args.d0 <= 0 or not 0.5 <= args.n_exp <= 10:
         parser.error("need --d0 > 0 and 0.5 <= --n <= 10")
     return FixedCalibration(args.p0, args.d0, args.n_exp)
+
+
+def engine_config(parser: argparse.ArgumentParser, args: argparse.Namespace, site: str,
+                  beacon: Beacon | None = None) -> EngineConfig:
+    """The EngineConfig the flags of add_calibration_args / add_method_args (and --method, --channels, --beacon,
+    --fuse where a command has them) describe; parser.error() for flags that contradict each other."""
+    if args.every < 1:
+        parser.error("--every must be >= 1")
+    given = args.method or [(DEFAULT_METHOD,)]
+    groups = [given] if isinstance(given, tuple) else given  # one --method, or several (action="append")
+    methods = tuple(dict.fromkeys(m for ms in groups for m in ms))
+    return EngineConfig(
+        site=site, methods=methods, every=args.every, channels=args.channels,
+        beacon=beacon if beacon is not None else args.beacon, fixed=fixed_calibration(parser, args),
+        n_prior=args.n_prior, tx_height_m=args.tx_height, paper=PaperParams(m_a=args.m_a, every=args.every),
+        fuse=getattr(args, "fuse", None),
+    )

@@ -22,13 +22,12 @@ from schemas.messages import Calibration, Estimate, RssiSample
 from services.estimator.cli_args import (
     add_calibration_args,
     add_method_args,
-    fixed_calibration,
+    engine_config,
     parse_beacon,
     parse_channels,
     parse_methods,
 )
 from services.estimator.engine import DEFAULT_METHOD, EngineConfig, Estimator
-from services.estimator.paper import PaperParams
 from services.estimator.selfcal import self_calibrate
 from services.offline.loaders import load
 from services.runtime.geo import LocalFrame
@@ -107,13 +106,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     setup_logging(args.log_level if not args.json else max(args.log_level, "WARNING", key=_level))
-    if args.every < 1:
-        parser.error("--every must be >= 1")
-    methods = tuple(dict.fromkeys(m for ms in (args.method or [(DEFAULT_METHOD,)]) for m in ms))
-    config = EngineConfig(site="offline", methods=methods, every=args.every, channels=args.channels,
-                          beacon=args.beacon, fixed=fixed_calibration(parser, args), n_prior=args.n_prior,
-                          tx_height_m=args.tx_height, paper=PaperParams(m_a=args.m_a, every=args.every),
-                          fuse=args.fuse)
+    config = engine_config(parser, args, "offline")
     try:
         estimates, rejected = estimate_file(args.file, config)
     except (OSError, ValueError) as exc:

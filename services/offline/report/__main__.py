@@ -17,13 +17,11 @@ from pathlib import Path
 from services.estimator.cli_args import (
     add_calibration_args,
     add_method_args,
-    fixed_calibration,
+    engine_config,
     parse_beacon,
     parse_channels,
     parse_methods,
 )
-from services.estimator.engine import EngineConfig
-from services.estimator.paper import PaperParams
 from services.offline.report.analysis import analyse
 from services.offline.report.data import load_report_input
 from services.offline.report.figure import render
@@ -69,9 +67,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         known = [t for t in inp.truth.transmitters if t.role == "beacon"]
         if known:
             beacon = parse_beacon(f"{known[0].channel},{known[0].lat},{known[0].lon},{known[0].height_m}")
-    config = EngineConfig(site="report", methods=args.method, every=args.every, channels=args.channels,
-                          beacon=beacon, fixed=fixed_calibration(parser, args), n_prior=args.n_prior,
-                          tx_height_m=args.tx_height, paper=PaperParams(m_a=args.m_a, every=args.every))
+    config = engine_config(parser, args, "report", beacon)
     analysis = analyse(inp, config)
     png = args.png or args.out.with_suffix(".png")
     args.out.parent.mkdir(parents=True, exist_ok=True)
