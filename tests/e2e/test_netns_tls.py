@@ -1,0 +1,206 @@
+"""The radio link over mutual TLS, access control at the ground router, and a stranger refused.
+
+Topology: the `uav` and `gcs` namespaces of netns.py (veth, tbf 57600 bit/s), plus a third namespace `rl-str-<pid>`
+(the stranger) on its own unshaped veth to the gcs namespace (10.77.1.1/30 - 10.77.1.2/30), with a route to the gcs
+router's radio address. Both routers run deploy/tls/*.json5.template rendered with certificates that the test makes
+with openssl (tests/e2e/tls.py) in its tmp dir: a fleet CA, `gcs` (SAN IP:10.77.0.2), `v1` (CN = vehicle id).
+
+1. mTLS: the uav router dials tls/10.77.0.2:7447 and both routers' liveliness tokens cross the link; data published
+   by a client of the uav router reaches a client of the gcs router.
+2. Access control (gcs router, subject = the certificate CN `v1`): puts on rssiloc/v1/** pass, puts on
+   rssiloc/v2/** from the same session are dropped at the gcs router.
+3. Stranger: a session with no certificate, one with a certificate of another CA (claiming CN v1), and a plain TCP
+   session are all refused by the gcs router; the same probe with v1's certificate is admitted (the control that
+   proves the route works and only the certificate differs).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import os
+import re
+import subprocess
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+import zenoh
+
+from schemas import keys
+from schemas.messages import RssiSample
+from schemas.validation import encode
+from services.runtime.bus import Bus
+from services.runtime.processes import Proc
+from tests.e2e.netns import ROUTER_PORT, Host, TwoHosts, sh, two_hosts
+from tests.e2e.stack import QUIET, Observer, Stack, wait_for
+from tests.e2e.tls import PROBE_REFUSED, Pki, make_pki, render
+
+pytestmark = [pytest.mark.integration]
+
+VEHICLE = "v1"
+STRANGER_ADDR, STRANGER_GW = "10.77.1.1", "10.77.1.2"  # the stranger's own /30 to the gcs namespace
+STR_RE = re.compile(r"^rl-str-(\d+)$")
+N_PUTS = 20
+
+
+def tls_endpoint(host: Host) -> str:
+    return f"tls/{host.addr}:{ROUTER_PORT}"
+
+
+@dataclass
+class TlsStack:
+    stack: Stack
+    pki: Pki
+    stranger: Host
+
+
+def _remove_stale_strangers() -> None:
+    for line in sh("ip", "netns", "list", check=False).stdout.splitlines():
+        m = STR_RE.match(line.split()[0]) if line.split() else None
+        if m and not Path(f"/proc/{m.group(1)}").exists():
+            sh("ip", "netns", "del", line.split()[0], check=False)
+
+
+@contextlib.contextmanager
+def stranger_host(hosts: TwoHosts) -> Iterator[Host]:
+    """A third namespace joined to the gcs namespace by its own veth, routed to the gcs router's radio address."""
+    _remove_stale_strangers()
+    pid = os.getpid()
+    ns, dev, gcs_dev = f"rl-str-{pid}", f"rls{pid}"[:15], f"rlx{pid}"[:15]
+    sh("ip", "netns", "add", ns)
+    try:
+        sh("ip", "link", "add", dev, "netns", ns, "type", "veth", "peer", "name", gcs_dev, "netns", hosts.gcs.ns)
+        sh("ip", "-n", ns, "addr", "add", f"{STRANGER_ADDR}/30", "dev", dev)
+        sh("ip", "-n", hosts.gcs.ns, "addr", "add", f"{STRANGER_GW}/30", "dev", gcs_dev)
+        for n, d in ((ns, dev), (ns, "lo"), (hosts.gcs.ns, gcs_dev)):
+            sh("ip", "-n", n, "link", "set", d, "up")
+        # the gcs router listens on its radio address only; the gcs host delivers it from any of its interfaces
+        sh("ip", "-n", ns, "route", "add", f"{hosts.gcs.addr}/32", "via", STRANGER_GW)
+        yield Host("stranger", ns, STRANGER_ADDR, dev, hosts.gcs.sock.parent / "stranger.sock")
+    finally:
+        sh("ip", "netns", "del", ns, check=False)
+
+
+def start_tls_routers(hosts: TwoHosts, pki: Pki, work: Path) -> Stack:
+    """Both routers from the deploy/tls templates; the gcs also listens on its Unix socket for the test."""
+    gcs_conf = render("gcs-router.json5.template", work / "gcs-router.json5", GCS_ADDRESS=hosts.gcs.addr,
+                      CA=pki.ca.cert, KEY=pki.gcs.key, CERT=pki.gcs.cert, VEHICLE=VEHICLE)
+    ident = pki.vehicles[VEHICLE]
+    uav_conf = render("uav-router.json5.template", work / "uav-router.json5", GCS_ADDRESS=hosts.gcs.addr,
+                      CA=pki.ca.cert, KEY=ident.key, CERT=ident.cert)
+    routers = {
+        "gcs": hosts.spawn(hosts.gcs, "router-gcs", [
+            "services.runtime.router", "--instance", "gcs", "--config", str(gcs_conf), *QUIET,
+            "--listen", Host.local_endpoint, "--listen", hosts.gcs.sock_endpoint, "--listen", tls_endpoint(hosts.gcs)]),
+        "uav": hosts.spawn(hosts.uav, "router-uav", [
+            "services.runtime.router", "--instance", "uav", "--config", str(uav_conf), *QUIET,
+            "--listen", Host.local_endpoint, "--listen", hosts.uav.sock_endpoint]),
+    }
+    for role, host in (("gcs", hosts.gcs), ("uav", hosts.uav)):
+        wait_for(host.sock.exists, 20, f"router-{role} did not listen on {host.sock}", list(routers.values()))
+    stack = Stack(hosts, routers, Observer.open(hosts.uav), Observer.open(hosts.gcs))
+    # each router's own token seen from the other side: the TLS link is up and carries the routing
+    stack.gcs_obs.watch.wait("router", 2, 40, list(routers.values()))
+    stack.uav_obs.watch.wait("router", 2, 40, list(routers.values()))
+    return stack
+
+
+@pytest.fixture(scope="module")
+def tls_stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[TlsStack]:
+    work = tmp_path_factory.mktemp("tls")
+    with two_hosts(work) as hosts:
+        pki = make_pki(work / "pki", f"IP:{hosts.gcs.addr}")
+        stack = start_tls_routers(hosts, pki, work)
+        try:
+            with stranger_host(hosts) as stranger:
+                yield TlsStack(stack, pki, stranger)
+        finally:
+            stack.close()
+
+
+def sample(vehicle: str, i: int) -> RssiSample:
+    return RssiSample(t_ns=1_700_000_000_000_000_000 + i * 1_000_000_000, vehicle=vehicle, channel=0, lat=35.7,
+                      lon=-78.7, alt_m=150.0, rel_alt_m=60.0, rssi_dbm=-80.0 - i % 7)
+
+
+@pytest.mark.timeout(120)
+def test_mtls_link_admits_vehicle_and_acl_holds_it_to_its_own_keys(tls_stack: TlsStack) -> None:
+    stack = tls_stack.stack
+    stack.gcs_obs.count_samples(recover=False)
+    uav = stack.uav_obs.session
+    # v2's puts go first on the same link and priority as v1's: once every v1 put has arrived, so would have v2's.
+    # BLOCK, as ingest publishes: the default (drop) lets the uav router drop puts when the 57600 bit/s link is busy
+    block = zenoh.CongestionControl.BLOCK
+    for i in range(N_PUTS):
+        for vehicle in ("v2", VEHICLE):
+            uav.put(keys.rssi(vehicle, 0), encode(sample(vehicle, i)), encoding=zenoh.Encoding.APPLICATION_JSON,
+                    congestion_control=block)
+    wait_for(lambda: stack.gcs_obs.counts().get((VEHICLE, 0), 0) >= N_PUTS, 40,
+             lambda: f"gcs saw {stack.gcs_obs.counts()} of {N_PUTS} v1 puts", list(stack.routers.values()))
+    counts = stack.gcs_obs.counts()
+    assert counts[(VEHICLE, 0)] == N_PUTS
+    assert counts.get(("v2", 0), 0) == 0, "the gcs router let vehicle v1 publish under rssiloc/v2/**"
+    # the refusal is the gcs router's: the uav side itself saw both (its own router does no access control)
+    assert all(r.running() for r in stack.routers.values())
+
+
+def run_probe(hosts: TwoHosts, stranger: Host, name: str, endpoint: str, key: str, *extra: str) -> Proc:
+    return hosts.spawn(stranger, name, ["tests.e2e.tls", endpoint, key, "--timeout-ms", "6000", *extra])
+
+
+@pytest.mark.timeout(120)
+def test_stranger_without_fleet_certificate_is_refused(tls_stack: TlsStack) -> None:
+    stack, pki, stranger = tls_stack.stack, tls_stack.pki, tls_stack.stranger
+    hosts = stack.hosts
+    ca = ("--ca", str(pki.ca.cert))
+    gcs_tls = tls_endpoint(hosts.gcs)
+    received: list[str] = []
+    sub = stack.gcs_obs.session.declare_subscriber("rssiloc/*/probe/*", lambda s: received.append(str(s.key_expr)))
+    try:
+        probes = {  # all at once: each refusal costs the probe's connect timeout
+            "no-cert": run_probe(hosts, stranger, "probe-no-cert", gcs_tls, f"rssiloc/{VEHICLE}/probe/no-cert", *ca),
+            "rogue": run_probe(hosts, stranger, "probe-rogue", gcs_tls, f"rssiloc/{VEHICLE}/probe/rogue", *ca,
+                               "--cert", str(pki.rogue.cert), "--key-file", str(pki.rogue.key)),
+            "plain-tcp": run_probe(hosts, stranger, "probe-tcp", f"tcp/{hosts.gcs.addr}:{ROUTER_PORT}",
+                                   f"rssiloc/{VEHICLE}/probe/plain-tcp"),
+            "fleet": run_probe(hosts, stranger, "probe-fleet", gcs_tls, f"rssiloc/{VEHICLE}/probe/fleet", *ca,
+                               "--cert", str(pki.vehicles[VEHICLE].cert),
+                               "--key-file", str(pki.vehicles[VEHICLE].key)),
+        }
+        codes = {}
+        for name, proc in probes.items():
+            try:
+                codes[name] = proc.wait(60)
+            except subprocess.TimeoutExpired:
+                codes[name] = -1
+        logs = "\n".join(f"--- {n}: {p.log()[-800:]}" for n, p in probes.items())
+        assert codes["fleet"] == 0, f"the control probe (fleet certificate) was not admitted: {codes}\n{logs}"
+        wait_for(lambda: f"rssiloc/{VEHICLE}/probe/fleet" in received, 20, f"the control probe's put never "
+                 f"reached the gcs: {received}\n{logs}")
+        for name in ("no-cert", "rogue", "plain-tcp"):
+            assert codes[name] == PROBE_REFUSED, f"{name} was not refused: {codes}\n{logs}"
+        assert received == [f"rssiloc/{VEHICLE}/probe/fleet"], received
+        assert all(r.running() for r in stack.routers.values())
+    finally:
+        sub.undeclare()
+
+
+@pytest.mark.timeout(120)
+def test_history_recovery_crosses_the_access_control(tls_stack: TlsStack) -> None:
+    """What ingest and the GCS estimator do (AdvancedPublisher cache, AdvancedSubscriber history) is admitted: the
+    cache's query, its replies under rssiloc/v1/** and the publisher's liveliness all pass the gcs router."""
+    stack = tls_stack.stack
+    bus = Bus(stack.uav_obs.session)
+    n = 30
+    for i in range(n):  # all before anyone at the gcs subscribes: only the cache can deliver them
+        bus.publish(keys.rssi(VEHICLE, 1), dataclasses.replace(sample(VEHICLE, i), channel=1), cache=100)
+    late = Observer.open(stack.hosts.gcs)
+    try:
+        late.count_samples(recover=True)
+        wait_for(lambda: late.counts().get((VEHICLE, 1), 0) >= n, 60,
+                 lambda: f"late gcs subscriber recovered {late.counts()} of {n}", list(stack.routers.values()))
+        assert late.counts()[(VEHICLE, 1)] == n
+    finally:
+        late.close()
