@@ -11,7 +11,8 @@ import sys
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-QUICK_ARGS = {"paper_table": ["--quick"]}  # the full 20-seed table takes long: run it by hand
+# the full runs take long (paper table 20 seeds ~12 min, accuracy 30 seeds ~5 min): run them by hand, as in README
+QUICK_ARGS = {"paper_table": ["--quick"], "accuracy": ["--seeds", "5", "--paper-seeds", "1"]}
 
 
 def main(argv: list[str]) -> int:
