@@ -133,10 +133,14 @@ def test_mtls_link_admits_vehicle_and_acl_holds_it_to_its_own_keys(tls_stack: Tl
     # v2's puts go first on the same link and priority as v1's: once every v1 put has arrived, so would have v2's.
     # BLOCK, as ingest publishes: the default (drop) lets the uav router drop puts when the 57600 bit/s link is busy
     block = zenoh.CongestionControl.BLOCK
+    pubs = {v: uav.declare_publisher(keys.rssi(v, 0), encoding=zenoh.Encoding.APPLICATION_JSON,
+                                     congestion_control=block) for v in ("v2", VEHICLE)}
+    # the gcs subscriber's declaration must reach the uav side first, or its session drops the puts as unwanted
+    wait_for(lambda: all(p.matching_status.matching for p in pubs.values()), 30,
+             "the gcs subscriber never reached the uav side", list(stack.routers.values()))
     for i in range(N_PUTS):
         for vehicle in ("v2", VEHICLE):
-            uav.put(keys.rssi(vehicle, 0), encode(sample(vehicle, i)), encoding=zenoh.Encoding.APPLICATION_JSON,
-                    congestion_control=block)
+            pubs[vehicle].put(encode(sample(vehicle, i)))
     wait_for(lambda: stack.gcs_obs.counts().get((VEHICLE, 0), 0) >= N_PUTS, 40,
              lambda: f"gcs saw {stack.gcs_obs.counts()} of {N_PUTS} v1 puts", list(stack.routers.values()))
     counts = stack.gcs_obs.counts()
