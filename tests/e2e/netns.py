@@ -159,15 +159,17 @@ class TwoHosts:
         return stats
 
     # -- processes ----------------------------------------------------------------------------------------------
-    def spawn(self, host: Host, name: str, argv: Sequence[str]) -> Proc:
-        """Start `python -m argv...` inside `host`'s namespace, in its own session, output to work/logs/name.log."""
+    def spawn(self, host: Host, name: str, argv: Sequence[str], program: str | None = None) -> Proc:
+        """Start `python -m argv...` (or `program argv...`) inside `host`'s namespace, in its own session, output to
+        work/logs/name.log."""
         log_dir = self.work / "logs"
         log_dir.mkdir(parents=True, exist_ok=True)
         log_path = log_dir / f"{name}.log"
         with open(log_path, "wb") as out:
             # `ip netns exec` execs the program, so the pid (and process group) is the Python service itself
             popen = subprocess.Popen(
-                ["ip", "netns", "exec", host.ns, sys.executable, "-m", *argv], cwd=REPO, env=child_env(),
+                ["ip", "netns", "exec", host.ns, *([program] if program else [sys.executable, "-m"]), *argv],
+                cwd=REPO, env=child_env(),
                 stdout=out, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True,
             )
         proc = Proc(name, popen, log_path)

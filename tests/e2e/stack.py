@@ -10,6 +10,7 @@ and counts the samples it receives through an AdvancedSubscriber (history + reco
 from __future__ import annotations
 
 import json
+import shutil
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -30,13 +31,21 @@ DEPLOY = Path(__file__).resolve().parents[2] / "deploy"
 QUIET = ("--no-multicast-scouting", "--log-level", "INFO")
 
 
-def router_args(host: Host, peer: Host | None, config: Path | None, extra: Sequence[str] = ()) -> list[str]:
-    """`rssiloc router` flags for `host`: listen on its loopback and Unix socket; the gcs also listens on the link,
-    the uav connects to the gcs over it (the aircraft dials the ground)."""
-    args = ["services.runtime.router", "--instance", host.role, "--listen", host.local_endpoint,
-            "--listen", host.sock_endpoint, *QUIET]
+# The router implementations the two-host tests run with: ours always; zenohd (the standalone Rust router, same
+# zenoh version, same deploy/ configs) too when it is on PATH (`cargo install zenohd --version 1.10.2 --locked`).
+ROUTERS: tuple[str, ...] = ("rssiloc", *(("zenohd",) if shutil.which("zenohd") else ()))
+
+
+def router_args(host: Host, peer: Host | None, config: Path | None, extra: Sequence[str] = (),
+                impl: str = "rssiloc") -> list[str]:
+    """Router flags for `host`: listen on its loopback and Unix socket; the gcs also listens on the link, the uav
+    connects to the gcs over it (the aircraft dials the ground). `impl` "rssiloc": `python -m` arguments of
+    `rssiloc router`; "zenohd": the arguments of the zenohd program (the same flags, but -c for the config)."""
+    args = ["--listen", host.local_endpoint, "--listen", host.sock_endpoint, "--no-multicast-scouting"]
+    if impl == "rssiloc":
+        args = ["services.runtime.router", "--instance", host.role, *args, "--log-level", "INFO"]
     if config is not None:
-        args += ["--config", str(config)]
+        args += ["--config" if impl == "rssiloc" else "-c", str(config)]
     if peer is None:
         args += ["--listen", host.link_endpoint]
     else:
@@ -168,18 +177,22 @@ class Stack:
 
 def start_routers(hosts: TwoHosts, uav_config: Path | None = None, gcs_config: Path | None = None,
                   uav_obs_config: dict[str, Any] | None = None,
-                  gcs_obs_config: dict[str, Any] | None = None) -> Stack:
-    """Both routers, an observer on each, and the proof that the two routers see each other over the link."""
+                  gcs_obs_config: dict[str, Any] | None = None, impl: str = "rssiloc") -> Stack:
+    """Both routers (`impl`: see ROUTERS), an observer on each, and the proof that the link carries the routing."""
+    program = None if impl == "rssiloc" else impl
     routers = {
-        "gcs": hosts.spawn(hosts.gcs, "router-gcs", router_args(hosts.gcs, None, gcs_config)),
-        "uav": hosts.spawn(hosts.uav, "router-uav", router_args(hosts.uav, hosts.gcs, uav_config)),
+        "gcs": hosts.spawn(hosts.gcs, "router-gcs", router_args(hosts.gcs, None, gcs_config, impl=impl), program),
+        "uav": hosts.spawn(hosts.uav, "router-uav", router_args(hosts.uav, hosts.gcs, uav_config, impl=impl),
+                           program),
     }
     for role, host in (("gcs", hosts.gcs), ("uav", hosts.uav)):
         wait_for(host.sock.exists, 20, f"router-{role} did not listen on {host.sock}", [routers[role]])
     gcs_obs = Observer.open(hosts.gcs, gcs_obs_config)
     uav_obs = Observer.open(hosts.uav, uav_obs_config)
     stack = Stack(hosts, routers, uav_obs, gcs_obs)
-    # each router's own token, seen from the other side: the link carries the routing
-    gcs_obs.watch.wait("router", 2, 30, list(routers.values()))
-    uav_obs.watch.wait("router", 2, 30, list(routers.values()))
+    # each observer's token, seen from the other side: the link carries the routing (whichever router it is)
+    for role, obs in (("gcs", gcs_obs), ("uav", uav_obs)):
+        obs._keep.append(obs.session.liveliness().declare_token(keys.alive("observer", role)))
+    gcs_obs.watch.wait("observer", 2, 30, list(routers.values()))
+    uav_obs.watch.wait("observer", 2, 30, list(routers.values()))
     return stack

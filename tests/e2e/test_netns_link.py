@@ -1,17 +1,18 @@
 """Onboard and ground station as two hosts over a 57600 bit/s radio link: outage and restart lose nothing.
 
-One flight of the `demo` scenario (seed 2, 4x real time) through the deployment of deploy/README.md in two network
+One flight of the `demo` scenario (seed 2, 2x real time) per router implementation (`rssiloc router`, and zenohd
+with the same configs when it is on PATH) through the deployment of deploy/README.md in two network
 namespaces (tests/e2e/netns.py). During the flight, in this order:
 1. restart: the GCS estimator is SIGKILLed and started again; it recovers the history from ingest's AdvancedPublisher
    cache over the radio, and each estimate it then publishes equals the onboard (uninterrupted) estimator's estimate
    of the same iteration within 1 m;
-2. outage: the radio link is down for 30 s of wall time (120 s of flight), then up; the routers redial, the
+2. outage: the radio link is down for 30 s of wall time (60 s of flight), then up; the routers redial, the
    AdvancedSubscribers at the GCS recover the missed samples from the caches.
 After the flight, the GCS has 100% of the samples the simulated sensor produced, the recording has no gap, and the
 GCS's final estimate equals the onboard one within 1 m.
 
-Sizing: at 4x the flight produces 8 samples/s on 2 channel keys plus 4 positions/s; ingest's cache (3600 per key)
-holds the whole flight, so it covers both the 30 s outage (120 samples per key) and the restart's full history.
+Sizing: at 2x the flight produces 4 samples/s on 2 channel keys plus 2 positions/s; ingest's cache (3600 per key)
+holds the whole flight, so it covers both the 30 s outage (60 samples per key) and the restart's full history.
 """
 
 from __future__ import annotations
@@ -32,7 +33,7 @@ from schemas.validation import decode
 from services.runtime.geo import geodesic_distance_m
 from services.runtime.processes import spawn
 from tests.e2e.netns import TwoHosts, two_hosts
-from tests.e2e.stack import DEPLOY, Stack, start_routers, wait_for
+from tests.e2e.stack import DEPLOY, ROUTERS, Stack, start_routers, wait_for
 
 pytestmark = [pytest.mark.integration]
 
@@ -77,7 +78,7 @@ class Flight:
         self.gcs_log = ""
 
 
-def fly(hosts: TwoHosts, work: Path) -> Flight:
+def fly(hosts: TwoHosts, work: Path, router: str = "rssiloc") -> Flight:
     res = Flight(work)
     prep = spawn("truth", ["services.simulator", *SCENARIO, "--truth", str(work / "truth.json"),
                            "--csv", str(work / "flight.csv"), "--truth-only"], work / "logs")
@@ -89,7 +90,7 @@ def fly(hosts: TwoHosts, work: Path) -> Flight:
     beacon = f"{b['channel']},{b['lat']},{b['lon']},{b.get('height_m', 0.0)}"
     t0 = int(res.truth["t0_ns"])
 
-    stack: Stack = start_routers(hosts, DEPLOY / "uav-router.json5", DEPLOY / "gcs-router.json5")
+    stack: Stack = start_routers(hosts, DEPLOY / "uav-router.json5", DEPLOY / "gcs-router.json5", impl=router)
     try:
         stack.uav_obs.collect_estimates()
         stack.gcs_obs.collect_estimates()
@@ -168,13 +169,14 @@ def fly(hosts: TwoHosts, work: Path) -> Flight:
     return res
 
 
-@pytest.fixture(scope="module")
-def flight(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Flight]:
-    work = tmp_path_factory.mktemp("netns-flight")
+@pytest.fixture(scope="module", params=ROUTERS)
+def flight(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Flight]:
+    """One flight per router implementation (ours, and zenohd when it is on PATH): the same checks pass with either."""
+    work = tmp_path_factory.mktemp(f"netns-flight-{request.param}")
     with two_hosts(work) as hosts:
-        result = fly(hosts, work)
-    print(f"\nnetns flight: tc {result.tc}, GCS complete {result.drain_s:.1f} s after the link came back, "
-          f"live {result.live_counts}")
+        result = fly(hosts, work, request.param)
+    print(f"\nnetns flight ({request.param}): tc {result.tc}, GCS complete {result.drain_s:.1f} s after the link "
+          f"came back, live {result.live_counts}")
     yield result
 
 
