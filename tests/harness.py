@@ -9,7 +9,7 @@ from __future__ import annotations
 import contextlib
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -41,12 +41,17 @@ class Waiter:
             return True
 
 
-def wait_until(predicate: Callable[[], bool], timeout: float, what: str, poll_s: float = 0.05) -> None:
-    """Poll something that cannot notify (a child's log file) until it holds; TimeoutError(what) at the deadline."""
+def wait_until(predicate: Callable[[], bool], timeout: float, what: Callable[[], str] | str,
+               watch: Sequence[Proc] = (), poll_s: float = 0.05) -> None:
+    """Poll something that cannot notify (a child's log file, a counter) until it holds; raise at once if a watched
+    process died, and TimeoutError(what) at the deadline."""
     deadline = time.monotonic() + timeout
     while not predicate():
+        for p in watch:
+            if not p.running():
+                raise RuntimeError(f"{p.name} exited with {p.popen.returncode}:\n{p.log()[-4000:]}")
         if time.monotonic() > deadline:
-            raise TimeoutError(what)
+            raise TimeoutError(what() if callable(what) else what)
         time.sleep(poll_s)
 
 

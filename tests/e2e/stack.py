@@ -13,7 +13,7 @@ import json
 import shutil
 import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -26,6 +26,7 @@ from schemas.messages import Estimate, RssiSample, ServiceStatus
 from schemas.validation import decode
 from services.runtime.processes import LivelinessWatch, Proc
 from tests.e2e.netns import Host, TwoHosts
+from tests.harness import wait_until
 
 DEPLOY = Path(__file__).resolve().parents[2] / "deploy"
 QUIET = ("--no-multicast-scouting", "--log-level", "INFO")
@@ -57,17 +58,7 @@ def client_args(extra: Sequence[str] = ()) -> list[str]:
     return ["--mode", "client", "--connect", Host.local_endpoint, *QUIET, *extra]
 
 
-def wait_for(pred: Callable[[], bool], timeout: float, what: Callable[[], str] | str,
-             watch: Sequence[Proc] = ()) -> None:
-    """Poll `pred` for data with a deadline (not a readiness sleep); raise at once if a watched process died."""
-    deadline = time.monotonic() + timeout
-    while not pred():
-        for p in watch:
-            if not p.running():
-                raise RuntimeError(f"{p.name} exited with {p.popen.returncode}:\n{p.log()[-4000:]}")
-        if time.monotonic() > deadline:
-            raise TimeoutError(what() if callable(what) else what)
-        time.sleep(0.1)
+wait_for = wait_until  # poll data with a deadline (not a readiness sleep), failing fast if a watched process died
 
 
 @dataclass
