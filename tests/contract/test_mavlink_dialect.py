@@ -2,16 +2,13 @@
 
 from __future__ import annotations
 
-import importlib.util
-import shutil
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
-import pymavlink
 import pytest
-from pymavlink.generator import mavgen
 
 from services.runtime import mavlink_dialect
+from tests.stock_mavlink import build_stock_dialect
 
 RSSI_SCAN_FIELDS = [
     ("uint64_t", "time_usec"),
@@ -33,16 +30,7 @@ def test_xml_defines_rssi_scan_exactly() -> None:
 
 
 def test_generated_module_matches_an_independent_mavgen_build(tmp_path: Path) -> None:
-    stock = Path(pymavlink.__file__).parent / "dialects" / "v20"
-    for name in ("common.xml", "standard.xml", "minimal.xml"):
-        shutil.copy(stock / name, tmp_path / name)
-    shutil.copy(mavlink_dialect.XML, tmp_path / "rssiloc.xml")
-    opts = mavgen.Opts(str(tmp_path / "independent"), wire_protocol="2.0", language="Python3")
-    assert mavgen.mavgen(opts, [str(tmp_path / "rssiloc.xml")])
-    spec = importlib.util.spec_from_file_location("independent_dialect", tmp_path / "independent.py")
-    assert spec is not None and spec.loader is not None
-    other = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(other)
+    other = build_stock_dialect(tmp_path, "independent")
     ours = mavlink_dialect.load()
     assert ours.MAVLINK_MSG_ID_RSSI_SCAN == other.MAVLINK_MSG_ID_RSSI_SCAN == 51000
     assert ours.MAVLink_rssi_scan_message.crc_extra == other.MAVLink_rssi_scan_message.crc_extra

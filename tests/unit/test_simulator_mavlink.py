@@ -3,9 +3,7 @@
 
 from __future__ import annotations
 
-import importlib.util
 import io
-import shutil
 import struct
 import threading
 from collections import Counter, defaultdict
@@ -13,29 +11,18 @@ from pathlib import Path
 from types import ModuleType
 
 import numpy as np
-import pymavlink
 import pytest
-from pymavlink.generator import mavgen
 
 from services.simulator.api import SimResult, simulate
 from services.simulator.mavlink_out import INT16_MAX, INT32_MAX, Encoders, send
+from tests.stock_mavlink import build_stock_dialect
 
 REPO = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture(scope="module")
 def stock(tmp_path_factory: pytest.TempPathFactory) -> ModuleType:
-    work = tmp_path_factory.mktemp("stock_dialect")
-    shutil.copy(REPO / "schemas" / "mavlink" / "rssiloc.xml", work)
-    for name in ("common.xml", "standard.xml", "minimal.xml"):
-        shutil.copy(Path(pymavlink.__file__).parent / "dialects" / "v20" / name, work)
-    assert mavgen.mavgen(mavgen.Opts(str(work / "stock_rssiloc"), wire_protocol="2.0", language="Python3"),
-                         [str(work / "rssiloc.xml")])
-    spec = importlib.util.spec_from_file_location("stock_rssiloc", work / "stock_rssiloc.py")
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return build_stock_dialect(tmp_path_factory.mktemp("stock_dialect"))
 
 
 @pytest.fixture(scope="module")
