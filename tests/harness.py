@@ -15,7 +15,8 @@ from typing import Any
 
 from services.runtime.processes import REPO, LocalBus, Proc, client_config, free_port, spawn
 
-__all__ = ["REPO", "LocalBus", "Proc", "Waiter", "client_config", "free_port", "local_bus", "spawn", "wait_until"]
+__all__ = ["REPO", "LocalBus", "Proc", "Waiter", "client_config", "free_port", "local_bus", "spawn", "wait_on",
+           "wait_until"]
 
 
 class Waiter:
@@ -31,14 +32,19 @@ class Waiter:
             self.cond.notify_all()
 
     def wait(self, predicate: Callable[[], bool], timeout: float) -> bool:
-        deadline = time.monotonic() + timeout
-        with self.cond:
-            while not predicate():
-                left = deadline - time.monotonic()
-                if left <= 0:
-                    return False
-                self.cond.wait(left)
-            return True
+        return wait_on(self.cond, predicate, timeout)
+
+
+def wait_on(cond: threading.Condition, predicate: Callable[[], bool], timeout: float) -> bool:
+    """Block on `cond` (notified by a bus callback) until predicate() holds; False at the deadline."""
+    deadline = time.monotonic() + timeout
+    with cond:
+        while not predicate():
+            left = deadline - time.monotonic()
+            if left <= 0:
+                return False
+            cond.wait(left)
+        return True
 
 
 def wait_until(predicate: Callable[[], bool], timeout: float, what: Callable[[], str] | str,

@@ -5,7 +5,6 @@ from __future__ import annotations
 import hashlib
 import socket
 import threading
-import time
 from pathlib import Path
 from typing import Any
 
@@ -14,7 +13,7 @@ import pytest
 from schemas.messages import RssiSample, ServiceStatus, VehiclePosition
 from schemas.validation import decode
 from services.runtime import mavlink_dialect
-from tests.harness import REPO, LocalBus, free_port
+from tests.harness import REPO, LocalBus, free_port, wait_on
 
 MOD = mavlink_dialect.load()
 NO = 32767
@@ -40,14 +39,7 @@ class Inbox:
             self.cond.notify_all()
 
     def wait(self, predicate: Any, timeout: float = 20.0) -> bool:
-        deadline = time.monotonic() + timeout
-        with self.cond:
-            while not predicate():
-                left = deadline - time.monotonic()
-                if left <= 0:
-                    return False
-                self.cond.wait(min(left, 0.5))
-            return True
+        return wait_on(self.cond, predicate, timeout)
 
 
 def scans(mav: Any, first: int, n: int) -> list[bytes]:

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import socket
 import threading
-import time
 from pathlib import Path
 from types import ModuleType
 from typing import Any
@@ -19,7 +18,7 @@ import pytest
 
 from schemas.messages import RssiSample, ServiceStatus
 from schemas.validation import decode
-from tests.harness import LocalBus, free_port
+from tests.harness import LocalBus, free_port, wait_on
 from tests.stock_mavlink import build_stock_dialect
 
 N_SCANS = 10_000
@@ -54,14 +53,7 @@ class Collector:
             self.cond.notify_all()
 
     def wait(self, predicate: Any, timeout: float) -> bool:
-        deadline = time.monotonic() + timeout
-        with self.cond:
-            while not predicate():
-                left = deadline - time.monotonic()
-                if left <= 0:
-                    return False
-                self.cond.wait(min(left, 0.5))
-            return True
+        return wait_on(self.cond, predicate, timeout)
 
 
 def scan_fields(rng: np.random.Generator, i: int) -> tuple[int, int, int, int, int, list[int]]:
