@@ -1,13 +1,16 @@
 """Accuracy of every method on the simulator, against the Cramér-Rao bound, with the coverage of ml's 95% region.
 
-    .venv/bin/python -m bench.bench_accuracy [--seeds 70] [--paper-seeds 10] [--scenarios gtu-sim,gtu-flight,konya]
+    .venv/bin/python -m bench.bench_accuracy [--seeds 70] [--paper-seeds 10] [--no-attitude]
+                                             [--scenarios gtu-sim,gtu-flight,konya]
 
-Per scenario and seed, every target: ml fitted on all the flight's samples with NO calibration (P0 and n fitted:
-the self-calibrating case, the hardest); svd and paper through the engine with the paper's first-loiter
-calibration (as bench_paper_table, on the first --paper-seeds seeds: they are ~20x slower). The bound: log-normal
-shadowing with the scenario's sigma and exp(-d/D) correlation plus the white part of the max-of-10 fading, P0
-unknown, n known (so ml, which also fits n, is compared with a bound that is easier than its problem); over the
-airborne samples (what ml uses). NLOS patches and the antenna pattern are outside the bound's model.
+Per scenario and seed, every target: ml fitted on all the flight's samples with NO calibration (P0 and n fitted: the
+self-calibrating case, the hardest), with the aircraft's attitude at each scan as ingest attaches it (the receive
+dipole's pattern; --no-attitude: the elevation-only term, as for a source without ATTITUDE); svd and paper through
+the engine with the paper's first-loiter calibration (as bench_paper_table, on the first --paper-seeds seeds: they
+are ~20x slower). The bound: log-normal shadowing with the scenario's sigma and exp(-d/D) correlation plus the white
+part of the max-of-10 fading, P0 unknown, n known (so ml, which also fits n, is compared with a bound that is easier
+than its problem); over the airborne samples (what ml uses). NLOS patches and the antenna pattern are outside the
+bound's model.
 Ratio = median error / median of the bound's 50% radius. Coverage: fraction of runs whose truth is inside the 95%
 ellipse of the reported covariance, and inside the reported 95% circle (radius95_m).
 """
@@ -38,11 +41,12 @@ SCENARIOS = ("gtu-sim", "gtu-flight", "konya")
 M_A = {"gtu-sim": 130.0, "gtu-flight": 50.0, "konya": 50.0}
 
 
-def ml_runs(scenario: str, seed: int) -> list[dict[str, float]]:
+def ml_runs(scenario: str, seed: int, attitude: bool = True) -> list[dict[str, float]]:
     from services.simulator.api import simulate
 
     sim = simulate(scenario, seed)
     sc, truth = sim.scans, sim.truth
+    att = sim.attitude_at_scans()
     frame = LocalFrame(truth["home"]["lat"], truth["home"]["lon"])
     x, y = frame.to_local(sc.lat, sc.lon)
     out = []
@@ -52,7 +56,8 @@ def ml_runs(scenario: str, seed: int) -> list[dict[str, float]]:
         tx_x, tx_y = frame.to_local([tx["lat"]], [tx["lon"]])
         dz = sc.rel_alt_m[ok] - tx["height_m"]
         t0 = time.perf_counter()
-        sol = ml_estimate(x[ok], y[ok], dz, sc.rssi_dbm[ok, ch], weak_prior())
+        sol = ml_estimate(x[ok], y[ok], dz, sc.rssi_dbm[ok, ch], weak_prior(),
+                          attitude_rad=att[ok] if attitude else None)
         ms = (time.perf_counter() - t0) * 1e3
         err = np.array([sol.x - tx_x[0], sol.y - tx_y[0]])
         air = airborne_mask(dz)
@@ -87,6 +92,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seeds", type=int, default=70, help="ml + bound seeds per scenario (default 70: >= 200 runs)")
     p.add_argument("--paper-seeds", type=int, default=10, help="svd/paper seeds per scenario (default 10)")
     p.add_argument("--scenarios", default=",".join(SCENARIOS))
+    p.add_argument("--no-attitude", action="store_true", help="ml without the attitude (elevation-only pattern)")
     args = p.parse_args(argv)
     try:
         import services.simulator.api  # noqa: F401
@@ -98,7 +104,7 @@ def main(argv: list[str] | None = None) -> int:
     total_in_e, total_in_c, total_n = 0.0, 0.0, 0
     for scen in args.scenarios.split(","):
         t0 = time.perf_counter()
-        ml = [r for seed in range(args.seeds) for r in ml_runs(scen, seed)]
+        ml = [r for seed in range(args.seeds) for r in ml_runs(scen, seed, not args.no_attitude)]
         eng: dict[str, list[float]] = {"svd": [], "paper": []}
         for seed in range(args.paper_seeds):
             for m, v in engine_runs(scen, seed).items():

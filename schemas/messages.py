@@ -38,6 +38,13 @@ class RssiSample:
     alt_m: float = meta("altitude above mean sea level, m", min=-1000.0, max=20000.0)
     rel_alt_m: float = meta("altitude above home, m", min=-1000.0, max=20000.0)
     rssi_dbm: float = meta("received signal strength, dBm", min=-200.0, max=50.0)
+    # the aircraft's attitude at t_ns (MAVLink ATTITUDE, interpolated); null when unknown. The estimator uses it for
+    # the receive antenna's pattern.
+    roll_deg: float | None = meta("roll, degrees, right wing down positive; null when unknown", default=None,
+                                  min=-180.0, max=180.0)
+    pitch_deg: float | None = meta("pitch, degrees, nose up positive; null when unknown", default=None,
+                                   min=-90.0, max=90.0)
+    yaw_deg: float | None = meta("yaw, degrees from north; null when unknown", default=None, min=-180.0, max=360.0)
 
 
 @dataclass(frozen=True, slots=True)

@@ -19,7 +19,8 @@ SAME_POSITION_M = 0.01  # below GPS resolution: a repeated fix, not a new one
 @dataclass(frozen=True)
 class Merged:
     """Arrays (M,) in first-seen order: x, y, dz metres, rssi_dbm (mean of the group, dB), count (samples per
-    group), censored_frac (fraction of the group's samples flagged censored)."""
+    group), censored_frac (fraction of the group's samples flagged censored), first (index of each group's first
+    sample in the input, so per-sample extras such as the attitude can follow)."""
 
     x: Array
     y: Array
@@ -27,6 +28,7 @@ class Merged:
     rssi_dbm: Array
     count: npt.NDArray[np.int64]
     censored_frac: Array
+    first: npt.NDArray[np.int64]
 
 
 def merge_repeated(x_m: Array, y_m: Array, dz_m: Array, rssi_dbm: Array,
@@ -36,7 +38,7 @@ def merge_repeated(x_m: Array, y_m: Array, dz_m: Array, rssi_dbm: Array,
     cens = np.zeros(x_m.size, dtype=bool) if censored is None else np.asarray(censored, dtype=bool)
     if x_m.size == 0:
         z = np.zeros(0)
-        return Merged(z, z, z, z, np.zeros(0, dtype=np.int64), z)
+        return Merged(z, z, z, z, np.zeros(0, dtype=np.int64), z, np.zeros(0, dtype=np.int64))
     keys = np.round(np.column_stack((x_m, y_m, dz_m)) / SAME_POSITION_M).astype(np.int64)
     _u, first, inverse, count = np.unique(keys, axis=0, return_index=True, return_inverse=True, return_counts=True)
     inverse = inverse.reshape(-1)
@@ -49,4 +51,5 @@ def merge_repeated(x_m: Array, y_m: Array, dz_m: Array, rssi_dbm: Array,
     mean = np.bincount(g, weights=rssi_dbm, minlength=m) / cnt
     cfrac = np.bincount(g, weights=cens.astype(float), minlength=m) / cnt
     idx = first[order]
-    return Merged(x_m[idx].copy(), y_m[idx].copy(), dz_m[idx].copy(), mean, cnt.astype(np.int64), cfrac)
+    return Merged(x_m[idx].copy(), y_m[idx].copy(), dz_m[idx].copy(), mean, cnt.astype(np.int64), cfrac,
+                  idx.astype(np.int64))

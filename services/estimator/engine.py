@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import math
 import time
 from dataclasses import dataclass, field
 
@@ -152,7 +153,7 @@ class Estimator:
             self.ignored += 1
             return out
         ch = self._channel(cfg.fuse or s.vehicle, s.channel, out)
-        ch.track.append(s.t_ns, s.lat, s.lon, s.rel_alt_m, s.rssi_dbm)
+        ch.track.append(s.t_ns, s.lat, s.lon, s.rel_alt_m, s.rssi_dbm, attitude_rad(s))
         n = ch.track.n
         if n % cfg.every == 0:
             ch.note_boundary(n)
@@ -272,7 +273,7 @@ class Estimator:
                     interval = float(np.median(dt)) if dt.size else None  # lag search only where it can matter
                     cov = sol_ml = ml_estimate(x, y, dz, rssi, _ml_prior(cal, self.config.n_prior),
                                                cal.d0_m if cal is not None else D0_M, starts=self._ml_starts(ch, n),
-                                               sample_interval_s=interval)
+                                               sample_interval_s=interval, attitude_rad=tr.attitude_rad[:n])
                 except ValueError as exc:
                     log.debug("%s channel %d ml: %s", ch.vehicle, ch.channel, exc)
                     continue
@@ -323,6 +324,13 @@ class Estimator:
         sol = svd_estimate(tr.x[:n], tr.y[:n], tr.rel_alt_m[:n] - self.config.tx_height_m, tr.rssi_dbm[:n],
                            cal.p0_dbm, cal.d0_m, cal.n)
         return [(sol.x, sol.y)] if np.isfinite(sol.x) and np.isfinite(sol.y) else []
+
+
+def attitude_rad(s: RssiSample) -> tuple[float, float, float] | None:
+    """The sample's attitude in radians, or None when it has none (all three fields are needed)."""
+    if s.roll_deg is None or s.pitch_deg is None or s.yaw_deg is None:
+        return None
+    return math.radians(s.roll_deg), math.radians(s.pitch_deg), math.radians(s.yaw_deg)
 
 
 def _ml_prior(cal: Calibration | None, n_prior: float) -> Prior:

@@ -6,8 +6,10 @@ priors (a calibration's values when there is one, else a weak prior), so the fit
 calibration is absent or stale.
 
 Pipeline (each step is its own module):
-0. the power stream's latency behind the positions, self-calibrated (latency.py); an elevation-pattern term
-   tilt * 10 log10(cos^2 el) joins the model (linear, like P0 and n; a prior holds it near 0 unless the data ask);
+0. the power stream's latency behind the positions, self-calibrated (latency.py); a receive-antenna term joins the
+   model, linear like P0 and n: with the aircraft's attitude on the samples, tilt * G_dipole(attitude, direction)
+   (antenna.py; a prior holds tilt near 1, the dipole as mounted), else the elevation-only tilt * 10 log10(cos^2 el)
+   (a prior holds it near 0 unless the data ask);
 1. airborne samples only (segments.py); readings at the sensor's limits flagged as censored (censoring.py);
 2. repeated positions merged (dedup.py): a 30 Hz log against a 3 Hz GPS is not 10x the evidence;
 3. start: a coarse grid over the survey (and beyond it: the transmitter can be outside) where, for each grid
@@ -25,12 +27,13 @@ Pure numpy/scipy; the caller gives local metres.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import numpy.typing as npt
 from scipy.optimize import least_squares
 
+from services.estimator.antenna import body_z_ned, dipole_gain_db
 from services.estimator.calibration import D0_M
 from services.estimator.censoring import censored_flags, detect_limits
 from services.estimator.dedup import Merged, merge_repeated
@@ -57,6 +60,11 @@ MIN_SAMPLES = 8
 TILT_SD = 1.0  # two stacked half-wave dipoles: cos^2 each, so tilt ~ 1-2 is physical, > 3 is not
 COS2_MIN = 0.03  # cos^2 el floor (el ~ 80 deg): a real null is filled by the pattern's ripple and reflections
 N_THETA = 5  # x, y, P0, n, tilt
+# With attitude: tilt scales the body-z dipole's gain (1 = the pattern as modelled). The prior lets the data
+# scale it (another antenna, the airframe's shadow) without letting a few samples switch it off.
+ATT_GAIN_SD = 0.5
+MIN_ATTITUDE_FRAC = 0.5  # fewer samples with an attitude than this: the elevation-only term
+GRID_CHUNK = 128  # grid points per block of the closed-form grid: bounds its memory at GRID_CHUNK x N
 LAG_GRID = 17  # per side of the latency scan's grid: a quarter of the start grid's cost, per candidate lag
 
 
@@ -93,6 +101,7 @@ class MLSolution:
     cost: float
     tilt: float = 0.0  # the elevation-pattern exponent: gain tilt * 10 log10(cos^2 el), dB per dB
     lag: int = 0  # samples the power stream was found to lag the positions (latency.py)
+    attitude_pattern: bool = False  # the receive dipole's pattern came from the attitude (else elevation only)
 
 
 def weak_prior(n_prior: float = 2.0, p0_guess_dbm: float = -60.0) -> Prior:
@@ -101,12 +110,14 @@ def weak_prior(n_prior: float = 2.0, p0_guess_dbm: float = -60.0) -> Prior:
 
 
 class _Problem:
-    """The data of one fit: merged samples, censoring, whitening chain."""
+    """The data of one fit: merged samples, censoring, whitening chain; `axis` the receive dipole's axis per sample
+    (zn, ze, zd NED, each (M,)) when the attitude is known, else None (the elevation-only pattern term)."""
 
     def __init__(self, x: Array, y: Array, dz: Array, r: Array, hi: npt.NDArray[np.bool_],
                  lo: npt.NDArray[np.bool_], ceiling: float | None, floor: float | None, d0: float,
-                 prior: Prior) -> None:
-        self.x, self.y, self.dz2, self.r = x, y, dz * dz, r
+                 prior: Prior, axis: tuple[Array, Array, Array] | None = None) -> None:
+        self.x, self.y, self.dz, self.dz2, self.r = x, y, dz, dz * dz, r
+        self.axis = axis
         self.hi, self.lo = hi, lo
         self.exact = ~(hi | lo)
         self.ceiling = ceiling if ceiling is not None else np.inf
@@ -131,14 +142,21 @@ class _Problem:
         h2 = dx * dx + dy * dy
         d2 = np.maximum(h2 + self.dz2, MIN_RANGE_M**2)
         g = -5.0 * np.log10(d2) + 10.0 * np.log10(self.d0)  # -10 log10(d / d0)
-        c2 = h2 / d2
-        live = c2 > COS2_MIN
-        q = 10.0 * np.log10(np.maximum(c2, COS2_MIN))  # 10 log10(cos^2 el)
-        pred = th[2] + th[3] * g + th[4] * q
         k = 10.0 * th[3] / LN10 / d2
-        # d q / d x_t = 10/ln10 * (-2 dx / h2 + 2 dx / d2), zero on the floor
-        kq = np.where(live & pattern_locates, th[4] * 20.0 / LN10 * (1.0 / d2 - 1.0 / np.maximum(h2, 1e-9)), 0.0)
-        jac = np.column_stack(((k + kq) * dx, (k + kq) * dy, np.ones_like(g), g, q))
+        if self.axis is None:
+            c2 = h2 / d2
+            live = c2 > COS2_MIN
+            q = 10.0 * np.log10(np.maximum(c2, COS2_MIN))  # 10 log10(cos^2 el)
+            # d q / d x_t = 10/ln10 * (-2 dx / h2 + 2 dx / d2), zero on the floor
+            kq = np.where(live & pattern_locates, th[4] * 20.0 / LN10 * (1.0 / d2 - 1.0 / np.maximum(h2, 1e-9)), 0.0)
+            jx, jy = (k + kq) * dx, (k + kq) * dy
+        else:
+            q, qe, qn = dipole_gain_db(*self.axis, -dx, -dy, self.dz, with_gradient=pattern_locates)
+            jx, jy = k * dx, k * dy
+            if qe is not None and qn is not None:
+                jx, jy = jx + th[4] * qe, jy + th[4] * qn
+        pred = th[2] + th[3] * g + th[4] * q
+        jac = np.column_stack((jx, jy, np.ones_like(g), g, q))
         return pred, jac
 
     def residuals(self, th: Array, pattern_locates: bool = True) -> tuple[Array, Array]:
@@ -165,28 +183,36 @@ class _Problem:
 def _closed_form_grid(pb: _Problem, gx: Array, gy: Array) -> tuple[Array, Array, Array, Array]:
     """For grid points (G,): the least-squares P0, n, tilt (with priors) and cost over the exact samples."""
     ex = pb.ex
-    x, y, dz2, r = pb.x[ex], pb.y[ex], pb.dz2[ex], pb.r[ex]
-    h2 = (gx[:, None] - x[None, :]) ** 2 + (gy[:, None] - y[None, :]) ** 2
-    d2 = np.maximum(h2 + dz2[None, :], MIN_RANGE_M**2)
-    g = -5.0 * np.log10(d2) + 10.0 * np.log10(pb.d0)  # (G, M)
-    q = 10.0 * np.log10(np.maximum(h2 / d2, COS2_MIN))  # (G, M)
-    del h2, d2
+    x, y, dz, r = pb.x[ex], pb.y[ex], pb.dz[ex], pb.r[ex]
+    axis = None if pb.axis is None else tuple(v[ex][None, :] for v in pb.axis)
     m = float(x.size)
     s, p = pb.scale, pb.prior
     w = np.array([(s / p.p0_sd_db) ** 2, (s / p.n_sd) ** 2, (s / p.tilt_sd) ** 2])
     mu = np.array([p.p0_dbm, p.n, p.tilt])
-    sg, sq = g.sum(1), q.sum(1)
     a = np.empty((gx.size, 3, 3))
-    a[:, 0, 0] = m + w[0]
-    a[:, 0, 1] = a[:, 1, 0] = sg
-    a[:, 0, 2] = a[:, 2, 0] = sq
-    a[:, 1, 1] = (g * g).sum(1) + w[1]
-    a[:, 1, 2] = a[:, 2, 1] = (g * q).sum(1)
-    a[:, 2, 2] = (q * q).sum(1) + w[2]
-    b = np.column_stack((np.full(gx.size, r.sum()), g @ r, q @ r)) + w * mu
-    th = np.linalg.solve(a, b[:, :, None])[:, :, 0]
+    b = np.empty((gx.size, 3))
+    for lo in range(0, gx.size, GRID_CHUNK):  # blocks of grid points: memory GRID_CHUNK x M, not G x M
+        sl = slice(lo, lo + GRID_CHUNK)
+        ddx, ddy = gx[sl, None] - x[None, :], gy[sl, None] - y[None, :]
+        h2 = ddx * ddx + ddy * ddy
+        d2 = np.maximum(h2 + dz[None, :] ** 2, MIN_RANGE_M**2)
+        g = -5.0 * np.log10(d2) + 10.0 * np.log10(pb.d0)  # (B, M)
+        if axis is None:
+            q = 10.0 * np.log10(np.maximum(h2 / d2, COS2_MIN))  # (B, M)
+        else:
+            q = dipole_gain_db(axis[0], axis[1], axis[2], ddx, ddy, dz[None, :])[0]
+        del ddx, ddy, h2, d2
+        a[sl, 0, 0] = m + w[0]
+        a[sl, 0, 1] = a[sl, 1, 0] = g.sum(1)
+        a[sl, 0, 2] = a[sl, 2, 0] = q.sum(1)
+        a[sl, 1, 1] = (g * g).sum(1) + w[1]
+        a[sl, 1, 2] = a[sl, 2, 1] = (g * q).sum(1)
+        a[sl, 2, 2] = (q * q).sum(1) + w[2]
+        b[sl] = np.column_stack((np.full(g.shape[0], r.sum()), g @ r, q @ r))
+    b += w * mu
+    th = np.asarray(np.linalg.solve(a, b[:, :, None])[:, :, 0], dtype=float)
     # sum (r - P0 - n g - tilt q)^2 + sum w (th - mu)^2 = r'r + w mu'mu - 2 b'th + th' A th, and A th = b
-    cost = float(r @ r) + float(w @ (mu * mu)) - np.einsum("gi,gi->g", b, th)
+    cost: Array = float(r @ r) + float(w @ (mu * mu)) - np.einsum("gi,gi->g", b, th)
     return th[:, 0], th[:, 1], th[:, 2], cost
 
 
@@ -278,12 +304,26 @@ def _local_scale(pb: _Problem, th: Array) -> float:
     return _robust_sigma(pb.predict(np.array([gx[k], gy[k], p0[k], n[k], tilt[k]]))[0][pb.ex] - pb.r[pb.ex])
 
 
+def _axis(att: Array | None) -> tuple[Array, Array, Array] | None:
+    """The dipole axis per sample from (N, 3) roll, pitch, yaw rad (NaN rows: level flight), or None when fewer
+    than MIN_ATTITUDE_FRAC of the samples have an attitude."""
+    if att is None or att.shape[0] == 0:
+        return None
+    known = np.all(np.isfinite(att), axis=1)
+    if known.mean() < MIN_ATTITUDE_FRAC:
+        return None
+    a = np.where(known[:, None], att, 0.0)
+    return body_z_ned(a[:, 0], a[:, 1], a[:, 2])
+
+
 def _prepare(x_m: Array, y_m: Array, dz_m: Array, rssi_dbm: Array, prior: Prior, d0_m: float,
-             ceiling_dbm: float | None, floor_dbm: float | None
+             ceiling_dbm: float | None, floor_dbm: float | None, att: Array | None = None
              ) -> tuple[_Problem, Merged, npt.NDArray[np.bool_], npt.NDArray[np.bool_]]:
-    """Airborne samples, censoring, merged repeats -> the fit's problem (and the merge and censored groups)."""
+    """Airborne samples, censoring, merged repeats -> the fit's problem (and the merge and censored groups).
+    att: (N, 3) roll, pitch, yaw rad per sample or None."""
     air = airborne_mask(dz_m)
     x_m, y_m, dz_m, rssi_dbm = x_m[air], y_m[air], dz_m[air], rssi_dbm[air]
+    att = None if att is None else att[air]
     limits = detect_limits(rssi_dbm, ceiling_dbm, floor_dbm)
     at_hi, at_lo = censored_flags(rssi_dbm, limits)
     mg = merge_repeated(x_m, y_m, dz_m, rssi_dbm, at_hi | at_lo)
@@ -296,7 +336,11 @@ def _prepare(x_m: Array, y_m: Array, dz_m: Array, rssi_dbm: Array, prior: Prior,
         grp_hi = (mg.censored_frac >= 0.5) & (mg.rssi_dbm >= 0.5 * (limits.ceiling_dbm + float(np.median(mg.rssi_dbm))))
     if limits.floor_dbm is not None:
         grp_lo = (mg.censored_frac >= 0.5) & ~grp_hi
-    pb = _Problem(mg.x, mg.y, mg.dz, mg.rssi_dbm, grp_hi, grp_lo, limits.ceiling_dbm, limits.floor_dbm, d0_m, prior)
+    axis = _axis(None if att is None else att[mg.first])
+    if axis is not None:  # the dipole as mounted, scaled by the data
+        prior = replace(prior, tilt=1.0, tilt_sd=ATT_GAIN_SD)
+    pb = _Problem(mg.x, mg.y, mg.dz, mg.rssi_dbm, grp_hi, grp_lo, limits.ceiling_dbm, limits.floor_dbm, d0_m, prior,
+                  axis)
     if pb.ex.size < MIN_SAMPLES:
         raise ValueError("too few uncensored readings")
     return pb, mg, grp_hi, grp_lo
@@ -305,19 +349,23 @@ def _prepare(x_m: Array, y_m: Array, dz_m: Array, rssi_dbm: Array, prior: Prior,
 def ml_estimate(x_m: Array, y_m: Array, dz_m: Array, rssi_dbm: Array, prior: Prior, d0_m: float = D0_M,
                 starts: list[tuple[float, float]] | None = None, ceiling_dbm: float | None = None,
                 floor_dbm: float | None = None, estimate_lag: bool = True,
-                sample_interval_s: float | None = None) -> MLSolution:
-    """Fit (x, y, P0, n). x, y (N,) local m; dz (N,) receiver height above the transmitter, m; rssi (N,) dB(m);
-    prior on P0/n; starts: extra (x, y) starting points (e.g. the svd solution); estimate_lag: self-calibrate the
-    power stream's latency (latency.py; the arrays must then be in time order) up to MAX_LAG_S, given the median
-    `sample_interval_s` between readings (None: unknown, every candidate). Raises ValueError with fewer than
-    MIN_SAMPLES distinct airborne positions."""
+                sample_interval_s: float | None = None, attitude_rad: Array | None = None) -> MLSolution:
+    """Fit (x, y, P0, n, tilt). x, y (N,) local m; dz (N,) receiver height above the transmitter, m; rssi (N,)
+    dB(m); prior on P0/n; starts: extra (x, y) starting points (e.g. the svd solution); estimate_lag: self-calibrate
+    the power stream's latency (latency.py; the arrays must then be in time order) up to MAX_LAG_S, given the median
+    `sample_interval_s` between readings (None: unknown, every candidate); attitude_rad: (N, 3) roll, pitch, yaw of
+    the aircraft at each sample (NaN where unknown) for the receive dipole's pattern. Raises ValueError with fewer
+    than MIN_SAMPLES distinct airborne positions."""
     x_m, y_m, dz_m, rssi_dbm = (np.asarray(v, dtype=float) for v in (x_m, y_m, dz_m, rssi_dbm))
     ok = np.isfinite(x_m) & np.isfinite(y_m) & np.isfinite(dz_m) & np.isfinite(rssi_dbm)
     x_m, y_m, dz_m, rssi_dbm = x_m[ok], y_m[ok], dz_m[ok], rssi_dbm[ok]
+    att = None if attitude_rad is None else np.asarray(attitude_rad, dtype=float).reshape(-1, 3)[ok]
+    att_used = att  # the attitude rides with the positions through the latency shift
 
     def quick_scale(x: Array, y: Array, dz: Array, r: Array) -> float:
         try:
-            q = _prepare(x, y, dz, r, prior, d0_m, ceiling_dbm, floor_dbm)[0]
+            q = _prepare(x, y, dz, r, prior, d0_m, ceiling_dbm, floor_dbm,
+                         None if att is None else att[: x.size])[0]
         except ValueError:
             return float("inf")
         st = _grid_starts(q, LAG_GRID, 1)
@@ -326,7 +374,9 @@ def ml_estimate(x_m: Array, y_m: Array, dz_m: Array, rssi_dbm: Array, prior: Pri
     lag, _s, _s0 = (best_lag(x_m, y_m, dz_m, rssi_dbm, quick_scale, max_lag_samples(sample_interval_s))
                     if estimate_lag else (0, 0.0, 0.0))
     x_m, y_m, dz_m, rssi_dbm = shift(x_m, y_m, dz_m, rssi_dbm, lag)
-    pb, mg, grp_hi, grp_lo = _prepare(x_m, y_m, dz_m, rssi_dbm, prior, d0_m, ceiling_dbm, floor_dbm)
+    if att_used is not None:
+        att_used = att_used[: x_m.size]
+    pb, mg, grp_hi, grp_lo = _prepare(x_m, y_m, dz_m, rssi_dbm, prior, d0_m, ceiling_dbm, floor_dbm, att_used)
 
     # pass 1: iid residuals, scale from the best grid point's closed-form fit
     cands = _grid_starts(pb)
@@ -363,4 +413,4 @@ def ml_estimate(x_m: Array, y_m: Array, dz_m: Array, rssi_dbm: Array, prior: Pri
     cov_xy = 0.5 * (cov[:2, :2] + cov[:2, :2].T)
     return MLSolution(float(th[0]), float(th[1]), float(th[2]), d0_m, float(th[3]), cov, cov_xy,
                       radius_for(cov_xy), float(_robust_sigma(e)), float(phi), int(mg.x.size),
-                      int(grp_hi.sum() + grp_lo.sum()), cost, float(th[4]), int(lag))
+                      int(grp_hi.sum() + grp_lo.sum()), cost, float(th[4]), int(lag), pb.axis is not None)

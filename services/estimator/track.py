@@ -15,8 +15,11 @@ class Track:
 
     Arrays (all (n,)): t_ns int64 source time; lat, lon degrees; rel_alt_m metres above home; rssi_dbm; x, y metres
     in a transverse Mercator frame centred on the FIRST sample (fixed, so earlier projections never change: a replay
-    gives the same numbers; within 50 km of the centre its scale error is below 3e-5).
+    gives the same numbers; within 50 km of the centre its scale error is below 3e-5); attitude_rad (n, 3) roll,
+    pitch, yaw radians, NaN where the sample had none.
     """
+
+    ROWS = 9  # lat, lon, rel_alt, rssi, x, y, roll, pitch, yaw
 
     INITIAL = 1024
 
@@ -24,17 +27,18 @@ class Track:
         self.n = 0
         self.frame: LocalFrame | None = None
         self._t = np.zeros(self.INITIAL, dtype=np.int64)
-        self._f = np.zeros((6, self.INITIAL), dtype=float)  # lat, lon, rel_alt, rssi, x, y
+        self._f = np.zeros((self.ROWS, self.INITIAL), dtype=float)
 
     def _grow(self) -> None:
         size = self._t.size * 2
         t = np.zeros(size, dtype=np.int64)
         t[: self.n] = self._t[: self.n]
-        f = np.zeros((6, size), dtype=float)
+        f = np.zeros((self.ROWS, size), dtype=float)
         f[:, : self.n] = self._f[:, : self.n]
         self._t, self._f = t, f
 
-    def append(self, t_ns: int, lat: float, lon: float, rel_alt_m: float, rssi_dbm: float) -> None:
+    def append(self, t_ns: int, lat: float, lon: float, rel_alt_m: float, rssi_dbm: float,
+               attitude_rad: tuple[float, float, float] | None = None) -> None:
         if self.frame is None:
             self.frame = LocalFrame(lat, lon)
         if self.n == self._t.size:
@@ -42,12 +46,14 @@ class Track:
         x, y = self.frame.to_local([lat], [lon])
         i = self.n
         self._t[i] = t_ns
-        self._f[:, i] = (lat, lon, rel_alt_m, rssi_dbm, x[0], y[0])
+        roll, pitch, yaw = attitude_rad if attitude_rad is not None else (np.nan, np.nan, np.nan)
+        self._f[:, i] = (lat, lon, rel_alt_m, rssi_dbm, x[0], y[0], roll, pitch, yaw)
         self.n += 1
 
     def extend(self, t_ns: npt.ArrayLike, lat: npt.ArrayLike, lon: npt.ArrayLike, rel_alt_m: npt.ArrayLike,
-               rssi_dbm: npt.ArrayLike) -> None:
-        """Append many samples at once (offline); same result as appending them one by one."""
+               rssi_dbm: npt.ArrayLike, attitude_rad: npt.ArrayLike | None = None) -> None:
+        """Append many samples at once (offline); same result as appending them one by one. attitude_rad (N, 3)
+        radians (NaN rows: none) or None."""
         t = np.asarray(t_ns, dtype=np.int64)
         la, lo = np.asarray(lat, dtype=float), np.asarray(lon, dtype=float)
         if t.size == 0:
@@ -59,7 +65,10 @@ class Track:
         x, y = self.frame.to_local(la, lo)
         s = slice(self.n, self.n + t.size)
         self._t[s] = t
-        self._f[:, s] = np.vstack((la, lo, np.asarray(rel_alt_m, dtype=float), np.asarray(rssi_dbm, dtype=float), x, y))
+        att = (np.full((t.size, 3), np.nan) if attitude_rad is None
+               else np.asarray(attitude_rad, dtype=float).reshape(t.size, 3))
+        self._f[:, s] = np.vstack((la, lo, np.asarray(rel_alt_m, dtype=float), np.asarray(rssi_dbm, dtype=float), x, y,
+                                   att.T))
         self.n += t.size
 
     @property
@@ -89,3 +98,8 @@ class Track:
     @property
     def y(self) -> Array:
         return self._f[5, : self.n]
+
+    @property
+    def attitude_rad(self) -> Array:
+        """(n, 3) roll, pitch, yaw radians; NaN rows where the sample had no attitude."""
+        return self._f[6:9, : self.n].T

@@ -11,6 +11,10 @@
   MAX_PENDING_FIXES) and mapped once that SYSTEM_TIME comes; if it never comes they are rejected as `no_time_sync`.
   Every accepted fix enters the interpolation track; VehiclePosition is published at most `position_rate_hz` per
   vehicle (in source time, so a file conversion is deterministic).
+- ATTITUDE: mapped to UNIX time like a fix and kept per vehicle (attitudes.py); each RssiSample carries the
+  attitude at its time (degrees) when one is known within a fraction of a second, else null. An ATTITUDE that is
+  not finite or out of range is rejected as `bad_attitude`; one before the clock is known is counted
+  (`attitudes_unsynced`) and dropped: it only refines the antenna model, it never holds a sample back.
 - Vehicles: each MAVLink system id is vehicle "v{sysid}", unless a fixed vehicle id is given; then the first system
   that sends RSSI_SCAN or GLOBAL_POSITION_INT is that vehicle and others are rejected as `other_system`.
   SYSTEM_TIME is kept per system, so a ground station's SYSTEM_TIME never sets the vehicle's clock.
@@ -18,12 +22,15 @@
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
 
 from schemas import keys
 from schemas.messages import RssiSample, VehiclePosition
+from services.ingest.attitudes import Attitude, AttitudeTrack
+from services.ingest.attitudes import valid as valid_attitude
 from services.ingest.clock import BootClock
 from services.ingest.positions import MAX_GAP_S, Fix, Miss, PositionTrack
 from services.ingest.validate import JumpGuard, TimeGuard, check_position, check_rssi
@@ -57,6 +64,7 @@ class _Vehicle:
     fix_jump: JumpGuard = field(default_factory=JumpGuard)
     pending_scans: deque[_Scan] = field(default_factory=deque)
     pending_fixes: deque[tuple[int, Any]] = field(default_factory=deque)  # (time_boot_ms, GLOBAL_POSITION_INT)
+    attitudes: AttitudeTrack = field(default_factory=AttitudeTrack)
     last_boot_ms: int | None = None
     last_published_ns: int | None = None
 
@@ -93,6 +101,8 @@ class Decoder:
             return self.on_global_position(msg.get_srcSystem(), msg)
         if kind == "SYSTEM_TIME":
             return self.on_system_time(msg.get_srcSystem(), msg)
+        if kind == "ATTITUDE":
+            return self.on_attitude(msg.get_srcSystem(), msg)
         return []
 
     def finish(self) -> list[Output]:
@@ -172,9 +182,13 @@ class Decoder:
 
     def _samples(self, v: _Vehicle, scan: _Scan, at: Fix) -> list[Output]:
         out: list[Output] = []
+        att = v.attitudes.at(scan.t_ns)
+        roll, pitch, yaw = ((None, None, None) if att is None else
+                            (math.degrees(att.roll), math.degrees(att.pitch), math.degrees(att.yaw)))
         for channel, dbm in scan.readings:
             out.append((keys.rssi(v.vid, channel),
-                        RssiSample(scan.t_ns, v.vid, channel, at.lat, at.lon, at.alt_m, at.rel_alt_m, dbm)))
+                        RssiSample(scan.t_ns, v.vid, channel, at.lat, at.lon, at.alt_m, at.rel_alt_m, dbm,
+                                   roll, pitch, yaw)))
         self.counters.add("samples", len(out))
         return out
 
@@ -199,6 +213,23 @@ class Decoder:
             return []
         self.counters.add("scans_interpolated")
         return self._samples(v, scan, where)
+
+    # -- ATTITUDE -----------------------------------------------------------------------------------------------
+    def on_attitude(self, sysid: int, m: Any) -> list[Output]:
+        v = self._vehicles.get(sysid)
+        if v is None:
+            return []  # a system is a vehicle once it sends a scan or a fix: until then nothing to refine
+        roll, pitch, yaw = float(m.roll), float(m.pitch), float(m.yaw)
+        if not valid_attitude(roll, pitch, yaw):
+            self.counters.reject("bad_attitude", f"{v.vid}: ATTITUDE {roll}, {pitch}, {yaw} rad")
+            return []
+        t_ns = self._clock(sysid).to_unix_ns(int(m.time_boot_ms))
+        if t_ns is None:
+            self.counters.add("attitudes_unsynced")
+            return []
+        if v.attitudes.add(Attitude(t_ns, roll, pitch, yaw)):
+            self.counters.add("attitudes")
+        return []
 
     # -- SYSTEM_TIME --------------------------------------------------------------------------------------------
     def on_system_time(self, sysid: int, m: Any) -> list[Output]:

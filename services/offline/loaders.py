@@ -1,10 +1,12 @@
 """Offline inputs -> RssiSamples (and any recorded Calibrations), one loader per file kind.
 
 CSV: `time_s,lat,lon,alt_m,channel,rssi_dbm` (header required; extra columns ignored; `channel` optional, default 0;
-alt_m above home). MCAP: written by rssiloc's recorder (JSON messages on rssiloc/{vehicle}/rssi/{channel} and
-.../calibration/{channel}). tlog: MAVLink telemetry with RSSI_SCAN, decoded by ingest's own reader and decoder, so a
-tlog gives exactly the samples the live ingest would publish from it (positions of position-less scans interpolated
-from GLOBAL_POSITION_INT, glitches rejected and counted by the same rules).
+alt_m above home; optional `roll_deg,pitch_deg,yaw_deg`, the aircraft's attitude for the antenna model: a row with
+an unusable attitude keeps its reading, without attitude, and is counted as `bad_attitude`). MCAP: written by
+rssiloc's recorder (JSON messages on rssiloc/{vehicle}/rssi/{channel} and .../calibration/{channel}). tlog: MAVLink
+telemetry with RSSI_SCAN, decoded by ingest's own reader and decoder, so a tlog gives exactly the samples the live
+ingest would publish from it (positions of position-less scans interpolated from GLOBAL_POSITION_INT, glitches
+rejected and counted by the same rules).
 Bad rows are skipped and counted by reason, never raised.
 """
 
@@ -74,7 +76,28 @@ def _csv_row(row: dict[str, str | None], rejected: Counter[str]) -> RssiSample |
     if not _in_range(t, lat, lon, alt, rssi, ch):
         rejected["out_of_range"] += 1
         return None
-    return RssiSample(int(round(t * 1e9)), CSV_VEHICLE, ch, lat, lon, alt, alt, rssi)
+    return RssiSample(int(round(t * 1e9)), CSV_VEHICLE, ch, lat, lon, alt, alt, rssi, *_csv_attitude(row, rejected))
+
+
+ATTITUDE_COLUMNS = ("roll_deg", "pitch_deg", "yaw_deg")
+ATTITUDE_LIMITS = ((-180.0, 180.0), (-90.0, 90.0), (-180.0, 360.0))  # as RssiSample's schema
+
+
+def _csv_attitude(row: dict[str, str | None], rejected: Counter[str]) -> tuple[float | None, float | None,
+                                                                              float | None]:
+    texts = [(row.get(c) or "").strip() for c in ATTITUDE_COLUMNS]
+    if not any(texts):
+        return None, None, None
+    try:
+        vals = [float(v) for v in texts]
+    except ValueError:
+        vals = []
+    ok = len(vals) == 3 and all(math.isfinite(v) and lo <= v <= hi
+                                for v, (lo, hi) in zip(vals, ATTITUDE_LIMITS, strict=True))
+    if not ok:
+        rejected["bad_attitude"] += 1  # the reading stays; only the antenna model loses this row's attitude
+        return None, None, None
+    return vals[0], vals[1], vals[2]
 
 
 def _in_range(t: float, lat: float, lon: float, alt: float, rssi: float, ch: int) -> bool:

@@ -89,17 +89,29 @@ class SimResult:
     trajectory: Trajectory  # the true flight, local frame (for tests and plots)
     scenario: Scenario
 
+    def attitude_at_scans(self) -> npt.NDArray[np.float64]:
+        """(S, 3) roll, pitch, yaw radians (yaw -pi..pi, as ATTITUDE sends it) at each scan's time: the attitude
+        ingest attaches to the scan's samples (interpolated between the 10 Hz physics steps)."""
+        a, t = self.attitude, self.scans.t_ns.astype(np.float64)
+        at = a.t_ns.astype(np.float64)
+        yaw = np.unwrap(a.yaw)
+        out = np.column_stack([np.interp(t, at, v) for v in (a.roll, a.pitch, yaw)])
+        out[:, 2] = (out[:, 2] + np.pi) % (2 * np.pi) - np.pi
+        return out
+
     def write_csv(self, path: str | Path) -> int:
-        """The offline contract `time_s,lat,lon,alt_m,channel,rssi_dbm` (alt_m above home), one row per scan and
-        channel with a reading, in time then channel order; returns the number of rows."""
+        """The offline contract `time_s,lat,lon,alt_m,channel,rssi_dbm,roll_deg,pitch_deg,yaw_deg` (alt_m above home),
+        one row per scan and channel with a reading, in time then channel order; returns the number of rows."""
         s = self.scans
         scan_i, chan = np.nonzero(np.isfinite(s.rssi_dbm))
+        att = np.degrees(self.attitude_at_scans()[scan_i])
         rows = np.column_stack([
             s.t_ns[scan_i] / 1e9, s.lat[scan_i], s.lon[scan_i], s.rel_alt_m[scan_i], chan,
-            s.rssi_dbm[scan_i, chan],
+            s.rssi_dbm[scan_i, chan], att,
         ])
-        np.savetxt(path, rows, fmt=["%.3f", "%.7f", "%.7f", "%.2f", "%d", "%.1f"], delimiter=",",
-                   header="time_s,lat,lon,alt_m,channel,rssi_dbm", comments="")
+        np.savetxt(path, rows, fmt=["%.3f", "%.7f", "%.7f", "%.2f", "%d", "%.1f", "%.2f", "%.2f", "%.2f"],
+                   delimiter=",", header="time_s,lat,lon,alt_m,channel,rssi_dbm,roll_deg,pitch_deg,yaw_deg",
+                   comments="")
         return int(rows.shape[0])
 
 

@@ -115,7 +115,8 @@ def test_csv_contract(demo, tmp_path: Path) -> None:  # type: ignore[no-untyped-
     path = tmp_path / "demo.csv"
     rows = demo.write_csv(path)
     lines = path.read_text().splitlines()
-    assert lines[0] == "time_s,lat,lon,alt_m,channel,rssi_dbm" and len(lines) == rows + 1
+    # the offline contract's columns first (extended, never renamed), then the attitude at the scan
+    assert lines[0] == "time_s,lat,lon,alt_m,channel,rssi_dbm,roll_deg,pitch_deg,yaw_deg" and len(lines) == rows + 1
     data = np.loadtxt(path, delimiter=",", skiprows=1)
     assert rows == int(np.isfinite(demo.scans.rssi_dbm).sum())
     assert set(np.unique(data[:, 4]).astype(int)) == {0, 7}
@@ -123,6 +124,9 @@ def test_csv_contract(demo, tmp_path: Path) -> None:  # type: ignore[no-untyped-
     assert data[0, 0] == pytest.approx(first.t_ns[0] / 1e9)
     assert data[0, 3] == pytest.approx(first.rel_alt_m[0], abs=0.01)
     assert np.all(np.diff(data[:, 0]) >= 0)
+    att = np.degrees(demo.attitude_at_scans())
+    assert np.all(np.abs(data[:, 6]) <= 180.0) and np.all(np.abs(data[:, 7]) <= 90.0)
+    assert data[0, 6:9] == pytest.approx(att[0], abs=0.01)
 
 
 @pytest.mark.parametrize("name", ["gtu-sim", "gtu-flight", "konya"])

@@ -1,0 +1,56 @@
+"""The receiving antenna's gain toward a candidate transmitter, from the aircraft's attitude.
+
+A fixed-wing's RSSI receiver usually has a vertical dipole or monopole under the fuselage: its axis is the body z
+axis, its null points along it. In level flight a distant transmitter is near the broadside (0 dB); overhead it
+falls into the null; in a 30-45 deg banked turn the null swings toward the ground on the inside of the turn, so the
+readings on a loiter around a transmitter drop by several dB exactly where they are most informative. With the
+attitude (MAVLink ATTITUDE, carried on each RssiSample) that gain is computable for every sample and every
+candidate position, and the fit can take it out instead of treating it as shadowing.
+
+Half-wave dipole power pattern: G(a) = (cos(pi/2 cos a) / sin a)^2, a the angle between the axis and the direction
+to the transmitter; in dB relative to broadside, floored at FLOOR_DB (a real null is filled by the airframe's
+reflections). Frames: local east/north/up metres for positions, NED for the axis; angles in radians.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import numpy.typing as npt
+
+Array = npt.NDArray[np.float64]
+LN10 = float(np.log(10.0))
+FLOOR_DB = -15.0  # below this the airframe, not the dipole, sets the gain
+
+
+def body_z_ned(roll: Array, pitch: Array, yaw: Array) -> tuple[Array, Array, Array]:
+    """The body z (down) axis in NED for ZYX Euler angles (rad), each (N,): the third column of R_nb."""
+    cr, sr = np.cos(roll), np.sin(roll)
+    cp, sp = np.cos(pitch), np.sin(pitch)
+    cy, sy = np.cos(yaw), np.sin(yaw)
+    return cy * sp * cr + sy * sr, sy * sp * cr - cy * sr, cp * cr
+
+
+def dipole_gain_db(zn: Array, ze: Array, zd: Array, dx: Array, dy: Array, dz: Array,
+                   with_gradient: bool = False) -> tuple[Array, Array | None, Array | None]:
+    """Gain (dB, <= 0) of a dipole along (zn, ze, zd) NED toward the transmitter, and optionally its derivative
+    with respect to the transmitter's east and north position (dB/m).
+
+    dx, dy: transmitter minus receiver, east and north, m; dz: receiver height above the transmitter, m. Any shapes
+    that broadcast (the grid search passes (G, 1) offsets against (1, M) samples)."""
+    dn, de, dd = dy, dx, dz  # receiver -> transmitter in NED: north = dy, east = dx, down = receiver height
+    norm = np.sqrt(dn * dn + de * de + dd * dd)
+    inv = 1.0 / np.maximum(norm, 1e-9)
+    ca = np.clip((zn * dn + ze * de + zd * dd) * inv, -1.0 + 1e-9, 1.0 - 1e-9)
+    s2 = 1.0 - ca * ca
+    half = 0.5 * np.pi * ca
+    pattern = np.cos(half) ** 2 / s2
+    gain = 10.0 * np.log10(np.maximum(pattern, 10.0 ** (FLOOR_DB / 10.0)))
+    if not with_gradient:
+        return gain, None, None
+    live = gain > FLOOR_DB
+    # d gain / d ca = 10/ln10 * d/d ca [2 ln cos(pi/2 ca) - ln(1 - ca^2)]
+    dg_dca = np.where(live, 10.0 / LN10 * (-np.pi * np.tan(half) + 2.0 * ca / s2), 0.0)
+    # ca = z . u, u = v / |v|: d ca / d v_k = (z_k - ca u_k) / |v|; moving the transmitter east adds to v_east
+    dca_de = (ze - ca * de * inv) * inv
+    dca_dn = (zn - ca * dn * inv) * inv
+    return gain, dg_dca * dca_de, dg_dca * dca_dn
