@@ -2,8 +2,9 @@
 
 A fixed-wing's RSSI receiver usually has a vertical dipole or monopole under the fuselage: its axis is the body z
 axis, its null points along it. In level flight a distant transmitter is near the broadside (0 dB); overhead it
-falls into the null; in a 30-45 deg banked turn the null swings toward the ground on the inside of the turn, so the
-readings on a loiter around a transmitter drop by several dB exactly where they are most informative. With the
+falls into the null; a 30-45 deg bank swings the null out of the turn, toward the ground on the outside: on a
+loiter, a transmitter inside the circle is seen near broadside and one outside it several dB down, and every turn
+of a survey changes the gain toward the transmitter by as much as the path loss over hundreds of metres. With the
 attitude (MAVLink ATTITUDE, carried on each RssiSample) that gain is computable for every sample and every
 candidate position, and the fit can take it out instead of treating it as shadowing.
 

@@ -1,7 +1,7 @@
 """Bytes -> CRC-checked, signature-checked, decoded MAVLink messages of the kinds ingest uses.
 
 Framing is `framing.Framer`; decoding is pymavlink's generated dialect (`MAVLink.decode` of one verified frame).
-Only RSSI_SCAN, GLOBAL_POSITION_INT and SYSTEM_TIME are decoded; every other frame is counted (`frames_other`,
+Only RSSI_SCAN, GLOBAL_POSITION_INT, SYSTEM_TIME and ATTITUDE are decoded; every other frame is counted (`frames_other`,
 `frames_unknown` for ids the dialect does not know) and dropped without the cost of decoding it.
 
 Signing (`checker` given): an RSSI_SCAN must be signed with the key (`rejected_unsigned` otherwise); a signed frame
@@ -33,7 +33,7 @@ class MessageReader:
         self.framer = Framer(crc_extra, lambda b: int(x25(b).crc), counters.reject)
         self.rssi_scan_id = int(mod.MAVLINK_MSG_ID_RSSI_SCAN)
         self.wanted = {self.rssi_scan_id, int(mod.MAVLINK_MSG_ID_GLOBAL_POSITION_INT),
-                       int(mod.MAVLINK_MSG_ID_SYSTEM_TIME)}
+                       int(mod.MAVLINK_MSG_ID_SYSTEM_TIME), int(mod.MAVLINK_MSG_ID_ATTITUDE)}
 
     def unit(self, data: bytes) -> list[Any]:
         return self._decode(self.framer.unit(data))

@@ -40,7 +40,7 @@ def test_simulator_process_sends_mavlink_and_writes_files(bus: LocalBus, tmp_pat
     assert len(scans) >= 30, f"{len(datagrams)} datagrams, {len(scans)} RSSI_SCAN"
     t = json.loads(truth.read_text())
     assert t["scenario"] == "demo" and t["seed"] == 4 and t["n_scans"] == 40
-    assert csv.read_text().splitlines()[0] == "time_s,lat,lon,alt_m,channel,rssi_dbm"
+    assert csv.read_text().splitlines()[0] == "time_s,lat,lon,alt_m,channel,rssi_dbm,roll_deg,pitch_deg,yaw_deg"
     data = tlog.read_bytes()
     (first_us,) = struct.unpack(">Q", data[:8])
     assert first_us == t["t0_ns"] // 1000 and data[8] == 0xFD
