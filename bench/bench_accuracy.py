@@ -56,8 +56,9 @@ def ml_runs(scenario: str, seed: int, attitude: bool = True) -> list[dict[str, f
         tx_x, tx_y = frame.to_local([tx["lat"]], [tx["lon"]])
         dz = sc.rel_alt_m[ok] - tx["height_m"]
         t0 = time.perf_counter()
+        dt = np.diff(sc.t_ns[ok]) / 1e9  # as the live engine: the latency search only where it can matter
         sol = ml_estimate(x[ok], y[ok], dz, sc.rssi_dbm[ok, ch], weak_prior(),
-                          attitude_rad=att[ok] if attitude else None)
+                          attitude_rad=att[ok] if attitude else None, sample_interval_s=float(np.median(dt)))
         ms = (time.perf_counter() - t0) * 1e3
         err = np.array([sol.x - tx_x[0], sol.y - tx_y[0]])
         air = airborne_mask(dz)

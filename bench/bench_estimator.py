@@ -21,11 +21,12 @@ from services.estimator.synthetic import flight  # noqa: E402
 TX = (40.806, 29.359)
 
 
-def latency(method: str, n: int = 3600, updates: int = 60) -> np.ndarray:
-    """ms per update at n samples: the engine fed to n, then `updates` more iterations timed (each 50 samples)."""
+def latency(method: str, n: int = 3600, updates: int = 60, attitude: bool = False) -> np.ndarray:
+    """ms per update at n samples: the engine fed to n, then `updates` more iterations timed (each 50 samples);
+    `attitude`: the samples carry an attitude (ml then models the receive dipole's pattern)."""
     total = n + 50 * updates
     f = flight(*TX, n=total, sigma_db=4.0, seed=1, side_m=2500.0)
-    samples = f.samples()
+    samples = f.samples(attitude=attitude)
     eng = Estimator(EngineConfig(methods=(method,), fixed=FixedCalibration(-40, 100, 2.0)))
     for s in samples[:n]:
         eng.on_sample(s)
@@ -66,9 +67,11 @@ def main() -> None:
     print(f"paper over a whole N = 18,000 flight (4 km survey, {count} estimates): {secs:.1f} s, "
           f"tracemalloc peak {peak:.0f} MB, process max RSS {rss:.0f} MB")
     print("per-update latency at N = 3,600 samples (60 updates, 2.5 km survey, sigma 4 dB):")
-    for m in ("svd", "paper", "ml"):
-        t = latency(m)
-        print(f"  {m:<6} p50 {np.percentile(t, 50):6.2f} ms  p99 {np.percentile(t, 99):6.2f} ms  max {t.max():6.2f} ms")
+    for m, att in (("svd", False), ("paper", False), ("ml", False), ("ml", True)):
+        t = latency(m, attitude=att)
+        name = m + (" + attitude" if att else "")
+        print(f"  {name:<15} p50 {np.percentile(t, 50):7.2f} ms  p99 {np.percentile(t, 99):7.2f} ms  "
+              f"max {t.max():7.2f} ms")
 
 
 if __name__ == "__main__":

@@ -31,9 +31,20 @@ class Flight:
     tx_lat: float
     tx_lon: float
 
-    def samples(self, vehicle: str = "1", channel: int = 0) -> list[RssiSample]:
-        return [RssiSample(int(t), vehicle, channel, float(a), float(o), float(h) + 100.0, float(h), float(r))
-                for t, a, o, h, r in zip(self.t_ns, self.lat, self.lon, self.rel_alt_m, self.rssi_dbm, strict=True)]
+    def samples(self, vehicle: str = "1", channel: int = 0, attitude: bool = False) -> list[RssiSample]:
+        """One RssiSample per point; `attitude`: level flight (roll = pitch = 0) along the track's heading, so the
+        estimator takes its attitude-pattern path (the readings carry no pattern)."""
+        if not attitude:
+            return [RssiSample(int(t), vehicle, channel, float(a), float(o), float(h) + 100.0, float(h), float(r))
+                    for t, a, o, h, r in zip(self.t_ns, self.lat, self.lon, self.rel_alt_m, self.rssi_dbm,
+                                             strict=True)]
+        dn = np.gradient(self.lat)
+        de = np.gradient(self.lon) * np.cos(np.radians(self.lat))
+        yaw = np.degrees(np.arctan2(de, dn))
+        return [RssiSample(int(t), vehicle, channel, float(a), float(o), float(h) + 100.0, float(h), float(r), 0.0,
+                           0.0, float(w))
+                for t, a, o, h, r, w in zip(self.t_ns, self.lat, self.lon, self.rel_alt_m, self.rssi_dbm, yaw,
+                                            strict=True)]
 
 
 def lawnmower_xy(n: int, side_m: float = 1500.0, legs: int = 8) -> tuple[Array, Array]:
