@@ -11,9 +11,9 @@
   MAX_PENDING_FIXES) and mapped once that SYSTEM_TIME comes; if it never comes they are rejected as `no_time_sync`.
   Every accepted fix enters the interpolation track; VehiclePosition is published at most `position_rate_hz` per
   vehicle (in source time, so a file conversion is deterministic).
-- ATTITUDE: mapped to UNIX time like a fix and kept per vehicle (attitudes.py); each RssiSample carries the
-  attitude at its time (degrees) when one is known within a fraction of a second, else null. An ATTITUDE that is
-  not finite or out of range is rejected as `bad_attitude`; one before the clock is known is counted
+- ATTITUDE: mapped to UNIX time like a fix and kept per vehicle (attitudes.py); each RssiSample carries the attitude
+  at its time (degrees, rounded to 0.1) when one is known within a fraction of a second, else null. An ATTITUDE that
+  is not finite or out of range is rejected as `bad_attitude`; one before the clock is known is counted
   (`attitudes_unsynced`) and dropped: it only refines the antenna model, it never holds a sample back.
 - Vehicles: each MAVLink system id is vehicle "v{sysid}", unless a fixed vehicle id is given; then the first system
   that sends RSSI_SCAN or GLOBAL_POSITION_INT is that vehicle and others are rejected as `other_system`.
@@ -46,6 +46,12 @@ REBOOT_BACKSTEP_MS = 10_000  # boot time going back more is a reboot; a real tlo
 DEFAULT_POSITION_RATE_HZ = 5.0  # a map needs a few updates per second, not the autopilot's full stream
 
 Output = tuple[str, RssiSample | VehiclePosition]
+ATTITUDE_DECIMALS = 1  # degrees: far finer than an airframe's antenna pattern is known, and each sample crosses
+# the radio: full float precision would add ~40 bytes (+30%) to every RssiSample's JSON
+
+
+def _deg(rad: float) -> float:
+    return round(math.degrees(rad), ATTITUDE_DECIMALS)
 
 
 @dataclass(slots=True)
@@ -184,7 +190,7 @@ class Decoder:
         out: list[Output] = []
         att = v.attitudes.at(scan.t_ns)
         roll, pitch, yaw = ((None, None, None) if att is None else
-                            (math.degrees(att.roll), math.degrees(att.pitch), math.degrees(att.yaw)))
+                            (_deg(att.roll), _deg(att.pitch), _deg(att.yaw)))
         for channel, dbm in scan.readings:
             out.append((keys.rssi(v.vid, channel),
                         RssiSample(scan.t_ns, v.vid, channel, at.lat, at.lon, at.alt_m, at.rel_alt_m, dbm,

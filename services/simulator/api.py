@@ -138,10 +138,11 @@ def _leg_truth(leg: Leg, frame: LocalFrame) -> dict[str, Any]:
     return d
 
 
-def simulate(scenario: str, seed: int = 0, duration_s: float | None = None, *, t0_ns: int | None = None
+def simulate(scenario: str | Scenario, seed: int = 0, duration_s: float | None = None, *, t0_ns: int | None = None
              ) -> SimResult:
-    """Fly scenario `scenario` with `seed` for at most `duration_s` sim seconds (default: the whole plan)."""
-    sc = build(scenario, seed)
+    """Fly scenario `scenario` (a name, or a Scenario built with `seed` and then altered, for ablations) with
+    `seed` for at most `duration_s` sim seconds (default: the whole plan)."""
+    sc = build(scenario, seed) if isinstance(scenario, str) else scenario
     st = Streams.from_seed(seed)
     t0 = iso_to_ns(sc.t0_iso) if t0_ns is None else int(t0_ns)
     frame = LocalFrame(sc.home[0], sc.home[1])

@@ -1,18 +1,23 @@
 """Onboard and ground station as two hosts over a 57600 bit/s radio link: outage and restart lose nothing.
 
-One flight of the `demo` scenario (seed 2, 2x real time) per router implementation (`rssiloc router`, and zenohd
+One flight of the `demo` scenario (seed 2, real time) per router implementation (`rssiloc router`, and zenohd
 with the same configs when it is on PATH) through the deployment of deploy/README.md in two network
 namespaces (tests/e2e/netns.py). During the flight, in this order:
 1. restart: the GCS estimator is SIGKILLed and started again; it recovers the history from ingest's AdvancedPublisher
    cache over the radio, and each estimate it then publishes equals the onboard (uninterrupted) estimator's estimate
    of the same iteration within 1 m;
-2. outage: the radio link is down for 30 s of wall time (60 s of flight), then up; the routers redial, the
+2. outage: the radio link is down for 30 s, then up; the routers redial, the
    AdvancedSubscribers at the GCS recover the missed samples from the caches.
 After the flight, the GCS has 100% of the samples the simulated sensor produced, the recording has no gap, and the
 GCS's final estimate equals the onboard one within 1 m.
 
-Sizing: at 2x the flight produces 4 samples/s on 2 channel keys plus 2 positions/s; ingest's cache (3600 per key)
-holds the whole flight, so it covers both the 30 s outage (60 samples per key) and the restart's full history.
+Sizing: the flight produces 2 samples/s on 2 channel keys plus 1 position/s; ingest's cache (3600 per key) holds
+the whole flight, so it covers both the 30 s outage (30 samples per key) and the restart's full history (~165 per
+key). The binding limit is zenoh-ext's fixed 10 s timeout on an AdvancedSubscriber's history query: the restart's
+history (~60 kB of JSON, compressed on the link) must cross the 57600 bit/s radio within it while the live stream
+goes on. It flew at 2x until every sample carried the attitude (+30% bytes): at 2x the live stream then left too
+little of the radio, one key's history query timed out, and that key's samples never reached the restarted
+estimator. Real time is what an aircraft flies.
 """
 
 from __future__ import annotations
@@ -37,7 +42,7 @@ from tests.e2e.stack import DEPLOY, ROUTERS, Stack, start_routers, wait_for
 
 pytestmark = [pytest.mark.integration]
 
-SPEED = 2.0
+SPEED = 1.0
 DURATION_S = 330.0  # flight seconds: the first loiter (calibration), then the survey with the restart and outage
 SCENARIO = ("--scenario", "demo", "--seed", "2", "--duration", str(DURATION_S))
 OUTAGE_S = 30.0
@@ -113,8 +118,8 @@ def fly(hosts: TwoHosts, work: Path, router: str = "rssiloc") -> Flight:
             return (stack.uav_obs.newest_t_ns - t0) / 1e9
 
         # 1. restart: SIGKILL the GCS estimator once it has published, and start it again
-        wait_for(lambda: flight_s() >= RESTART_AT_S and bool(stack.gcs_obs.estimates_of("gcs")), 120,
-                 lambda: f"no GCS estimate by {flight_s():.0f} s of flight", [sim, est_gcs])
+        wait_for(lambda: flight_s() >= RESTART_AT_S and bool(stack.gcs_obs.estimates_of("gcs")),
+                 RESTART_AT_S / SPEED + 60, lambda: f"no GCS estimate by {flight_s():.0f} s of flight", [sim, est_gcs])
         est_gcs.signal(signal.SIGKILL)
         est_gcs.wait(10)
         res.gcs_log = est_gcs.log()
@@ -122,13 +127,14 @@ def fly(hosts: TwoHosts, work: Path, router: str = "rssiloc") -> Flight:
         est_gcs2 = stack.start(gcs, "estimator-gcs-2", "services.estimator", *estimator_args("gcs", beacon))
 
         # 2. outage: the radio link down for OUTAGE_S, then up
-        wait_for(lambda: flight_s() >= OUTAGE_AT_S, 120, "flight did not reach the outage", [sim, est_gcs2])
+        wait_for(lambda: flight_s() >= OUTAGE_AT_S, (OUTAGE_AT_S - RESTART_AT_S) / SPEED + 60,
+                 "flight did not reach the outage", [sim, est_gcs2])
         hosts.link_down()
         t_down = time.monotonic()
         time.sleep(OUTAGE_S)  # the outage itself: wall time during which the radio carries nothing
         hosts.link_up()
 
-        assert sim.wait(300) == 0, sim.log()
+        assert sim.wait(DURATION_S / SPEED + 60) == 0, sim.log()
         expected = Counter((f"v{res.truth['vehicle_sysid']}", int(r["channel"])) for r in res.csv_rows)
         total = sum(expected.values())
 
@@ -180,7 +186,7 @@ def flight(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFact
     yield result
 
 
-@pytest.mark.timeout(420)
+@pytest.mark.timeout(720)
 def test_outage_gcs_has_every_sample(flight: Flight) -> None:
     expected = Counter((f"v{flight.truth['vehicle_sysid']}", int(r["channel"])) for r in flight.csv_rows)
     # 100% at the GCS estimator's AdvancedSubscriber (history after its restart + recovery after the outage), once
@@ -189,7 +195,7 @@ def test_outage_gcs_has_every_sample(flight: Flight) -> None:
     assert flight.tc["uav"]["bytes"] > 0 and flight.tc["gcs"]["bytes"] > 0  # it all went through the shaped veth
 
 
-@pytest.mark.timeout(420)
+@pytest.mark.timeout(720)
 def test_outage_recording_has_no_gap(flight: Flight) -> None:
     expected = Counter((f"v{flight.truth['vehicle_sysid']}", int(r["channel"])) for r in flight.csv_rows)
     recorded = Counter((s.vehicle, s.channel) for s in flight.mcap_samples)
@@ -198,7 +204,7 @@ def test_outage_recording_has_no_gap(flight: Flight) -> None:
     assert recorded == expected  # ... once
 
 
-@pytest.mark.timeout(420)
+@pytest.mark.timeout(720)
 def test_outage_gcs_final_estimate_equals_onboard(flight: Flight) -> None:
     onboard = {key_of(e): e for e in flight.onboard}
     finals: dict[tuple[int, str], Estimate] = {}
@@ -212,7 +218,7 @@ def test_outage_gcs_final_estimate_equals_onboard(flight: Flight) -> None:
         assert distance_m(e, ref) < MATCH_M, (ch, method, e, ref)
 
 
-@pytest.mark.timeout(420)
+@pytest.mark.timeout(720)
 def test_restarted_gcs_estimator_recovers_the_history(flight: Flight) -> None:
     assert "ready" in flight.gcs_log  # the first one ran before its SIGKILL
     onboard = {key_of(e): e for e in flight.onboard}

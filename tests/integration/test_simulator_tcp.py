@@ -35,10 +35,10 @@ def test_simulator_over_tcp_into_ingest(bus: LocalBus, tmp_path: Path) -> None:
     got = {(m.t_ns // 1000, m.channel, round(m.rssi_dbm, 2)) for _k, m in samples.items}
     assert got == {(t, ch, round(r, 2)) for t, ch, r in expected}
     assert len(samples.items) == len(expected)  # each once
-    # every scan has an ATTITUDE within 0.1 s before it on the link: ingest's value equals the simulator's (CSV, 0.01
-    # deg) within the MAVLink float's and the boot-ms clock's resolution
+    # every scan has an ATTITUDE within 0.1 s before it on the link: ingest's value (rounded to 0.1 deg) equals the
+    # simulator's (CSV, 0.01 deg) within those roundings, the MAVLink float's and the boot-ms clock's resolution
     for _k, m in samples.items:
         assert m.roll_deg is not None and m.pitch_deg is not None and m.yaw_deg is not None
         roll, pitch, yaw = attitude[(m.t_ns // 1000, m.channel)]
-        assert abs(m.roll_deg - roll) < 0.05 and abs(m.pitch_deg - pitch) < 0.05
-        assert abs((m.yaw_deg - yaw + 180.0) % 360.0 - 180.0) < 0.05
+        assert abs(m.roll_deg - roll) < 0.07 and abs(m.pitch_deg - pitch) < 0.07
+        assert abs((m.yaw_deg - yaw + 180.0) % 360.0 - 180.0) < 0.07

@@ -38,8 +38,8 @@ def test_samples_carry_the_attitude_at_their_time() -> None:
     d.on_attitude(1, att(100_000, roll=0.2, yaw=-1.0))
     d.on_attitude(1, att(100_100, roll=0.4, yaw=-1.2))
     s = samples(d.on_rssi_scan(1, scan(T0_US + 50_000)))  # halfway between the two, 50 ms after boot 100 s
-    assert s and all(x.roll_deg == pytest.approx(math.degrees(0.3)) for x in s)
-    assert s[0].yaw_deg == pytest.approx(math.degrees(-1.1)) and s[0].pitch_deg == pytest.approx(math.degrees(-0.05))
+    assert s and all(x.roll_deg == round(math.degrees(0.3), 1) for x in s)
+    assert s[0].yaw_deg == round(math.degrees(-1.1), 1) and s[0].pitch_deg == round(math.degrees(-0.05), 1)
     assert counters["attitudes"] == 2 and counters.rejected_total() == 0
 
 
@@ -51,7 +51,7 @@ def test_position_less_scan_gets_attitude_when_its_fix_comes() -> None:
     assert d.on_rssi_scan(1, scan(T0_US + 150_000, NOPOS, NOPOS)) == []  # waits for a fix after it
     d.on_attitude(1, att(100_200, roll=0.2))
     s = samples(d.on_global_position(1, gpi(100_200)))
-    assert s and s[0].roll_deg == pytest.approx(math.degrees(0.15))
+    assert s and s[0].roll_deg == round(math.degrees(0.15), 1)
 
 
 @pytest.mark.parametrize("bad", [dict(roll=float("nan")), dict(pitch=2.0), dict(yaw=float("inf")), dict(roll=4.0)])
