@@ -99,7 +99,8 @@ class MLSolution:
     n_used: int
     n_censored: int
     cost: float
-    tilt: float = 0.0  # the elevation-pattern exponent: gain tilt * 10 log10(cos^2 el), dB per dB
+    tilt: float = 0.0  # the pattern term's coefficient: the elevation exponent (gain tilt * 10 log10(cos^2 el)) or,
+    # with attitude, the scale of the body-z dipole's gain (1 = as modelled)
     lag: int = 0  # samples the power stream was found to lag the positions (latency.py)
     attitude_pattern: bool = False  # the receive dipole's pattern came from the attitude (else elevation only)
 

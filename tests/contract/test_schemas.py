@@ -79,6 +79,18 @@ def test_decode_rejects_with_a_clear_error(payload: bytes, why: str) -> None:
         decode(RssiSample, payload)
 
 
+def test_sample_from_before_the_attitude_fields_still_decodes() -> None:
+    """Recordings and publishers from before roll/pitch/yaw were added (optional, null default) stay readable; an
+    attitude out of its range is refused like any other field."""
+    old = {k: v for k, v in dataclasses.asdict(SAMPLE).items() if k not in ("roll_deg", "pitch_deg", "yaw_deg")}
+    msg = decode(RssiSample, json.dumps(old).encode())
+    assert msg.roll_deg is None and msg.pitch_deg is None and msg.yaw_deg is None and msg.rssi_dbm == SAMPLE.rssi_dbm
+    with_att = decode(RssiSample, json.dumps({**old, "roll_deg": 31.5, "pitch_deg": -3.0, "yaw_deg": 270.0}).encode())
+    assert (with_att.roll_deg, with_att.pitch_deg, with_att.yaw_deg) == (31.5, -3.0, 270.0)
+    with pytest.raises(MessageError, match="above the maximum"):
+        decode(RssiSample, json.dumps({**old, "pitch_deg": 95.0}).encode())
+
+
 def test_encode_refuses_what_a_receiver_would_reject() -> None:
     with pytest.raises(MessageError, match="not a finite number"):
         encode(dataclasses.replace(SAMPLE, rssi_dbm=math.nan))
