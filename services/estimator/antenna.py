@@ -31,23 +31,33 @@ def body_z_ned(roll: Array, pitch: Array, yaw: Array) -> tuple[Array, Array, Arr
     return cy * sp * cr + sy * sr, sy * sp * cr - cy * sr, cp * cr
 
 
-def dipole_gain_db(zn: Array, ze: Array, zd: Array, dx: Array, dy: Array, dz: Array,
-                   with_gradient: bool = False) -> tuple[Array, Array | None, Array | None]:
+def dipole_gain_db(zn: npt.ArrayLike, ze: npt.ArrayLike, zd: npt.ArrayLike, dx: npt.ArrayLike, dy: npt.ArrayLike,
+                   dz: npt.ArrayLike, with_gradient: bool = False, dtype: type = np.float64,
+                   ) -> tuple[Array, Array | None, Array | None]:
     """Gain (dB, <= 0) of a dipole along (zn, ze, zd) NED toward the transmitter, and optionally its derivative
     with respect to the transmitter's east and north position (dB/m).
 
     dx, dy: transmitter minus receiver, east and north, m; dz: receiver height above the transmitter, m. Any shapes
-    that broadcast (the grid search passes (G, 1) offsets against (1, M) samples)."""
-    dn, de, dd = dy, dx, dz  # receiver -> transmitter in NED: north = dy, east = dx, down = receiver height
+    that broadcast (the grid search passes (G, 1) offsets against (1, M) samples). dtype: the working precision;
+    float32 is ~3x faster (the cosine and logarithm dominate) and good to 1e-4 dB, which the grid search of the
+    starting points uses; the fit and the gradient work in float64."""
+    if with_gradient and dtype is not np.float64:
+        raise ValueError("the gradient is computed in float64 only")
+    zn, ze, zd = (np.asarray(v, dtype=dtype) for v in (zn, ze, zd))
+    # receiver -> transmitter in NED: north = dy, east = dx, down = receiver height
+    dn: npt.NDArray[np.floating] = np.asarray(dy, dtype=dtype)
+    de: npt.NDArray[np.floating] = np.asarray(dx, dtype=dtype)
+    dd: npt.NDArray[np.floating] = np.asarray(dz, dtype=dtype)
     norm = np.sqrt(dn * dn + de * de + dd * dd)
     inv = 1.0 / np.maximum(norm, 1e-9)
-    ca = np.clip((zn * dn + ze * de + zd * dd) * inv, -1.0 + 1e-9, 1.0 - 1e-9)
+    # 1e-6 off the axis: within it the pattern is ~1e-12, floored anyway (and 1 - 1e-9 is 1 in float32)
+    ca = np.clip((zn * dn + ze * de + zd * dd) * inv, -1.0 + 1e-6, 1.0 - 1e-6)
     s2 = 1.0 - ca * ca
     half = 0.5 * np.pi * ca
     pattern = np.cos(half) ** 2 / s2
     gain = 10.0 * np.log10(np.maximum(pattern, 10.0 ** (FLOOR_DB / 10.0)))
     if not with_gradient:
-        return gain, None, None
+        return np.asarray(gain, dtype=float), None, None
     live = gain > FLOOR_DB
     # d gain / d ca = 10/ln10 * d/d ca [2 ln cos(pi/2 ca) - ln(1 - ca^2)]
     dg_dca = np.where(live, 10.0 / LN10 * (-np.pi * np.tan(half) + 2.0 * ca / s2), 0.0)

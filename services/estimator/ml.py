@@ -201,7 +201,7 @@ def _closed_form_grid(pb: _Problem, gx: Array, gy: Array) -> tuple[Array, Array,
         if axis is None:
             q = 10.0 * np.log10(np.maximum(h2 / d2, COS2_MIN))  # (B, M)
         else:
-            q = dipole_gain_db(axis[0], axis[1], axis[2], ddx, ddy, dz[None, :])[0]
+            q = dipole_gain_db(axis[0], axis[1], axis[2], ddx, ddy, dz[None, :], dtype=np.float32)[0]
         del ddx, ddy, h2, d2
         a[sl, 0, 0] = m + w[0]
         a[sl, 0, 1] = a[sl, 1, 0] = g.sum(1)
@@ -257,7 +257,17 @@ def _robust_sigma(e: Array) -> float:
 
 
 def _refine(pb: _Problem, start: Array, f_scale: float) -> tuple[Array, float]:
-    fit = least_squares(lambda th: pb.residuals(th)[0], start, jac=lambda th: pb.residuals(th)[1], method="trf",
+    last: dict[bytes, tuple[Array, Array]] = {}
+
+    def evaluate(th: Array) -> tuple[Array, Array]:
+        # least_squares asks for the residuals and then the Jacobian at the same point: compute them once
+        key = np.asarray(th, dtype=float).tobytes()
+        if key not in last:
+            last.clear()
+            last[key] = pb.residuals(th)
+        return last[key]
+
+    fit = least_squares(lambda th: evaluate(th)[0], start, jac=lambda th: evaluate(th)[1], method="trf",
                         loss="huber", f_scale=f_scale, x_scale="jac", max_nfev=200)
     return fit.x, float(fit.cost)
 

@@ -59,3 +59,16 @@ def test_gradient_matches_finite_differences() -> None:
     live = g > FLOOR_DB + 0.5  # the floor is flat: zero gradient by construction
     np.testing.assert_allclose(ge[live], fe[live], rtol=1e-4, atol=1e-7)
     np.testing.assert_allclose(gn[live], fn[live], rtol=1e-4, atol=1e-7)
+
+
+def test_float32_working_precision_agrees_and_refuses_a_gradient() -> None:
+    rng = np.random.default_rng(5)
+    n = 20000
+    axis = body_z_ned(rng.uniform(-0.8, 0.8, n), rng.uniform(-0.3, 0.3, n), rng.uniform(-np.pi, np.pi, n))
+    dx, dy, dz = rng.uniform(-3000, 3000, n), rng.uniform(-3000, 3000, n), rng.uniform(20, 400, n)
+    g64 = dipole_gain_db(*axis, dx, dy, dz)[0]
+    g32 = dipole_gain_db(*axis, dx, dy, dz, dtype=np.float32)[0]
+    assert g32.dtype == np.float64  # computed in float32, handed back in float64
+    np.testing.assert_allclose(g32, g64, atol=1e-3)  # the grid search's tolerance is tenths of a dB
+    with pytest.raises(ValueError):
+        dipole_gain_db(*axis, dx, dy, dz, with_gradient=True, dtype=np.float32)
