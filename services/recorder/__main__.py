@@ -33,6 +33,7 @@ from services.runtime.service import Ready, add_common_args, service_main
 
 STATUS_VEHICLE = "all"
 RECOVERED_KEYS = (keys.rssi_all(), keys.calibration_all(), f"{keys.ROOT}/*/truth")
+STOP_DRAIN_S = 5.0  # after SIGINT/SIGTERM: at most this long writing what still arrives, then the file is finished
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -116,6 +117,7 @@ def run(bus: Bus, args: argparse.Namespace, stop: threading.Event, ready: Ready)
     ready()
     code = 0
     last_flush = last_status = time.monotonic()
+    drain_until: float | None = None  # set at the stop signal
     try:
         while True:
             try:
@@ -126,14 +128,19 @@ def run(bus: Bus, args: argparse.Namespace, stop: threading.Event, ready: Ready)
                 sink.write(*item)
                 bus.counters.add("recorded")
             now = time.monotonic()
+            if stop.is_set():
+                # finish the file before any more network work: what is queued is written, but a bus that never
+                # goes quiet must not keep the recorder from stopping
+                drain_until = now + STOP_DRAIN_S if drain_until is None else drain_until
+                if item is None or now >= drain_until:
+                    break
+                continue
             if now - last_flush >= args.flush_s:
                 sink.flush()
                 last_flush = now
             if now - last_status >= args.status_period_s:
                 publish_status()
                 last_status = now
-            if stop.is_set() and item is None:
-                break
     except OSError as exc:
         log.error("write error, recording stopped: %s", exc)
         code = 1

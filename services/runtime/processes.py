@@ -82,6 +82,9 @@ class Proc:
             try:
                 self.popen.wait(timeout)
             except subprocess.TimeoutExpired:
+                self.signal(signal.SIGUSR1)  # services dump their threads' stacks into the log (service.py)
+                with contextlib.suppress(subprocess.TimeoutExpired):
+                    self.popen.wait(1.0)
                 self.signal(signal.SIGKILL)
                 self.popen.wait(5)
         return int(self.popen.returncode)

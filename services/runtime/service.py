@@ -8,6 +8,7 @@ set `stop`, so every service finishes its files and closes its session on either
 from __future__ import annotations
 
 import argparse
+import faulthandler
 import logging
 import os
 import re
@@ -56,6 +57,9 @@ def install_stop_handlers(stop: threading.Event) -> None:
 
     signal.signal(signal.SIGINT, handler)
     signal.signal(signal.SIGTERM, handler)
+    # SIGUSR1 prints every thread's stack to stderr (the service's log): what a stuck service was doing, before a
+    # supervisor's SIGKILL (processes.Proc.stop sends it)
+    faulthandler.register(signal.SIGUSR1, all_threads=True)
 
 
 def service_main(name: str, parser: argparse.ArgumentParser, run: RunFn, argv: Sequence[str] | None) -> int:
