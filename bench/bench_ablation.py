@@ -6,8 +6,8 @@ bound does not model, one at a time.
 Each seed's scenario is built once and flown four times with identical random streams (flight, GPS, shadowing,
 fading): as it is; without its NLOS patches; without the receiver's antenna pattern; without either. ml runs on
 every target with no calibration and with the attitude (the live configuration), and without the attitude on the
-runs that keep the pattern. The bound is the one of bench_accuracy (correlated shadowing + fading's white part, P0
-unknown), the same for all four: only the data change. Prints median error / median bound per variant.
+runs that keep the pattern. The bound is bench_accuracy's (bound_median_m: correlated shadowing + fading's white
+part, P0 unknown), the same for all four: only the data change. Prints median error / median bound per variant.
 """
 
 from __future__ import annotations
@@ -22,14 +22,8 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")  # process start, before numpy loa
 
 import numpy as np  # noqa: E402
 
-from services.estimator.crlb import (  # noqa: E402
-    bound_median_error_m,
-    fading_max_std_db,
-    fisher_information,
-    position_bound,
-)
+from bench.bench_accuracy import bound_median_m  # noqa: E402
 from services.estimator.ml import ml_estimate, weak_prior  # noqa: E402
-from services.estimator.segments import airborne_mask  # noqa: E402
 from services.runtime.geo import LocalFrame  # noqa: E402
 
 VARIANTS = {"as simulated": (True, True), "no NLOS": (True, False), "no antenna pattern": (False, True),
@@ -57,11 +51,7 @@ def run(scenario: str, seed: int) -> list[dict[str, float | str]]:
             tx_x, tx_y = (float(v[0]) for v in frame.to_local([tx["lat"]], [tx["lon"]]))
             dz = scans.rel_alt_m[ok] - tx["height_m"]
             if ch not in bounds:
-                air = airborne_mask(dz)
-                white = float(np.hypot(fading_max_std_db(tx["k_factor"]), 0.5 / np.sqrt(12)))
-                fim = fisher_information(x[ok][air], y[ok][air], dz[air], tx_x, tx_y, tx["n"], tx["d0_m"],
-                                         tx["sigma_db"], tx["shadowing_corr_m"], white)
-                bounds[ch] = bound_median_error_m(position_bound(fim))
+                bounds[ch] = bound_median_m(x[ok], y[ok], dz, tx_x, tx_y, tx)
             for with_att in (True, False) if pattern else (True,):
                 sol = ml_estimate(x[ok], y[ok], dz, scans.rssi_dbm[ok, ch], weak_prior(),
                                   attitude_rad=att[ok] if with_att else None, sample_interval_s=1.0)

@@ -61,15 +61,22 @@ def ml_runs(scenario: str, seed: int, attitude: bool = True) -> list[dict[str, f
                           attitude_rad=att[ok] if attitude else None, sample_interval_s=float(np.median(dt)))
         ms = (time.perf_counter() - t0) * 1e3
         err = np.array([sol.x - tx_x[0], sol.y - tx_y[0]])
-        air = airborne_mask(dz)
-        white = float(np.hypot(fading_max_std_db(tx["k_factor"]), 0.5 / np.sqrt(12)))  # + 0.5 dB quantisation
-        fim = fisher_information(x[ok][air], y[ok][air], dz[air], float(tx_x[0]), float(tx_y[0]), tx["n"],
-                                 tx["d0_m"], tx["sigma_db"], tx["shadowing_corr_m"], white)
-        bound = position_bound(fim)
         out.append({"err": float(np.hypot(*err)), "in_ellipse": float(inside_ellipse(err, sol.cov_xy)),
                     "in_circle": float(np.hypot(*err) <= sol.radius95_m), "r95": sol.radius95_m,
-                    "crlb_med": bound_median_error_m(bound), "ms": ms, "n_fit": sol.n, "n_true": tx["n"]})
+                    "crlb_med": bound_median_m(x[ok], y[ok], dz, float(tx_x[0]), float(tx_y[0]), tx), "ms": ms,
+                    "n_fit": sol.n, "n_true": tx["n"]})
     return out
+
+
+def bound_median_m(x: np.ndarray, y: np.ndarray, dz: np.ndarray, tx_x: float, tx_y: float,
+                   tx: dict[str, float]) -> float:
+    """The bound's median radial error (m) for one transmitter (its truth dict `tx`, local position tx_x, tx_y)
+    over the airborne ones of the samples x, y, dz (N,) m: the bench's yardstick, shared with bench_ablation."""
+    air = airborne_mask(dz)
+    white = float(np.hypot(fading_max_std_db(tx["k_factor"]), 0.5 / np.sqrt(12)))  # + 0.5 dB quantisation
+    fim = fisher_information(x[air], y[air], dz[air], tx_x, tx_y, tx["n"], tx["d0_m"], tx["sigma_db"],
+                             tx["shadowing_corr_m"], white)
+    return bound_median_error_m(position_bound(fim))
 
 
 def engine_runs(scenario: str, seed: int) -> dict[str, list[float]]:

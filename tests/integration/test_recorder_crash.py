@@ -12,12 +12,11 @@ import pytest
 from mcap.reader import make_reader
 
 from schemas import keys
-from schemas.messages import RssiSample, ServiceStatus
+from schemas.messages import RssiSample
 from schemas.validation import decode
 from services.recorder.recover import recover
-from services.runtime.bus import Bus
 from services.runtime.processes import child_env
-from tests.harness import REPO, LocalBus, Waiter
+from tests.harness import REPO, LocalBus, start_recorder
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(90)]
 RATE_HZ = 400
@@ -26,12 +25,7 @@ SECONDS = 3.0
 
 def test_sigkill_loses_at_most_the_last_second(bus: LocalBus, tmp_path: Path) -> None:
     out = tmp_path / "crash.mcap"
-    recorder = bus.start("recorder", "services.recorder", "--out", str(out), "--flush-s", "0.5",
-                         "--status-period-s", "0.2")
-    bus.wait_alive("recorder", proc=recorder)
-    me = Bus(bus.session)
-    status = Waiter()
-    me.subscribe(keys.status("all", "recorder"), ServiceStatus, status)
+    recorder, me, status = start_recorder(bus, out, "--flush-s", "0.5")
     sent_at: list[tuple[float, int]] = []
     t0 = time.monotonic()
     i = 0

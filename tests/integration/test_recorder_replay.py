@@ -9,10 +9,9 @@ import zenoh
 from mcap.reader import make_reader
 
 from schemas import keys
-from schemas.messages import RssiSample, ServiceStatus
+from schemas.messages import RssiSample
 from schemas.validation import decode, encode
-from services.runtime.bus import Bus
-from tests.harness import LocalBus, Waiter, spawn
+from tests.harness import LocalBus, Waiter, spawn, start_recorder
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(90)]
 N = 300
@@ -26,11 +25,7 @@ def samples() -> list[RssiSample]:
 
 def test_record_then_replay_reproduces_the_stream(bus: LocalBus, tmp_path: Path) -> None:
     out = tmp_path / "rec.mcap"
-    recorder = bus.start("recorder", "services.recorder", "--out", str(out), "--status-period-s", "0.2")
-    bus.wait_alive("recorder", proc=recorder)
-    me = Bus(bus.session)
-    status = Waiter()
-    me.subscribe(keys.status("all", "recorder"), ServiceStatus, status)
+    recorder, me, status = start_recorder(bus, out)
     sent = samples()
     for s in sent:
         me.publish(keys.rssi(s.vehicle, s.channel), s)

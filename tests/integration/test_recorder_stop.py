@@ -10,21 +10,16 @@ import pytest
 from mcap.reader import make_reader
 
 from schemas import keys
-from schemas.messages import RssiSample, ServiceStatus
+from schemas.messages import RssiSample
 from services.recorder.__main__ import STOP_DRAIN_S
-from services.runtime.bus import Bus
-from tests.harness import LocalBus, Waiter
+from tests.harness import LocalBus, start_recorder
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(90)]
 
 
 def test_sigterm_on_a_busy_bus_finishes_the_file(bus: LocalBus, tmp_path: Path) -> None:
     out = tmp_path / "busy.mcap"
-    recorder = bus.start("recorder", "services.recorder", "--out", str(out), "--status-period-s", "0.2")
-    bus.wait_alive("recorder", proc=recorder)
-    me = Bus(bus.session)
-    status = Waiter()
-    me.subscribe(keys.status("all", "recorder"), ServiceStatus, status)
+    recorder, me, status = start_recorder(bus, out)
     done = threading.Event()
 
     def sender() -> None:  # 100 Hz, so the recorder's 0.1 s poll of its inbox never comes back empty
