@@ -15,6 +15,9 @@ from schemas.validation import decode, encode, jsonschema_of
 
 ID_PATTERN = r"[A-Za-z0-9_\-]{1,64}"  # a single key chunk: no '/', no wildcards
 MAX_CHANNEL = 255
+# 2100-01-01T00:00:00Z: later than any flight this software will log, and far inside int64 (2^63 ns is 2262), so
+# every consumer (numpy int64 arrays, MCAP's uint64 times, differences of two times) can take any valid t_ns.
+T_NS_MAX = 4_102_444_800 * 10**9
 
 
 def meta(doc: str, **kw: Any) -> Any:
@@ -30,7 +33,7 @@ T_NS = "source time, UNIX epoch nanoseconds (GPS/MAVLink time, not the receiver'
 class RssiSample:
     """One RSSI reading of one channel at one vehicle position."""
 
-    t_ns: int = meta(T_NS, min=0)
+    t_ns: int = meta(T_NS, min=0, max=T_NS_MAX)
     vehicle: str = meta("vehicle id", pattern=ID_PATTERN)
     channel: int = meta("receiver channel index", min=0, max=MAX_CHANNEL)
     lat: float = meta("latitude, degrees WGS84", min=-90.0, max=90.0)
@@ -51,7 +54,7 @@ class RssiSample:
 class VehiclePosition:
     """A position fix of a vehicle (GLOBAL_POSITION_INT)."""
 
-    t_ns: int = meta(T_NS, min=0)
+    t_ns: int = meta(T_NS, min=0, max=T_NS_MAX)
     vehicle: str = meta("vehicle id", pattern=ID_PATTERN)
     lat: float = meta("latitude, degrees WGS84", min=-90.0, max=90.0)
     lon: float = meta("longitude, degrees WGS84", min=-180.0, max=180.0)
@@ -67,7 +70,7 @@ class VehiclePosition:
 class Calibration:
     """Log-distance path-loss parameters of one channel: P_r(d) = p0_dbm - 10 n log10(d / d0_m) + X, X ~ N(0, sigma)."""
 
-    t_ns: int = meta(T_NS, min=0)
+    t_ns: int = meta(T_NS, min=0, max=T_NS_MAX)
     vehicle: str = meta("vehicle id", pattern=ID_PATTERN)
     channel: int = meta("receiver channel index", min=0, max=MAX_CHANNEL)
     p0_dbm: float = meta("received power at the reference distance d0_m, dBm", min=-200.0, max=50.0)
@@ -85,7 +88,7 @@ class Calibration:
 class Estimate:
     """A transmitter position estimate of one channel, by one method, at one site (onboard, gcs, ...)."""
 
-    t_ns: int = meta("source time of the newest sample used, UNIX epoch ns", min=0)
+    t_ns: int = meta("source time of the newest sample used, UNIX epoch ns", min=0, max=T_NS_MAX)
     vehicle: str = meta("vehicle id (or fused group id)", pattern=ID_PATTERN)
     channel: int = meta("receiver channel index", min=0, max=MAX_CHANNEL)
     site: str = meta("where the estimator runs: onboard, gcs, ...", pattern=ID_PATTERN)
@@ -113,7 +116,7 @@ class Estimate:
 class ServiceStatus:
     """Periodic counters of a service (received, published, rejected by reason)."""
 
-    t_ns: int = meta("source time of the newest message handled (0 before any), UNIX epoch ns", min=0)
+    t_ns: int = meta("source time of the newest message handled (0 before any), UNIX epoch ns", min=0, max=T_NS_MAX)
     vehicle: str = meta("vehicle id", pattern=ID_PATTERN)
     service: str = meta("service name", pattern=ID_PATTERN)
     instance: str = meta("service instance id", pattern=ID_PATTERN)
@@ -139,7 +142,7 @@ class TransmitterTruth:
 class SimTruth:
     """The ground truth of a simulated flight, published by the simulator so recordings carry it."""
 
-    t_ns: int = meta("source time of the flight's start, UNIX epoch ns", min=0)
+    t_ns: int = meta("source time of the flight's start, UNIX epoch ns", min=0, max=T_NS_MAX)
     vehicle: str = meta("vehicle id", pattern=ID_PATTERN)
     scenario: str = meta("scenario name", pattern=ID_PATTERN)
     seed: int = meta("simulation seed")
@@ -147,8 +150,8 @@ class SimTruth:
     loiter_lat: float | None = meta("first loiter centre latitude", default=None, min=-90.0, max=90.0)
     loiter_lon: float | None = meta("first loiter centre longitude", default=None, min=-180.0, max=180.0)
     loiter_radius_m: float | None = meta("first loiter radius, m", default=None, min=0.0)
-    loiter_t_start_ns: int | None = meta("first loiter start, UNIX epoch ns", default=None, min=0)
-    loiter_t_end_ns: int | None = meta("first loiter end, UNIX epoch ns", default=None, min=0)
+    loiter_t_start_ns: int | None = meta("first loiter start, UNIX epoch ns", default=None, min=0, max=T_NS_MAX)
+    loiter_t_end_ns: int | None = meta("first loiter end, UNIX epoch ns", default=None, min=0, max=T_NS_MAX)
 
 
 MESSAGES: tuple[type, ...] = (RssiSample, VehiclePosition, Calibration, Estimate, ServiceStatus, SimTruth)
@@ -157,6 +160,7 @@ BY_NAME: dict[str, type] = {cls.__name__: cls for cls in MESSAGES}
 __all__ = [
     "BY_NAME",
     "MESSAGES",
+    "T_NS_MAX",
     "Calibration",
     "Estimate",
     "RssiSample",

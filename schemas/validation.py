@@ -24,6 +24,45 @@ class MessageError(ValueError):
     """A payload that is not a valid message: bad JSON, missing or unknown field, wrong type, NaN, out of range."""
 
 
+MAX_PAYLOAD_BYTES = 64 * 1024  # the largest message (a SimTruth with 256 transmitters) is ~60 kB; samples ~250 B
+MAX_DEPTH = 6  # the deepest message (SimTruth -> transmitters -> TransmitterTruth) nests 3 levels
+INT64_MIN, INT64_MAX = -(2**63), 2**63 - 1  # every integer field fits numpy's int64 and MCAP's times
+
+
+def _nesting_depth(text: bytes) -> int:
+    """The deepest nesting of [ and { outside JSON strings."""
+    depth = deepest = 0
+    in_string = escaped = False
+    for byte in text:
+        if in_string:
+            if escaped:
+                escaped = False
+            elif byte == 0x5C:  # backslash
+                escaped = True
+            elif byte == 0x22:  # quote
+                in_string = False
+        elif byte == 0x22:
+            in_string = True
+        elif byte in (0x5B, 0x7B):
+            depth += 1
+            deepest = max(deepest, depth)
+        elif byte in (0x5D, 0x7D):
+            depth -= 1
+    return deepest
+
+
+def check_shape(payload: bytes | str, what: str = "payload") -> bytes:
+    """The payload as bytes, or MessageError when it is larger than MAX_PAYLOAD_BYTES or nests deeper than MAX_DEPTH:
+    checked before any parser sees it (a deeply nested array makes recursive parsers raise RecursionError)."""
+    data = payload.encode() if isinstance(payload, str) else bytes(payload)
+    if len(data) > MAX_PAYLOAD_BYTES:
+        raise MessageError(f"{what}: {len(data)} bytes, more than the {MAX_PAYLOAD_BYTES} a message may have")
+    # brackets inside strings count too, so this bound is cheap and never too small: most payloads stop here
+    if data.count(b"[") + data.count(b"{") > MAX_DEPTH and _nesting_depth(data) > MAX_DEPTH:
+        raise MessageError(f"{what}: JSON nested deeper than {MAX_DEPTH} levels")
+    return data
+
+
 def _reject_constant(name: str) -> float:
     # Python's json accepts NaN/Infinity by default; JSON does not, and neither do we.
     raise MessageError(f"non-finite number {name} is not valid JSON")
@@ -76,6 +115,8 @@ def _check_number(name: str, value: Any, tp: type, meta: Mapping[str, Any]) -> f
         if not (math.isfinite(value) and value.is_integer() and abs(value) <= 2**53):
             raise MessageError(f"field {name!r}: expected integer, got {value!r}")
         value = int(value)
+    elif tp is int and not INT64_MIN <= value <= INT64_MAX:
+        raise MessageError(f"field {name!r}: {value} does not fit a 64-bit integer")
     if tp is float:
         value = float(value)
         if not math.isfinite(value):
@@ -156,7 +197,7 @@ def from_dict(cls: type[T], data: Any) -> T:
 def decode(cls: type[T], payload: bytes | str) -> T:
     """Parse JSON bytes into a validated message; raises MessageError and nothing else."""
     try:
-        data = json.loads(payload, parse_constant=_reject_constant)
+        data = json.loads(check_shape(payload, cls.__name__), parse_constant=_reject_constant)
     except MessageError:
         raise
     except (ValueError, UnicodeDecodeError, RecursionError) as exc:

@@ -2,7 +2,9 @@
 
 Payloads are JSON with encoding `application/json;<MessageName>`, which the recorder turns into the MCAP schema.
 Subscribers decode and validate every payload; one that fails is counted (`rejected_bad_message`) and logged by the
-service's Counters, never raised into Zenoh's callback thread.
+service's Counters, never raised into Zenoh's callback thread. Identity is the key: a message whose ids (vehicle,
+channel, site, service) disagree with the key it arrived on is rejected (`rejected_key_mismatch`), so a publisher
+allowed only under its own keys cannot speak for another vehicle.
 """
 
 from __future__ import annotations
@@ -33,6 +35,20 @@ def schema_name(encoding: zenoh.Encoding | str) -> str | None:
     text = str(encoding)
     prefix = "application/json;"
     return (text[len(prefix):] or None) if text.startswith(prefix) else None
+
+
+def key_mismatch(key: str, msg: Any) -> str | None:
+    """Why `msg` may not be published on `key` (an id of the key that the payload contradicts), or None. A key
+    outside the registry names no ids, so nothing contradicts it."""
+    try:
+        _spec, ids = keys.parse(key)
+    except ValueError:
+        return None
+    for name, value in ids.items():
+        own = getattr(msg, name, None)
+        if own is not None and str(own) != value:
+            return f"payload {name} {own!r} is not the key's {value!r}"
+    return None
 
 
 class Bus:
@@ -88,8 +104,15 @@ class Bus:
             key = str(sample.key_expr)
             try:
                 msg = decode(cls, sample.payload.to_bytes())
+                mismatch = key_mismatch(key, msg)
             except MessageError as exc:
                 self.counters.reject("bad_message", f"{key}: {exc}")
+                return
+            except Exception as exc:  # a decoder bug is one rejected message, never a dead callback thread
+                self.counters.reject("bad_message", f"{key}: {type(exc).__name__}: {exc}")
+                return
+            if mismatch:
+                self.counters.reject("key_mismatch", f"{key}: {mismatch}")
                 return
             try:
                 callback(key, msg)

@@ -19,6 +19,7 @@ import threading
 from collections.abc import Callable, Sequence
 from typing import Protocol
 
+from schemas import keys
 from services.runtime.bus import Bus
 from services.runtime.counters import Counters
 from services.runtime.zenoh_flags import add_zenoh_args, config_from_args
@@ -29,6 +30,9 @@ class Ready(Protocol):
 
 
 RunFn = Callable[[Bus, argparse.Namespace, threading.Event, Ready], int | None]
+# Checks a service's parsed flags before any session opens or file is touched: raises ValueError (or
+# argparse.ArgumentTypeError) with one line for the user; service_main exits 2 with it.
+CheckFn = Callable[[argparse.Namespace], None]
 
 
 def default_instance() -> str:
@@ -36,11 +40,25 @@ def default_instance() -> str:
     return f"{host}-{os.getpid()}"
 
 
+def instance_id(text: str) -> str:
+    """An --instance flag: one key chunk (the liveliness token's last chunk)."""
+    try:
+        return keys.alive("service", text).rsplit("/", 1)[1]
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def arg_error(prog: str, message: str) -> int:
+    """One line on stderr, exit status 2: what argparse does, without the usage block."""
+    print(f"{prog}: error: {message}", file=sys.stderr)
+    return 2
+
+
 def add_common_args(parser: argparse.ArgumentParser, zenoh_flags: bool = True) -> None:
     parser.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"),
                         help="logging level (default: INFO)")
     if zenoh_flags:
-        parser.add_argument("--instance", default=None,
+        parser.add_argument("--instance", type=instance_id, default=None,
                             help="instance id in the liveliness token (default: HOST-PID)")
         add_zenoh_args(parser)
 
@@ -62,18 +80,21 @@ def install_stop_handlers(stop: threading.Event) -> None:
     faulthandler.register(signal.SIGUSR1, all_threads=True)
 
 
-def service_main(name: str, parser: argparse.ArgumentParser, run: RunFn, argv: Sequence[str] | None) -> int:
-    """Parse flags, open the bus, run the service until a signal; return the process exit code."""
+def service_main(name: str, parser: argparse.ArgumentParser, run: RunFn, argv: Sequence[str] | None,
+                 check: CheckFn | None = None) -> int:
+    """Parse and check flags (exit 2 with one line, before any session or file), open the bus, run the service until
+    a signal; return the process exit code."""
     args = parser.parse_args(argv)
+    try:
+        if check is not None:
+            check(args)
+        config = config_from_args(args)
+    except (ValueError, argparse.ArgumentTypeError) as exc:
+        return arg_error(parser.prog, str(exc))
     setup_logging(args.log_level)
     log = logging.getLogger(f"rssiloc.{name}")
     stop = threading.Event()
     install_stop_handlers(stop)
-    try:
-        config = config_from_args(args)
-    except ValueError as exc:
-        log.error("%s", exc)
-        return 2
     instance = args.instance or default_instance()
     bus = Bus.open(config, Counters(log))
     try:
