@@ -10,12 +10,18 @@ Produces: FILE.mcap (and `rssiloc/all/status/recorder` counters).
 Zenoh callbacks only enqueue; one thread writes, so the file is never
 touched concurrently. The open chunk is flushed at least once per second (`--flush-s`), so a crash loses at most
 about a second; SIGINT/SIGTERM finish the file (summary and index written). A write error stops the recorder with
-exit code 1 and a clear message, never silently.
+exit code 1 and a clear message, never silently. A message that cannot be recorded (a key or encoding MCAP cannot
+hold, a payload over 16 MiB) is a counted rejection (`rejected_<reason>`), written not at all, and recording goes on.
+An existing file is never opened for writing: if FILE.mcap exists the recording goes to the first free
+FILE-1.mcap, FILE-2.mcap, ... (logged); split files FILE-NNNN.mcap likewise. Flags are checked before any session
+opens or file is created (exit 2, one line).
 """
 
 from __future__ import annotations
 
 import argparse
+import math
+import os
 import queue
 import sys
 import threading
@@ -27,7 +33,7 @@ import zenoh
 
 from schemas import keys
 from schemas.messages import ServiceStatus
-from services.recorder.mcap_sink import McapSink
+from services.recorder.mcap_sink import McapSink, RecordRejected, is_stream
 from services.runtime.bus import Bus
 from services.runtime.service import Ready, add_common_args, service_main
 
@@ -56,29 +62,47 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def check_writable(path: Path) -> str | None:
-    """A clear reason why `path` cannot be recorded to, or None."""
-    parent = path.parent if str(path.parent) else Path(".")
+    """A clear reason why `path` cannot be recorded to, or None; creates and touches nothing."""
     if path.is_dir():
-        return f"{path} is a directory"
-    if not parent.exists():
-        try:
-            parent.mkdir(parents=True)
-        except OSError as exc:
-            return f"cannot create {parent}: {exc.strerror}"
-    try:
-        with open(path, "ab"):
-            pass
-    except OSError as exc:
-        return f"cannot write {path}: {exc.strerror}"
+        return f"--out {path} is a directory"
+    if path.exists() and not path.is_file() and not is_stream(path):
+        return f"--out {path} is not a regular file"
+    parent = path.parent
+    while not parent.exists():  # the nearest existing ancestor: the recorder creates the rest at start
+        parent = parent.parent
+    if not parent.is_dir():
+        return f"cannot create {path.parent}: {parent} is not a directory"
+    if not os.access(parent, os.W_OK | os.X_OK):
+        return f"cannot write in {parent}: permission denied"
     return None
+
+
+def key_expr(flag: str, text: str) -> zenoh.KeyExpr:
+    try:
+        if not text:
+            raise ValueError("empty")
+        return zenoh.KeyExpr(text)
+    except Exception as exc:  # zenoh.ZError has no stable base; any refusal is a bad flag
+        why = (str(exc).splitlines() or [type(exc).__name__])[0].split(" at /")[0]
+        raise ValueError(f"{flag} {text!r} is not a valid key expression ({why})") from None
+
+
+def check(args: argparse.Namespace) -> None:
+    """Flags that cannot work: ValueError, one line (service_main exits 2 before any session or file)."""
+    key_expr("--keys", args.keys)
+    for expr in args.recover or ():
+        key_expr("--recover", expr)
+    for flag, value, low_ok in (("--split-mb", args.split_mb, True), ("--flush-s", args.flush_s, False),
+                                ("--status-period-s", args.status_period_s, False)):
+        if not math.isfinite(value) or value < 0 or (value == 0 and not low_ok):
+            raise ValueError(f"{flag} {value}: must be a finite number {'>= 0' if low_ok else '> 0'}")
+    problem = check_writable(args.out)
+    if problem:
+        raise ValueError(problem)
 
 
 def run(bus: Bus, args: argparse.Namespace, stop: threading.Event, ready: Ready) -> int:
     log = bus.counters.log
-    problem = check_writable(args.out)
-    if problem:
-        log.error("%s", problem)
-        return 2
     try:
         sink = McapSink(args.out, split_bytes=int(args.split_mb * 1e6))
     except OSError as exc:
@@ -125,8 +149,15 @@ def run(bus: Bus, args: argparse.Namespace, stop: threading.Event, ready: Ready)
             except queue.Empty:
                 item = None
             if item is not None:
-                sink.write(*item)
-                bus.counters.add("recorded")
+                try:
+                    sink.write(*item)
+                    bus.counters.add("recorded")
+                except RecordRejected as exc:
+                    bus.counters.reject(exc.reason, str(exc))
+                except OSError:
+                    raise
+                except Exception as exc:  # never seen; still one message lost, not the recording
+                    bus.counters.reject("write_failed", f"{item[0]!r}: {type(exc).__name__}: {exc}")
             now = time.monotonic()
             if stop.is_set():
                 # finish the file before any more network work: what is queued is written, but a bus that never
@@ -159,7 +190,7 @@ def run(bus: Bus, args: argparse.Namespace, stop: threading.Event, ready: Ready)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    return service_main("recorder", build_parser(), run, argv)
+    return service_main("recorder", build_parser(), run, argv, check)
 
 
 if __name__ == "__main__":

@@ -7,20 +7,26 @@ dropped). The payloads, and therefore every t_ns, are the recorded ones and the 
 an estimator fed by a replay computes what it computed live. A recording also holds the live estimates: replay only
 the inputs (`--keys 'rssiloc/*/rssi/**'`, plus calibration) when a fresh estimator should publish its own.
 Calibration and estimate keys are republished through AdvancedPublishers with a cache of 1, as live.
+A file that is not an MCAP (or empty, or missing) is refused before any session opens (exit 2, one line); a damaged
+one (a corrupted chunk, a crashed recorder's file without footer) has its intact messages replayed, then one line
+naming `rssiloc recover` and exit 1.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import threading
 import time
 from collections.abc import Sequence
 from pathlib import Path
 
+import zenoh
+
 from schemas import keys
 from services.runtime.bus import Bus
-from services.runtime.recording import read_recording
+from services.runtime.recording import MAGIC, NOT_MCAP_HINT, RecordingError, read_recording
 from services.runtime.service import Ready, add_common_args, service_main
 
 CACHED_KINDS = frozenset({"calibration", "estimate"})  # what live publishers keep for late joiners
@@ -47,14 +53,31 @@ def cache_for(key: str) -> int | None:
     return 1 if spec.name in CACHED_KINDS else None
 
 
+def check(args: argparse.Namespace) -> None:
+    """Flags and file that cannot work: ValueError, one line, before any session opens."""
+    if not math.isfinite(args.speed) or args.speed <= 0:
+        raise ValueError(f"--speed {args.speed}: must be a finite number > 0")
+    for expr in args.keys:
+        try:
+            keys_ok = bool(expr) and zenoh.KeyExpr(expr) is not None
+        except Exception:  # zenoh.ZError
+            keys_ok = False
+        if not keys_ok:
+            raise ValueError(f"--keys {expr!r} is not a valid key expression")
+    if not args.file.is_file():
+        raise ValueError(f"no such recording: {args.file}")
+    try:
+        with open(args.file, "rb") as f:
+            head = f.read(len(MAGIC))
+    except OSError as exc:
+        raise ValueError(f"{args.file}: cannot open: {exc.strerror}") from None
+    if head != MAGIC:
+        what = "empty file (zero bytes)" if not head else "no MCAP magic at the start"
+        raise ValueError(f"{args.file}: not an MCAP recording ({what}); {NOT_MCAP_HINT}")
+
+
 def run(bus: Bus, args: argparse.Namespace, stop: threading.Event, ready: Ready) -> int:
     log = bus.counters.log
-    if not args.file.is_file():
-        log.error("no such recording: %s", args.file)
-        return 2
-    if args.speed <= 0:
-        log.error("--speed must be > 0")
-        return 2
     ready()
     start_wall = time.monotonic()
     first_t: int | None = None
@@ -73,15 +96,15 @@ def run(bus: Bus, args: argparse.Namespace, stop: threading.Event, ready: Ready)
             else:
                 bus.session.put(rec.key, rec.payload, encoding=rec.encoding or None)
             sent += 1
-    except Exception as exc:  # a truncated or corrupt file: say so, keep what was sent
-        log.error("replay stopped after %d messages: %s (try `rssiloc recover`)", sent, exc)
+    except RecordingError as exc:  # a truncated or corrupt file: what was intact was sent; say so
+        log.error("replayed %d messages; %s", sent, exc)
         return 1
     log.info("replayed %d messages from %s in %.2f s", sent, args.file, time.monotonic() - start_wall)
     return 0
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    return service_main("replay", build_parser(), run, argv)
+    return service_main("replay", build_parser(), run, argv, check)
 
 
 if __name__ == "__main__":
