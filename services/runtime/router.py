@@ -1,5 +1,7 @@
 """`rssiloc router`: a Zenoh router in a Python session (what the GCS runs; services behind it are clients).
 
+Listens on tcp/127.0.0.1:7447 only, with multicast scouting off, unless --listen, --multicast-scouting or a
+--config file says otherwise (another host reaches it only through an interface named explicitly).
 Declares `rssiloc/alive/router/{instance}` once it listens.
 """
 
@@ -18,7 +20,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="rssiloc router", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     add_common_args(parser)
-    parser.set_defaults(mode="router")
+    # a router unless --mode or the --config file says otherwise; listens on tcp/127.0.0.1:7447 by default
+    parser.set_defaults(default_mode="router")
     return parser
 
 

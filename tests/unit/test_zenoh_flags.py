@@ -34,8 +34,10 @@ def test_config_file_is_read_and_flags_override_it(tmp_path: Path) -> None:
     path = tmp_path / "z.json5"
     path.write_text('{ mode: "router", listen: { endpoints: ["tcp/127.0.0.1:17001"] } }')
     conf = build_config(mode="peer", config_file=path)
-    assert conf_json(conf, "mode") == "peer"
+    assert conf_json(conf, "mode") == "peer"  # a flag given explicitly wins
     assert conf_json(conf, "listen/endpoints") == ["tcp/127.0.0.1:17001"]
+    # without --mode, the file's mode wins over the service's default (peer)
+    assert conf_json(build_config(config_file=path), "mode") == "router"
 
 
 def test_missing_or_bad_config_file_is_a_clear_error(tmp_path: Path) -> None:
