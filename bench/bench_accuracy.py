@@ -1,7 +1,7 @@
 """Accuracy of every method on the simulator, against the Cramér-Rao bound, with the coverage of ml's 95% region.
 
     .venv/bin/python -m bench.bench_accuracy [--seeds 70] [--paper-seeds 10] [--no-attitude]
-                                             [--scenarios gtu-sim,gtu-flight,konya]
+                                             [--scenarios gtu-sim,gtu-flight,konya,line]
 
 Per scenario and seed, every target: ml fitted on all the flight's samples with NO calibration (P0 and n fitted: the
 self-calibrating case, the hardest), with the aircraft's attitude at each scan as ingest attaches it (the receive
@@ -12,7 +12,10 @@ part of the max-of-10 fading, P0 unknown, n known (so ml, which also fits n, is 
 than its problem); over the airborne samples (what ml uses). NLOS patches and the antenna pattern are outside the
 bound's model.
 Ratio = median error / median of the bound's 50% radius. Coverage: fraction of runs whose truth is inside the 95%
-ellipse of the reported covariance, and inside the reported 95% circle (radius95_m).
+ellipse of the reported covariance, and inside the reported 95% circle (radius95_m). `line` is the straight-line
+flight (every leg on one line: a target and its mirror across it read alike): its rows measure how often ml flags
+the solution `ambiguous` and whether the widened region (both candidates) holds the truth; it is left out of the
+overall coverage figure, which calibrates COVERAGE_INFLATION on the survey scenarios.
 """
 
 from __future__ import annotations
@@ -37,8 +40,9 @@ from services.estimator.segments import airborne_mask  # noqa: E402
 from services.estimator.uncertainty import inside_ellipse  # noqa: E402
 from services.runtime.geo import LocalFrame  # noqa: E402
 
-SCENARIOS = ("gtu-sim", "gtu-flight", "konya")
-M_A = {"gtu-sim": 130.0, "gtu-flight": 50.0, "konya": 50.0}
+SCENARIOS = ("gtu-sim", "gtu-flight", "konya", "line")
+M_A = {"gtu-sim": 130.0, "gtu-flight": 50.0, "konya": 50.0, "line": 130.0}
+AMBIGUITY_SCENARIOS = ("line",)  # not in the overall coverage: a region that holds two candidates is wide by design
 
 
 def ml_runs(scenario: str, seed: int, attitude: bool = True) -> list[dict[str, float]]:
@@ -64,7 +68,9 @@ def ml_runs(scenario: str, seed: int, attitude: bool = True) -> list[dict[str, f
         out.append({"err": float(np.hypot(*err)), "in_ellipse": float(inside_ellipse(err, sol.cov_xy)),
                     "in_circle": float(np.hypot(*err) <= sol.radius95_m), "r95": sol.radius95_m,
                     "crlb_med": bound_median_m(x[ok], y[ok], dz, float(tx_x[0]), float(tx_y[0]), tx), "ms": ms,
-                    "n_fit": sol.n, "n_true": tx["n"]})
+                    "n_fit": sol.n, "n_true": tx["n"], "ambiguous": float(sol.ambiguous),
+                    "mirror_err": (float(np.hypot(sol.mirror_x - tx_x[0], sol.mirror_y - tx_y[0]))
+                                   if sol.mirror_x is not None and sol.mirror_y is not None else float("nan"))})
     return out
 
 
@@ -121,28 +127,36 @@ def main(argv: list[str] | None = None) -> int:
         errs = [r["err"] for r in ml]
         cov_e = float(np.mean([r["in_ellipse"] for r in ml]))
         cov_c = float(np.mean([r["in_circle"] for r in ml]))
-        total_in_e += sum(r["in_ellipse"] for r in ml)
-        total_in_c += sum(r["in_circle"] for r in ml)
-        total_n += len(ml)
-        rows.append((scen, "ml", len(ml), q(errs, 0.5), q(errs, 0.9), crlb_med, f"{cov_e:.3f}", f"{cov_c:.3f}"))
+        amb = float(np.mean([r["ambiguous"] for r in ml]))
+        if scen not in AMBIGUITY_SCENARIOS:
+            total_in_e += sum(r["in_ellipse"] for r in ml)
+            total_in_c += sum(r["in_circle"] for r in ml)
+            total_n += len(ml)
+        else:
+            mirror_best = [min(r["err"], r["mirror_err"]) for r in ml if r["ambiguous"]]
+            print(f"# {scen}: ambiguous {amb:.3f} of {len(ml)} runs; median error of the nearer candidate when "
+                  f"ambiguous {q(mirror_best, 0.5):.0f} m; median error of the reported point "
+                  f"{q(errs, 0.5):.0f} m", file=sys.stderr)
+        rows.append((scen, "ml", len(ml), q(errs, 0.5), q(errs, 0.9), crlb_med, f"{cov_e:.3f}", f"{cov_c:.3f}",
+                     f"{amb:.3f}"))
         for m in ("svd", "paper"):
-            rows.append((scen, m, len(eng[m]), q(eng[m], 0.5), q(eng[m], 0.9), crlb_med, "-", "-"))
+            rows.append((scen, m, len(eng[m]), q(eng[m], 0.5), q(eng[m], 0.9), crlb_med, "-", "-", "-"))
         print(f"# {scen}: {len(ml)} ml runs, median ml compute {np.median([r['ms'] for r in ml]):.0f} ms, "
               f"median r95 {np.median([r['r95'] for r in ml]):.0f} m, median |n_fit - n| "
               f"{np.median([abs(r['n_fit'] - r['n_true']) for r in ml]):.2f}, "
               f"bound median {crlb_med:.1f} m ({time.perf_counter() - t0:.0f} s)", file=sys.stderr)
     print(f"command: {cmd.strip()}")
     print("| scenario | method | runs | median m | p90 m | CRLB median m | median / CRLB | cover 95% ellipse "
-          "| cover 95% circle |")
-    print("|---|---|---|---|---|---|---|---|---|")
-    for scen, m, n, med, p90, cr, ce, cc in rows:
-        print(f"| {scen} | {m} | {n} | {med:.1f} | {p90:.1f} | {cr:.1f} | {med / cr:.2f} | {ce} | {cc} |")
+          "| cover 95% circle | ambiguous |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    for scen, m, n, med, p90, cr, ce, cc, am in rows:
+        print(f"| {scen} | {m} | {n} | {med:.1f} | {p90:.1f} | {cr:.1f} | {med / cr:.2f} | {ce} | {cc} | {am} |")
     if total_n:
-        print(f"ml coverage over all {total_n} runs: ellipse {total_in_e / total_n:.3f}, circle "
-              f"{total_in_c / total_n:.3f} (target 0.93-0.97)")
+        print(f"ml coverage over all {total_n} survey runs (not {', '.join(AMBIGUITY_SCENARIOS)}): ellipse "
+              f"{total_in_e / total_n:.3f}, circle {total_in_c / total_n:.3f} (target 0.93-0.97)")
     ml_vs_paper = {r[0]: r[3] for r in rows if r[1] == "paper"}
     for r in rows:
-        if r[1] == "ml":
+        if r[1] == "ml" and ml_vs_paper.get(r[0], 0) > 0:
             print(f"{r[0]}: paper median / ml median = {ml_vs_paper[r[0]] / r[3]:.1f}x")
     return 0
 

@@ -110,6 +110,13 @@ class Estimate:
     cov_nn_m2: float | None = meta("position covariance, north-north, m^2", default=None, min=0.0)
     radius95_m: float | None = meta("radius of the circle about the estimate holding the truth with 95% "
                                     "probability, m", default=None, min=0.0)
+    ambiguous: bool = meta("the samples cannot tell the estimate from its mirror across their principal line (a "
+                           "straight or short track): the mirror fits as well, and radius95_m and the covariance "
+                           "hold both", default=False)
+    mirror_lat: float | None = meta("latitude of the mirror candidate when ambiguous, degrees WGS84", default=None,
+                                    min=-90.0, max=90.0)
+    mirror_lon: float | None = meta("longitude of the mirror candidate when ambiguous, degrees WGS84", default=None,
+                                    min=-180.0, max=180.0)
 
 
 @dataclass(frozen=True, slots=True)

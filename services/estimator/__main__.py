@@ -6,16 +6,24 @@ Produces  rssiloc/{vehicle}/estimate/{channel}/{site}  Estimate  (AdvancedPublis
           rssiloc/{vehicle}/calibration/{channel}   Calibration  (source first-loiter, with --beacon; cache 1)
           rssiloc/{vehicle|all}/status/estimator    ServiceStatus (every STATUS_PERIOD_S)
 The logic is engine.Estimator; Zenoh callbacks only enqueue, one thread computes (deterministic order).
+No input stops the loop: an exception from the engine or from publishing its outputs is a counted, logged rejection
+of that one input (rejected_engine_error, rejected_publish_error; the engine's own Rejected by its reason).
+Status: with --vehicle V it hears only V's keys, so every counter is V's, published under V; following '*', it
+publishes one status under `all`, the totals over every vehicle (a status per vehicle for any id a publisher makes
+up would be the unbounded per-id state --max-tracks exists to prevent).
 """
 
 from __future__ import annotations
 
 import argparse
 import logging
+import math
 import queue
 import threading
 import time
 from collections.abc import Sequence
+from dataclasses import replace
+from typing import NoReturn
 
 from schemas import keys
 from schemas.messages import Calibration, RssiSample, ServiceStatus
@@ -27,7 +35,7 @@ from services.estimator.cli_args import (
     parse_channels,
     parse_methods,
 )
-from services.estimator.engine import DEFAULT_METHOD, METHODS, EngineConfig, Estimator, Outputs
+from services.estimator.engine import DEFAULT_METHOD, MAX_TRACKS, METHODS, EngineConfig, Estimator, Outputs, Rejected
 from services.runtime.bus import Bus
 from services.runtime.service import Ready, add_common_args, default_instance, service_main
 
@@ -50,6 +58,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--beacon", type=parse_beacon, default=None, metavar="CHANNEL,LAT,LON[,HEIGHT_M]",
                    help="reference transmitter of known position: fit P0 (d0=100 m) and n on its samples during the "
                         "first loiter and publish the calibration for every target channel")
+    p.add_argument("--max-tracks", type=int, default=MAX_TRACKS, metavar="N",
+                   help=f"(vehicle, channel) tracks kept, least recently fed evicted (default {MAX_TRACKS})")
     add_calibration_args(p)
     add_method_args(p)
     add_common_args(p)
@@ -57,15 +67,47 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def make_config(parser: argparse.ArgumentParser, args: argparse.Namespace) -> EngineConfig:
-    return engine_config(parser, args, args.site)
+    return replace(engine_config(parser, args, args.site), max_tracks=args.max_tracks)
+
+
+class _OneLine(argparse.ArgumentParser):
+    """A parser whose error() raises ValueError: the shared flag checks, as one line for service_main."""
+
+    def error(self, message: str) -> NoReturn:
+        raise ValueError(message)
+
+
+FLOAT_FLAGS = {"p0": "--p0", "d0": "--d0", "n_exp": "--n", "n_prior": "--n-prior", "m_a": "--m-a",
+               "tx_height": "--tx-height"}
+
+
+def check(args: argparse.Namespace) -> None:
+    """Every flag, before any session opens: ValueError with one line (service_main exits 2)."""
+    try:
+        keys.estimate("v", 0, args.site)
+    except ValueError as exc:
+        raise ValueError(f"--site: {exc}") from None
+    if args.vehicle != "*":
+        try:
+            keys.rssi(args.vehicle, 0)
+        except ValueError as exc:
+            raise ValueError(f"--vehicle: {exc} (or * for every vehicle)") from None
+    if args.fuse is not None:
+        try:
+            keys.estimate(args.fuse, 0, "v")
+        except ValueError as exc:
+            raise ValueError(f"--fuse: {exc}") from None
+    for name, flag in FLOAT_FLAGS.items():
+        value = getattr(args, name, None)
+        if value is not None and not math.isfinite(value):
+            raise ValueError(f"{flag} must be a finite number, not {value}")
+    if args.max_tracks < 1:
+        raise ValueError(f"--max-tracks must be >= 1, not {args.max_tracks}")
+    make_config(_OneLine(prog="rssiloc estimator"), args)  # flags that contradict each other (--p0 without --n...)
 
 
 def run(bus: Bus, args: argparse.Namespace, stop: threading.Event, ready: Ready) -> int:
-    try:
-        config = make_config(build_parser(), args)  # a bad --site or --fuse id is a ValueError here
-    except ValueError as exc:
-        log.error("%s", exc)
-        return 2
+    config = make_config(_OneLine(prog="rssiloc estimator"), args)  # check() passed: cannot raise
     engine = Estimator(config)
     inbox: queue.Queue[RssiSample | Calibration] = queue.Queue()
     counters = bus.counters
@@ -83,20 +125,44 @@ def run(bus: Bus, args: argparse.Namespace, stop: threading.Event, ready: Ready)
         except queue.Empty:
             msg = None
         if msg is not None:
-            if isinstance(msg, RssiSample):
-                counters.add("samples")
-                out = engine.on_sample(msg)
-            else:
-                counters.add("calibrations_received")
-                out = engine.on_calibration(msg)
-            publish(bus, out)
+            handle(bus, engine, msg)
         if time.monotonic() >= next_status:
             next_status += STATUS_PERIOD_S
             snap = counters.snapshot()
             snap["ignored_channel"] = engine.ignored
-            bus.publish(keys.status(status_vehicle, "estimator"),
-                        ServiceStatus(engine.newest_t_ns, status_vehicle, "estimator", instance, snap))
+            snap["evicted_tracks"] = engine.evicted
+            try:
+                bus.publish(keys.status(status_vehicle, "estimator"),
+                            ServiceStatus(engine.newest_t_ns, status_vehicle, "estimator", instance, snap))
+            except Exception:  # a status is news, not a reason to stop estimating
+                counters.add("status_errors")
+                log.exception("status not published")
     return 0
+
+
+def handle(bus: Bus, engine: Estimator, msg: RssiSample | Calibration) -> None:
+    """One input through the engine and out onto the bus; any exception is that input's counted rejection."""
+    counters = bus.counters
+    what = f"{type(msg).__name__} {msg.vehicle} channel {msg.channel} t_ns {msg.t_ns}"
+    try:
+        if isinstance(msg, RssiSample):
+            counters.add("samples")
+            out = engine.on_sample(msg)
+        else:
+            counters.add("calibrations_received")
+            out = engine.on_calibration(msg)
+    except Rejected as exc:
+        counters.reject(exc.reason, str(exc))
+        return
+    except Exception as exc:  # a bug or an input no check foresaw: this one input is lost, the service is not
+        counters.reject("engine_error", f"{what}: {type(exc).__name__}: {exc}")
+        log.debug("engine error on %s", what, exc_info=True)
+        return
+    try:
+        publish(bus, out)
+    except Exception as exc:
+        counters.reject("publish_error", f"{what}: {type(exc).__name__}: {exc}")
+        log.debug("publish error on %s", what, exc_info=True)
 
 
 def publish(bus: Bus, out: Outputs) -> None:
@@ -111,7 +177,7 @@ def publish(bus: Bus, out: Outputs) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    return service_main("estimator", build_parser(), run, argv)
+    return service_main("estimator", build_parser(), run, argv, check)
 
 
 if __name__ == "__main__":

@@ -10,12 +10,14 @@ from __future__ import annotations
 
 import argparse
 import logging
+import math
 import threading
 import time
 from collections.abc import Sequence
 
 from schemas import keys
 from schemas.messages import Calibration
+from schemas.validation import encode
 from services.runtime.bus import Bus
 from services.runtime.service import Ready, add_common_args, service_main
 
@@ -42,12 +44,28 @@ def make_calibration(args: argparse.Namespace, t_ns: int) -> Calibration:
     return Calibration(t_ns, args.vehicle, args.channel, args.p0, args.d0, args.n, args.sigma, 0, "manual")
 
 
+def check(args: argparse.Namespace) -> None:
+    """Every flag before any session: ids as key chunks, numbers finite and inside the Calibration schema's bounds
+    (a ValueError of one line; service_main exits 2)."""
+    for flag, value in (("--p0", args.p0), ("--d0", args.d0), ("--n", args.n), ("--sigma", args.sigma),
+                        ("--linger", args.linger)):
+        if not math.isfinite(value):
+            raise ValueError(f"{flag} must be a finite number, not {value}")
+    if args.linger < 0:
+        raise ValueError(f"--linger must be >= 0 s, not {args.linger}")
+    keys.calibration(args.vehicle, args.channel)  # ValueError naming the bad vehicle id or channel
+    try:
+        encode(make_calibration(args, 0))
+    except ValueError as exc:  # a MessageError: the field and its bound (p0_dbm, d0_m, n, sigma_db)
+        raise ValueError(f"calibration out of range: {exc}") from None
+
+
 def run(bus: Bus, args: argparse.Namespace, stop: threading.Event, ready: Ready) -> int:
     try:
         key = keys.calibration(args.vehicle, args.channel)
         cal = make_calibration(args, time.time_ns())
         bus.publish(key, cal, cache=1)
-    except Exception as exc:  # invalid ids or values: a MessageError/ValueError the user must see
+    except Exception as exc:  # check() passed, so only a clock outside the schema's window gets here
         log.error("%s", exc)
         return 2
     # the AdvancedPublisher exposes no matching status; a plain publisher on the same key does
@@ -70,7 +88,7 @@ def run(bus: Bus, args: argparse.Namespace, stop: threading.Event, ready: Ready)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    return service_main("calibrate", build_parser(), run, argv)
+    return service_main("calibrate", build_parser(), run, argv, check)
 
 
 if __name__ == "__main__":

@@ -12,6 +12,12 @@ The "ml" method (ml.py) fits P0 and n itself, with the calibration as a prior wh
 
 Fusion: with `fuse` set, samples of a channel from every vehicle go into one track and one estimate whose vehicle
 field is the fuse group id (the fleet measures one transmitter; the channel plan is shared).
+
+Bounded state: at most `max_tracks` (vehicle, channel) tracks, and as many beacon tracks and loiter fits (one per
+vehicle); the least recently fed is evicted (counted in `evicted_tracks`), so a stream of made-up vehicle ids costs
+a fixed amount of memory. An evicted track that comes back starts afresh.
+Inputs the engine cannot use (a time or position outside what the schemas allow, when called directly rather than
+from the bus) raise `Rejected` with a reason; the service counts it and goes on.
 """
 
 from __future__ import annotations
@@ -20,12 +26,14 @@ import dataclasses
 import logging
 import math
 import time
+from collections import OrderedDict
 from dataclasses import dataclass, field
+from typing import TypeVar
 
 import numpy as np
 
 from schemas import keys
-from schemas.messages import Calibration, Estimate, RssiSample
+from schemas.messages import T_NS_MAX, Calibration, Estimate, RssiSample
 from services.estimator.calibration import D0_M, fit_pathloss
 from services.estimator.hull import hull_vertices, max_pairwise_haversine_m
 from services.estimator.loiter import LoiterParams, detect_first_loiter
@@ -44,6 +52,20 @@ CAL_N_SD = 0.3  # ... and its n: a loiter's n is fitted on another link (the bea
 RANK_BUS, RANK_FLAGS, RANK_LOITER = 0, 1, 2
 N_PLAUSIBLE = (1.5, 6.0)  # outdoor path-loss exponents; a loiter fit outside is shadowing, not propagation
 MAX_OFFSET_M = 500_000.0  # a solution this far from the first sample is a numerical runaway, not a transmitter
+# (vehicle, channel) tracks kept: a fleet of 16 aircraft x 16 channels, all live at once; ~10 kB each when new, and
+# a 1 h flight at 1 Hz is ~0.3 MB, so a full table stays under ~100 MB where 3,000 made-up ids cost 243 MB unbounded
+MAX_TRACKS = 256
+
+K = TypeVar("K")
+V = TypeVar("V")
+
+
+class Rejected(ValueError):
+    """An input the engine cannot use: `reason` a counter suffix (rejected_<reason>), the message the detail."""
+
+    def __init__(self, reason: str, detail: str) -> None:
+        super().__init__(detail)
+        self.reason = reason
 
 
 @dataclass(frozen=True)
@@ -69,7 +91,7 @@ class EngineConfig:
     """site: where this runs; methods: names from METHODS; every: samples per iteration; channels: None = all;
     tx_height_m: transmitter height above home; n_prior: n when the loiter cannot fit it; paper: its parameters
     (its `every` is overridden by this one); fuse: a group id under which every vehicle's samples of a channel are
-    estimated together (None: per vehicle)."""
+    estimated together (None: per vehicle); max_tracks: (vehicle, channel) tracks kept, least recently fed evicted."""
 
     site: str = "gcs"
     methods: tuple[str, ...] = ("svd",)
@@ -82,6 +104,7 @@ class EngineConfig:
     paper: PaperParams = field(default_factory=PaperParams)
     loiter: LoiterParams = field(default_factory=LoiterParams)
     fuse: str | None = None
+    max_tracks: int = MAX_TRACKS
 
     def __post_init__(self) -> None:
         bad = [m for m in self.methods if m not in METHODS]
@@ -89,6 +112,8 @@ class EngineConfig:
             raise ValueError(f"unknown method(s) {bad}; choose from {', '.join(METHODS)}")
         if self.every < 1:
             raise ValueError("every must be >= 1")
+        if self.max_tracks < 1:
+            raise ValueError("max_tracks must be >= 1")
         keys.estimate(self.fuse or "v", 0, self.site)  # ValueError for a site or group id that is no key chunk
 
 
@@ -135,14 +160,29 @@ class Estimator:
 
     def __init__(self, config: EngineConfig) -> None:
         self.config = config
-        self.channels: dict[tuple[str, int], _Channel] = {}
-        self.beacons: dict[str, Track] = {}
-        self.loiter_cal: dict[str, Calibration] = {}  # vehicle -> fitted (channel field = beacon channel)
+        # least recently fed first (OrderedDict order): the eviction order of the bounded tables
+        self.channels: OrderedDict[tuple[str, int], _Channel] = OrderedDict()
+        self.beacons: OrderedDict[str, Track] = OrderedDict()
+        self.loiter_cal: OrderedDict[str, Calibration] = OrderedDict()  # vehicle -> fitted (channel = beacon's)
         self.newest_t_ns = 0
         self.ignored = 0
+        self.evicted = 0  # tracks, beacon tracks and loiter fits dropped by the max_tracks bound
+
+    def _bounded(self, table: OrderedDict[K, V], key: K, value: V) -> V:
+        """Insert `value` under `key` as the most recent, evicting the least recent beyond max_tracks."""
+        table[key] = value
+        table.move_to_end(key)
+        while len(table) > self.config.max_tracks:
+            old, _ = table.popitem(last=False)
+            self.evicted += 1
+            if self.evicted <= 5 or self.evicted % 1000 == 0:
+                log.warning("state bound (%d): evicted %s (#%d)", self.config.max_tracks, old, self.evicted)
+        return value
 
     # -- inputs -------------------------------------------------------------------------------------------------
     def on_sample(self, s: RssiSample) -> Outputs:
+        """A sample's outputs; Rejected for a time or position no track can hold (the bus's schemas exclude them)."""
+        check_sample(s)
         out = Outputs()
         self.newest_t_ns = max(self.newest_t_ns, s.t_ns)
         cfg = self.config
@@ -183,8 +223,10 @@ class Estimator:
     def _channel(self, vehicle: str, channel: int, out: Outputs) -> _Channel:
         key = (vehicle, channel)
         ch = self.channels.get(key)
-        if ch is None:
-            ch = self.channels[key] = _Channel(vehicle, channel, self.config)
+        if ch is not None:
+            self.channels.move_to_end(key)
+        else:
+            ch = self._bounded(self.channels, key, _Channel(vehicle, channel, self.config))
             fixed = self.config.fixed
             if fixed is not None:
                 ch.cals[RANK_FLAGS] = Calibration(0, vehicle, channel, fixed.p0_dbm, fixed.d0_m, fixed.n,
@@ -192,6 +234,7 @@ class Estimator:
                 ch.active = ch.cals[RANK_FLAGS]
             fitted = self.loiter_cal.get(vehicle)
             if fitted is not None:
+                self.loiter_cal.move_to_end(vehicle)
                 cal = _for_channel(fitted, channel)
                 out.calibrations.append(cal)
                 ch.cals[RANK_LOITER] = cal
@@ -222,7 +265,11 @@ class Estimator:
         out = Outputs()
         beacon = self.config.beacon
         assert beacon is not None
-        tr = self.beacons.setdefault(s.vehicle, Track())
+        tr = self.beacons.get(s.vehicle)
+        if tr is None:
+            tr = self._bounded(self.beacons, s.vehicle, Track())
+        else:
+            self.beacons.move_to_end(s.vehicle)
         tr.append(s.t_ns, s.lat, s.lon, s.rel_alt_m, s.rssi_dbm)
         if s.vehicle in self.loiter_cal or tr.n % self.config.every != 0:
             return out
@@ -240,7 +287,7 @@ class Estimator:
         fitted = Calibration(int(tr.t_ns[lo.end - 1]), s.vehicle, beacon.channel, p0, fit.d0_m, fit.n,
                              min(fit.sigma_db, 100.0), fit.n_samples, "first-loiter", fit.p0_se_db, fit.n_se,
                              fit.n_from_prior)
-        self.loiter_cal[s.vehicle] = fitted
+        self._bounded(self.loiter_cal, s.vehicle, fitted)
         log.info("%s first loiter: samples %d-%d, radius %.0f m, %.1f turns; P0=%.1f±%.1f dBm at %.0f m, n=%.2f%s",
                  s.vehicle, lo.start, lo.end, lo.radius_m, lo.turns, fit.p0_dbm, fit.p0_se_db, fit.d0_m, fit.n,
                  " (n from the prior: the loiter's ranges do not determine it)" if fit.n_from_prior
@@ -269,7 +316,7 @@ class Estimator:
                 if not final:
                     continue  # a pure function of the samples: no history to keep
                 try:
-                    dt = np.diff(tr.t_ns[:n]) / 1e9
+                    dt = np.diff(tr.t_ns[:n].astype(np.float64)) / 1e9  # float: no int64 overflow at any t_ns
                     interval = float(np.median(dt)) if dt.size else None  # lag search only where it can matter
                     cov = sol_ml = ml_estimate(x, y, dz, rssi, _ml_prior(cal, self.config.n_prior),
                                                cal.d0_m if cal is not None else D0_M, starts=self._ml_starts(ch, n),
@@ -302,6 +349,11 @@ class Estimator:
                 log.warning("%s channel %d %s: no usable solution at iteration %d", ch.vehicle, ch.channel, method, i)
                 continue
             lat, lon = tr.frame.to_geodetic([ex], [ey])
+            mirror: tuple[float, float] | None = None
+            if cov is not None and cov.ambiguous and cov.mirror_x is not None and cov.mirror_y is not None:
+                mla, mlo = tr.frame.to_geodetic([cov.mirror_x], [cov.mirror_y])
+                if np.isfinite(mla[0]) and np.isfinite(mlo[0]):
+                    mirror = float(np.clip(mla[0], -90.0, 90.0)), float(mlo[0])
             ms = (time.perf_counter() - t0) * 1e3
             ests.append(Estimate(
                 t_ns=int(tr.t_ns[n - 1]), vehicle=ch.vehicle, channel=ch.channel, site=self.config.site,
@@ -312,6 +364,8 @@ class Estimator:
                 cov_en_m2=None if cov is None else float(cov.cov_xy[0, 1]),
                 cov_nn_m2=None if cov is None else float(cov.cov_xy[1, 1]),
                 radius95_m=None if cov is None else cov.radius95_m,
+                ambiguous=cov is not None and cov.ambiguous,
+                mirror_lat=None if mirror is None else mirror[0], mirror_lon=None if mirror is None else mirror[1],
             ))
         return ests
 
@@ -324,6 +378,18 @@ class Estimator:
         sol = svd_estimate(tr.x[:n], tr.y[:n], tr.rel_alt_m[:n] - self.config.tx_height_m, tr.rssi_dbm[:n],
                            cal.p0_dbm, cal.d0_m, cal.n)
         return [(sol.x, sol.y)] if np.isfinite(sol.x) and np.isfinite(sol.y) else []
+
+
+def check_sample(s: RssiSample) -> None:
+    """Rejected unless the sample's time fits the tracks' int64 arrays (0..T_NS_MAX) and its position and reading
+    are finite numbers on the globe (a frame may be centred anywhere on it, poles included)."""
+    if not 0 <= s.t_ns <= T_NS_MAX:  # False for NaN too
+        raise Rejected("bad_time", f"{s.vehicle} channel {s.channel}: t_ns {s.t_ns!r} outside 0..{T_NS_MAX}")
+    if not (-90.0 <= s.lat <= 90.0 and -180.0 <= s.lon <= 180.0):  # False for NaN too
+        raise Rejected("bad_position", f"{s.vehicle} channel {s.channel}: lat {s.lat!r}, lon {s.lon!r}")
+    if not (math.isfinite(s.rel_alt_m) and math.isfinite(s.rssi_dbm)):
+        raise Rejected("bad_reading", f"{s.vehicle} channel {s.channel}: rel_alt_m {s.rel_alt_m!r}, "
+                                      f"rssi_dbm {s.rssi_dbm!r}")
 
 
 def attitude_rad(s: RssiSample) -> tuple[float, float, float] | None:
@@ -351,4 +417,5 @@ def _same(a: Calibration, b: Calibration) -> bool:
     return (a.p0_dbm, a.d0_m, a.n, a.source) == (b.p0_dbm, b.d0_m, b.n, b.source)
 
 
-__all__ = ["DEFAULT_METHOD", "METHODS", "Beacon", "EngineConfig", "Estimator", "FixedCalibration", "Outputs"]
+__all__ = ["DEFAULT_METHOD", "MAX_TRACKS", "METHODS", "Beacon", "EngineConfig", "Estimator", "FixedCalibration",
+           "Outputs", "Rejected", "check_sample"]

@@ -21,7 +21,11 @@ Pipeline (each step is its own module):
 5. covariance: the sandwich H^-1 S H^-1 of the whitened, Huber-weighted scores, S summed over spatial cells a
    few correlation distances wide, so correlation left after whitening (crossings, revisits) still counts; then
    x COVERAGE_INFLATION (measured in
-   bench/bench_accuracy.py on >= 200 simulated runs); the 2x2 position block in m^2 and its 95% circle radius.
+   bench/bench_accuracy.py on >= 200 simulated runs); the 2x2 position block in m^2 and its 95% circle radius;
+6. mirror: samples on (or near) a line read the same from a point and its reflection across the line, so the fit
+   is refined again from the solution's reflection across the samples' principal line; when that fit is a distinct
+   point (outside the first's 95% ellipse) whose cost is within AMBIGUITY_CHI2 (deflated like the covariance) the
+   solution is `ambiguous`: the mirror is reported, and the covariance and the 95% circle are widened to hold both.
 Pure numpy/scipy; the caller gives local metres.
 """
 
@@ -39,7 +43,7 @@ from services.estimator.censoring import censored_flags, detect_limits
 from services.estimator.dedup import Merged, merge_repeated
 from services.estimator.latency import best_lag, max_lag_samples, shift
 from services.estimator.segments import airborne_mask
-from services.estimator.uncertainty import radius_for
+from services.estimator.uncertainty import CHI2_2_95, radius_for
 
 Array = npt.NDArray[np.float64]
 LN10 = float(np.log(10.0))
@@ -66,6 +70,9 @@ ATT_GAIN_SD = 0.5
 MIN_ATTITUDE_FRAC = 0.5  # fewer samples with an attitude than this: the elevation-only term
 GRID_CHUNK = 128  # grid points per block of the closed-form grid: bounds its memory at GRID_CHUNK x N
 LAG_GRID = 17  # per side of the latency scan's grid: a quarter of the start grid's cost, per candidate lag
+# -2 log likelihood ratio (deflated by COVERAGE_INFLATION, as the covariance is inflated) below which the mirror is a
+# candidate: at 5.9 the mirror's posterior odds are exp(-5.9 / 2) = 5%, so a 95% region must hold it
+AMBIGUITY_CHI2 = 5.9
 
 
 @dataclass(frozen=True)
@@ -103,6 +110,10 @@ class MLSolution:
     # with attitude, the scale of the body-z dipole's gain (1 = as modelled)
     lag: int = 0  # samples the power stream was found to lag the positions (latency.py)
     attitude_pattern: bool = False  # the receive dipole's pattern came from the attitude (else elevation only)
+    ambiguous: bool = False  # the mirror point (mirror_x, mirror_y local m) fits as well: cov_xy/radius95_m hold both
+    mirror_x: float | None = None
+    mirror_y: float | None = None
+    mirror_chi2: float | None = None  # the mirror's deflated -2 log likelihood ratio to the solution (None: none)
 
 
 def weak_prior(n_prior: float = 2.0, p0_guess_dbm: float = -60.0) -> Prior:
@@ -420,8 +431,53 @@ def ml_estimate(x_m: Array, y_m: Array, dz_m: Array, rssi_dbm: Array, prior: Pri
         th, cost = _refine(pb, th, HUBER_K * pb.scale)
     corr_m = -pb.step_med / np.log(max(phi, 1e-3))  # exp(-step / D) = phi: the shadowing's correlation distance
     cell = max(BLOCK_CORR * corr_m, BLOCK_STEPS * pb.step_med)
+    mirror = _mirror_fit(pb, th)
+    if mirror is not None and mirror[1] < cost:  # the reflection's basin is deeper: the first fit was the wrong side
+        (th, cost), mirror = mirror, (th, cost)
     cov = _sandwich_cov(pb, th, HUBER_K * pb.scale, cell) * COVERAGE_INFLATION
     cov_xy = 0.5 * (cov[:2, :2] + cov[:2, :2].T)
+    r95 = radius_for(cov_xy)
+    amb: dict[str, object] = {}
+    if mirror is not None:
+        th_m, cost_m = mirror
+        chi2 = 2.0 * (cost_m - cost) / pb.scale**2 / COVERAGE_INFLATION
+        dd = th_m[:2] - th[:2]
+        distinct = float(dd @ np.linalg.pinv(cov_xy) @ dd) > CHI2_2_95  # outside the 95% ellipse already
+        amb = {"mirror_chi2": float(chi2)}
+        if distinct and chi2 < AMBIGUITY_CHI2:
+            cov_m = _sandwich_cov(pb, th_m, HUBER_K * pb.scale, cell)[:2, :2] * COVERAGE_INFLATION
+            cov_m = 0.5 * (cov_m + cov_m.T)
+            # either point may be the truth: the second moment about the reported one of an even mixture of both
+            cov_xy = 0.5 * (cov_xy + cov_m + np.outer(dd, dd))
+            cov[:2, :2] = cov_xy
+            # the circle about the solution that holds the mirror's own 95% circle (and, being larger, its own)
+            r95 = max(r95, float(np.hypot(*dd)) + radius_for(cov_m))
+            amb.update(ambiguous=True, mirror_x=float(th_m[0]), mirror_y=float(th_m[1]))
     return MLSolution(float(th[0]), float(th[1]), float(th[2]), d0_m, float(th[3]), cov, cov_xy,
-                      radius_for(cov_xy), float(_robust_sigma(e)), float(phi), int(mg.x.size),
-                      int(grp_hi.sum() + grp_lo.sum()), cost, float(th[4]), int(lag), pb.axis is not None)
+                      r95, float(_robust_sigma(e)), float(phi), int(mg.x.size),
+                      int(grp_hi.sum() + grp_lo.sum()), cost, float(th[4]), int(lag), pb.axis is not None,
+                      **amb)  # type: ignore[arg-type]
+
+
+def principal_line(x: Array, y: Array) -> tuple[Array, Array]:
+    """The samples' (N,) m principal line: its centroid (2,) and unit direction (2,) (the first singular vector)."""
+    c = np.array([x.mean(), y.mean()])
+    _u, _s, vt = np.linalg.svd(np.column_stack((x - c[0], y - c[1])), full_matrices=False)
+    return c, vt[0]
+
+
+def reflect(px: float, py: float, centre: Array, direction: Array) -> tuple[float, float]:
+    """(px, py) reflected across the line through `centre` along unit `direction`, m."""
+    v = np.array([px, py]) - centre
+    m = centre + 2.0 * (v @ direction) * direction - v
+    return float(m[0]), float(m[1])
+
+
+def _mirror_fit(pb: _Problem, th: Array) -> tuple[Array, float] | None:
+    """The fit refined from th's reflection across the exact samples' principal line: (theta, cost), or None when
+    the reflection is within a metre of th (it sits on the line: no other side)."""
+    c, u = principal_line(pb.x[pb.ex], pb.y[pb.ex])
+    mx, my = reflect(float(th[0]), float(th[1]), c, u)
+    if np.hypot(mx - th[0], my - th[1]) < 1.0 or not (np.isfinite(mx) and np.isfinite(my)):
+        return None
+    return _refine(pb, np.array([mx, my, *th[2:]]), HUBER_K * pb.scale)

@@ -21,7 +21,7 @@ class Track:
 
     ROWS = 9  # lat, lon, rel_alt, rssi, x, y, roll, pitch, yaw
 
-    INITIAL = 1024
+    INITIAL = 128  # samples; doubled as needed: a new track costs ~10 kB, so a table of them stays small
 
     def __init__(self) -> None:
         self.n = 0

@@ -2,7 +2,8 @@
 
 Estimators never solve in degrees: positions go to a transverse Mercator centred on the data (east x, north y,
 metres), which is conformal and accurate to well under a metre within tens of km of its centre, at any latitude
-and across the antimeridian (the centre longitude is a circular mean).
+(a centre on a pole included: the cylinder is tangent along the meridian through the pole, so the pole is as
+ordinary a point as any other) and across the antimeridian (the centre longitude is a circular mean).
 """
 
 from __future__ import annotations
@@ -24,10 +25,12 @@ def circular_mean_deg(lon_deg: npt.ArrayLike) -> float:
 
 
 class LocalFrame:
-    """A transverse Mercator frame centred at (lat0, lon0): to_local(lat, lon) -> (x east m, y north m)."""
+    """A transverse Mercator frame centred at (lat0, lon0): to_local(lat, lon) -> (x east m, y north m). lat0 may be
+    +-90 (x, y are then metres along and across the meridian lon0 through the pole); NaN or out of range is a
+    ValueError."""
 
     def __init__(self, lat0: float, lon0: float) -> None:
-        if not (-90.0 < lat0 < 90.0 and -180.0 <= lon0 <= 180.0):
+        if not (-90.0 <= lat0 <= 90.0 and -180.0 <= lon0 <= 180.0):
             raise ValueError(f"frame centre out of range: {lat0}, {lon0}")
         self.lat0 = float(lat0)
         self.lon0 = float(lon0)

@@ -6,6 +6,8 @@
 | gtu-sim    | GTU campus                     | pi km^2     | the paper's simulation: near free space (n = 2)   |
 | gtu-flight | GTU campus                     | 0.95 km^2   | heavy shadowing, NLOS patches, LOS <= ~150 m      |
 | konya      | Konya 3rd Main Jet Base        | 70.51 km^2  | open, line of sight beyond 7 km                   |
+| line       | GTU campus                     | 4 km line   | one straight pass: a target and its mirror across |
+|            |                                |             | the line read alike (the estimator's ambiguity)   |
 The seed draws the target positions, NLOS patches, random waypoints, wind gusts, GPS error, shadowing and fading;
 the beacon (known position, channel 7) sits beside the first loiter, offset from its centre so that the loiter
 sees a spread of ranges (P0 and n are both identifiable from it). Every transmitter, the beacon included, is the
@@ -204,8 +206,22 @@ def konya(seed: int) -> Scenario:
                     wind=Wind(6.0, 20.0, 1.2), area=area)
 
 
+def line(seed: int) -> Scenario:
+    """Every leg on the east-west line through home: take-off, first loiter and landing on it too, so the only
+    evidence of a target's side of the line is the loiter's and the turns' few hundred metres (none, in practice)."""
+    st = Streams.from_seed(seed)
+    env = Environment(n=2.0, sigma_db=3.0, corr_m=50.0, k_factor=10.0)
+    area = (0.0, 0.0, 1000.0)
+    beacon = (-1800.0, 120.0)
+    alt = 100.0
+    plan = P.Plan(P.Takeoff(alt, 90.0), P.Loiter(-1800.0, 0.0, 150.0, alt, 1.0, first=True),
+                  (P.Waypoint(2000.0, 0.0, alt),), P.Land(0.0, 0.0, 90.0), patterns=("line",))
+    return Scenario("line", seed, GTU, plan, _links(env, st, 3, area, 250.0, beacon),
+                    wind=Wind(3.0, 0.0, 0.8), area=area)
+
+
 SCENARIOS: dict[str, Callable[[int], Scenario]] = {
-    "demo": demo, "gtu-sim": gtu_sim, "gtu-flight": gtu_flight, "konya": konya,
+    "demo": demo, "gtu-sim": gtu_sim, "gtu-flight": gtu_flight, "konya": konya, "line": line,
 }
 
 

@@ -40,6 +40,7 @@ def test_haversine_is_close_to_the_geodesic() -> None:
     assert float(haversine_m(0, 0, 0, 1)) == pytest.approx(6_371_008.8 * np.pi / 180, rel=1e-12)
 
 
-def test_frame_refuses_a_pole_centre() -> None:
-    with pytest.raises(ValueError):
-        LocalFrame(90.0, 0.0)
+def test_frame_refuses_a_centre_off_the_globe() -> None:
+    for lat0, lon0 in ((90.5, 0.0), (float("nan"), 0.0), (0.0, 181.0)):
+        with pytest.raises(ValueError):
+            LocalFrame(lat0, lon0)
