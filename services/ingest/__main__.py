@@ -4,7 +4,9 @@ Consumes: MAVLink (RSSI_SCAN, GLOBAL_POSITION_INT, SYSTEM_TIME) from `--mavlink 
 tcp:/tcpin:HOST:PORT, a serial DEVICE[,BAUD], or a .tlog file (`--rate asfast|realtime`).
 Produces: RssiSample on rssiloc/{vehicle}/rssi/{channel}, VehiclePosition on rssiloc/{vehicle}/position (both
 AdvancedPublishers with a cache of `--cache` samples per key), ServiceStatus (the counters) on
-rssiloc/{vehicle}/status/ingest every `--status-period-s` of wall time and once at exit.
+rssiloc/{vehicle}/status/ingest every `--status-period-s` of wall time and once at exit: each vehicle's status has
+that vehicle's own counters, plus the counters of the link that belong to no vehicle (framing, CRC, signing, other
+systems), prefixed `link_`.
 
 Live inputs run until SIGINT/SIGTERM; a .tlog input is a one-shot conversion that exits 0 at the end of the file.
 Nothing in the input can stop the service: every rejected byte, frame and value is counted by reason and logged.
@@ -14,9 +16,11 @@ from __future__ import annotations
 
 import argparse
 import logging
+import math
 import re
 import threading
 import time
+from collections import Counter
 from collections.abc import Sequence
 
 from schemas import keys
@@ -24,9 +28,10 @@ from schemas.messages import ID_PATTERN, ServiceStatus
 from services.ingest.decoder import DEFAULT_POSITION_RATE_HZ, Decoder, Output
 from services.ingest.reader import MessageReader
 from services.ingest.signing import SignatureChecker, load_key
-from services.ingest.sources import open_source
+from services.ingest.sources import check_conn, open_source
 from services.runtime import mavlink_dialect
 from services.runtime.bus import Bus
+from services.runtime.counters import Counters
 from services.runtime.service import Ready, add_common_args, default_instance, service_main
 
 log = logging.getLogger("rssiloc.ingest")
@@ -47,15 +52,18 @@ def vehicle_id(text: str) -> str:
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="rssiloc ingest", description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--mavlink", default="udpin:0.0.0.0:14550", metavar="CONN",
-                   help="udpin:/udpout:/tcp:/tcpin:HOST:PORT, DEVICE[,BAUD] or FILE.tlog (default: %(default)s)")
+    p.add_argument("--mavlink", default="udpin:127.0.0.1:14550", metavar="CONN",
+                   help="udpin:/udpout:/tcp:/tcpin:HOST:PORT, DEVICE[,BAUD] or FILE.tlog (default: %(default)s, "
+                        "loopback only: to hear a radio or another host, give its address explicitly, e.g. "
+                        "udpin:0.0.0.0:14550)")
     p.add_argument("--vehicle", type=vehicle_id, default=None,
                    help="vehicle id in the keys (default: v{MAVLink system id} of each system heard)")
     p.add_argument("--rate", choices=("asfast", "realtime"), default="asfast",
                    help="for a .tlog input: as fast as possible, or at the recorded pace (default: %(default)s)")
     p.add_argument("--signing-key", default=None, metavar="FILE",
                    help="MAVLink 2 signing secret (32 raw bytes, 64 hex digits, or a passphrase); with it, unsigned "
-                        "or wrongly signed RSSI_SCAN frames are rejected")
+                        "or wrongly signed RSSI_SCAN, GLOBAL_POSITION_INT, ATTITUDE and SYSTEM_TIME frames are "
+                        "rejected")
     p.add_argument("--cache", type=int, default=DEFAULT_CACHE,
                    help="samples kept per key for late joiners and recovery (default: %(default)s)")
     p.add_argument("--position-rate-hz", type=float, default=DEFAULT_POSITION_RATE_HZ,
@@ -64,6 +72,22 @@ def build_parser() -> argparse.ArgumentParser:
                    help="wall-time period of the status message (default: %(default)s)")
     add_common_args(p)
     return p
+
+
+def check(args: argparse.Namespace) -> None:
+    """The flags, before any session opens or file is touched (service_main exits 2 with the message)."""
+    check_conn(args.mavlink)
+    if args.cache < 1:
+        raise ValueError(f"--cache {args.cache}: must be >= 1")
+    if not (math.isfinite(args.position_rate_hz) and args.position_rate_hz >= 0):
+        raise ValueError(f"--position-rate-hz {args.position_rate_hz}: must be finite and >= 0")
+    if not (math.isfinite(args.status_period_s) and args.status_period_s > 0):
+        raise ValueError(f"--status-period-s {args.status_period_s}: must be finite and > 0")
+    if args.signing_key is not None:
+        try:
+            load_key(args.signing_key)
+        except (OSError, ValueError) as exc:
+            raise ValueError(f"--signing-key {args.signing_key}: {getattr(exc, 'strerror', None) or exc}") from None
 
 
 def _gcs_heartbeat() -> bytes:
@@ -89,20 +113,23 @@ class Publisher:
             self.bus.publish(key, msg, self.cache, check=False)
 
     def status(self, decoder: Decoder) -> None:
-        counters = self.bus.counters.snapshot()
+        link: Counter[str] = Counter()
+        for name, n in list(self.bus.counters.snapshot().items()) + list(decoder.shared.items()):
+            link[name if name.startswith("link_") else f"link_{name}"] += n
         for vid in decoder.vehicle_ids or [self.fixed_vehicle or NO_VEHICLE_YET]:
+            counters = {**link, **decoder.vehicle_counters(vid)}
             msg = ServiceStatus(decoder.newest_t_ns, vid, SERVICE, self.instance, counters)
             self.bus.publish(keys.status(vid, SERVICE), msg, cache=1)
 
 
 def run(bus: Bus, args: argparse.Namespace, stop: threading.Event, ready: Ready) -> int:
-    counters = bus.counters
+    counters = bus.counters  # the link's: framing, CRC, signing; the decoder counts per vehicle
     try:
         checker = SignatureChecker(load_key(args.signing_key)) if args.signing_key else None
     except (OSError, ValueError) as exc:
         log.error("signing key: %s", exc)
         return 2
-    decoder = Decoder(counters, args.vehicle, args.position_rate_hz)
+    decoder = Decoder(Counters(log), args.vehicle, args.position_rate_hz)
     reader = MessageReader(counters, checker)
     is_file = args.mavlink.lower().endswith(".tlog")
 
@@ -119,7 +146,7 @@ def run(bus: Bus, args: argparse.Namespace, stop: threading.Event, ready: Ready)
         log.error("cannot open %s: %s", args.mavlink, exc)
         return 2
     pub = Publisher(bus, args.cache, args.instance or default_instance(), args.vehicle)
-    log.info("reading %s%s", args.mavlink, " (signed RSSI_SCAN required)" if checker else "")
+    log.info("reading %s%s", args.mavlink, " (signed frames required)" if checker else "")
     ready()
     generation = source.generation
     next_status = time.monotonic() + args.status_period_s
@@ -140,9 +167,12 @@ def run(bus: Bus, args: argparse.Namespace, stop: threading.Event, ready: Ready)
                 batches = [reader.flush()]
             for msgs in batches:
                 for msg in msgs:
-                    outs = decoder.on_message(msg)
+                    outs = decoder.on_message(msg)  # never raises: a bad message is a counted rejection
                     if outs:
-                        pub.outputs(outs)
+                        try:
+                            pub.outputs(outs)
+                        except Exception as exc:  # noqa: BLE001 - one unpublishable output must not stop ingest
+                            counters.reject("internal_error", f"publishing: {type(exc).__name__}: {exc}")
             if time.monotonic() >= next_status:
                 next_status = time.monotonic() + args.status_period_s
                 pub.status(decoder)
@@ -150,12 +180,13 @@ def run(bus: Bus, args: argparse.Namespace, stop: threading.Event, ready: Ready)
         pub.outputs(decoder.finish())
         pub.status(decoder)
         source.close()
-        log.info("counters at exit: %s", dict(sorted(counters.snapshot().items())))
+        log.info("counters at exit: link %s, decoder %s", dict(sorted(counters.snapshot().items())),
+                 dict(sorted(decoder.counters.snapshot().items())))
     return 0
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    return service_main(SERVICE, build_parser(), run, argv)
+    return service_main(SERVICE, build_parser(), run, argv, check=check)
 
 
 if __name__ == "__main__":

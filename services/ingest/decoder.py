@@ -17,13 +17,22 @@
   (`attitudes_unsynced`) and dropped: it only refines the antenna model, it never holds a sample back.
 - Vehicles: each MAVLink system id is vehicle "v{sysid}", unless a fixed vehicle id is given; then the first system
   that sends RSSI_SCAN or GLOBAL_POSITION_INT is that vehicle and others are rejected as `other_system`.
-  SYSTEM_TIME is kept per system, so a ground station's SYSTEM_TIME never sets the vehicle's clock.
+  SYSTEM_TIME is kept per system, so a ground station's SYSTEM_TIME never sets the vehicle's clock. At most
+  MAX_SYSTEMS systems (vehicles, and clocks) are tracked; the least recently heard beyond that is forgotten
+  (`evicted_systems`).
+- Time: scan and fix times follow `validate.TimeGuard` (wild times rejected, a confirmed jump starts a new timeline:
+  `time_jumps`; the scans still waiting for a fix and, for fixes, the interpolation track of the old timeline are
+  dropped), SYSTEM_TIME follows `clock.BootClock` (one wild SYSTEM_TIME never moves the offset:
+  `rejected_system_time_jump`; a confirmed one does: `clock_jumps`).
+- Counters: everything the decoder counts goes to `counters` (the totals, logged) and to the vehicle it belongs to
+  (`vehicle_counters(vid)`); what belongs to no vehicle (another system, a clock of a system that is no vehicle)
+  is in `shared`. No input raises: `on_message` turns any exception into `rejected_internal_error`.
 """
 
 from __future__ import annotations
 
 import math
-from collections import deque
+from collections import Counter, OrderedDict, deque
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -31,9 +40,9 @@ from schemas import keys
 from schemas.messages import RssiSample, VehiclePosition
 from services.ingest.attitudes import Attitude, AttitudeTrack
 from services.ingest.attitudes import valid as valid_attitude
-from services.ingest.clock import BootClock
+from services.ingest.clock import BootClock, Update
 from services.ingest.positions import MAX_GAP_S, Fix, Miss, PositionTrack
-from services.ingest.validate import JumpGuard, TimeGuard, check_position, check_rssi
+from services.ingest.validate import JumpGuard, TimeGuard, check_position, check_rssi, check_time
 from services.runtime.counters import Counters
 
 INT16_MAX = 32767  # RSSI_SCAN: no reading on this channel
@@ -43,6 +52,7 @@ PENDING_HORIZON_S = 5.0  # a position-less scan waits this long (in scan time) f
 MAX_PENDING_SCANS = 2000  # ~ minutes of scans at the radio's rate; bounds memory if fixes stop altogether
 MAX_PENDING_FIXES = 600  # fixes held until the first SYSTEM_TIME: minutes at ArduPilot's 4 Hz
 REBOOT_BACKSTEP_MS = 10_000  # boot time going back more is a reboot; a real tlog repeats 1.2 s of old frames
+MAX_SYSTEMS = 64  # MAVLink system ids tracked (vehicles, clocks): a swarm's worth; memory stays bounded
 DEFAULT_POSITION_RATE_HZ = 5.0  # a map needs a few updates per second, not the autopilot's full stream
 
 Output = tuple[str, RssiSample | VehiclePosition]
@@ -73,6 +83,7 @@ class _Vehicle:
     attitudes: AttitudeTrack = field(default_factory=AttitudeTrack)
     last_boot_ms: int | None = None
     last_published_ns: int | None = None
+    counts: Counter[str] = field(default_factory=Counter)  # this vehicle's share of the decoder's counters
 
 
 class Decoder:
@@ -90,16 +101,41 @@ class Decoder:
         self._fixed = vehicle
         self._period_ns = int(1e9 / position_rate_hz) if position_rate_hz > 0 else 0
         self._max_gap_s = max_gap_s
-        self._vehicles: dict[int, _Vehicle] = {}
-        self._clocks: dict[int, BootClock] = {}
+        self._vehicles: OrderedDict[int, _Vehicle] = OrderedDict()  # least recently heard first
+        self._clocks: OrderedDict[int, BootClock] = OrderedDict()
+        self.shared: Counter[str] = Counter()  # counts that belong to no vehicle
         self.newest_t_ns = 0
 
     @property
     def vehicle_ids(self) -> list[str]:
         return [v.vid for v in self._vehicles.values()]
 
+    def vehicle_counters(self, vid: str) -> dict[str, int]:
+        """The counters of one vehicle ({} for a vehicle not tracked)."""
+        for v in self._vehicles.values():
+            if v.vid == vid:
+                return dict(v.counts)
+        return {}
+
+    # -- counting -----------------------------------------------------------------------------------------------
+    def _add(self, v: _Vehicle | None, name: str, n: int = 1) -> None:
+        self.counters.add(name, n)
+        (self.shared if v is None else v.counts)[name] += n
+
+    def _reject(self, v: _Vehicle | None, reason: str, detail: str) -> None:
+        self.counters.reject(reason, detail)
+        (self.shared if v is None else v.counts)[f"rejected_{reason}"] += 1
+
     # -- dispatch -----------------------------------------------------------------------------------------------
     def on_message(self, msg: Any) -> list[Output]:
+        """Never raises: a message that breaks the decoder is one counted rejection (`internal_error`)."""
+        try:
+            return self._dispatch(msg)
+        except Exception as exc:  # noqa: BLE001 - one bad input must not stop the service
+            self._reject(None, "internal_error", f"{type(exc).__name__}: {exc}")
+            return []
+
+    def _dispatch(self, msg: Any) -> list[Output]:
         kind = msg.get_type()
         if kind == "RSSI_SCAN":
             return self.on_rssi_scan(msg.get_srcSystem(), msg)
@@ -114,33 +150,45 @@ class Decoder:
     def finish(self) -> list[Output]:
         """End of input: whatever still waits for a fix or a clock is rejected and counted."""
         for v in self._vehicles.values():
-            while v.pending_scans:
-                self.counters.reject("no_position", f"{v.vid}: input ended before a fix after the scan")
-                v.pending_scans.popleft()
-            while v.pending_fixes:
-                self.counters.reject("no_time_sync", f"{v.vid}: input ended before a SYSTEM_TIME with UNIX time")
-                v.pending_fixes.popleft()
+            self._drop_pending(v, "input ended")
         return []
+
+    def _drop_pending(self, v: _Vehicle, why: str) -> None:
+        while v.pending_scans:
+            self._reject(v, "no_position", f"{v.vid}: {why} before a fix after the scan")
+            v.pending_scans.popleft()
+        while v.pending_fixes:
+            self._reject(v, "no_time_sync", f"{v.vid}: {why} before a SYSTEM_TIME with UNIX time")
+            v.pending_fixes.popleft()
 
     def _vehicle(self, sysid: int) -> _Vehicle | None:
         v = self._vehicles.get(sysid)
         if v is not None:
+            self._vehicles.move_to_end(sysid)
             return v
         if self._fixed is not None:
             if self._vehicles:
-                self.counters.reject("other_system", f"system {sysid} is not vehicle {self._fixed}")
+                self._reject(None, "other_system", f"system {sysid} is not vehicle {self._fixed}")
                 return None
             vid = self._fixed
         else:
             vid = f"v{sysid}"
+        if len(self._vehicles) >= MAX_SYSTEMS:
+            _, old = self._vehicles.popitem(last=False)
+            self._drop_pending(old, "evicted")
+            self._add(None, "evicted_systems")
         v = _Vehicle(vid, PositionTrack(self._max_gap_s))
         self._vehicles[sysid] = v
         return v
 
     def _clock(self, sysid: int) -> BootClock:
         clock = self._clocks.get(sysid)
-        if clock is None:
-            clock = self._clocks[sysid] = BootClock()
+        if clock is not None:
+            self._clocks.move_to_end(sysid)
+            return clock
+        if len(self._clocks) >= MAX_SYSTEMS:
+            self._clocks.popitem(last=False)
+        clock = self._clocks[sysid] = BootClock()
         return clock
 
     def _seen(self, t_ns: int) -> None:
@@ -152,15 +200,12 @@ class Decoder:
         v = self._vehicle(sysid)
         if v is None:
             return []
-        self.counters.add("scans")
+        self._add(v, "scans")
         t_us = int(m.time_usec)
-        if t_us <= 0:
-            self.counters.reject("bad_time", f"{v.vid}: RSSI_SCAN time_usec {t_us}")
-            return []
         t_ns = t_us * 1000
         reason = v.scan_time.check(t_ns)
         if reason:
-            self.counters.reject(reason, f"{v.vid}: RSSI_SCAN at {t_us} us")
+            self._reject(v, reason, f"{v.vid}: RSSI_SCAN at {t_us} us")
             return []
         readings: list[tuple[int, float]] = []
         for channel, raw in enumerate(m.rssi):
@@ -169,22 +214,28 @@ class Decoder:
             dbm = raw / 100.0
             bad = check_rssi(dbm)
             if bad:
-                self.counters.reject(bad, f"{v.vid} channel {channel}: {dbm} dBm")
+                self._reject(v, bad, f"{v.vid} channel {channel}: {dbm} dBm")
                 continue
             readings.append((channel, dbm))
         if m.lat == INT32_MAX and m.lon == INT32_MAX:
-            v.scan_time.accept(t_ns)
-            self._seen(t_ns)
+            self._scan_time(v, t_ns)
             return self._place(v, _Scan(t_ns, readings)) if readings else []
         lat, lon = m.lat / 1e7, m.lon / 1e7
         alt_m, rel_alt_m = m.alt / 1000.0, m.relative_alt / 1000.0
         bad = check_position(lat, lon, alt_m, rel_alt_m) or v.scan_jump.check(t_ns, lat, lon)
         if bad:
-            self.counters.reject(bad, f"{v.vid}: RSSI_SCAN at {lat}, {lon}, {alt_m} m")
+            self._reject(v, bad, f"{v.vid}: RSSI_SCAN at {lat}, {lon}, {alt_m} m")
             return []
-        v.scan_time.accept(t_ns)
-        self._seen(t_ns)
+        self._scan_time(v, t_ns)
         return self._samples(v, _Scan(t_ns, readings), Fix(t_ns, lat, lon, alt_m, rel_alt_m))
+
+    def _scan_time(self, v: _Vehicle, t_ns: int) -> None:
+        if v.scan_time.accept(t_ns):  # a new timeline: the scans of the old one can no longer meet a fix
+            self._add(v, "time_jumps")
+            while v.pending_scans:
+                self._reject(v, "no_position", f"{v.vid}: the scan clock jumped before a fix after the scan")
+                v.pending_scans.popleft()
+        self._seen(t_ns)
 
     def _samples(self, v: _Vehicle, scan: _Scan, at: Fix) -> list[Output]:
         out: list[Output] = []
@@ -195,7 +246,7 @@ class Decoder:
             out.append((keys.rssi(v.vid, channel),
                         RssiSample(scan.t_ns, v.vid, channel, at.lat, at.lon, at.alt_m, at.rel_alt_m, dbm,
                                    roll, pitch, yaw)))
-        self.counters.add("samples", len(out))
+        self._add(v, "samples", len(out))
         return out
 
     def _place(self, v: _Vehicle, scan: _Scan) -> list[Output]:
@@ -203,21 +254,21 @@ class Decoder:
         horizon = scan.t_ns - int(PENDING_HORIZON_S * 1e9)
         while v.pending_scans and v.pending_scans[0].t_ns < horizon:
             v.pending_scans.popleft()
-            self.counters.reject("no_position", f"{v.vid}: no fix came within {PENDING_HORIZON_S} s of a scan")
+            self._reject(v, "no_position", f"{v.vid}: no fix came within {PENDING_HORIZON_S} s of a scan")
         where = v.track.at(scan.t_ns)
         if where is Miss.PENDING:
             if len(v.pending_scans) >= MAX_PENDING_SCANS:
                 v.pending_scans.popleft()
-                self.counters.reject("no_position", f"{v.vid}: more than {MAX_PENDING_SCANS} scans wait for a fix")
+                self._reject(v, "no_position", f"{v.vid}: more than {MAX_PENDING_SCANS} scans wait for a fix")
             v.pending_scans.append(scan)
             return []
         return self._resolve(v, scan, where)
 
     def _resolve(self, v: _Vehicle, scan: _Scan, where: Fix | Miss) -> list[Output]:
         if isinstance(where, Miss):
-            self.counters.reject(where.value, f"{v.vid}: no position for the scan at {scan.t_ns} ns")
+            self._reject(v, where.value, f"{v.vid}: no position for the scan at {scan.t_ns} ns")
             return []
-        self.counters.add("scans_interpolated")
+        self._add(v, "scans_interpolated")
         return self._samples(v, scan, where)
 
     # -- ATTITUDE -----------------------------------------------------------------------------------------------
@@ -227,24 +278,39 @@ class Decoder:
             return []  # a system is a vehicle once it sends a scan or a fix: until then nothing to refine
         roll, pitch, yaw = float(m.roll), float(m.pitch), float(m.yaw)
         if not valid_attitude(roll, pitch, yaw):
-            self.counters.reject("bad_attitude", f"{v.vid}: ATTITUDE {roll}, {pitch}, {yaw} rad")
+            self._reject(v, "bad_attitude", f"{v.vid}: ATTITUDE {roll}, {pitch}, {yaw} rad")
             return []
         t_ns = self._clock(sysid).to_unix_ns(int(m.time_boot_ms))
         if t_ns is None:
-            self.counters.add("attitudes_unsynced")
+            self._add(v, "attitudes_unsynced")
+            return []
+        if check_time(t_ns):
+            self._reject(v, "bad_time", f"{v.vid}: ATTITUDE at {t_ns} ns")
             return []
         if v.attitudes.add(Attitude(t_ns, roll, pitch, yaw)):
-            self.counters.add("attitudes")
+            self._add(v, "attitudes")
         return []
 
     # -- SYSTEM_TIME --------------------------------------------------------------------------------------------
     def on_system_time(self, sysid: int, m: Any) -> list[Output]:
         clock = self._clock(sysid)
         was_known = clock.known
-        if not clock.update(int(m.time_unix_usec), int(m.time_boot_ms)):
-            self.counters.add("system_time_unset")
-            return []
         v = self._vehicles.get(sysid)
+        got = clock.update(int(m.time_unix_usec), int(m.time_boot_ms))
+        if got is Update.UNSET:
+            self._add(v, "system_time_unset")
+            return []
+        if got is Update.BAD:
+            self._reject(v, "bad_time", f"system {sysid}: SYSTEM_TIME time_unix_usec {m.time_unix_usec}")
+            return []
+        if got is Update.HELD:
+            self._reject(v, "system_time_jump", f"system {sysid}: SYSTEM_TIME {m.time_unix_usec} us at boot "
+                                                f"{m.time_boot_ms} ms disagrees with the clock (held)")
+            return []
+        if got is Update.JUMPED:
+            self._add(v, "clock_jumps")
+            if v is not None:
+                v.attitudes = AttitudeTrack()  # mapped with the old offset
         if was_known or v is None or not v.pending_fixes:
             return []
         out: list[Output] = []
@@ -260,26 +326,26 @@ class Decoder:
         v = self._vehicle(sysid)
         if v is None:
             return []
-        self.counters.add("fixes")
+        self._add(v, "fixes")
         clock = self._clock(sysid)
         boot_ms = int(m.time_boot_ms)
         if v.last_boot_ms is not None and boot_ms + REBOOT_BACKSTEP_MS < v.last_boot_ms:
-            self.counters.add("autopilot_reboots")
+            self._add(v, "autopilot_reboots")
             clock.reset()
             while v.pending_fixes:
                 v.pending_fixes.popleft()
-                self.counters.reject("no_time_sync", f"{v.vid}: autopilot rebooted before its clock was known")
+                self._reject(v, "no_time_sync", f"{v.vid}: autopilot rebooted before its clock was known")
         v.last_boot_ms = boot_ms
         lat, lon = m.lat / 1e7, m.lon / 1e7
         bad = check_position(lat, lon, m.alt / 1000.0, m.relative_alt / 1000.0)
         if bad:
-            self.counters.reject(bad, f"{v.vid}: GLOBAL_POSITION_INT at {lat}, {lon} (boot {boot_ms} ms)")
+            self._reject(v, bad, f"{v.vid}: GLOBAL_POSITION_INT at {lat}, {lon} (boot {boot_ms} ms)")
             return []
         t_ns = clock.to_unix_ns(boot_ms)
         if t_ns is None:
             if len(v.pending_fixes) >= MAX_PENDING_FIXES:
                 v.pending_fixes.popleft()
-                self.counters.reject("no_time_sync", f"{v.vid}: more than {MAX_PENDING_FIXES} fixes wait for a clock")
+                self._reject(v, "no_time_sync", f"{v.vid}: more than {MAX_PENDING_FIXES} fixes wait for a clock")
             v.pending_fixes.append((boot_ms, m))
             return []
         return self._accept_fix(v, t_ns, m)
@@ -289,9 +355,12 @@ class Decoder:
         alt_m, rel_alt_m = m.alt / 1000.0, m.relative_alt / 1000.0
         bad = v.fix_time.check(t_ns) or v.fix_jump.check(t_ns, lat, lon)
         if bad:
-            self.counters.reject(bad, f"{v.vid}: GLOBAL_POSITION_INT at {t_ns} ns, {lat}, {lon}")
+            self._reject(v, bad, f"{v.vid}: GLOBAL_POSITION_INT at {t_ns} ns, {lat}, {lon}")
             return []
-        v.fix_time.accept(t_ns)
+        if v.fix_time.accept(t_ns):  # a new timeline: the old track cannot bracket its scans
+            self._add(v, "time_jumps")
+            v.track = PositionTrack(self._max_gap_s)
+            v.last_published_ns = None
         self._seen(t_ns)
         fix = Fix(t_ns, lat, lon, alt_m, rel_alt_m)
         v.track.add(fix)
@@ -305,7 +374,7 @@ class Decoder:
             out.append((keys.position(v.vid), VehiclePosition(
                 t_ns, v.vid, lat, lon, alt_m, rel_alt_m, m.vx / 100.0, m.vy / 100.0, m.vz / 100.0,
                 hdg / 100.0 if hdg < 36000 else None)))
-            self.counters.add("positions")
+            self._add(v, "positions")
         else:
-            self.counters.add("positions_decimated")
+            self._add(v, "positions_decimated")
         return out

@@ -4,9 +4,14 @@ Framing is `framing.Framer`; decoding is pymavlink's generated dialect (`MAVLink
 Only RSSI_SCAN, GLOBAL_POSITION_INT, SYSTEM_TIME and ATTITUDE are decoded; every other frame is counted (`frames_other`,
 `frames_unknown` for ids the dialect does not know) and dropped without the cost of decoding it.
 
-Signing (`checker` given): an RSSI_SCAN must be signed with the key (`rejected_unsigned` otherwise); a signed frame
-of any kind whose signature is wrong is rejected (`rejected_bad_signature`, `rejected_replayed`). Unsigned frames of
-the other kinds are accepted, because autopilots commonly sign nothing while the RF sensor signs its scans.
+Signing (`checker` given): every frame that places a reading (RSSI_SCAN, GLOBAL_POSITION_INT, ATTITUDE,
+SYSTEM_TIME) must be signed with the key (`rejected_unsigned` otherwise); a signed frame of any kind whose signature
+is wrong is rejected (`rejected_bad_signature`, `rejected_replayed`). An unsigned position or clock from the
+vehicle's system id would otherwise move signed scans (measured: 48 of 99 placed 50 km away), so a signed link must
+sign the autopilot's stream too (ArduPilot: SIGNING with the same key). Frames of other kinds are not decoded, so
+they are not checked.
+
+No frame raises: an exception in framing or decoding is one counted rejection (`internal_error`, `decode_error`).
 """
 
 from __future__ import annotations
@@ -27,7 +32,6 @@ class MessageReader:
         self.counters = counters
         self.checker = checker
         self._mav = mod.MAVLink(None)
-        self._error = mod.MAVError
         crc_extra = {msgid: cls.crc_extra for msgid, cls in mod.mavlink_map.items()}
         x25 = mod.x25crc
         self.framer = Framer(crc_extra, lambda b: int(x25(b).crc), counters.reject)
@@ -36,14 +40,30 @@ class MessageReader:
                        int(mod.MAVLINK_MSG_ID_SYSTEM_TIME), int(mod.MAVLINK_MSG_ID_ATTITUDE)}
 
     def unit(self, data: bytes) -> list[Any]:
-        return self._decode(self.framer.unit(data))
+        try:
+            frames = self.framer.unit(data)
+        except Exception as exc:  # noqa: BLE001 - a framing bug must cost one unit, not the service
+            self.counters.reject("internal_error", f"framing a {len(data)}-byte unit: {type(exc).__name__}: {exc}")
+            return []
+        return self._decode(frames)
 
     def feed(self, data: bytes) -> list[Any]:
-        return self._decode(self.framer.feed(data))
+        try:
+            frames = self.framer.feed(data)
+        except Exception as exc:  # noqa: BLE001 - as in unit(); the stream resynchronises from the next bytes
+            self.counters.reject("internal_error", f"framing {len(data)} stream bytes: {type(exc).__name__}: {exc}")
+            self.framer.reset()
+            return []
+        return self._decode(frames)
 
     def flush(self) -> list[Any]:
         """A stream went quiet: decode what its pending tail holds."""
-        return self._decode(self.framer.flush())
+        try:
+            frames = self.framer.flush()
+        except Exception as exc:  # noqa: BLE001 - as in unit()
+            self.counters.reject("internal_error", f"framing a stream tail: {type(exc).__name__}: {exc}")
+            return []
+        return self._decode(frames)
 
     def _decode(self, frames: list[Frame]) -> list[Any]:
         out: list[Any] = []
@@ -62,11 +82,11 @@ class MessageReader:
                     if reason:
                         self.counters.reject(reason, f"msgid {f.msgid} from {f.sysid}/{f.compid}")
                         continue
-                elif f.msgid == self.rssi_scan_id:
-                    self.counters.reject("unsigned", f"RSSI_SCAN from {f.sysid}/{f.compid}")
+                else:
+                    self.counters.reject("unsigned", f"msgid {f.msgid} from {f.sysid}/{f.compid}")
                     continue
             try:
                 out.append(self._mav.decode(bytearray(f.data)))
-            except self._error as exc:
-                self.counters.reject("decode_error", f"msgid {f.msgid}: {exc}")
+            except Exception as exc:  # noqa: BLE001 - MAVError, and whatever else a hostile payload finds
+                self.counters.reject("decode_error", f"msgid {f.msgid}: {type(exc).__name__}: {exc}")
         return out

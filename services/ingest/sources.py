@@ -314,6 +314,37 @@ class TlogSource:
         self._data = b""
 
 
+SCHEMES = ("udpin", "udp", "udpout", "tcp", "tcpin")
+SCHEME_RE = re.compile(r"^(?P<scheme>[A-Za-z][A-Za-z0-9+.-]*):(?P<rest>.*)$")
+
+
+def check_conn(conn: str) -> None:
+    """Raise ValueError (one line) for a connection string `open_source` cannot take, without opening anything:
+    an unknown scheme, a HOST:PORT without a host or with a port outside 1..65535, a .tlog file that is not there,
+    a serial DEVICE[,BAUD] with a bad baud rate. A serial device that is absent is fine: it is retried until it
+    appears (a USB radio plugged in late)."""
+    if not conn:
+        raise ValueError("--mavlink is empty")
+    m = SCHEME_RE.match(conn)
+    if m is not None and m["scheme"] in SCHEMES:
+        host, port = _host_port(m["rest"])
+        if not 1 <= port <= 65535:
+            raise ValueError(f"--mavlink {conn!r}: port {port} is not in 1..65535")
+        return
+    if conn.lower().endswith(".tlog"):
+        if not os.path.isfile(conn):
+            raise ValueError(f"--mavlink {conn!r}: no such tlog file")
+        if not os.access(conn, os.R_OK):
+            raise ValueError(f"--mavlink {conn!r}: tlog file not readable")
+        return
+    if m is not None and len(m["scheme"]) > 1:  # a one-letter "scheme" is a Windows drive (C:\\...)
+        raise ValueError(f"--mavlink {conn!r}: unknown scheme {m['scheme']!r} (expected one of "
+                         f"{', '.join(s + ':' for s in SCHEMES)}, a DEVICE[,BAUD] or a FILE.tlog)")
+    sm = SERIAL_RE.match(conn)
+    if sm is None or (sm["baud"] is not None and int(sm["baud"]) <= 0):
+        raise ValueError(f"--mavlink {conn!r}: expected DEVICE[,BAUD] with a positive baud rate")
+
+
 def open_source(conn: str, rate: str = "asfast", on_error: Callable[[str], None] | None = None,
                 heartbeat: Callable[[], bytes] | None = None) -> Any:
     """The source for a pymavlink-style connection string: udpin:, udp:, udpout:, tcp:, tcpin:, a .tlog file path,

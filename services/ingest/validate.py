@@ -1,7 +1,16 @@
 """What ingest refuses to publish, and why: each check returns None (fine) or a rejection reason.
 
-Reasons (counted as `rejected_<reason>`): `nan`, `rssi_range`, `lat_lon_range`, `null_island`, `alt_range`,
-`position_jump`, `time_backwards`, `duplicate`.
+Reasons (counted as `rejected_<reason>`): `nan`, `rssi_range`, `lat_lon_range`, `polar`, `null_island`,
+`alt_range`, `position_jump`, `bad_time`, `time_ahead`, `time_backwards`, `duplicate`.
+
+Time rule (`TimeGuard`, one per stream: a vehicle's scans, its fixes). A time before 2015-01-01 or after
+2100-01-01 (`schemas.messages.T_NS_MAX`) is `bad_time`, always. Within those bounds a stream's time may grow by up
+to TIME_AHEAD_S from the newest accepted time; a time further ahead is held as the candidate of a clock jump and
+rejected (`time_ahead`), and a time behind is rejected (`time_backwards`; the repeat of a recent time is a
+`duplicate`). TIME_CONFIRM consecutive candidates that agree with each other (each 0 < step <= TIME_AHEAD_S after
+the one before), whether all more than TIME_AHEAD_S ahead or all more than TIME_BACK_S behind, are a real jump (a
+new boot, a GPS week change, a rewound log): the last of them is accepted as the new timeline (counted
+`time_jumps`). So one wild time is never adopted, and a real jump costs TIME_CONFIRM - 1 readings.
 """
 
 from __future__ import annotations
@@ -9,16 +18,23 @@ from __future__ import annotations
 import math
 from collections import deque
 
+from schemas.messages import T_NS_MAX
+from services.ingest.clock import MIN_UNIX_US
 from services.runtime.geo import haversine_m
 
 RSSI_MIN_DBM = -130.0  # below any receiver's sensitivity: a sensor fault, not a reading
 RSSI_MAX_DBM = 0.0  # 1 mW into the receiver at the paper's distances means a fault or the transmitter on board
+POLAR_LAT_DEG = 89.9  # within 11 km of a pole: no UAV survey flies there, and a local frame there degenerates
 NULL_ISLAND_DEG = 0.01  # autopilots send 0/0 before their first fix, and an EKF without origin drifts metres from it
 ALT_MIN_M = -1000.0  # the message schema's altitude range
 ALT_MAX_M = 20000.0
 MAX_SPEED_MPS = 100.0  # faster than any small UAV: a position that implies more is a glitch
 REANCHOR_AFTER = 3  # this many consecutive jumps that agree with each other are a real relocation, not a glitch
 RECENT_TIMES = 512  # timestamps remembered to tell a late duplicate from time going backwards
+MIN_T_NS = MIN_UNIX_US * 1000  # 2015-01-01: an earlier time is an unset clock, not a date
+TIME_AHEAD_S = 30.0  # longer than a telemetry radio's fades at range; a clock error that matters is >= hours
+TIME_BACK_S = 10.0  # further back than a log's repeated frames (ArduPilot repeats ~1.2 s) or a UDP reordering
+TIME_CONFIRM = 3  # as REANCHOR_AFTER: 3 s of 1 Hz scans, 0.75 s of 4 Hz fixes
 
 
 def check_rssi(rssi_dbm: float) -> str | None:
@@ -35,6 +51,8 @@ def check_position(lat: float, lon: float, alt_m: float, rel_alt_m: float) -> st
         return "nan"
     if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0):
         return "lat_lon_range"
+    if abs(lat) > POLAR_LAT_DEG:
+        return "polar"
     if abs(lat) < NULL_ISLAND_DEG and abs(lon) < NULL_ISLAND_DEG:
         return "null_island"
     if not (ALT_MIN_M <= alt_m <= ALT_MAX_M and ALT_MIN_M <= rel_alt_m <= ALT_MAX_M):
@@ -42,27 +60,63 @@ def check_position(lat: float, lon: float, alt_m: float, rel_alt_m: float) -> st
     return None
 
 
-class TimeGuard:
-    """Source timestamps of one stream must grow; a repeat of a recent one is a duplicate."""
+def check_time(t_ns: int) -> str | None:
+    """`bad_time` outside [2015-01-01, 2100-01-01] (UNIX epoch ns), which also keeps every t_ns inside int64."""
+    return None if MIN_T_NS <= t_ns <= T_NS_MAX else "bad_time"
 
-    def __init__(self) -> None:
+
+class TimeGuard:
+    """The time rule of one stream (see the module docstring): `check(t)` then, when the caller takes the reading,
+    `accept(t)`, which returns True when it starts a new timeline (the caller then drops state of the old one)."""
+
+    def __init__(self, ahead_s: float = TIME_AHEAD_S, back_s: float = TIME_BACK_S,
+                 confirm: int = TIME_CONFIRM) -> None:
+        self.ahead_ns = int(ahead_s * 1e9)
+        self.back_ns = int(back_s * 1e9)
+        self.confirm = confirm
         self._last: int | None = None
         self._recent: deque[int] = deque(maxlen=RECENT_TIMES)
         self._recent_set: set[int] = set()
+        self._streak: list[int] = []  # consecutive jump candidates that agree with each other
+        self._jump = False  # the time just checked confirms a jump
+        self.jumps = 0
 
     def check(self, t: int) -> str | None:
+        self._jump = False
+        if not MIN_T_NS <= t <= T_NS_MAX:
+            return "bad_time"  # never a candidate: no clock jumps to 1970 or past 2100
+        last = self._last
+        if last is None:
+            return None
         if t in self._recent_set:
             return "duplicate"
-        if self._last is not None and t < self._last:
-            return "time_backwards"
-        return None
+        ahead = t > last + self.ahead_ns
+        if ahead or t < last - self.back_ns:
+            streak = self._streak
+            if not (streak and 0 < t - streak[-1] <= self.ahead_ns):
+                streak.clear()
+            streak.append(t)
+            if len(streak) >= self.confirm:
+                self._jump = True
+                return None
+            return "time_ahead" if ahead else "time_backwards"
+        self._streak.clear()
+        return "time_backwards" if t < last else None
 
-    def accept(self, t: int) -> None:
+    def accept(self, t: int) -> bool:
+        jumped = self._jump
+        if jumped:
+            self._jump = False
+            self._streak.clear()
+            self._recent.clear()
+            self._recent_set.clear()
+            self.jumps += 1
         if len(self._recent) == self._recent.maxlen:
             self._recent_set.discard(self._recent[0])
         self._recent.append(t)
         self._recent_set.add(t)
         self._last = t
+        return jumped
 
 
 def _speed_mps(a: tuple[int, float, float], b: tuple[int, float, float]) -> float:

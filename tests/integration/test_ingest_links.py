@@ -137,7 +137,8 @@ def test_signing_key_rejects_unsigned_scans(bus: LocalBus, tmp_path: Path) -> No
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as tx:
         for i in range(6):
             tx.sendto(scans(signed if i % 2 == 0 else unsigned, i, 1)[0], ("127.0.0.1", port))
-    assert inbox.wait(lambda: any(s.counters.get("rejected_unsigned", 0) == 3 for s in inbox.status)), proc.log()
+    assert inbox.wait(lambda: any(s.counters.get("link_rejected_unsigned", 0) == 3 for s in inbox.status)), \
+        proc.log()
     assert inbox.wait(lambda: len(inbox.samples) == 3)
     assert [round(s.rssi_dbm * 100) for s in inbox.samples] == [-5000, -5002, -5004]
     assert proc.stop() == 0

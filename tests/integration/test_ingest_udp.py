@@ -124,6 +124,6 @@ def test_10000_scans_with_garbage_and_broken_crcs(bus: LocalBus, tmp_path: Path)
     assert seen == set(expected)
     final = got.status[-1].counters
     assert final["samples"] == CHANNELS * N_SCANS
-    assert final["rejected_bad_crc"] >= n_broken
-    assert final["rejected_garbage"] >= n_garbage // 2
+    assert final["link_rejected_bad_crc"] >= n_broken  # the link's counters, no vehicle's
+    assert final["link_rejected_garbage"] >= n_garbage // 2
     assert got.other == []  # scans that carry their own position publish samples only

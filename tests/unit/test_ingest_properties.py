@@ -19,8 +19,8 @@ NO = 32767
 
 reading = st.one_of(st.just(NO), st.integers(-13000, 0))
 scan_fields = st.fixed_dictionaries({
-    "time_usec": st.integers(1, 2**63 // 1000),
-    "lat": st.integers(-900_000_000, 900_000_000).filter(lambda v: abs(v) >= 100_000),
+    "time_usec": st.integers(1_420_070_400_000_000, 4_102_444_800_000_000),  # 2015..2100: others are bad_time
+    "lat": st.integers(-899_000_000, 899_000_000).filter(lambda v: abs(v) >= 100_000),  # |lat| > 89.9: polar
     "lon": st.integers(-1_800_000_000, 1_800_000_000),
     "alt": st.integers(-1_000_000, 20_000_000),
     "relative_alt": st.integers(-1_000_000, 20_000_000),

@@ -1,4 +1,4 @@
-"""MAVLink 2 signing: unsigned or wrongly signed RSSI_SCAN frames are rejected and counted."""
+"""MAVLink 2 signing: unsigned or wrongly signed RSSI_SCAN (and position) frames are rejected and counted."""
 
 from __future__ import annotations
 
@@ -56,13 +56,14 @@ def test_signed_scan_accepted() -> None:
     assert counters.rejected_total() == 0
 
 
-def test_unsigned_scan_rejected_but_unsigned_position_accepted() -> None:
+def test_unsigned_scan_and_unsigned_position_rejected() -> None:
     r, counters = reader()
     mav = signer(None)
     assert r.unit(scan(mav)) == []
     assert counters["rejected_unsigned"] == 1
     gpi = bytes(mav.global_position_int_encode(1, 473977000, 85455000, 0, 0, 0, 0, 0, 0).pack(mav))  # type: ignore
-    assert len(r.unit(gpi)) == 1
+    assert r.unit(gpi) == []  # issue 12: a position places readings, so it must be signed too
+    assert counters["rejected_unsigned"] == 2
 
 
 def test_wrong_key_rejected() -> None:
