@@ -241,7 +241,11 @@ class RecordingScan:
                 nxt = self._skip_to(mm, pos, size, why)
                 if nxt is None:
                     return
-                rep.skipped_bytes += nxt - pos
+                if op == OP_CHUNK:  # a chunk whose length is garbage, yet more chunks follow: a corrupted chunk
+                    rep.bad_chunks += 1
+                    log.warning("%s: corrupted chunk at byte %d (bad length): skipped", self.path, pos)
+                else:
+                    rep.skipped_bytes += nxt - pos
                 pos = nxt
                 continue
             body = pos + 9

@@ -1,0 +1,203 @@
+"""The safe reader and `rssiloc recover` on real, damaged MCAP files: a corrupted chunk is reported and skipped, the
+intact chunks after it are read and salvaged, the input is never modified, and what is not a recording is refused."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import random
+from pathlib import Path
+
+import pytest
+from mcap.reader import make_reader
+
+from schemas import keys
+from schemas.messages import RssiSample
+from schemas.validation import encode
+from services.recorder import recover as recover_cli
+from services.recorder.mcap_sink import McapSink
+from services.recorder.recover import NothingToRecover, recover
+from services.runtime.recording import RecordingError, RecordingScan, read_recording
+
+pytestmark = pytest.mark.timeout(60)
+CHUNKS = 5
+PER_CHUNK = 40
+
+
+def t_of(i: int) -> int:
+    return 1_700_000_000_000_000_000 + i * 1_000_000
+
+
+def make_recording(path: Path) -> list[list[int]]:
+    """A complete recording of CHUNKS chunks; the t_ns of each chunk's messages."""
+    groups = []
+    with McapSink(path, chunk_size=10**9) as sink:
+        for c in range(CHUNKS):
+            group = []
+            for j in range(PER_CHUNK):
+                i = c * PER_CHUNK + j
+                msg = RssiSample(t_of(i), "v1", c % 2, 40.8, 29.36, 150.0, 100.0, -70.0)
+                sink.write(keys.rssi("v1", msg.channel), "application/json;RssiSample", encode(msg), 10 + i)
+                group.append(t_of(i))
+            sink.flush()  # one chunk per group
+            groups.append(group)
+    return groups
+
+
+def chunk_spans(path: Path) -> list[tuple[int, int]]:
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None
+    return sorted((c.chunk_start_offset, c.chunk_length) for c in summary.chunk_indexes)
+
+
+def digest(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def times_in(path: Path) -> list[int]:
+    """t_ns of every message of a complete file, through the mcap library's own reader, CRCs checked."""
+    with open(path, "rb") as f:
+        return [json.loads(m.data)["t_ns"] for _s, _c, m in make_reader(f, validate_crcs=True).iter_messages()]
+
+
+def read_until_error(path: Path) -> tuple[list[int], str | None]:
+    got: list[int] = []
+    try:
+        for rec in read_recording(path):
+            got.append(rec.message().t_ns)
+    except RecordingError as exc:
+        return got, str(exc)
+    return got, None
+
+
+@pytest.fixture
+def recording(tmp_path: Path) -> tuple[Path, list[list[int]]]:
+    path = tmp_path / "flight.mcap"
+    groups = make_recording(path)
+    assert len(chunk_spans(path)) == CHUNKS
+    return path, groups
+
+
+def flip(path: Path, offset: int) -> None:
+    data = bytearray(path.read_bytes())
+    data[offset] ^= 0xFF
+    path.write_bytes(bytes(data))
+
+
+def test_intact_file_reads_whole_without_error(recording: tuple[Path, list[list[int]]]) -> None:
+    path, groups = recording
+    got, error = read_until_error(path)
+    assert error is None and got == [t for g in groups for t in g]
+
+
+@pytest.mark.parametrize("where", ["data", "crc", "length"])
+def test_corrupted_second_chunk_is_skipped_and_the_rest_salvaged(recording: tuple[Path, list[list[int]]],
+                                                                 tmp_path: Path, where: str) -> None:
+    path, groups = recording
+    start, length = chunk_spans(path)[1]
+    # a byte in the compressed data, in the stored CRC, or in the record's length field (garbage length)
+    offset = {"data": start + length // 2, "crc": start + 9 + 24, "length": start + 1 + 5}[where]
+    flip(path, offset)
+    before = digest(path)
+    others = [t for k, g in enumerate(groups) if k != 1 for t in g]
+
+    got, error = read_until_error(path)
+    assert got == others
+    assert error is not None and "corrupted chunk" in error and f"rssiloc recover {path}" in error
+
+    out = tmp_path / "fixed.mcap"
+    result = recover(path, out)
+    assert result.messages == len(others) and result.bad_chunks == 1 and not result.complete
+    assert times_in(out) == others
+    assert digest(path) == before  # the input is never modified
+
+
+def test_truncated_and_crashed_files(recording: tuple[Path, list[list[int]]], tmp_path: Path) -> None:
+    path, groups = recording
+    spans = chunk_spans(path)
+    data = path.read_bytes()
+    cut_mid = tmp_path / "cut.mcap"  # killed while writing the fourth chunk
+    cut_mid.write_bytes(data[:spans[3][0] + spans[3][1] // 2])
+    crashed = tmp_path / "crashed.mcap"  # killed after a flush: every record whole, no summary, no footer
+    crashed.write_bytes(data[:spans[3][0]])
+    for damaged in (cut_mid, crashed):
+        got, error = read_until_error(damaged)
+        assert got == [t for g in groups[:3] for t in g]
+        assert error is not None and "rssiloc recover" in error and str(damaged) in error
+        out = tmp_path / f"{damaged.stem}.fixed.mcap"
+        assert recover(damaged, out).messages == 3 * PER_CHUNK
+        assert times_in(out) == got
+    scan = RecordingScan(crashed)
+    assert sum(1 for _ in scan.messages()) == 3 * PER_CHUNK and not scan.report.complete
+
+
+def not_recordings(tmp_path: Path) -> list[Path]:
+    rng = random.Random(3)
+    files = {"empty.mcap": b"", "random.mcap": rng.randbytes(5_000), "text.mcap": b"time_s,lat,lon\n1,2,3\n",
+             "magic_only.mcap": b"\x89MCAP0\r\n"}
+    out = []
+    for name, data in files.items():
+        (tmp_path / name).write_bytes(data)
+        out.append(tmp_path / name)
+    return out
+
+
+def test_not_a_recording_is_refused_before_anything(tmp_path: Path) -> None:
+    for path in not_recordings(tmp_path):
+        with pytest.raises(RecordingError) as err:
+            next(iter(read_recording(path)))
+        assert str(path) in str(err.value) and "\n" not in str(err.value)
+        with pytest.raises(RecordingError):
+            recover(path, tmp_path / "out.mcap")
+        assert not (tmp_path / "out.mcap").exists()
+
+
+def test_header_only_recording_has_nothing_to_recover(tmp_path: Path) -> None:
+    path = tmp_path / "nothing.mcap"
+    McapSink(path).close()  # a complete MCAP with no message
+    assert list(read_recording(path)) == []
+    with pytest.raises(NothingToRecover):
+        recover(path, tmp_path / "out.mcap")
+    assert not (tmp_path / "out.mcap").exists()
+
+
+def test_recover_cli_exit_codes(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    for path in not_recordings(tmp_path):
+        before = digest(path)
+        assert recover_cli.main([str(path)]) == 1
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and str(path) in err and "Traceback" not in err
+        assert not path.with_suffix(".recovered.mcap").exists() and digest(path) == before
+    assert recover_cli.main([str(tmp_path / "missing.mcap")]) == 2
+    assert "no such file" in capsys.readouterr().err
+
+
+def test_recover_never_writes_onto_its_input_or_an_existing_file(recording: tuple[Path, list[list[int]]],
+                                                                 tmp_path: Path,
+                                                                 capsys: pytest.CaptureFixture[str]) -> None:
+    path, groups = recording
+    before = digest(path)
+    link = tmp_path / "link.mcap"
+    os.link(path, link)
+    sym = tmp_path / "sym.mcap"
+    sym.symlink_to(path)
+    for same in (path, tmp_path / "." / path.name, link, sym):
+        assert recover_cli.main([str(path), "--out", str(same), "--force"]) == 2
+        assert "is the input itself" in capsys.readouterr().err
+    assert digest(path) == before
+
+    existing = tmp_path / "existing.mcap"
+    existing.write_bytes(b"keep me")
+    assert recover_cli.main([str(path), "--out", str(existing)]) == 2
+    assert "exists: not overwritten" in capsys.readouterr().err and existing.read_bytes() == b"keep me"
+    default = path.with_suffix(".recovered.mcap")
+    default.write_bytes(b"keep me too")
+    assert recover_cli.main([str(path)]) == 2 and default.read_bytes() == b"keep me too"
+    capsys.readouterr()
+
+    assert recover_cli.main([str(path), "--out", str(existing), "--force"]) == 0
+    assert "recovered 200 messages" in capsys.readouterr().out
+    assert times_in(existing) == [t for g in groups for t in g] and digest(path) == before
+    assert not [p for p in tmp_path.iterdir() if p.name.endswith(".partial")]
