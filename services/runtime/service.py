@@ -17,7 +17,7 @@ import socket
 import sys
 import threading
 from collections.abc import Callable, Sequence
-from typing import Protocol
+from typing import NoReturn, Protocol
 
 from schemas import keys
 from services.runtime.bus import Bus
@@ -54,6 +54,15 @@ def arg_error(prog: str, message: str) -> int:
     return 2
 
 
+def one_line_errors(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
+    """Make parser.error() (a bad or missing flag) print one line `PROG: error: MESSAGE` and exit 2, as arg_error."""
+    def error(message: str) -> NoReturn:
+        parser.exit(2, f"{parser.prog}: error: {message}\n")
+
+    parser.error = error  # type: ignore[method-assign]
+    return parser
+
+
 def add_common_args(parser: argparse.ArgumentParser, zenoh_flags: bool = True) -> None:
     parser.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"),
                         help="logging level (default: INFO)")
@@ -84,7 +93,7 @@ def service_main(name: str, parser: argparse.ArgumentParser, run: RunFn, argv: S
                  check: CheckFn | None = None) -> int:
     """Parse and check flags (exit 2 with one line, before any session or file), open the bus, run the service until
     a signal; return the process exit code."""
-    args = parser.parse_args(argv)
+    args = one_line_errors(parser).parse_args(argv)
     try:
         if check is not None:
             check(args)
