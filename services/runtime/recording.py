@@ -243,7 +243,7 @@ class RecordingScan:
                     return
                 if op == OP_CHUNK:  # a chunk whose length is garbage, yet more chunks follow: a corrupted chunk
                     rep.bad_chunks += 1
-                    log.warning("%s: corrupted chunk at byte %d (bad length): skipped", self.path, pos)
+                    log.debug("%s: corrupted chunk at byte %d (bad length): skipped", self.path, pos)
                 else:
                     rep.skipped_bytes += nxt - pos
                 pos = nxt
@@ -254,7 +254,7 @@ class RecordingScan:
                 rows = self._chunk_messages(parsed[0]) if not isinstance(parsed, str) else parsed
                 if isinstance(rows, str):
                     rep.bad_chunks += 1
-                    log.warning("%s: corrupted chunk at byte %d (%s): skipped", self.path, pos, rows)
+                    log.debug("%s: corrupted chunk at byte %d (%s): skipped", self.path, pos, rows)
                     if self._valid_chunk_at(mm, end, size) or (end < size and mm[end] in (0x07, OP_DATA_END)):
                         rep._problem(f"byte {pos}: corrupted chunk ({rows}) skipped")
                         pos = end  # its length was intact: go on right after it
