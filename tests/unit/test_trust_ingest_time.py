@@ -107,6 +107,7 @@ def test_one_wild_system_time_does_not_move_the_clock() -> None:
     c = BootClock()
     assert c.update(BOOT_OFFSET_US + 1000, 1) is Update.OK
     before = c.to_unix_ns(5000)
+    assert before is not None
     assert c.update(BOOT_OFFSET_US + WEEK_US, 2000) is Update.HELD
     assert c.update(UINT64_MAX, 2000) is Update.BAD
     assert c.update(BOOT_OFFSET_US + 3_000_000, 3000) is Update.OK
