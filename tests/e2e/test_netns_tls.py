@@ -12,6 +12,9 @@ with openssl (tests/e2e/tls.py) in its tmp dir: a fleet CA, `gcs` (SAN IP:10.77.
 3. Stranger: a session with no certificate, one with a certificate of another CA (claiming CN v1), and a plain TCP
    session are all refused by the gcs router; the same probe with v1's certificate is admitted (the control that
    proves the route works and only the certificate differs).
+4. What a vehicle receives (gcs router, egress): a client of the uav router subscribed to rssiloc/** gets v1's keys
+   from the gcs (a command, an estimate, a cached calibration through history) and nothing of another vehicle v2,
+   live or cached, nor v2's publishers' liveliness, though its subscription reached the gcs for v2's keys too.
 """
 
 from __future__ import annotations
@@ -29,13 +32,14 @@ import pytest
 import zenoh
 
 from schemas import keys
-from schemas.messages import RssiSample
+from schemas.messages import Calibration, RssiSample
 from schemas.validation import encode
 from services.runtime.bus import Bus
 from services.runtime.processes import Proc
 from tests.e2e.netns import ROUTER_PORT, Host, TwoHosts, sh, two_hosts
 from tests.e2e.stack import QUIET, Observer, Stack, wait_for
 from tests.e2e.tls import PROBE_REFUSED, Pki, make_pki, render
+from tests.harness import Waiter
 
 pytestmark = [pytest.mark.integration]
 
@@ -208,3 +212,65 @@ def test_history_recovery_crosses_the_access_control(tls_stack: TlsStack) -> Non
         assert late.counts()[(VEHICLE, 1)] == n
     finally:
         late.close()
+
+
+def calibration(vehicle: str) -> Calibration:
+    return Calibration(t_ns=1_700_000_000_000_000_000, vehicle=vehicle, channel=2, p0_dbm=-55.0, d0_m=100.0, n=2.2,
+                       sigma_db=4.0, n_samples=0, source="manual")
+
+
+@pytest.mark.timeout(150)
+def test_vehicle_receives_its_own_keys_never_another_vehicles(tls_stack: TlsStack) -> None:
+    stack = tls_stack.stack
+    gcs, uav = stack.gcs_obs.session, stack.uav_obs.session
+    other = "v2"  # another vehicle's data at the gcs (from its own link, or the gcs's estimator for it)
+    got: dict[str, int] = {}
+
+    def on_sample(sample: zenoh.Sample) -> None:
+        key = str(sample.key_expr)
+        got[key] = got.get(key, 0) + 1
+
+    # the aircraft side subscribes to everything, as a curious or compromised onboard process would
+    wide = uav.declare_subscriber("rssiloc/**", on_sample)
+    keys_other = [keys.rssi(other, 0), f"rssiloc/{other}/guidance/command", keys.estimate(other, 0, "gcs")]
+    keys_own = [f"rssiloc/{VEHICLE}/guidance/command", keys.estimate(VEHICLE, 0, "gcs")]
+    block = zenoh.CongestionControl.BLOCK
+    pubs = {k: gcs.declare_publisher(k, encoding=zenoh.Encoding.APPLICATION_JSON, congestion_control=block)
+            for k in keys_other + keys_own}
+    try:
+        # the vehicle's subscription reached the gcs router for v2's keys as well: only its egress rule can stop them
+        wait_for(lambda: all(p.matching_status.matching for p in pubs.values()), 30,
+                 "the uav subscription never reached the gcs side", list(stack.routers.values()))
+        for i in range(N_PUTS):
+            for k in keys_other + keys_own:  # v2's first on the same link and priority: had they passed, they'd be in
+                pubs[k].put(encode(sample(other, i)) if k == keys.rssi(other, 0) else f'{{"i": {i}}}'.encode())
+        wait_for(lambda: all(got.get(k, 0) >= N_PUTS for k in keys_own), 60,
+                 lambda: f"the vehicle got {got} of {N_PUTS} puts on each of {keys_own}", list(stack.routers.values()))
+        assert {k: got.get(k, 0) for k in keys_own} == dict.fromkeys(keys_own, N_PUTS)
+        leaked = {k: n for k, n in got.items() if k.startswith(f"rssiloc/{other}/")}
+        assert not leaked, f"vehicle {VEHICLE} received another vehicle's data: {leaked}"
+
+        # cached data (AdvancedPublisher at the gcs, AdvancedSubscriber with history at the aircraft): a late join
+        # gets the vehicle's own calibration, never v2's, and cannot even see that v2's publisher exists
+        gcs_bus = Bus(gcs)
+        for v in (other, VEHICLE):
+            gcs_bus.publish(keys.calibration(v, 2), calibration(v), cache=10)
+        history = Waiter()
+        uav_bus = Bus(uav)
+        uav_bus.subscribe(keys.calibration_all(), Calibration, history, history=True)
+        assert history.wait(lambda: any(m.vehicle == VEHICLE for _k, m in history.items), 60), \
+            f"the vehicle's own cached calibration never came back: {history.items}"
+        def tokens(key_expr: str, prefix: str) -> list[str]:  # concrete tokens (not wildcard subscribers' own)
+            found = [str(r.ok.key_expr) for r in uav.liveliness().get(key_expr, timeout=10.0) if r.ok is not None]
+            return [k for k in found if k.startswith(prefix)]
+
+        assert tokens(f"rssiloc/{VEHICLE}/calibration/2/@adv/pub/**", f"rssiloc/{VEHICLE}/"), \
+            "the gcs publisher of the vehicle's own calibration is not visible to it"
+        assert tokens(f"rssiloc/{other}/**/@adv/**", f"rssiloc/{other}/") == []
+        # the liveliness round trips above crossed the link after every history reply: v2's would be here by now
+        assert [m.vehicle for _k, m in history.items] == [VEHICLE], history.items
+        assert all(r.running() for r in stack.routers.values())
+    finally:
+        wide.undeclare()
+        for p in pubs.values():
+            p.undeclare()
