@@ -109,3 +109,17 @@ def test_replay_of_a_crashed_recording_sends_what_is_intact_then_names_recover(b
     assert sorted(m.t_ns for _k, m in got.items) == [T0 + i for i in range(40)]
     log = replay.log()
     assert f"rssiloc recover {crashed}" in log and "Traceback" not in log
+
+
+def test_poison_in_a_publishers_cache_does_not_stop_a_starting_recorder(bus: LocalBus, tmp_path: Path) -> None:
+    me = Bus(bus.session)
+    poison = json.dumps({"t_ns": 2**64 + 1, "vehicle": "v1", "channel": 0}).encode()
+    me.publish_raw(keys.rssi("v1", 0), "RssiSample", poison, cache=10)  # as ingest cached it, before any recorder
+    me.publish_raw(keys.rssi("v1", 0), "RssiSample", b"[" * 5_000 + b"]" * 5_000, cache=10)
+    out = tmp_path / "late.mcap"
+    for attempt in range(2):  # a restarted recorder meets the same cache again
+        recorder, _me, status = start_recorder(bus, out)
+        stop_when_recorded(recorder, status, 2)
+        path = out if attempt == 0 else tmp_path / "late-1.mcap"
+        data = [d for k, d, _p, _l in rows_of(path) if k == keys.rssi("v1", 0)]
+        assert data[:2] == [poison, b"[" * 5_000 + b"]" * 5_000], attempt
