@@ -1,11 +1,67 @@
-"""Flag parsing shared by the live estimator and the offline `rssiloc estimate`."""
+"""Flag parsing shared by the live estimator and the offline `rssiloc estimate` / `rssiloc report`.
+
+Every numeric flag is finite and in a physical range, checked by its argparse type: a bad value is one line and
+exit 2 before anything runs (`--p0 nan` used to be accepted and silently give no estimate).
+"""
 
 from __future__ import annotations
 
 import argparse
+import math
+from collections.abc import Callable
 
+from schemas import keys
 from services.estimator.engine import DEFAULT_METHOD, METHODS, Beacon, EngineConfig, FixedCalibration
 from services.estimator.paper import PaperParams
+
+P0_DBM = (-200.0, 50.0)  # as RssiSample's rssi_dbm: a P0 outside is no receiver's reading
+D0_M = (0.01, 100_000.0)  # a reference distance, m
+N_EXP = (0.5, 10.0)  # path-loss exponents, free space 2 to the worst clutter measured
+HEIGHT_M = (-1000.0, 20_000.0)  # a transmitter's height above home, m (as alt_m in the CSV)
+MAX_EVERY = 1_000_000
+
+
+def finite(lo: float, hi: float, open_lo: bool = False) -> Callable[[str], float]:
+    """An argparse type: a finite float in [lo, hi] ((lo, hi] when open_lo)."""
+    def parse(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+        if not math.isfinite(v) or v > hi or v < lo or (open_lo and v == lo):
+            raise argparse.ArgumentTypeError(f"{text!r} is not a finite number in "
+                                             f"{'(' if open_lo else '['}{lo:g}, {hi:g}]")
+        return v
+
+    parse.__name__ = "number"  # argparse names the type in its own messages
+    return parse
+
+
+def integer(lo: int, hi: int) -> Callable[[str], int]:
+    """An argparse type: an integer in [lo, hi]."""
+    def parse(text: str) -> int:
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+        if not lo <= v <= hi:
+            raise argparse.ArgumentTypeError(f"{v} is not in [{lo}, {hi}]")
+        return v
+
+    parse.__name__ = "integer"
+    return parse
+
+
+def key_chunk() -> Callable[[str], str]:
+    """An argparse type: an id that is one key chunk (no '/', no wildcard)."""
+    def parse(text: str) -> str:
+        try:
+            return keys.estimate(text, 0, "site").split("/")[1]
+        except ValueError as exc:
+            raise argparse.ArgumentTypeError(str(exc)) from None
+
+    parse.__name__ = "id"
+    return parse
 
 
 def parse_methods(text: str) -> tuple[str, ...]:
@@ -41,28 +97,33 @@ def parse_beacon(text: str) -> Beacon:
         b = Beacon(int(parts[0]), float(parts[1]), float(parts[2]), float(parts[3]) if len(parts) == 4 else 0.0)
     except ValueError:
         raise argparse.ArgumentTypeError(f"beacon: CHANNEL,LAT,LON[,HEIGHT_M], not {text!r}") from None
-    if not (-90 <= b.lat <= 90 and -180 <= b.lon <= 180 and 0 <= b.channel <= 255):
-        raise argparse.ArgumentTypeError(f"beacon out of range: {text!r}")
+    ok = (all(math.isfinite(v) for v in (b.lat, b.lon, b.height_m)) and -90 < b.lat < 90 and -180 <= b.lon <= 180
+          and 0 <= b.channel <= 255 and HEIGHT_M[0] <= b.height_m <= HEIGHT_M[1])
+    if not ok:
+        raise argparse.ArgumentTypeError(f"beacon out of range: {text!r} (channel 0..255, lat -90..90, lon -180..180, "
+                                         f"height {HEIGHT_M[0]:g}..{HEIGHT_M[1]:g} m, all finite)")
     return b
 
 
 def add_calibration_args(parser: argparse.ArgumentParser) -> None:
     g = parser.add_argument_group("calibration (all three of --p0 --d0 --n, or none)")
-    g.add_argument("--p0", type=float, metavar="DBM", help="received power at d0, dBm")
-    g.add_argument("--d0", type=float, metavar="M", help="reference distance of --p0, m (e.g. 100)")
-    g.add_argument("--n", dest="n_exp", type=float, metavar="EXP", help="path-loss exponent")
-    g.add_argument("--n-prior", type=float, default=2.0, metavar="N",
+    g.add_argument("--p0", type=finite(*P0_DBM), metavar="DBM", help="received power at d0, dBm")
+    g.add_argument("--d0", type=finite(*D0_M), metavar="M", help="reference distance of --p0, m (e.g. 100)")
+    g.add_argument("--n", dest="n_exp", type=finite(*N_EXP), metavar="EXP",
+                   help=f"path-loss exponent ({N_EXP[0]:g}..{N_EXP[1]:g})")
+    g.add_argument("--n-prior", type=finite(*N_EXP), default=2.0, metavar="N",
                    help="n used when the first loiter's ranges are too uniform to fit it (default 2.0)")
 
 
 def add_method_args(parser: argparse.ArgumentParser) -> None:
     g = parser.add_argument_group("method")
-    g.add_argument("--m-a", type=float, default=130.0, metavar="M",
+    g.add_argument("--m-a", type=finite(0.0, 1e6, open_lo=True), default=130.0, metavar="M",
                    help="paper: metres per K-means cluster, kappa = diameter / m_a (130 simulation, 50 real flights)")
-    g.add_argument("--tx-height", type=float, default=0.0, metavar="M",
+    g.add_argument("--tx-height", type=finite(*HEIGHT_M), default=0.0, metavar="M",
                    help="transmitter height above home, m (default 0): ranges are slant ranges")
-    g.add_argument("--every", type=int, default=50, metavar="N", help="samples per iteration (default 50)")
-    g.add_argument("--fuse", default=None, metavar="GROUP",
+    g.add_argument("--every", type=integer(1, MAX_EVERY), default=50, metavar="N",
+                   help="samples per iteration (default 50)")
+    g.add_argument("--fuse", type=key_chunk(), default=None, metavar="GROUP",
                    help="fuse every vehicle's samples of a channel into one estimate, published as vehicle GROUP")
 
 
@@ -72,8 +133,6 @@ def fixed_calibration(parser: argparse.ArgumentParser, args: argparse.Namespace)
         parser.error("--p0, --d0 and --n go together")
     if not all(given):
         return None
-    if args.d0 <= 0 or not 0.5 <= args.n_exp <= 10:
-        parser.error("need --d0 > 0 and 0.5 <= --n <= 10")
     return FixedCalibration(args.p0, args.d0, args.n_exp)
 
 

@@ -41,7 +41,7 @@ def test_glitchy_csv_json_contract(tmp_path: Path, capsys: pytest.CaptureFixture
     out, err = capsys.readouterr()
     assert code == 0
     doc = json.loads(out)  # exactly one JSON object on stdout
-    assert list(doc) == ["estimates"]
+    assert list(doc) == ["estimates", "skipped", "rejected"] and doc["skipped"] == []
     got = {(e["channel"], e["method"]) for e in doc["estimates"]}
     assert got == {(c, m) for c in (0, 2) for m in ("ml", "svd", "paper", "paper-rms")}
     for e in doc["estimates"]:
