@@ -219,6 +219,49 @@ class Estimator:
         out.extend(self._set_cal(ch, RANK_BUS, cal))
         return out
 
+    # -- offline: a whole file at once ----------------------------------------------------------------------------
+    def extend(self, vehicle: str, channel: int, t_ns: np.ndarray, lat: np.ndarray, lon: np.ndarray,
+               rel_alt_m: np.ndarray, rssi_dbm: np.ndarray, attitude_rad: np.ndarray | None = None) -> None:
+        """Offline: append a target channel's samples (arrays (N,), file order; attitude (N, 3) rad, NaN rows
+        none) without computing; `finish()` then gives what the last on_sample iteration would have. Beacon samples
+        still go through on_sample. Not to be mixed with on_sample on the same channel."""
+        cfg = self.config
+        if cfg.channels is not None and channel not in cfg.channels:
+            self.ignored += int(np.size(t_ns))
+            return
+        if np.size(t_ns):
+            self.newest_t_ns = max(self.newest_t_ns, int(np.max(t_ns)))
+        self._channel(cfg.fuse or vehicle, channel, Outputs()).track.extend(t_ns, lat, lon, rel_alt_m, rssi_dbm,
+                                                                            attitude_rad)
+
+    def finish(self) -> Outputs:
+        """Offline: each channel's estimates at its last complete iteration with its final calibration: the same
+        estimates on_sample would have ended with (a later calibration replays the iterations so far, so the last
+        one always uses the final calibration). ml and svd are pure functions of the samples: computed once;
+        paper keeps an iteration history, so its iterations are all computed."""
+        out = Outputs()
+        every = self.config.every
+        for ch in self.channels.values():
+            last = ch.track.n // every
+            if last == 0:
+                continue
+            if ch.papers:
+                for i in range(len(ch.dmax) + 1, last + 1):
+                    ch.note_boundary(i * every)
+                for p in ch.papers.values():
+                    p.iterations.clear()
+                    p.best = None
+            if ch.active is None:
+                if "ml" in self.config.methods:
+                    out.estimates.extend(self._iterate(ch, last, final=True))
+                continue
+            for i in range(1 if ch.papers else last, last + 1):
+                est = self._iterate(ch, i, final=(i == last))
+                if i == last:
+                    out.estimates.extend(est)
+            ch.done = last
+        return out
+
     # -- calibration --------------------------------------------------------------------------------------------
     def _channel(self, vehicle: str, channel: int, out: Outputs) -> _Channel:
         key = (vehicle, channel)

@@ -70,6 +70,13 @@ ATT_GAIN_SD = 0.5
 MIN_ATTITUDE_FRAC = 0.5  # fewer samples with an attitude than this: the elevation-only term
 GRID_CHUNK = 128  # grid points per block of the closed-form grid: bounds its memory at GRID_CHUNK x N
 LAG_GRID = 17  # per side of the latency scan's grid: a quarter of the start grid's cost, per candidate lag
+# The grid only ranks starting points (the refinement uses every sample): a strided subset this large ranks them as
+# well, and keeps its cost (GRID^2 x samples) flat for a 10 Hz all-day log (1M samples: 13 s -> 0.3 s per grid)
+GRID_MAX_SAMPLES = 20_000
+# A fit takes at most this many samples, every k-th of a longer series: 200,000 is 55 h at 1 Hz; beyond it (a 10 Hz
+# all-day log, readings 2 m apart sharing their shadowing) more samples add little, while the fit's time and memory
+# grow with them (1M samples: 27 s and ~800 MB; bench/bench_offline.py)
+ML_MAX_SAMPLES = 200_000
 # -2 log likelihood ratio (deflated by COVERAGE_INFLATION, as the covariance is inflated) below which the mirror is a
 # candidate: at 5.9 the mirror's posterior odds are exp(-5.9 / 2) = 5%, so a 95% region must hold it
 AMBIGUITY_CHI2 = 5.9
@@ -193,8 +200,9 @@ class _Problem:
 
 
 def _closed_form_grid(pb: _Problem, gx: Array, gy: Array) -> tuple[Array, Array, Array, Array]:
-    """For grid points (G,): the least-squares P0, n, tilt (with priors) and cost over the exact samples."""
-    ex = pb.ex
+    """For grid points (G,): the least-squares P0, n, tilt (with priors) and cost over the exact samples (a strided
+    subset of GRID_MAX_SAMPLES of them when there are more)."""
+    ex = pb.ex if pb.ex.size <= GRID_MAX_SAMPLES else pb.ex[:: -(-pb.ex.size // GRID_MAX_SAMPLES)]
     x, y, dz, r = pb.x[ex], pb.y[ex], pb.dz[ex], pb.r[ex]
     axis = None if pb.axis is None else tuple(v[ex][None, :] for v in pb.axis)
     m = float(x.size)
@@ -382,6 +390,11 @@ def ml_estimate(x_m: Array, y_m: Array, dz_m: Array, rssi_dbm: Array, prior: Pri
     ok = np.isfinite(x_m) & np.isfinite(y_m) & np.isfinite(dz_m) & np.isfinite(rssi_dbm)
     x_m, y_m, dz_m, rssi_dbm = x_m[ok], y_m[ok], dz_m[ok], rssi_dbm[ok]
     att = None if attitude_rad is None else np.asarray(attitude_rad, dtype=float).reshape(-1, 3)[ok]
+    if x_m.size > ML_MAX_SAMPLES:  # every k-th sample, in order (see ML_MAX_SAMPLES)
+        k = -(-x_m.size // ML_MAX_SAMPLES)
+        x_m, y_m, dz_m, rssi_dbm = x_m[::k], y_m[::k], dz_m[::k], rssi_dbm[::k]
+        att = None if att is None else att[::k]
+        sample_interval_s = None if sample_interval_s is None else sample_interval_s * k
     att_used = att  # the attitude rides with the positions through the latency shift
 
     def quick_scale(x: Array, y: Array, dz: Array, r: Array) -> float:
