@@ -63,11 +63,12 @@ class ScanReport:
     orphans: int = 0  # messages whose channel record was lost (they cannot be interpreted)
     truncated_at: int | None = None  # the file ends inside the record that starts here
     complete: bool = False  # data-end record, footer and closing magic present
+    bad_summary: bool = False  # the summary section fails its CRC (the index other tools use is broken)
     problems: list[str] = field(default_factory=list)  # the first few, for a log line
 
     @property
     def damaged(self) -> bool:
-        return bool(self.bad_chunks or self.skipped_bytes or self.orphans or not self.complete)
+        return bool(self.bad_chunks or self.skipped_bytes or self.orphans or self.bad_summary or not self.complete)
 
     def summary(self) -> str:
         parts = []
@@ -77,6 +78,8 @@ class ScanReport:
             parts.append(f"{self.skipped_bytes} bytes of garbage skipped")
         if self.orphans:
             parts.append(f"{self.orphans} messages without a channel record")
+        if self.bad_summary:
+            parts.append("summary section corrupted")
         if self.truncated_at is not None:
             parts.append(f"truncated at byte {self.truncated_at}")
         elif not self.complete:
@@ -185,7 +188,10 @@ class RecordingScan:
         (crc,) = struct.unpack_from("<I", mm, foot + 25)
         if not len(MAGIC) <= start <= foot:
             return
-        if start == 0 or (crc and zlib.crc32(mm[start:foot + 25]) != crc):
+        if start == 0:
+            return
+        if crc and zlib.crc32(mm[start:foot + 25]) != crc:
+            self.report.bad_summary = True  # not trusted: the chunks are read all the same
             return
         for op, body, end in _split_records(mm, start, foot) or []:
             self._define(op, mm[body:end])

@@ -201,3 +201,16 @@ def test_recover_never_writes_onto_its_input_or_an_existing_file(recording: tupl
     assert "recovered 200 messages" in capsys.readouterr().out
     assert times_in(existing) == [t for g in groups for t in g] and digest(path) == before
     assert not [p for p in tmp_path.iterdir() if p.name.endswith(".partial")]
+
+
+def test_corrupted_summary_is_reported_and_every_message_still_read(recording: tuple[Path, list[list[int]]],
+                                                                    tmp_path: Path) -> None:
+    path, groups = recording
+    last_start, last_len = chunk_spans(path)[-1]
+    flip(path, path.stat().st_size - 60)  # inside the summary section (before the footer), after every chunk
+    assert path.stat().st_size - 60 > last_start + last_len
+    got, error = read_until_error(path)
+    assert got == [t for g in groups for t in g]
+    assert error is not None and "summary section corrupted" in error
+    out = tmp_path / "fixed.mcap"
+    assert recover(path, out).messages == len(got) and times_in(out) == got
