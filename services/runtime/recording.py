@@ -17,6 +17,7 @@ leaves) yields every intact message and then raises RecordingError, one line nam
 
 from __future__ import annotations
 
+import json
 import logging
 import mmap
 import struct
@@ -33,7 +34,7 @@ from mcap.data_stream import ReadDataStream
 from mcap.records import Channel, Schema
 
 from schemas.messages import BY_NAME
-from schemas.validation import MessageError, decode
+from schemas.validation import MessageError, decode, jsonschema_of
 
 log = logging.getLogger("rssiloc.recording")
 
@@ -295,8 +296,22 @@ class RecordingScan:
             self.report.orphans += 1
             return None
         self.report.messages += 1
-        return (self.schemas.get(channel.schema_id), channel, log_time, publish_time, sequence,
-                body[_MESSAGE_HEAD.size:])
+        schema = self.schemas.get(channel.schema_id) if channel.schema_id else None
+        if schema is None and channel.schema_id:
+            schema = self._rebuild_schema(channel)
+        return (schema, channel, log_time, publish_time, sequence, body[_MESSAGE_HEAD.size:])
+
+    def _rebuild_schema(self, channel: Channel) -> Schema | None:
+        """The schema of a channel whose schema record was in a lost chunk, from the rssiloc message its Zenoh
+        encoding names (`application/json;<Name>`: what the recorder wrote), or None."""
+        name = channel.metadata.get("zenoh_encoding", "").partition("application/json;")[2]
+        cls = BY_NAME.get(name)
+        if cls is None:
+            return None
+        schema = Schema(id=channel.schema_id, name=name, encoding="jsonschema",
+                        data=json.dumps(jsonschema_of(cls)).encode())
+        self.schemas[channel.schema_id] = schema
+        return schema
 
     def _chunk_messages(self, data: bytes) -> list[tuple[Schema | None, Channel, int, int, int, bytes]] | str:
         """The messages of one chunk, by log time, or why the chunk cannot be trusted (nothing of it is used)."""

@@ -10,6 +10,8 @@ import random
 from pathlib import Path
 
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 from mcap.reader import make_reader
 
 from schemas import keys
@@ -214,3 +216,67 @@ def test_corrupted_summary_is_reported_and_every_message_still_read(recording: t
     assert error is not None and "summary section corrupted" in error
     out = tmp_path / "fixed.mcap"
     assert recover(path, out).messages == len(got) and times_in(out) == got
+
+
+_PRISTINE: dict[str, tuple[bytes, list[list[int]], list[tuple[int, int]]]] = {}
+
+
+def pristine(tmp_path_factory: pytest.TempPathFactory) -> tuple[bytes, list[list[int]], list[tuple[int, int]]]:
+    """One complete recording (its bytes, its chunks' t_ns, its chunks' spans), made once."""
+    if "x" not in _PRISTINE:
+        path = tmp_path_factory.mktemp("pristine") / "p.mcap"
+        groups = make_recording(path)
+        _PRISTINE["x"] = (path.read_bytes(), groups, chunk_spans(path))
+    return _PRISTINE["x"]
+
+
+mutation = st.one_of(
+    st.tuples(st.just("flip"), st.integers(0, 10**6), st.integers(1, 255)),
+    st.tuples(st.just("cut"), st.integers(0, 10**6), st.just(0)),
+    st.tuples(st.just("insert"), st.integers(0, 10**6), st.integers(0, 255)),
+)
+
+
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(mutations=st.lists(mutation, min_size=1, max_size=4))
+def test_fuzz_damaged_files_never_crash_a_reader(tmp_path_factory: pytest.TempPathFactory,
+                                                 mutations: list[tuple[str, int, int]]) -> None:
+    data, groups, _spans = pristine(tmp_path_factory)
+    damaged = bytearray(data)
+    for kind, where, value in mutations:
+        at = where % (len(damaged) + 1)
+        if kind == "flip" and at < len(damaged):
+            damaged[at] ^= value
+        elif kind == "cut":
+            del damaged[at:]
+        elif kind == "insert":
+            damaged[at:at] = bytes([value])
+    path = tmp_path_factory.mktemp("fuzz") / "d.mcap"
+    path.write_bytes(bytes(damaged))
+    every = {t for g in groups for t in g}
+    got, error = read_until_error(path)  # only RecordingError may come out
+    assert set(got) <= every and len(got) == len(set(got))  # CRC-checked: nothing invented, nothing doubled
+    if bytes(damaged) != data:
+        assert error is not None or got == [t for g in groups for t in g]
+    out = path.with_name("out.mcap")
+    try:
+        result = recover(path, out)
+    except RecordingError:
+        assert not out.exists()
+    else:
+        assert times_in(out) == got and result.messages == len(got)
+
+
+@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(chunk=st.integers(0, CHUNKS - 1), fraction=st.floats(0.2, 0.95), value=st.integers(1, 255))
+def test_fuzz_one_bad_chunk_costs_only_that_chunk(tmp_path_factory: pytest.TempPathFactory, chunk: int,
+                                                  fraction: float, value: int) -> None:
+    data, groups, spans = pristine(tmp_path_factory)
+    start, length = spans[chunk]
+    damaged = bytearray(data)
+    damaged[start + int(length * fraction)] ^= value  # inside the chunk's compressed records
+    path = tmp_path_factory.mktemp("fuzz1") / "d.mcap"
+    path.write_bytes(bytes(damaged))
+    got, error = read_until_error(path)
+    assert error is not None and "corrupted chunk" in error
+    assert got == [t for k, g in enumerate(groups) if k != chunk for t in g]
