@@ -118,7 +118,10 @@ def _check_number(name: str, value: Any, tp: type, meta: Mapping[str, Any]) -> f
     elif tp is int and not INT64_MIN <= value <= INT64_MAX:
         raise MessageError(f"field {name!r}: {value} does not fit a 64-bit integer")
     if tp is float:
-        value = float(value)
+        try:
+            value = float(value)
+        except OverflowError:  # an integer beyond float range (10**309): found by tests/unit/test_trust_bus_fuzz
+            raise MessageError(f"field {name!r}: {str(value)[:20]}... is out of range") from None
         if not math.isfinite(value):
             raise MessageError(f"field {name!r}: not a finite number ({value!r})")
     lo, hi = meta.get("min"), meta.get("max")
