@@ -131,6 +131,7 @@ def run(bus: Bus, args: argparse.Namespace, stop: threading.Event, ready: Ready)
             snap = counters.snapshot()
             snap["ignored_channel"] = engine.ignored
             snap["evicted_tracks"] = engine.evicted
+            snap["restarted_tracks"] = engine.restarted
             try:
                 bus.publish(keys.status(status_vehicle, "estimator"),
                             ServiceStatus(engine.newest_t_ns, status_vehicle, "estimator", instance, snap))

@@ -18,6 +18,9 @@ vehicle); the least recently fed is evicted (counted in `evicted_tracks`), so a 
 a fixed amount of memory. An evicted track that comes back starts afresh.
 Inputs the engine cannot use (a time or position outside what the schemas allow, when called directly rather than
 from the bus) raise `Rejected` with a reason; the service counts it and goes on.
+One wild fix cannot spoil a track: a sample more than MAX_TRACK_RADIUS_M from its track's first sample is not of that
+track (`Rejected("far_from_track")`); RESTART_AFTER of them in a row (a new flight elsewhere under the same id, or a
+track that began with the wild fix) start the track afresh on them, calibration kept.
 """
 
 from __future__ import annotations
@@ -41,7 +44,7 @@ from services.estimator.ml import MLSolution, Prior, ml_estimate, weak_prior
 from services.estimator.paper import PaperParams, PaperTrack, paper_iteration, spread_ratio
 from services.estimator.svd import svd_estimate
 from services.estimator.track import Track
-from services.runtime.geo import geodesic_distance_m
+from services.runtime.geo import geodesic_distance_m, haversine_m
 
 log = logging.getLogger(__name__)
 
@@ -55,6 +58,8 @@ MAX_OFFSET_M = 500_000.0  # a solution this far from the first sample is a numer
 # (vehicle, channel) tracks kept: a fleet of 16 aircraft x 16 channels, all live at once; ~10 kB each when new, and
 # a 1 h flight at 1 Hz is ~0.3 MB, so a full table stays under ~100 MB where 3,000 made-up ids cost 243 MB unbounded
 MAX_TRACKS = 256
+MAX_TRACK_RADIUS_M = 100_000.0  # a UAV survey spans tens of km; the frame's scale error is 1e-4 at 100 km
+RESTART_AFTER = 10  # far samples in a row that start a track afresh (fewer: one wild fix among good ones)
 
 K = TypeVar("K")
 V = TypeVar("V")
@@ -140,6 +145,7 @@ class _Channel:
         self._hull_n = 0
         self.papers = {m: PaperTrack(_paper_params(m, config)) for m in config.methods if m.startswith("paper")}
         self.waiting_logged = False
+        self.far: list[RssiSample] = []  # consecutive samples too far from the track (see RESTART_AFTER)
 
     def note_boundary(self, n: int) -> None:
         """Record the diameter of samples [0, n): the hull of the previous hull plus the new points (O(new))."""
@@ -167,6 +173,7 @@ class Estimator:
         self.newest_t_ns = 0
         self.ignored = 0
         self.evicted = 0  # tracks, beacon tracks and loiter fits dropped by the max_tracks bound
+        self.restarted = 0  # tracks started afresh on a run of far samples
 
     def _bounded(self, table: OrderedDict[K, V], key: K, value: V) -> V:
         """Insert `value` under `key` as the most recent, evicting the least recent beyond max_tracks."""
@@ -193,6 +200,13 @@ class Estimator:
             self.ignored += 1
             return out
         ch = self._channel(cfg.fuse or s.vehicle, s.channel, out)
+        if _far(ch.track, s):
+            ch.far.append(s)
+            if len(ch.far) < RESTART_AFTER:
+                raise Rejected("far_from_track", f"{s.vehicle} channel {s.channel}: ({s.lat}, {s.lon}) is over "
+                                                 f"{MAX_TRACK_RADIUS_M / 1e3:.0f} km from its track")
+            return self._restart(ch, out)
+        ch.far.clear()
         ch.track.append(s.t_ns, s.lat, s.lon, s.rel_alt_m, s.rssi_dbm, attitude_rad(s))
         n = ch.track.n
         if n % cfg.every == 0:
@@ -206,6 +220,21 @@ class Estimator:
             else:
                 out.estimates.extend(self._iterate(ch, n // cfg.every, final=True))
                 ch.done = n // cfg.every
+        return out
+
+    def _restart(self, ch: _Channel, out: Outputs) -> Outputs:
+        """Start the track of `ch` afresh on its run of far samples (calibrations kept)."""
+        log.warning("%s channel %d: %d samples in a row far from the track: starting it afresh there (%d dropped)",
+                    ch.vehicle, ch.channel, len(ch.far), ch.track.n)
+        fresh = _Channel(ch.vehicle, ch.channel, self.config)
+        fresh.cals, fresh.active = ch.cals, ch.cals[min(ch.cals)] if ch.cals else None
+        self.channels[(ch.vehicle, ch.channel)] = fresh
+        self.restarted += 1
+        for s in ch.far:
+            try:
+                out.extend(self.on_sample(s))
+            except Rejected:
+                pass  # far from the fresh track too: counted once already
         return out
 
     def on_calibration(self, cal: Calibration) -> Outputs:
@@ -313,8 +342,18 @@ class Estimator:
             tr = self._bounded(self.beacons, s.vehicle, Track())
         else:
             self.beacons.move_to_end(s.vehicle)
+        if s.vehicle in self.loiter_cal:
+            return out  # fitted once: nothing more to learn from the beacon (and its track stops growing)
+        if _far(tr, s):
+            tr.far_run += 1
+            if tr.far_run < RESTART_AFTER:
+                raise Rejected("far_from_track", f"{s.vehicle} beacon channel {s.channel}: ({s.lat}, {s.lon}) is "
+                                                 f"over {MAX_TRACK_RADIUS_M / 1e3:.0f} km from its track")
+            tr = self._bounded(self.beacons, s.vehicle, Track())  # afresh from this sample
+            self.restarted += 1
+        tr.far_run = 0
         tr.append(s.t_ns, s.lat, s.lon, s.rel_alt_m, s.rssi_dbm)
-        if s.vehicle in self.loiter_cal or tr.n % self.config.every != 0:
+        if tr.n % self.config.every != 0:
             return out
         lo = detect_first_loiter(tr.t_ns.astype(np.float64) * 1e-9, tr.x, tr.y, self.config.loiter)
         if lo is None:
@@ -433,6 +472,12 @@ def check_sample(s: RssiSample) -> None:
     if not (math.isfinite(s.rel_alt_m) and math.isfinite(s.rssi_dbm)):
         raise Rejected("bad_reading", f"{s.vehicle} channel {s.channel}: rel_alt_m {s.rel_alt_m!r}, "
                                       f"rssi_dbm {s.rssi_dbm!r}")
+
+
+def _far(track: Track, s: RssiSample) -> bool:
+    """Is the sample over MAX_TRACK_RADIUS_M from the track's first sample (its frame's centre)?"""
+    fr = track.frame
+    return fr is not None and float(haversine_m(fr.lat0, fr.lon0, s.lat, s.lon)) > MAX_TRACK_RADIUS_M
 
 
 def attitude_rad(s: RssiSample) -> tuple[float, float, float] | None:

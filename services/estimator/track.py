@@ -26,6 +26,7 @@ class Track:
     def __init__(self) -> None:
         self.n = 0
         self.frame: LocalFrame | None = None
+        self.far_run = 0  # samples in a row rejected as far from this track (the engine's restart rule)
         self._t = np.zeros(self.INITIAL, dtype=np.int64)
         self._f = np.zeros((self.ROWS, self.INITIAL), dtype=float)
 

@@ -70,6 +70,24 @@ def test_times_at_the_schemas_edge_work_and_beyond_it_are_rejected_not_raised() 
     assert all(float(geodesic_distance_m(e.lat, e.lon, *TX)) < 5.0 for e in ests)
 
 
+def test_one_wild_fix_cannot_spoil_a_track_even_as_its_first_sample() -> None:
+    f = flight(*TX, n=300, sigma_db=1.0, seed=5)
+    good = f.samples()
+    wild = RssiSample(int(f.t_ns[0]), "1", 0, 90.0, 0.0, 100.0, 100.0, -60.0)
+    eng = Estimator(EngineConfig(methods=("ml",), every=50))
+    rejected = 0
+    ests: list[Estimate] = []
+    for s in [wild, *good[:150], wild, *good[150:]]:  # first, and once among good ones
+        try:
+            ests.extend(eng.on_sample(s).estimates)
+        except Rejected as exc:
+            assert exc.reason == "far_from_track"
+            rejected += 1
+    assert rejected == 9 + 1 and eng.restarted == 1  # 9 good samples wait; the 10th starts the track on them
+    assert eng.channels[("1", 0)].track.n == 300  # ... and none of them is lost
+    assert ests[-1].n_samples == 300 and float(geodesic_distance_m(ests[-1].lat, ests[-1].lon, *TX)) < 15.0
+
+
 class _FakeBus:
     """What `handle` needs of a Bus: counters and publish (optionally failing)."""
 
