@@ -158,6 +158,7 @@ class RecordingScan:
         self.report = ScanReport()
         self.schemas: dict[int, Schema] = {}
         self.channels: dict[int, Channel] = {}
+        self._chunked = False  # a chunk was seen: messages outside chunks are then not trusted
 
     def _fail(self, why: str) -> RecordingError:
         return RecordingError(f"{self.path}: {why}")
@@ -257,6 +258,7 @@ class RecordingScan:
                 continue
             body = pos + 9
             if op == OP_CHUNK:
+                self._chunked = True
                 parsed = _parse_chunk(mm, body, end)
                 rows = self._chunk_messages(parsed[0]) if not isinstance(parsed, str) else parsed
                 if isinstance(rows, str):
@@ -275,6 +277,13 @@ class RecordingScan:
             elif op in (OP_SCHEMA, OP_CHANNEL):
                 self._define(op, bytes(mm[body:end]))
             elif op == OP_MESSAGE:
+                if self._chunked:  # a file with chunks keeps its messages in them: a bare one here is garbage
+                    nxt = self._skip_to(mm, pos, size, "message record outside the chunks")
+                    if nxt is None:
+                        return
+                    rep.skipped_bytes += nxt - pos
+                    pos = nxt
+                    continue
                 row = self._message(bytes(mm[body:end]))
                 if row is not None:
                     yield row

@@ -278,5 +278,8 @@ def test_fuzz_one_bad_chunk_costs_only_that_chunk(tmp_path_factory: pytest.TempP
     path = tmp_path_factory.mktemp("fuzz1") / "d.mcap"
     path.write_bytes(bytes(damaged))
     got, error = read_until_error(path)
-    assert error is not None and "corrupted chunk" in error
-    assert got == [t for k, g in enumerate(groups) if k != chunk for t in g]
+    if error is None:  # a few zstd bits are unused: the chunk decompresses to the same records, CRC and all
+        assert got == [t for g in groups for t in g]
+    else:
+        assert "corrupted chunk" in error
+        assert got == [t for k, g in enumerate(groups) if k != chunk for t in g]
