@@ -4,8 +4,9 @@ fails on time.
 
     .venv/bin/python -m bench.bench_offline [--rows 1000000] [--channels 1,4] [--method ml] [--thinning-seeds 8]
 
---thinning-seeds N also measures what ml's thinning (ml.ML_MAX_SAMPLES: every k-th sample of a longer series) costs
-in accuracy: N seeds of a 100,000-row log fitted whole and thinned 5x (the 1M-row case's ratio), errors to the truth.
+--thinning-seeds N also measures what ml's thinning (ml.ML_MAX_SAMPLES: a longer series is fitted as runs of k
+consecutive samples) costs in accuracy: N seeds of a 100,000-row log fitted whole and in runs of 5 (the 1M-row case's
+ratio), errors to the truth.
 
 The CSV is synthetic (services/estimator/synthetic): a UAV at 20 m/s, 100 m up, flying a 3 km lawnmower over and
 over, a reading every 0.1 s per channel (rows round-robin over the channels), log-distance RSSI with 6 dB of
@@ -112,7 +113,7 @@ def thinning_accuracy(seeds: int, rows: int = 100_000, k: int = 5) -> None:
                 lat, lon = tr.frame.to_geodetic([sol.x], [sol.y])
                 err = float(geodesic_distance_m(lat[0], lon[0], *tx))
                 acc.append((err, sol.radius95_m, secs))
-    for name, acc in (("whole", whole), (f"every {k}th", thin)):
+    for name, acc in (("whole", whole), (f"runs of {k}", thin)):
         e = np.array([a[0] for a in acc])
         r = np.array([a[1] for a in acc])
         print(f"  ml on {rows:,} rows, {name:<9}: median error {np.median(e):.2f} m, max {e.max():.2f} m, median 95% "
@@ -123,14 +124,14 @@ def thinning_accuracy(seeds: int, rows: int = 100_000, k: int = 5) -> None:
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--rows", type=int, default=1_000_000)
-    p.add_argument("--channels", default="1,4", help="comma list of channel counts to run (default 1,4)")
+    p.add_argument("--channels", default="1,4", help="comma list of channel counts to run (default 1,4; '' none)")
     p.add_argument("--method", default="ml")
     p.add_argument("--thinning-seeds", type=int, default=0, help="also measure ml's thinning on N seeds (default 0)")
     args = p.parse_args()
     if args.thinning_seeds:
         print(f"ml's thinning, {args.thinning_seeds} seeds:", flush=True)
         thinning_accuracy(args.thinning_seeds)
-    for channels in (int(c) for c in args.channels.split(",")):
+    for channels in (int(c) for c in args.channels.split(",") if c.strip()):
         with tempfile.TemporaryDirectory() as tmp:
             path = Path(tmp) / f"log-{channels}ch.csv"
             t0 = time.perf_counter()

@@ -15,13 +15,14 @@ import argparse
 import csv
 import json
 import logging
+import math
 import socket
 import subprocess
 import sys
 import threading
 import time
 from collections import Counter
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -34,23 +35,70 @@ from schemas.messages import Estimate
 from schemas.validation import MessageError, decode
 from services.runtime.geo import haversine_m
 from services.runtime.processes import LocalBus, free_port, spawn
-from services.runtime.service import setup_logging
+from services.runtime.service import one_line_errors, setup_logging
+from services.simulator.scenarios import SCENARIOS
 
 log = logging.getLogger("rssiloc.demo")
 SITES: tuple[tuple[str, tuple[str, ...]], ...] = (("onboard", ("ml",)), ("gcs", ("ml", "svd", "paper")))
 EVERY = 50
 
 
+MAX_SPEED = 1e6  # times real time, as `rssiloc simulate --speed`
+MAX_TIMEOUT_S = 86_400.0
+
+
+def _number(lo: float, hi: float) -> Callable[[str], float]:
+    """An argparse type: a finite float in (lo, hi]."""
+    def parse(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+        if not (math.isfinite(v) and lo < v <= hi):
+            raise argparse.ArgumentTypeError(f"{text!r} is not a finite number in ({lo:g}, {hi:g}]")
+        return v
+
+    parse.__name__ = "number"
+    return parse
+
+
+def _seed(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    if not 0 <= v < 2**63:
+        raise argparse.ArgumentTypeError(f"{v} is not in [0, 2^63)")
+    return v
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="rssiloc demo", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--scenario", default="demo", help="simulator scenario (default: demo)")
-    parser.add_argument("--seed", type=int, default=1, help="simulation seed (default: 1)")
-    parser.add_argument("--speed", type=float, default=40.0, help="simulation speed, times real time (default: 40)")
-    parser.add_argument("--out-dir", type=Path, default=Path("out/demo"), help="where files go (default: out/demo)")
-    parser.add_argument("--timeout", type=float, default=120.0, help="give up after this many seconds")
+                                     formatter_class=argparse.RawDescriptionHelpFormatter,
+                                     epilog="exit status: 0 every estimate in; 1 the pipeline failed or an estimate is "
+                                            "missing; 2 a bad flag")
+    parser.add_argument("--scenario", default="demo", choices=sorted(SCENARIOS),
+                        help="simulator scenario (default: demo)")
+    parser.add_argument("--seed", type=_seed, default=1, help="simulation seed (default: 1)")
+    parser.add_argument("--speed", type=_number(0.0, MAX_SPEED), default=40.0,
+                        help="simulation speed, times real time (default: 40)")
+    parser.add_argument("--out-dir", type=Path, default=Path("out/demo"),
+                        help="where files go (default: out/demo); an existing flight.mcap is kept and the new "
+                             "recording gets the next free name, flight-1.mcap, ...")
+    parser.add_argument("--timeout", type=_number(0.0, MAX_TIMEOUT_S), default=120.0,
+                        help="give up after this many seconds")
     parser.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"))
-    return parser
+    return one_line_errors(parser)
+
+
+def free_name(directory: Path, stem: str, suffix: str) -> Path:
+    """directory/stem.suffix, or the first of stem-1, stem-2, ... that does not exist: a recording is never
+    overwritten."""
+    path, i = directory / f"{stem}{suffix}", 0
+    while path.exists():
+        i += 1
+        path = directory / f"{stem}-{i}{suffix}"
+    return path
 
 
 class EstimateCollector:
@@ -125,7 +173,7 @@ def run_pipeline(args: argparse.Namespace) -> DemoResult:
     out = args.out_dir.resolve()
     out.mkdir(parents=True, exist_ok=True)
     logs = out / "logs"
-    truth_path, csv_path, mcap_path = out / "truth.json", out / "flight.csv", out / "flight.mcap"
+    truth_path, csv_path, mcap_path = out / "truth.json", out / "flight.csv", free_name(out, "flight", ".mcap")
     t_start = time.monotonic()
     deadline = t_start + args.timeout
     sim_common = ["--scenario", args.scenario, "--seed", str(args.seed)]
@@ -187,7 +235,10 @@ def run_pipeline(args: argparse.Namespace) -> DemoResult:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.out_dir.exists() and not args.out_dir.is_dir():
+        parser.error(f"--out-dir {args.out_dir} is not a directory")
     setup_logging(args.log_level)
     try:
         result = run_pipeline(args)

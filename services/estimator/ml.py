@@ -73,9 +73,11 @@ LAG_GRID = 17  # per side of the latency scan's grid: a quarter of the start gri
 # The grid only ranks starting points (the refinement uses every sample): a strided subset this large ranks them as
 # well, and keeps its cost (GRID^2 x samples) flat for a 10 Hz all-day log (1M samples: 13 s -> 0.3 s per grid)
 GRID_MAX_SAMPLES = 20_000
-# A fit takes at most this many samples, every k-th of a longer series: 200,000 is 55 h at 1 Hz; beyond it (a 10 Hz
-# all-day log, readings 2 m apart sharing their shadowing) more samples add little, while the fit's time and memory
-# grow with them (1M samples: 27 s and ~800 MB; bench/bench_offline.py)
+# A fit takes at most this many samples (55 h at 1 Hz): a longer series is fitted as runs of k consecutive samples,
+# each one reading (mean dB at the mean position; the attitude of its first). A 10 Hz all-day log's runs span a few
+# metres, far inside the shadowing's correlation distance, so little is lost (bench/bench_offline.py
+# --thinning-seeds 8: median error 2.64 -> 2.73 m at k = 5), while the fit's time and memory stop growing with N
+# (1M samples: 27 s and ~800 MB whole). A run that straddles the sensor's floor or ceiling is no longer censored.
 ML_MAX_SAMPLES = 200_000
 # -2 log likelihood ratio (deflated by COVERAGE_INFLATION, as the covariance is inflated) below which the mirror is a
 # candidate: at 5.9 the mirror's posterior odds are exp(-5.9 / 2) = 5%, so a 95% region must hold it
@@ -390,10 +392,11 @@ def ml_estimate(x_m: Array, y_m: Array, dz_m: Array, rssi_dbm: Array, prior: Pri
     ok = np.isfinite(x_m) & np.isfinite(y_m) & np.isfinite(dz_m) & np.isfinite(rssi_dbm)
     x_m, y_m, dz_m, rssi_dbm = x_m[ok], y_m[ok], dz_m[ok], rssi_dbm[ok]
     att = None if attitude_rad is None else np.asarray(attitude_rad, dtype=float).reshape(-1, 3)[ok]
-    if x_m.size > ML_MAX_SAMPLES:  # every k-th sample, in order (see ML_MAX_SAMPLES)
+    if x_m.size > ML_MAX_SAMPLES:  # runs of k consecutive samples as one (see ML_MAX_SAMPLES)
         k = -(-x_m.size // ML_MAX_SAMPLES)
-        x_m, y_m, dz_m, rssi_dbm = x_m[::k], y_m[::k], dz_m[::k], rssi_dbm[::k]
-        att = None if att is None else att[::k]
+        m = x_m.size // k * k
+        x_m, y_m, dz_m, rssi_dbm = (v[:m].reshape(-1, k).mean(axis=1) for v in (x_m, y_m, dz_m, rssi_dbm))
+        att = None if att is None else att[:m:k]
         sample_interval_s = None if sample_interval_s is None else sample_interval_s * k
     att_used = att  # the attitude rides with the positions through the latency shift
 

@@ -140,7 +140,7 @@ def estimate_loaded(loaded: Loaded, config: EngineConfig) -> FileResult:
         if not cals and config.beacon is None and set(config.methods) != {"ml"}:  # ml self-calibrates
             cals = self_calibrations(cols, config)
     beacon = np.zeros(cols.n, dtype=bool) if config.beacon is None else cols.channel == config.beacon.channel
-    groups = _groups(cols.select(~beacon), config, fused=True)
+    groups = _groups(cols.select(~beacon) if beacon.any() else cols, config, fused=True)
     sizes = {k: rows.size for k, rows in groups}
     papers = tuple(m for m in config.methods if m.startswith("paper"))
     too_big = {k for k, n in sizes.items() if n > PAPER_MAX_SAMPLES} if papers else set()
@@ -183,10 +183,11 @@ def _run(cols: Columns, beacon: np.ndarray, cals: list[Calibration], config: Eng
     if beacon.any():
         for s in cols.select(beacon).samples():
             engine.on_sample(s)
-    for (vehicle, channel), rows in _groups(cols.select(~beacon), config, fused=True):
+    tg = cols.select(~beacon) if beacon.any() else cols
+    for (vehicle, channel), rows in _groups(tg, config, fused=True):
         if (vehicle, channel) not in skip:
-            engine.extend(vehicle, channel, cols.t_ns[rows], cols.lat[rows], cols.lon[rows], cols.rel_alt_m[rows],
-                          cols.rssi_dbm[rows], np.radians(cols.attitude_deg[rows]))
+            engine.extend(vehicle, channel, tg.t_ns[rows], tg.lat[rows], tg.lon[rows], tg.rel_alt_m[rows],
+                          tg.rssi_dbm[rows], np.radians(tg.attitude_deg[rows]))
     return _Run(engine, engine.finish().estimates)
 
 

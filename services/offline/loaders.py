@@ -176,6 +176,8 @@ def _parse_rows(reader: Iterator[list[str]], idx: list[int], ch_i: int | None, a
         except csv.Error:
             rejected["unparsable"] += 1
             continue
+        if not row:
+            continue  # a blank line (as csv.DictReader skips it)
         if len(row) <= max(idx):
             rejected["unparsable"] += 1
             continue

@@ -13,14 +13,15 @@ import argparse
 import contextlib
 import json
 import logging
+import math
 import sys
 import threading
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
 from schemas import keys
-from schemas.messages import SimTruth, TransmitterTruth
+from schemas.messages import T_NS_MAX, SimTruth, TransmitterTruth
 from services.runtime.bus import Bus
 from services.runtime.mavlink_link import open_link
 from services.runtime.service import Ready, add_common_args, service_main
@@ -29,16 +30,45 @@ from services.simulator.mavlink_out import AUTOPILOT_COMP, SYSID, Encoders, send
 from services.simulator.scenarios import SCENARIOS
 
 log = logging.getLogger("rssiloc.simulator")
+MAX_DURATION_S = 7 * 86_400.0  # a week of flight; the whole flight is computed in memory before it is sent
+MAX_SPEED = 1e6  # times real time; --max sends without pacing
+MAX_SEED = 2**63 - 1  # numpy's seeds are non-negative
+
+
+def positive(hi: float) -> Callable[[str], float]:
+    """An argparse type: a finite float in (0, hi]."""
+    def parse(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+        if not (math.isfinite(v) and 0 < v <= hi):
+            raise argparse.ArgumentTypeError(f"{text!r} is not a finite number in (0, {hi:g}]")
+        return v
+
+    parse.__name__ = "number"
+    return parse
+
+
+def seed(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    if not 0 <= v <= MAX_SEED:
+        raise argparse.ArgumentTypeError(f"{v} is not in [0, 2^63)")
+    return v
 
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="rssiloc simulate", description=__doc__.splitlines()[0])
     p.add_argument("--scenario", default="demo", choices=sorted(SCENARIOS), help="scenario name (default: demo)")
-    p.add_argument("--seed", type=int, default=0, help="random seed: targets, gusts, GPS error, channel (default 0)")
-    p.add_argument("--duration", type=float, default=None, metavar="SIM_SECONDS",
+    p.add_argument("--seed", type=seed, default=0, help="random seed: targets, gusts, GPS error, channel (default 0)")
+    p.add_argument("--duration", type=positive(MAX_DURATION_S), default=None, metavar="SIM_SECONDS",
                    help="fly at most this long; a longer duration repeats the survey (default: the whole plan)")
     pace = p.add_mutually_exclusive_group()
-    pace.add_argument("--speed", type=float, default=1.0, metavar="X", help="run X times real time (default 1)")
+    pace.add_argument("--speed", type=positive(MAX_SPEED), default=1.0, metavar="X",
+                      help="run X times real time (default 1)")
     pace.add_argument("--max", action="store_true", help="no pacing: send as fast as possible")
     p.add_argument("--mavlink", default="udpout:127.0.0.1:14550", metavar="CONN",
                    help="pymavlink connection string: udpout:HOST:PORT, tcp:HOST:PORT, /dev/ttyUSB0,57600 ... "
@@ -71,15 +101,31 @@ def truth_message(truth: dict[str, Any], vehicle: str) -> SimTruth:
     )
 
 
+def check(args: argparse.Namespace) -> None:
+    """Every flag, before the session opens or a file is touched (ValueError: one line, exit 2)."""
+    keys.truth(args.vehicle)  # ValueError for an id that is no key chunk
+    if args.start_time:
+        try:
+            t0 = iso_to_ns(args.start_time)
+        except (ValueError, OverflowError, OSError):
+            raise ValueError(f"bad --start-time {args.start_time!r}: expected ISO 8601, e.g. "
+                             "2024-05-01T09:00:00Z") from None
+        if not 0 <= t0 <= T_NS_MAX - int(MAX_DURATION_S * 1e9):
+            raise ValueError(f"--start-time {args.start_time!r} is outside 1970..2099")
+    for flag in ("tlog", "csv", "truth"):
+        path = getattr(args, flag)
+        if path is None:
+            continue
+        if path.is_dir():
+            raise ValueError(f"--{flag} {path} is a directory")
+        if not path.parent.is_dir():
+            raise ValueError(f"--{flag} {path}: no such directory {path.parent}")
+    if args.tlog is not None and args.tlog.exists():  # a tlog is a recording: never overwritten
+        raise ValueError(f"--tlog {args.tlog} exists: choose another name (a recording is never overwritten)")
+
+
 def run(bus: Bus, args: argparse.Namespace, stop: threading.Event, ready: Ready) -> int:
-    if args.speed is not None and args.speed <= 0:
-        log.error("--speed must be > 0")
-        return 2
-    try:
-        t0 = iso_to_ns(args.start_time) if args.start_time else None
-    except ValueError:
-        log.error("bad --start-time %r: expected ISO 8601, e.g. 2024-05-01T09:00:00Z", args.start_time)
-        return 2
+    t0 = iso_to_ns(args.start_time) if args.start_time else None
     result = simulate(args.scenario, args.seed, args.duration, t0_ns=t0)
     if args.truth:
         args.truth.write_text(json.dumps(result.truth, indent=1))
@@ -93,7 +139,7 @@ def run(bus: Bus, args: argparse.Namespace, stop: threading.Event, ready: Ready)
     link = open_link(args.mavlink, source_system=SYSID, source_component=AUTOPILOT_COMP, input=False)
     with contextlib.ExitStack() as files:
         files.callback(link.close)
-        tlog = files.enter_context(open(args.tlog, "wb")) if args.tlog else None
+        tlog = files.enter_context(open(args.tlog, "xb")) if args.tlog else None
         ready()
         stats = send(result, link.write, tlog, Encoders(link.mav), stop, None if args.max else args.speed,
                      args.onboard_sensor)
@@ -103,7 +149,7 @@ def run(bus: Bus, args: argparse.Namespace, stop: threading.Event, ready: Ready)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    return service_main("simulator", build_parser(), run, argv)
+    return service_main("simulator", build_parser(), run, argv, check)
 
 
 if __name__ == "__main__":
