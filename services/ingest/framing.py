@@ -11,7 +11,11 @@ header claimed: garbage in one UDP datagram then eats the valid frames of the ne
 
 A frame is accepted when its CRC (with the dialect's CRC_EXTRA) matches. A frame of a message id the dialect does not
 know cannot be checked: it is passed on (and counted as unknown by the caller) only when it ends exactly at the end
-of the unit or right before another start byte; otherwise its start byte is treated as garbage.
+of the unit or right before another start byte, and no CRC-valid frame starts inside it; otherwise its start byte is
+treated as garbage. (Without the last condition a stray start byte before a valid frame, whose header bytes read as
+an unknown id, swallowed the valid frames it claimed: found by the fuzz test.) On a stream, such a frame is decided
+only once MAX_FRAME bytes after it have arrived (or the stream goes quiet: `flush`), so that the check can see whole
+frames, not the chunk boundary.
 """
 
 from __future__ import annotations
@@ -27,6 +31,7 @@ HEADER_V2 = 10  # stx, len, incompat, compat, seq, sysid, compid, msgid(3)
 CRC_LEN = 2
 SIGNATURE_LEN = 13  # link id, 6-byte timestamp, 6-byte signature
 IFLAG_SIGNED = 0x01
+MAX_FRAME = HEADER_V2 + 255 + CRC_LEN + SIGNATURE_LEN  # the longest frame there is, bytes
 
 RejectFn = Callable[[str, str], None]
 CrcFn = Callable[[bytes], int]
@@ -146,7 +151,9 @@ class Framer:
             end = j + total
             extra = self._crc_extra.get(msgid)
             if extra is None:
-                if end == n or buf[end] in (STX_V1, STX_V2):
+                if not final and n - end < MAX_FRAME:
+                    break  # a stream: wait until every frame that may start inside this one can be checked
+                if (end == n or buf[end] in (STX_V1, STX_V2)) and not self._verified_inside(buf, j + 1, end):
                     frames.append(Frame(buf[j:end], msgid, sysid, compid, version, signed, known=False))
                     i = end
                 else:
@@ -164,6 +171,36 @@ class Framer:
         if i >= n or final:
             return frames, b""
         return frames, buf[i:]
+
+    def _verified_at(self, buf: bytes, k: int) -> bool:
+        """A complete frame of a known id with a matching CRC starts at k."""
+        n = len(buf)
+        if buf[k] == STX_V1:
+            header, signed = HEADER_V1, False
+            if n - k < header:
+                return False
+            msgid = buf[k + 5]
+        else:
+            header = HEADER_V2
+            if n - k < header or buf[k + 2] & ~IFLAG_SIGNED:
+                return False
+            signed = bool(buf[k + 2] & IFLAG_SIGNED)
+            msgid = buf[k + 7] | (buf[k + 8] << 8) | (buf[k + 9] << 16)
+        extra = self._crc_extra.get(msgid)
+        plen = buf[k + 1]
+        if extra is None or n - k < header + plen + CRC_LEN + (SIGNATURE_LEN if signed else 0):
+            return False
+        crc_at = k + header + plen
+        return self._crc(buf[k + 1:crc_at] + bytes((extra,))) == _U16.unpack_from(buf, crc_at)[0]
+
+    def _verified_inside(self, buf: bytes, start: int, end: int) -> bool:
+        """A CRC-valid frame starts somewhere in buf[start:end] (so what spans it is no frame)."""
+        k = _next_start(buf, start)
+        while 0 <= k < end:
+            if self._verified_at(buf, k):
+                return True
+            k = _next_start(buf, k + 1)
+        return False
 
     def _truncated(self, j: int, n: int) -> tuple[int, bool]:
         """A unit ends inside what looks like a frame at j: it may be a start byte in garbage before a real frame,
