@@ -27,7 +27,7 @@ from services.offline.report.data import load_report_input
 from services.offline.report.figure import render
 from services.offline.report.geojson import feature_collection
 from services.offline.report.html import render_html
-from services.runtime.service import add_common_args, setup_logging
+from services.runtime.service import add_common_args, one_line_errors, setup_logging
 
 log = logging.getLogger("rssiloc.report")
 
@@ -47,7 +47,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_calibration_args(p)
     add_method_args(p)
     add_common_args(p, zenoh_flags=False)
-    return p
+    return one_line_errors(p)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
