@@ -12,7 +12,8 @@ with openssl (tests/e2e/tls.py) in its tmp dir: a fleet CA, `gcs` (SAN IP:10.77.
 3. Stranger: a session with no certificate, one with a certificate of another CA (claiming CN v1), and a plain TCP
    session are all refused by the gcs router; the same probe with v1's certificate is admitted (the control that
    proves the route works and only the certificate differs).
-4. What a vehicle receives (gcs router, egress): a client of the uav router subscribed to rssiloc/** gets v1's keys
+4. What a vehicle receives (gcs router, egress): a client of the uav router subscribed to rssiloc/** (and to
+   rssiloc/v2/rssi/*) gets v1's keys
    from the gcs (a command, an estimate, a cached calibration through history) and nothing of another vehicle v2,
    live or cached, nor v2's publishers' liveliness, though its subscription reached the gcs for v2's keys too.
 """
@@ -232,6 +233,7 @@ def test_vehicle_receives_its_own_keys_never_another_vehicles(tls_stack: TlsStac
 
     # the aircraft side subscribes to everything, as a curious or compromised onboard process would
     wide = uav.declare_subscriber("rssiloc/**", on_sample)
+    narrow = uav.declare_subscriber(keys.rssi_all(other), on_sample)  # and asks for v2's rssi by name
     keys_other = [keys.rssi(other, 0), f"rssiloc/{other}/guidance/command", keys.estimate(other, 0, "gcs")]
     keys_own = [f"rssiloc/{VEHICLE}/guidance/command", keys.estimate(VEHICLE, 0, "gcs")]
     block = zenoh.CongestionControl.BLOCK
@@ -272,5 +274,6 @@ def test_vehicle_receives_its_own_keys_never_another_vehicles(tls_stack: TlsStac
         assert all(r.running() for r in stack.routers.values())
     finally:
         wide.undeclare()
+        narrow.undeclare()
         for p in pubs.values():
             p.undeclare()
