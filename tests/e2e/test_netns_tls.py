@@ -12,10 +12,10 @@ with openssl (tests/e2e/tls.py) in its tmp dir: a fleet CA, `gcs` (SAN IP:10.77.
 3. Stranger: a session with no certificate, one with a certificate of another CA (claiming CN v1), and a plain TCP
    session are all refused by the gcs router; the same probe with v1's certificate is admitted (the control that
    proves the route works and only the certificate differs).
-4. What a vehicle receives (gcs router, egress): a client of the uav router subscribed to rssiloc/** (and to
-   rssiloc/v2/rssi/*) gets v1's keys
-   from the gcs (a command, an estimate, a cached calibration through history) and nothing of another vehicle v2,
-   live or cached, nor v2's publishers' liveliness, though its subscription reached the gcs for v2's keys too.
+4. What a vehicle receives (gcs router, egress): a client of the uav router subscribed to rssiloc/** and to
+   rssiloc/v2/rssi/* gets v1's keys from the gcs (a command, an estimate, a cached calibration through history)
+   and nothing of another vehicle v2, live or cached, nor v2's publishers' liveliness, though its subscriptions
+   reached the gcs for v2's keys too.
 """
 
 from __future__ import annotations
