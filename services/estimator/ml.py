@@ -82,6 +82,7 @@ ML_MAX_SAMPLES = 200_000
 # -2 log likelihood ratio (deflated by COVERAGE_INFLATION, as the covariance is inflated) below which the mirror is a
 # candidate: at 5.9 the mirror's posterior odds are exp(-5.9 / 2) = 5%, so a 95% region must hold it
 AMBIGUITY_CHI2 = 5.9
+MIRROR_SCREEN_CHI2 = 50 * AMBIGUITY_CHI2  # the reflection's un-refined closed-form cost beyond this: not refined
 
 
 @dataclass(frozen=True)
@@ -495,5 +496,10 @@ def _mirror_fit(pb: _Problem, th: Array) -> tuple[Array, float] | None:
     c, u = principal_line(pb.x[pb.ex], pb.y[pb.ex])
     mx, my = reflect(float(th[0]), float(th[1]), c, u)
     if np.hypot(mx - th[0], my - th[1]) < 1.0 or not (np.isfinite(mx) and np.isfinite(my)):
+        return None
+    # screen first with the closed-form (P0, n, tilt) at both points, O(N): on a survey that covers both sides the
+    # reflection is hopeless by orders of magnitude, and the refine it saves is ~20% of the whole fit
+    cost = _closed_form_grid(pb, np.array([th[0], mx]), np.array([th[1], my]))[3]
+    if (cost[1] - cost[0]) / pb.scale**2 / COVERAGE_INFLATION > MIRROR_SCREEN_CHI2:
         return None
     return _refine(pb, np.array([mx, my, *th[2:]]), HUBER_K * pb.scale)

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import signal
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -93,8 +94,9 @@ def test_hostile_cache_neither_kills_nor_crash_loops_estimator_or_recorder(bus: 
         est = bus.start(f"estimator-{run}", "services.estimator", "--site", "gcs", "--method", "ml")
         bus.wait_alive("estimator", proc=est)
         # every run re-reads the whole cache and gets to the valid samples' final estimate
-        wait_until(lambda r=run: len(finals()) >= r, 60, lambda p=est, r=run: f"run {r}: no final\n{p.log()}",
-                   watch=[est, recorder])
+        log_of: Callable[[], str] = est.log
+        enough: Callable[[], bool] = (lambda r: lambda: len(finals()) >= r)(run)
+        wait_until(enough, 60, log_of, watch=[est, recorder])
         # the poison was counted by reason, not raised (status every 5 s)
         assert status.wait(lambda: any(m.counters.get("rejected_key_mismatch", 0) >= 2
                                        and m.counters.get("rejected_bad_message", 0) >= 8
