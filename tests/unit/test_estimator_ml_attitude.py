@@ -13,7 +13,7 @@ import pytest
 from services.estimator.ml import ml_estimate, weak_prior
 from services.estimator.pathloss import distance_to_rssi
 from services.estimator.track import Track
-from services.offline.loaders import _csv_row, load_csv
+from services.offline.loaders import load_csv
 from services.simulator.channel import Link, antenna_gain_db
 
 G = 9.81
@@ -90,6 +90,7 @@ def test_csv_attitude_columns(tmp_path: Path) -> None:
     assert (out.samples[0].roll_deg, out.samples[0].pitch_deg, out.samples[0].yaw_deg) == (25.5, -2.0, 350.0)
     assert all(s.roll_deg is None for s in out.samples[1:])
     assert out.rejected == Counter({"bad_attitude": 2})
-    rej: Counter[str] = Counter()
-    assert _csv_row({"time_s": "1", "lat": "40.8", "lon": "29.3", "alt_m": "5", "rssi_dbm": "-50"}, rej) is not None
-    assert not rej
+    plain = tmp_path / "plain.csv"  # no attitude columns at all: a reading, nothing counted
+    plain.write_text("time_s,lat,lon,alt_m,rssi_dbm\n1,40.8,29.3,5,-50\n")
+    got = load_csv(plain)
+    assert got.columns.n == 1 and got.samples[0].roll_deg is None and not got.rejected
