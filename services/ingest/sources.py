@@ -337,7 +337,7 @@ def check_conn(conn: str) -> None:
         if not os.access(conn, os.R_OK):
             raise ValueError(f"--mavlink {conn!r}: tlog file not readable")
         return
-    if m is not None and len(m["scheme"]) > 1:  # a one-letter "scheme" is a Windows drive (C:\\...)
+    if m is not None and len(m["scheme"]) > 1:  # a one-letter "scheme" is a Windows path (C:/...)
         raise ValueError(f"--mavlink {conn!r}: unknown scheme {m['scheme']!r} (expected one of "
                          f"{', '.join(s + ':' for s in SCHEMES)}, a DEVICE[,BAUD] or a FILE.tlog)")
     sm = SERIAL_RE.match(conn)
