@@ -38,7 +38,8 @@ from services.runtime.service import add_common_args, one_line_errors, setup_log
 
 log = logging.getLogger("rssiloc.estimate")
 
-# paper re-clusters every sample so far at each iteration: O(N^2 / every) per channel (bench/bench_offline.py)
+# paper re-clusters every sample so far at each iteration, O(N^2 / every) per channel: 8.6 s at 20,000 samples
+# (every 50) here, so ~1 min at this limit; above it a channel's paper estimate is skipped, with the reason
 PAPER_MAX_SAMPLES = 50_000
 
 CALIBRATION_HELP = """calibration, first found wins:

@@ -129,9 +129,10 @@ def load_csv(path: Path) -> Loaded:
     out = Loaded()
     with open(path, newline="", encoding="utf-8-sig", errors="replace") as fh:
         lines = _bounded_lines(fh, out.rejected)
-        reader = csv.reader(lines)
+        # one line is one row: a stray quote must not swallow the lines after it (quotes are stripped per field)
+        reader = csv.reader(lines, quoting=csv.QUOTE_NONE)
         try:
-            header = [h.strip() for h in next(reader)]
+            header = [h.strip().strip('"') for h in next(reader)]
         except StopIteration:
             raise ValueError(f"{path}: empty CSV (no header)") from None
         need = ("time_s", "lat", "lon", "alt_m", "rssi_dbm")
@@ -166,7 +167,6 @@ def _parse_rows(reader: Iterator[list[str]], idx: list[int], ch_i: int | None, a
     t_col, lat_col, lon_col, alt_col, rssi_col = (array.array("d") for _ in range(5))
     ch_col = array.array("q")
     att_col = array.array("d")
-    it, ia, io, ih, ir = idx
     fl = float
     while True:
         try:
@@ -182,8 +182,8 @@ def _parse_rows(reader: Iterator[list[str]], idx: list[int], ch_i: int | None, a
             rejected["unparsable"] += 1
             continue
         try:
-            t, lat, lon, alt, rssi = fl(row[it]), fl(row[ia]), fl(row[io]), fl(row[ih]), fl(row[ir])
-            ch_text = row[ch_i].strip() if ch_i is not None and ch_i < len(row) else ""
+            t, lat, lon, alt, rssi = (fl(row[i].strip('" ')) for i in idx)
+            ch_text = row[ch_i].strip('" ') if ch_i is not None and ch_i < len(row) else ""
             ch = int(fl(ch_text)) if ch_text else 0
         except (ValueError, OverflowError):
             rejected["unparsable"] += 1
@@ -237,7 +237,7 @@ NO_ATTITUDE = (math.nan, math.nan, math.nan)
 
 def _csv_attitude(texts: list[str], rejected: Counter[str]) -> tuple[float, float, float]:
     """roll, pitch, yaw degrees of a row, or NaNs: none given, or unusable (counted `bad_attitude`)."""
-    texts = [t.strip() for t in texts]
+    texts = [t.strip('" ') for t in texts]
     if not any(texts):
         return NO_ATTITUDE
     try:
