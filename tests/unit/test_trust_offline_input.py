@@ -207,3 +207,22 @@ def test_ml_fits_a_bounded_number_of_samples(monkeypatch: pytest.MonkeyPatch) ->
     monkeypatch.setattr(ml, "GRID_MAX_SAMPLES", 500)  # the start grid on a subset: the same fit
     sub = ml.ml_estimate(x, y, f.rel_alt_m, f.rssi_dbm, ml.weak_prior(), sample_interval_s=1.0)
     assert np.hypot(sub.x - whole.x, sub.y - whole.y) < 0.01
+
+
+def test_a_recording_whose_first_sample_is_at_the_pole_still_estimates(tmp_path: Path,
+                                                                       capsys: pytest.CaptureFixture[str]) -> None:
+    from schemas import keys
+    from schemas.messages import RssiSample
+    from schemas.validation import encode
+    from services.recorder.mcap_sink import McapSink
+
+    f = flight(*TX, n=400, sigma_db=2.0)
+    samples = [RssiSample(int(f.t_ns[0]) - 10**9, "v1", 0, 90.0, 0.0, 150.0, 100.0, -60.0)] + f.samples("v1")
+    path = tmp_path / "pole.mcap"
+    with McapSink(path) as sink:
+        for i, s in enumerate(samples):
+            sink.write(keys.rssi("v1", 0), "application/json;RssiSample", encode(s), i + 1)
+    code, doc, err = run_json(capsys, str(path))
+    assert code == 0, err
+    assert doc["rejected"] == {"polar": 1} and doc["estimates"][0]["n_samples"] == 400
+    assert error_m(doc["estimates"][0]) < 15.0
