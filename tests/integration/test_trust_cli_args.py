@@ -86,3 +86,12 @@ def test_estimate_exit_status_says_whether_an_estimate_was_made(tmp_path: Path) 
     assert done.returncode == 1 and "no ml estimate for channel 0" in done.stderr
     done, _ = rssiloc("estimate", "--help")
     assert "exit status: 0 at least one estimate; 1 no estimate" in done.stdout
+
+
+def test_demo_never_overwrites_a_recording(tmp_path: Path) -> None:
+    from services.demo import free_name
+
+    assert free_name(tmp_path, "flight", ".mcap") == tmp_path / "flight.mcap"
+    (tmp_path / "flight.mcap").write_bytes(b"first")
+    (tmp_path / "flight-1.mcap").write_bytes(b"second")
+    assert free_name(tmp_path, "flight", ".mcap") == tmp_path / "flight-2.mcap"

@@ -168,13 +168,17 @@ def _strip(e: Estimate) -> dict:
     return d
 
 
-@pytest.mark.parametrize("case", ["fixed", "beacon", "none"])
+@pytest.mark.parametrize("case", ["fixed", "beacon", "none", "fuse"])
 def test_offline_bulk_path_equals_the_live_engine(case: str) -> None:
     f = flight(*TX, n=450, sigma_db=3.0, seed=4)
     samples = [s for ch in (0, 2) for s in f.samples(vehicle="v1", channel=ch)]
+    if case == "fuse":  # a second vehicle, its readings interleaved with the first's
+        g = flight(*TX, n=300, sigma_db=3.0, seed=6, offset_m=(-200.0, 150.0))
+        samples += [dataclasses.replace(s, t_ns=s.t_ns + 500_000_000) for s in g.samples(vehicle="v2")]
     samples.sort(key=lambda s: s.t_ns)
     config = EngineConfig(methods=("ml", "svd", "paper", "paper-rms"), every=50,
-                          fixed=FixedCalibration(-40.0, 100.0, 2.0) if case == "fixed" else None)
+                          fixed=None if case in ("beacon", "none") else FixedCalibration(-40.0, 100.0, 2.0),
+                          fuse="grp" if case == "fuse" else None)
     if case == "beacon":  # a loiter over a beacon on channel 5 first, then the survey
         cx, cy = circle_xy(240, 250.0, turns=3.0)
         lo = flight(*TX, xy=(cx, cy), offset_m=(0.0, 0.0), n_exp=2.2, sigma_db=1.0, seed=5)
