@@ -250,18 +250,29 @@ class Estimator:
 
     # -- offline: a whole file at once ----------------------------------------------------------------------------
     def extend(self, vehicle: str, channel: int, t_ns: np.ndarray, lat: np.ndarray, lon: np.ndarray,
-               rel_alt_m: np.ndarray, rssi_dbm: np.ndarray, attitude_rad: np.ndarray | None = None) -> None:
-        """Offline: append a target channel's samples (arrays (N,), file order; attitude (N, 3) rad, NaN rows
-        none) without computing; `finish()` then gives what the last on_sample iteration would have. Beacon samples
-        still go through on_sample. Not to be mixed with on_sample on the same channel."""
+               rel_alt_m: np.ndarray, rssi_dbm: np.ndarray, attitude_rad: np.ndarray | None = None) -> int:
+        """Offline: append a target channel's samples (arrays (N,), file order, each passing check_sample; attitude
+        (N, 3) rad, NaN rows none) without computing; `finish()` then gives what the last on_sample iteration would
+        have. The far_from_track rule applies as in on_sample (a far sample is left out; RESTART_AFTER in a row
+        start the track afresh on them). Returns the samples on_sample would have rejected as far_from_track.
+        Beacon samples still go through on_sample. Not to be mixed with on_sample on the same channel."""
         cfg = self.config
         if cfg.channels is not None and channel not in cfg.channels:
             self.ignored += int(np.size(t_ns))
-            return
+            return 0
         if np.size(t_ns):
             self.newest_t_ns = max(self.newest_t_ns, int(np.max(t_ns)))
-        self._channel(cfg.fuse or vehicle, channel, Outputs()).track.extend(t_ns, lat, lon, rel_alt_m, rssi_dbm,
-                                                                            attitude_rad)
+        ch = self._channel(cfg.fuse or vehicle, channel, Outputs())
+        keep, restarts, rejected = _near_rows(ch.track, np.asarray(lat, dtype=float), np.asarray(lon, dtype=float))
+        if restarts:  # a run of far samples restarted the track: what it held is dropped, as on_sample does
+            fresh = _Channel(ch.vehicle, ch.channel, cfg)
+            fresh.cals, fresh.active = ch.cals, ch.cals[min(ch.cals)] if ch.cals else None
+            self.channels[(ch.vehicle, ch.channel)] = ch = fresh
+            self.restarted += restarts
+        att = None if attitude_rad is None else np.asarray(attitude_rad, dtype=float)[keep]
+        ch.track.extend(np.asarray(t_ns)[keep], np.asarray(lat)[keep], np.asarray(lon)[keep],
+                        np.asarray(rel_alt_m)[keep], np.asarray(rssi_dbm)[keep], att)
+        return rejected
 
     def finish(self) -> Outputs:
         """Offline: each channel's estimates at its last complete iteration with its final calibration: the same
@@ -472,6 +483,40 @@ def check_sample(s: RssiSample) -> None:
     if not (math.isfinite(s.rel_alt_m) and math.isfinite(s.rssi_dbm)):
         raise Rejected("bad_reading", f"{s.vehicle} channel {s.channel}: rel_alt_m {s.rel_alt_m!r}, "
                                       f"rssi_dbm {s.rssi_dbm!r}")
+
+
+def _near_rows(track: Track, lat: np.ndarray, lon: np.ndarray) -> tuple[np.ndarray, int, int]:
+    """on_sample's far_from_track rule over many samples of one track at once: (indices of the samples the track
+    ends with, restarts, samples rejected as far). Vectorised: O(N) per restart."""
+    n = lat.size
+    centre = None if track.frame is None else (track.frame.lat0, track.frame.lon0)
+    kept: list[np.ndarray] = []
+    restarts = rejected = 0
+    exempt = -1  # rows up to here were fed again after a restart: on_sample counts them once, before it
+    i = 0
+    while i < n:
+        if centre is None:  # a fresh track: its first sample is its centre
+            centre = (float(lat[i]), float(lon[i]))
+            kept.append(np.array([i]))
+            i += 1
+            continue
+        far = np.asarray(haversine_m(centre[0], centre[1], lat[i:], lon[i:])) > MAX_TRACK_RADIUS_M
+        idx = np.arange(far.size)
+        run = idx - np.maximum.accumulate(np.where(~far, idx, -1))  # far samples in a row, ending at each
+        hit = np.flatnonzero(far & (run >= RESTART_AFTER))
+        end = far.size if hit.size == 0 else int(hit[0])  # the restart's own sample is not rejected
+        counted = far[:end] & (i + idx[:end] > exempt)
+        rejected += int(counted.sum())
+        if hit.size == 0:
+            kept.append(i + np.flatnonzero(~far))
+            break
+        k = i + end
+        restarts += 1
+        kept, centre = [], None
+        exempt = k
+        i = k - RESTART_AFTER + 1  # the run is fed again to the fresh track
+    keep = np.concatenate(kept) if kept else np.zeros(0, dtype=np.intp)
+    return keep, restarts, rejected
 
 
 def _far(track: Track, s: RssiSample) -> bool:

@@ -14,6 +14,7 @@ import dataclasses
 import json
 import logging
 import sys
+from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -29,7 +30,7 @@ from services.estimator.cli_args import (
     parse_channels,
     parse_methods,
 )
-from services.estimator.engine import DEFAULT_METHOD, EngineConfig, Estimator
+from services.estimator.engine import DEFAULT_METHOD, EngineConfig, Estimator, Rejected
 from services.estimator.paper import spread_ratio
 from services.estimator.selfcal import self_calibrate
 from services.offline.loaders import Columns, Loaded, load
@@ -150,8 +151,10 @@ def estimate_loaded(loaded: Loaded, config: EngineConfig) -> FileResult:
         others = tuple(m for m in config.methods if m not in papers)
         runs = [(dataclasses.replace(config, methods=others), set())] if others else []
         runs.append((dataclasses.replace(config, methods=papers), too_big))
-    for run_config, skip in runs:
+    for r, (run_config, skip) in enumerate(runs):
         engine = _run(cols, beacon, cals, run_config, skip)
+        for reason, count in engine.rejected.items() if r == 0 else ():
+            result.rejected[reason] = result.rejected.get(reason, 0) + count
         got = {(e.vehicle, e.channel, e.method) for e in engine.estimates}
         result.estimates.extend(engine.estimates)
         for (vehicle, channel), ch in sorted(engine.engine.channels.items()):
@@ -172,6 +175,7 @@ def estimate_loaded(loaded: Loaded, config: EngineConfig) -> FileResult:
 class _Run:
     engine: Estimator
     estimates: list[Estimate]
+    rejected: Counter[str]  # samples the engine left out, by reason (far_from_track: engine.MAX_TRACK_RADIUS_M)
 
 
 def _run(cols: Columns, beacon: np.ndarray, cals: list[Calibration], config: EngineConfig,
@@ -181,15 +185,20 @@ def _run(cols: Columns, beacon: np.ndarray, cals: list[Calibration], config: Eng
     engine = Estimator(config)
     for cal in cals:
         engine.on_calibration(cal)
+    rejected: Counter[str] = Counter()
     if beacon.any():
         for s in cols.select(beacon).samples():
-            engine.on_sample(s)
+            try:
+                engine.on_sample(s)
+            except Rejected as exc:
+                rejected[exc.reason] += 1
     tg = cols.select(~beacon) if beacon.any() else cols
     for (vehicle, channel), rows in _groups(tg, config, fused=True):
         if (vehicle, channel) not in skip:
-            engine.extend(vehicle, channel, tg.t_ns[rows], tg.lat[rows], tg.lon[rows], tg.rel_alt_m[rows],
-                          tg.rssi_dbm[rows], np.radians(tg.attitude_deg[rows]))
-    return _Run(engine, engine.finish().estimates)
+            rejected["far_from_track"] += engine.extend(
+                vehicle, channel, tg.t_ns[rows], tg.lat[rows], tg.lon[rows], tg.rel_alt_m[rows], tg.rssi_dbm[rows],
+                np.radians(tg.attitude_deg[rows]))
+    return _Run(engine, engine.finish().estimates, +rejected)
 
 
 def skip_reason(engine: Estimator, ch: object, method: str) -> str:

@@ -230,3 +230,36 @@ def test_a_recording_whose_first_sample_is_at_the_pole_still_estimates(tmp_path:
     assert code == 0, err
     assert doc["rejected"] == {"polar": 1} and doc["estimates"][0]["n_samples"] == 400
     assert error_m(doc["estimates"][0]) < 15.0
+
+
+@pytest.mark.parametrize("case", ["one_wild_fix", "starts_wild", "moves_away", "moves_and_back"])
+def test_offline_bulk_path_applies_the_far_from_track_rule_as_live(case: str) -> None:
+    from services.estimator.engine import RESTART_AFTER, Rejected
+
+    f = flight(*TX, n=400, sigma_db=3.0, seed=7)
+    good = f.samples(vehicle="v1")
+    far = flight(TX[0] + 3.0, TX[1], n=80, sigma_db=3.0, seed=8).samples(vehicle="v1")  # 330 km north
+    if case == "one_wild_fix":
+        samples = good[:100] + far[:1] + good[100:]
+    elif case == "starts_wild":
+        samples = far[:1] + good
+    elif case == "moves_away":
+        samples = good[:200] + far[:RESTART_AFTER + 60]
+    else:
+        samples = good[:120] + far[:RESTART_AFTER + 2] + good[120:] + far[:3] + good[:5]
+    samples = [dataclasses.replace(s, t_ns=good[0].t_ns + i * 10**9) for i, s in enumerate(samples)]
+    config = EngineConfig(methods=("ml", "svd"), every=50, fixed=FixedCalibration(-40.0, 100.0, 2.0))
+    live_eng = Estimator(config)
+    live, live_rejected = {}, 0
+    for s in samples:
+        try:
+            for e in live_eng.on_sample(s).estimates:
+                live[(e.vehicle, e.channel, e.method)] = e
+        except Rejected:
+            live_rejected += 1
+    got = offline.estimate_loaded(Loaded(columns=Columns.from_samples(samples)), config)
+    bulk = {(e.vehicle, e.channel, e.method): e for e in got.estimates}
+    assert set(bulk) == set(live) and live
+    for k, e in live.items():
+        assert _strip(bulk[k]) == _strip(e), k
+    assert got.rejected.get("far_from_track", 0) == live_rejected
