@@ -15,14 +15,13 @@ import argparse
 import csv
 import json
 import logging
-import math
 import socket
 import subprocess
 import sys
 import threading
 import time
 from collections import Counter
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -33,6 +32,7 @@ from mcap.reader import make_reader
 from schemas import keys
 from schemas.messages import Estimate
 from schemas.validation import MessageError, decode
+from services.runtime.arg_types import positive, seed
 from services.runtime.geo import haversine_m
 from services.runtime.processes import LocalBus, free_port, spawn
 from services.runtime.service import one_line_errors, setup_logging
@@ -47,31 +47,6 @@ MAX_SPEED = 1e6  # times real time, as `rssiloc simulate --speed`
 MAX_TIMEOUT_S = 86_400.0
 
 
-def _number(lo: float, hi: float) -> Callable[[str], float]:
-    """An argparse type: a finite float in (lo, hi]."""
-    def parse(text: str) -> float:
-        try:
-            v = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-        if not (math.isfinite(v) and lo < v <= hi):
-            raise argparse.ArgumentTypeError(f"{text!r} is not a finite number in ({lo:g}, {hi:g}]")
-        return v
-
-    parse.__name__ = "number"
-    return parse
-
-
-def _seed(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
-    if not 0 <= v < 2**63:
-        raise argparse.ArgumentTypeError(f"{v} is not in [0, 2^63)")
-    return v
-
-
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="rssiloc demo", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -79,13 +54,13 @@ def build_parser() -> argparse.ArgumentParser:
                                             "missing; 2 a bad flag")
     parser.add_argument("--scenario", default="demo", choices=sorted(SCENARIOS),
                         help="simulator scenario (default: demo)")
-    parser.add_argument("--seed", type=_seed, default=1, help="simulation seed (default: 1)")
-    parser.add_argument("--speed", type=_number(0.0, MAX_SPEED), default=40.0,
+    parser.add_argument("--seed", type=seed, default=1, help="simulation seed (default: 1)")
+    parser.add_argument("--speed", type=positive(MAX_SPEED), default=40.0,
                         help="simulation speed, times real time (default: 40)")
     parser.add_argument("--out-dir", type=Path, default=Path("out/demo"),
                         help="where files go (default: out/demo); an existing flight.mcap is kept and the new "
                              "recording gets the next free name, flight-1.mcap, ...")
-    parser.add_argument("--timeout", type=_number(0.0, MAX_TIMEOUT_S), default=120.0,
+    parser.add_argument("--timeout", type=positive(MAX_TIMEOUT_S), default=120.0,
                         help="give up after this many seconds")
     parser.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"))
     return one_line_errors(parser)

@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import logging
-import math
 import queue
 import threading
 import time
@@ -77,10 +76,6 @@ class _OneLine(argparse.ArgumentParser):
         raise ValueError(message)
 
 
-FLOAT_FLAGS = {"p0": "--p0", "d0": "--d0", "n_exp": "--n", "n_prior": "--n-prior", "m_a": "--m-a",
-               "tx_height": "--tx-height"}
-
-
 def check(args: argparse.Namespace) -> None:
     """Every flag, before any session opens: ValueError with one line (service_main exits 2)."""
     try:
@@ -97,10 +92,6 @@ def check(args: argparse.Namespace) -> None:
             keys.estimate(args.fuse, 0, "v")
         except ValueError as exc:
             raise ValueError(f"--fuse: {exc}") from None
-    for name, flag in FLOAT_FLAGS.items():
-        value = getattr(args, name, None)
-        if value is not None and not math.isfinite(value):
-            raise ValueError(f"{flag} must be a finite number, not {value}")
     if args.max_tracks < 1:
         raise ValueError(f"--max-tracks must be >= 1, not {args.max_tracks}")
     make_config(_OneLine(prog="rssiloc estimator"), args)  # flags that contradict each other (--p0 without --n...)

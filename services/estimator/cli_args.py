@@ -13,43 +13,13 @@ from collections.abc import Callable
 from schemas import keys
 from services.estimator.engine import DEFAULT_METHOD, METHODS, Beacon, EngineConfig, FixedCalibration
 from services.estimator.paper import PaperParams
+from services.runtime.arg_types import finite, integer
 
 P0_DBM = (-200.0, 50.0)  # as RssiSample's rssi_dbm: a P0 outside is no receiver's reading
 D0_M = (0.01, 100_000.0)  # a reference distance, m
 N_EXP = (0.5, 10.0)  # path-loss exponents, free space 2 to the worst clutter measured
 HEIGHT_M = (-1000.0, 20_000.0)  # a transmitter's height above home, m (as alt_m in the CSV)
 MAX_EVERY = 1_000_000
-
-
-def finite(lo: float, hi: float, open_lo: bool = False) -> Callable[[str], float]:
-    """An argparse type: a finite float in [lo, hi] ((lo, hi] when open_lo)."""
-    def parse(text: str) -> float:
-        try:
-            v = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-        if not math.isfinite(v) or v > hi or v < lo or (open_lo and v == lo):
-            raise argparse.ArgumentTypeError(f"{text!r} is not a finite number in "
-                                             f"{'(' if open_lo else '['}{lo:g}, {hi:g}]")
-        return v
-
-    parse.__name__ = "number"  # argparse names the type in its own messages
-    return parse
-
-
-def integer(lo: int, hi: int) -> Callable[[str], int]:
-    """An argparse type: an integer in [lo, hi]."""
-    def parse(text: str) -> int:
-        try:
-            v = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
-        if not lo <= v <= hi:
-            raise argparse.ArgumentTypeError(f"{v} is not in [{lo}, {hi}]")
-        return v
-
-    parse.__name__ = "integer"
-    return parse
 
 
 def key_chunk() -> Callable[[str], str]:

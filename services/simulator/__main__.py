@@ -13,15 +13,15 @@ import argparse
 import contextlib
 import json
 import logging
-import math
 import sys
 import threading
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 from schemas import keys
 from schemas.messages import T_NS_MAX, SimTruth, TransmitterTruth
+from services.runtime.arg_types import positive, seed
 from services.runtime.bus import Bus
 from services.runtime.mavlink_link import open_link
 from services.runtime.service import Ready, add_common_args, service_main
@@ -32,32 +32,6 @@ from services.simulator.scenarios import SCENARIOS
 log = logging.getLogger("rssiloc.simulator")
 MAX_DURATION_S = 7 * 86_400.0  # a week of flight; the whole flight is computed in memory before it is sent
 MAX_SPEED = 1e6  # times real time; --max sends without pacing
-MAX_SEED = 2**63 - 1  # numpy's seeds are non-negative
-
-
-def positive(hi: float) -> Callable[[str], float]:
-    """An argparse type: a finite float in (0, hi]."""
-    def parse(text: str) -> float:
-        try:
-            v = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-        if not (math.isfinite(v) and 0 < v <= hi):
-            raise argparse.ArgumentTypeError(f"{text!r} is not a finite number in (0, {hi:g}]")
-        return v
-
-    parse.__name__ = "number"
-    return parse
-
-
-def seed(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
-    if not 0 <= v <= MAX_SEED:
-        raise argparse.ArgumentTypeError(f"{v} is not in [0, 2^63)")
-    return v
 
 
 def build_parser() -> argparse.ArgumentParser:
