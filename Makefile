@@ -9,19 +9,19 @@ export OMP_NUM_THREADS ?= 1
 
 setup: $(STAMP)
 
-$(STAMP): pyproject.toml constraints.txt schemas/mavlink/rssiloc.xml
+$(STAMP): pyproject.toml setup.py constraints.txt schemas/mavlink/rssiloc.xml
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "need $(PYTHON) (Python 3.11) on PATH"; exit 1; }
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -c constraints.txt -e '.[dev]'
-	$(PY) -m services.runtime.mavlink_dialect
+	$(PY) -m rssiloc.services.runtime.mavlink_dialect
 	touch $(STAMP)
 
 demo: setup
 	$(VENV)/bin/rssiloc demo
 
 lint: setup
-	$(VENV)/bin/ruff check schemas services tests bench
+	$(VENV)/bin/ruff check rssiloc schemas services tests bench setup.py
 	$(VENV)/bin/mypy
 
 typecheck: lint
@@ -44,7 +44,7 @@ bench: setup
 	$(PY) -m bench
 
 schemas: setup
-	$(PY) -m schemas.export
+	$(PY) -m rssiloc.schemas.export
 
 clean:
 	rm -rf $(VENV) services/runtime/_generated .pytest_cache .mypy_cache .ruff_cache

@@ -21,18 +21,18 @@ import time
 os.environ.setdefault("OMP_NUM_THREADS", "1")  # process start, before numpy loads
 
 import numpy as np  # noqa: E402
+from rssiloc.services.estimator.ml import ml_estimate, weak_prior  # noqa: E402
+from rssiloc.services.runtime.geo import LocalFrame  # noqa: E402
 
 from bench.bench_accuracy import bound_median_m  # noqa: E402
-from services.estimator.ml import ml_estimate, weak_prior  # noqa: E402
-from services.runtime.geo import LocalFrame  # noqa: E402
 
 VARIANTS = {"as simulated": (True, True), "no NLOS": (True, False), "no antenna pattern": (False, True),
             "neither": (False, False)}
 
 
 def run(scenario: str, seed: int) -> list[dict[str, float | str]]:
-    from services.simulator.api import simulate
-    from services.simulator.scenarios import build
+    from rssiloc.services.simulator.api import simulate
+    from rssiloc.services.simulator.scenarios import build
 
     rows: list[dict[str, float | str]] = []
     bounds: dict[int, float] = {}

@@ -28,17 +28,16 @@ import time
 os.environ.setdefault("OMP_NUM_THREADS", "1")  # process start, before numpy/sklearn load
 
 import numpy as np  # noqa: E402
-
-from services.estimator.crlb import (  # noqa: E402
+from rssiloc.services.estimator.crlb import (  # noqa: E402
     bound_median_error_m,
     fading_max_std_db,
     fisher_information,
     position_bound,
 )
-from services.estimator.ml import ml_estimate, weak_prior  # noqa: E402
-from services.estimator.segments import airborne_mask  # noqa: E402
-from services.estimator.uncertainty import inside_ellipse  # noqa: E402
-from services.runtime.geo import LocalFrame  # noqa: E402
+from rssiloc.services.estimator.ml import ml_estimate, weak_prior  # noqa: E402
+from rssiloc.services.estimator.segments import airborne_mask  # noqa: E402
+from rssiloc.services.estimator.uncertainty import inside_ellipse  # noqa: E402
+from rssiloc.services.runtime.geo import LocalFrame  # noqa: E402
 
 SCENARIOS = ("gtu-sim", "gtu-flight", "konya", "line")
 M_A = {"gtu-sim": 130.0, "gtu-flight": 50.0, "konya": 50.0, "line": 130.0}
@@ -46,7 +45,7 @@ AMBIGUITY_SCENARIOS = ("line",)  # not in the overall coverage: a region that ho
 
 
 def ml_runs(scenario: str, seed: int, attitude: bool = True) -> list[dict[str, float]]:
-    from services.simulator.api import simulate
+    from rssiloc.services.simulator.api import simulate
 
     sim = simulate(scenario, seed)
     sc, truth = sim.scans, sim.truth
@@ -109,9 +108,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--no-attitude", action="store_true", help="ml without the attitude (elevation-only pattern)")
     args = p.parse_args(argv)
     try:
-        import services.simulator.api  # noqa: F401
+        import rssiloc.services.simulator.api  # noqa: F401
     except ImportError:
-        print("services.simulator.api is not available: nothing to measure")
+        print("rssiloc.services.simulator.api is not available: nothing to measure")
         return 0
     cmd = "python -m bench.bench_accuracy " + " ".join(argv if argv is not None else sys.argv[1:])
     rows = []

@@ -18,11 +18,10 @@ from pathlib import Path
 os.environ.setdefault("OMP_NUM_THREADS", "1")  # process start, before numpy/sklearn load
 
 import numpy as np  # noqa: E402
-
-from services.estimator.engine import EngineConfig  # noqa: E402
-from services.estimator.paper import PaperParams  # noqa: E402
-from services.offline.estimate import estimate_file  # noqa: E402
-from services.runtime.geo import haversine_m  # noqa: E402
+from rssiloc.services.estimator.engine import EngineConfig  # noqa: E402
+from rssiloc.services.estimator.paper import PaperParams  # noqa: E402
+from rssiloc.services.offline.estimate import estimate_file  # noqa: E402
+from rssiloc.services.runtime.geo import haversine_m  # noqa: E402
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "afar-digital-twin"
 TRUTH = {  # from the data's README

@@ -14,9 +14,8 @@ import tracemalloc
 os.environ.setdefault("OMP_NUM_THREADS", "1")  # process start, before numpy/sklearn load: no oversubscription
 
 import numpy as np  # noqa: E402
-
-from services.estimator.engine import EngineConfig, Estimator, FixedCalibration  # noqa: E402
-from services.estimator.synthetic import flight  # noqa: E402
+from rssiloc.services.estimator.engine import EngineConfig, Estimator, FixedCalibration  # noqa: E402
+from rssiloc.services.estimator.synthetic import flight  # noqa: E402
 
 TX = (40.806, 29.359)
 

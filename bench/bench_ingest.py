@@ -22,13 +22,13 @@ import time
 from pathlib import Path
 from typing import Any
 
-from schemas.validation import encode
-from services.ingest.decoder import Decoder
-from services.ingest.reader import MessageReader
-from services.ingest.sources import TlogSource
-from services.runtime import mavlink_dialect
-from services.runtime.counters import Counters
-from services.runtime.processes import LocalBus, free_port
+from rssiloc.schemas.validation import encode
+from rssiloc.services.ingest.decoder import Decoder
+from rssiloc.services.ingest.reader import MessageReader
+from rssiloc.services.ingest.sources import TlogSource
+from rssiloc.services.runtime import mavlink_dialect
+from rssiloc.services.runtime.counters import Counters
+from rssiloc.services.runtime.processes import LocalBus, free_port
 
 CHANNELS = 3
 WINDOW = 2000  # scans in flight: well inside the ingest socket buffer
@@ -76,7 +76,7 @@ def end_to_end(data: list[bytes]) -> tuple[float, int]:
                         cond.notify_all()
 
             bus.session.declare_subscriber("rssiloc/*/rssi/*", on_sample)
-            proc = bus.start("ingest", "services.ingest", "--mavlink", f"udpin:127.0.0.1:{port}",
+            proc = bus.start("ingest", "rssiloc.services.ingest", "--mavlink", f"udpin:127.0.0.1:{port}",
                              "--log-level", "WARNING")
             bus.wait_alive("ingest", proc=proc)
             tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)

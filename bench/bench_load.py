@@ -29,10 +29,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-
-from schemas import keys
-from schemas.messages import Estimate, RssiSample, ServiceStatus
-from schemas.validation import decode
+from rssiloc.schemas import keys
+from rssiloc.schemas.messages import Estimate, RssiSample, ServiceStatus
+from rssiloc.schemas.validation import decode
 
 T0_NS = 1_750_000_000_000_000_000  # source time of the first sample (any fixed epoch: replays are deterministic)
 ORIGIN = (35.7275, -78.6960)  # lat, lon of vehicle 0's transmitter (the paper's Lake Wheeler field, NC)
@@ -69,8 +68,8 @@ def samples_of(index: int, channels: int, seconds: int, seed: int = 0) -> list[R
 def publish_worker(endpoint: str, indices: Sequence[int], channels: int, seconds: int, speed: float) -> int:
     """One publisher process: every sample of `indices`, interleaved across vehicles, at `speed` x real time
     (0: as fast as the router takes them)."""
-    from services.runtime.bus import Bus
-    from services.runtime.processes import client_config
+    from rssiloc.services.runtime.bus import Bus
+    from rssiloc.services.runtime.processes import client_config
 
     per_vehicle = [samples_of(i, channels, seconds) for i in indices]
     bus = Bus.open(client_config(endpoint))
@@ -165,7 +164,7 @@ class LoadResult:
 def run_load(vehicles: int, channels: int, seconds: int, method: str = "svd", procs: int = 4, speed: float = 10.0,
              log_dir: Path | None = None, stall_s: float = 30.0) -> LoadResult:
     """Start a router, one estimator and `procs` publishers on loopback; wait until the estimator has every sample."""
-    from services.runtime.processes import LocalBus
+    from rssiloc.services.runtime.processes import LocalBus
 
     log_dir = log_dir or Path(tempfile.mkdtemp(prefix="rl-load-"))
     total = vehicles * channels * seconds
@@ -175,7 +174,7 @@ def run_load(vehicles: int, channels: int, seconds: int, method: str = "svd", pr
             bus.session.declare_subscriber(keys.estimate_all(), watch.on_estimate),
             bus.session.declare_subscriber(keys.status("all", "estimator"), watch.on_status)]
     try:
-        est = bus.start("estimator", "services.estimator", "--site", "gcs", "--method", method,
+        est = bus.start("estimator", "rssiloc.services.estimator", "--site", "gcs", "--method", method,
                         "--p0", str(P0_DBM), "--d0", str(D0_M), "--n", str(N_EXP), "--log-level", "WARNING",
                         "--instance", "load")
         bus.wait_alive("estimator", 1, 60, est)

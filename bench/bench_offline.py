@@ -26,10 +26,9 @@ import time
 from pathlib import Path
 
 import numpy as np
-
-from services.estimator.pathloss import distance_to_rssi
-from services.estimator.synthetic import T0_NS, lawnmower_xy
-from services.runtime.geo import LocalFrame, geodesic_distance_m
+from rssiloc.services.estimator.pathloss import distance_to_rssi
+from rssiloc.services.estimator.synthetic import T0_NS, lawnmower_xy
+from rssiloc.services.runtime.geo import LocalFrame, geodesic_distance_m
 
 CENTRE = (40.806, 29.359)
 SPEED_MPS = 20.0
@@ -91,15 +90,15 @@ def run_estimate(cmd: list[str], workdir: Path) -> tuple[float, float, int, str]
 def thinning_accuracy(seeds: int, rows: int = 100_000, k: int = 5) -> None:
     """ml on `rows` samples whole and thinned k-fold (ML_MAX_SAMPLES set to rows // k), per seed: error m and 95%
     radius m, and whether the radius covers the truth."""
-    from services.estimator import ml
-    from services.estimator.track import Track
+    from rssiloc.services.estimator import ml
+    from rssiloc.services.estimator.track import Track
 
     whole, thin = [], []
     with tempfile.TemporaryDirectory() as tmp:
         for seed in range(seeds):
             path = Path(tmp) / "log.csv"
             (tx,) = write_csv(path, rows, 1, seed=seed)
-            from services.offline.loaders import load_csv
+            from rssiloc.services.offline.loaders import load_csv
 
             c = load_csv(path).columns
             tr = Track()
@@ -137,7 +136,7 @@ def main() -> None:
             t0 = time.perf_counter()
             txs = write_csv(path, args.rows, channels)
             gen = time.perf_counter() - t0
-            cmd = [sys.executable, "-m", "services.cli", "estimate", str(path), "--json", "--method", args.method]
+            cmd = [sys.executable, "-m", "rssiloc", "estimate", str(path), "--json", "--method", args.method]
             wall, rss, code, out = run_estimate(cmd, Path(tmp))
             errs = []
             if code in (0, 1):

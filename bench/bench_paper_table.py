@@ -20,11 +20,10 @@ from pathlib import Path
 os.environ.setdefault("OMP_NUM_THREADS", "1")  # process start, before numpy/sklearn load: no oversubscription
 
 import numpy as np  # noqa: E402
-
-from schemas.messages import Calibration, RssiSample  # noqa: E402
-from services.estimator.engine import Beacon, EngineConfig, Estimator  # noqa: E402
-from services.estimator.paper import PaperParams  # noqa: E402
-from services.runtime.geo import LocalFrame, haversine_m  # noqa: E402
+from rssiloc.schemas.messages import Calibration, RssiSample  # noqa: E402
+from rssiloc.services.estimator.engine import Beacon, EngineConfig, Estimator  # noqa: E402
+from rssiloc.services.estimator.paper import PaperParams  # noqa: E402
+from rssiloc.services.runtime.geo import LocalFrame, haversine_m  # noqa: E402
 
 SCENARIOS = {"gtu-sim": 130.0, "gtu-flight": 50.0, "konya": 50.0}  # the paper's m_a per kind of data
 PAPER_TABLE = {"gtu-sim": (23, 7), "gtu-flight": (157, 43), "konya": (435, 145)}  # its Table I: SVD, ours (m)
@@ -43,7 +42,7 @@ def samples_of(scans, vehicle: str = "v1") -> list[RssiSample]:  # type: ignore[
 def run(scenario: str, seed: int, m_a: float, calibration: str, methods: tuple[str, ...] = METHODS,
         ) -> tuple[dict[tuple[int, str], float], Estimator, dict]:  # type: ignore[type-arg]
     """Errors (m) per (channel, method) of one simulated flight, the engine (for its iterations), the truth."""
-    from services.simulator.api import simulate
+    from rssiloc.services.simulator.api import simulate
 
     sim = simulate(scenario, seed)
     truth = sim.truth
@@ -166,9 +165,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--quick", action="store_true", help="3 seeds, for a smoke run")
     args = p.parse_args(argv)
     try:
-        import services.simulator.api  # noqa: F401
+        import rssiloc.services.simulator.api  # noqa: F401
     except ImportError:
-        print("services.simulator.api is not available: nothing to reproduce")
+        print("rssiloc.services.simulator.api is not available: nothing to reproduce")
         return 0
     seeds = 3 if args.quick else args.seeds
     args.out.mkdir(parents=True, exist_ok=True)

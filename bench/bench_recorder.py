@@ -16,12 +16,12 @@ import tempfile
 import time
 from pathlib import Path
 
-from schemas import keys
-from schemas.messages import RssiSample, ServiceStatus, VehiclePosition
-from schemas.validation import encode
-from services.recorder.mcap_sink import McapSink
-from services.runtime.bus import Bus
-from services.runtime.processes import LocalBus, spawn
+from rssiloc.schemas import keys
+from rssiloc.schemas.messages import RssiSample, ServiceStatus, VehiclePosition
+from rssiloc.schemas.validation import encode
+from rssiloc.services.recorder.mcap_sink import McapSink
+from rssiloc.services.runtime.bus import Bus
+from rssiloc.services.runtime.processes import LocalBus, spawn
 
 T0 = 1_714_554_000_000_000_000
 
@@ -59,7 +59,7 @@ def main() -> None:
                 sink.write(key, f"application/json;{type(msg).__name__}", encode(msg), T0 + i)
         bus = LocalBus.start_router(Path(tmp))
         try:
-            rec = bus.start("recorder", "services.recorder", "--out", str(out), "--status-period-s", "0.05")
+            rec = bus.start("recorder", "rssiloc.services.recorder", "--out", str(out), "--status-period-s", "0.05")
             bus.wait_alive("recorder", proc=rec)
             me = Bus(bus.session)
             recorded = [0]
@@ -73,7 +73,7 @@ def main() -> None:
 
             me.subscribe(keys.status("all", "recorder"), ServiceStatus, on_status)
             t0 = time.perf_counter()
-            src = spawn("replay-source", ["services.recorder.replay", str(source), "--max", *bus.client_flags()],
+            src = spawn("replay-source", ["rssiloc", "replay", str(source), "--max", *bus.client_flags()],
                         Path(tmp))
             ok = wait_count(recorded, n, 120)
             t_end = time.perf_counter()
@@ -97,7 +97,7 @@ def main() -> None:
 
             bus.session.declare_subscriber("rssiloc/v1/**", on_sample)
             t0 = time.perf_counter()
-            replay = spawn("replay", ["services.recorder.replay", str(out), "--max", "--keys", "rssiloc/v1/**",
+            replay = spawn("replay", ["rssiloc.services.recorder.replay", str(out), "--max", "--keys", "rssiloc/v1/**",
                                       *bus.client_flags()], Path(tmp))
             wait_count(count, 2 * n, 120)  # the recording holds the source pass and the live-style pass
             t_all = time.perf_counter() - t0

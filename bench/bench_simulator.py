@@ -13,9 +13,8 @@ import time
 from pathlib import Path
 
 import numpy as np
-
-from services.simulator.api import simulate
-from services.simulator.mavlink_out import Encoders, send
+from rssiloc.services.simulator.api import simulate
+from rssiloc.services.simulator.mavlink_out import Encoders, send
 
 
 def main() -> None:

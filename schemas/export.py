@@ -5,8 +5,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from schemas.messages import MESSAGES
-from schemas.validation import jsonschema_of
+from rssiloc.schemas.messages import MESSAGES
+from rssiloc.schemas.validation import jsonschema_of
 
 SCHEMA_DIR = Path(__file__).resolve().parent
 

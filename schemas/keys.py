@@ -8,7 +8,7 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 
-from schemas.messages import (
+from rssiloc.schemas.messages import (
     ID_PATTERN,
     Calibration,
     Estimate,

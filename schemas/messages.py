@@ -11,7 +11,7 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
-from schemas.validation import decode, encode, jsonschema_of
+from rssiloc.schemas.validation import decode, encode, jsonschema_of
 
 ID_PATTERN = r"[A-Za-z0-9_\-]{1,64}"  # a single key chunk: no '/', no wildcards
 MAX_CHANNEL = 255
@@ -128,6 +128,7 @@ class ServiceStatus:
     service: str = meta("service name", pattern=ID_PATTERN)
     instance: str = meta("service instance id", pattern=ID_PATTERN)
     counters: dict[str, int] = meta("counter name -> count")
+    version: str | None = meta("the service's rssiloc version (null from services before it was sent)", default=None)
 
 
 @dataclass(frozen=True, slots=True)

@@ -1,6 +1,6 @@
 """`rssiloc <command> ...`: one console command dispatching to each service's `main(argv)`.
 
-Every command is also `python -m services.<package>` (see COMMANDS), with identical flags.
+`python -m rssiloc <command>` is the same, and so is `python -m rssiloc.services.<package>` (see COMMANDS).
 """
 
 from __future__ import annotations
@@ -9,25 +9,28 @@ import importlib
 import sys
 from collections.abc import Sequence
 
+from rssiloc import __version__
+
 # command -> (module with main(argv), one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
-    "simulate": ("services.simulator.__main__", "fly a simulated UAV and send its MAVLink (and CSV/tlog/truth)"),
-    "ingest": ("services.ingest.__main__", "MAVLink from the aircraft -> RSSI samples and positions on Zenoh"),
-    "estimator": ("services.estimator.__main__", "live estimator: samples + calibration -> estimates on Zenoh"),
-    "calibrate": ("services.estimator.calibrate", "publish a calibration (P0, d0, n) by hand"),
-    "estimate": ("services.offline.estimate", "offline estimate from a CSV, MCAP or tlog file"),
-    "recorder": ("services.recorder.__main__", "record Zenoh keys into an MCAP file"),
-    "recover": ("services.recorder.recover", "rewrite a truncated MCAP recording into a complete one"),
-    "replay": ("services.recorder.replay", "republish an MCAP recording on its original keys"),
-    "report": ("services.offline.report.__main__", "map and error table of a recording or CSV"),
-    "router": ("services.runtime.router", "a Zenoh router (a Python session in router mode)"),
-    "demo": ("services.demo", "simulator -> ingest -> estimator -> recorder as processes, then a result table"),
+    "simulate": ("rssiloc.services.simulator.__main__", "fly a simulated UAV, send its MAVLink (and CSV/tlog/truth)"),
+    "ingest": ("rssiloc.services.ingest.__main__", "MAVLink from the aircraft -> RSSI samples and positions on Zenoh"),
+    "estimator": ("rssiloc.services.estimator.__main__", "live estimator: samples + calibration -> estimates on Zenoh"),
+    "calibrate": ("rssiloc.services.estimator.calibrate", "publish a calibration (P0, d0, n) by hand"),
+    "estimate": ("rssiloc.services.offline.estimate", "offline estimate from a CSV, MCAP or tlog file"),
+    "recorder": ("rssiloc.services.recorder.__main__", "record Zenoh keys into an MCAP file"),
+    "recover": ("rssiloc.services.recorder.recover", "rewrite a truncated MCAP recording into a complete one"),
+    "replay": ("rssiloc.services.recorder.replay", "republish an MCAP recording on its original keys"),
+    "report": ("rssiloc.services.offline.report.__main__", "map and error table of a recording or CSV"),
+    "router": ("rssiloc.services.runtime.router", "a Zenoh router (a Python session in router mode)"),
+    "demo": ("rssiloc.services.demo", "simulator -> ingest -> estimator -> recorder as processes, then a result table"),
 }
 
 
 def usage() -> str:
     width = max(len(c) for c in COMMANDS)
-    lines = ["usage: rssiloc <command> [options]   (rssiloc <command> --help for its options)", "", "commands:"]
+    lines = ["usage: rssiloc <command> [options]   (rssiloc <command> --help for its options; rssiloc --version)",
+             "", "commands:"]
     lines += [f"  {name:<{width}}  {text}" for name, (_mod, text) in COMMANDS.items()]
     return "\n".join(lines)
 
@@ -36,6 +39,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = list(sys.argv[1:] if argv is None else argv)
     if not args or args[0] in ("-h", "--help", "help"):
         print(usage())
+        return 0
+    if args[0] in ("-V", "--version"):
+        print(f"rssiloc {__version__}")
         return 0
     name, rest = args[0], args[1:]
     if name not in COMMANDS:

@@ -28,15 +28,14 @@ from typing import Any
 
 import zenoh
 from mcap.reader import make_reader
-
-from schemas import keys
-from schemas.messages import Estimate
-from schemas.validation import MessageError, decode
-from services.runtime.arg_types import positive, seed
-from services.runtime.geo import haversine_m
-from services.runtime.processes import LocalBus, free_port, spawn
-from services.runtime.service import one_line_errors, setup_logging
-from services.simulator.scenarios import SCENARIOS
+from rssiloc.schemas import keys
+from rssiloc.schemas.messages import Estimate
+from rssiloc.schemas.validation import MessageError, decode
+from rssiloc.services.runtime.arg_types import positive, seed
+from rssiloc.services.runtime.geo import haversine_m
+from rssiloc.services.runtime.processes import LocalBus, free_port, spawn
+from rssiloc.services.runtime.service import one_line_errors, setup_logging
+from rssiloc.services.simulator.scenarios import SCENARIOS
 
 log = logging.getLogger("rssiloc.demo")
 SITES: tuple[tuple[str, tuple[str, ...]], ...] = (("onboard", ("ml",)), ("gcs", ("ml", "svd", "paper")))
@@ -153,7 +152,7 @@ def run_pipeline(args: argparse.Namespace) -> DemoResult:
     deadline = t_start + args.timeout
     sim_common = ["--scenario", args.scenario, "--seed", str(args.seed)]
 
-    prep = spawn("simulate-truth", ["services.cli", "simulate", *sim_common, "--truth", str(truth_path),
+    prep = spawn("simulate-truth", ["rssiloc", "simulate", *sim_common, "--truth", str(truth_path),
                                     "--csv", str(csv_path), "--truth-only", "--no-multicast-scouting"], logs)
     if prep.wait(60) != 0:
         raise RuntimeError(f"simulator failed:\n{prep.log()}")
@@ -167,18 +166,18 @@ def run_pipeline(args: argparse.Namespace) -> DemoResult:
     collector = EstimateCollector()
     try:
         bus.session.declare_subscriber(keys.estimate_all(), collector.on_sample)
-        recorder = bus.start("recorder", "services.cli", "recorder", "--out", str(mcap_path))
+        recorder = bus.start("recorder", "rssiloc", "recorder", "--out", str(mcap_path))
         beacon_arg = f"{beacon['channel']},{beacon['lat']},{beacon['lon']},{beacon.get('height_m', 0.0)}"
         for site, methods in SITES:
-            bus.start(f"estimator-{site}", "services.cli", "estimator", "--site", site, "--method", ",".join(methods),
+            bus.start(f"estimator-{site}", "rssiloc", "estimator", "--site", site, "--method", ",".join(methods),
                       "--every", str(EVERY), "--beacon", beacon_arg, "--instance", site)
-        bus.start("ingest", "services.cli", "ingest", "--mavlink", f"udpin:127.0.0.1:{udp_port}")
+        bus.start("ingest", "rssiloc", "ingest", "--mavlink", f"udpin:127.0.0.1:{udp_port}")
         bus.wait_alive("recorder", proc=recorder)
         bus.wait_alive("estimator", count=len(SITES))
         bus.wait_alive("ingest")
         log.info("all services ready after %.1f s; flying %s at %gx", time.monotonic() - t_start,
                  args.scenario, args.speed)
-        sim = bus.start("simulator", "services.cli", "simulate", *sim_common, "--speed", str(args.speed),
+        sim = bus.start("simulator", "rssiloc", "simulate", *sim_common, "--speed", str(args.speed),
                         "--mavlink", f"udpout:127.0.0.1:{udp_port}")
         try:
             code = sim.wait(max(1.0, deadline - time.monotonic()))

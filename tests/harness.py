@@ -13,10 +13,10 @@ from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
-from schemas import keys
-from schemas.messages import ServiceStatus
-from services.runtime.bus import Bus
-from services.runtime.processes import REPO, LocalBus, Proc, client_config, free_port, spawn
+from rssiloc.schemas import keys
+from rssiloc.schemas.messages import ServiceStatus
+from rssiloc.services.runtime.bus import Bus
+from rssiloc.services.runtime.processes import REPO, LocalBus, Proc, client_config, free_port, spawn
 
 __all__ = ["REPO", "LocalBus", "Proc", "Waiter", "client_config", "free_port", "local_bus", "spawn",
            "start_recorder", "wait_on", "wait_until"]
@@ -76,7 +76,7 @@ def local_bus(log_dir: Path) -> Iterator[LocalBus]:
 def start_recorder(bus: LocalBus, out: Path, *flags: str) -> tuple[Proc, Bus, Waiter]:
     """A recorder process writing `out` (status every 0.2 s, extra `flags`), ready; the test's own Bus on the
     harness session, and a Waiter on the recorder's status messages (its counters)."""
-    recorder = bus.start("recorder", "services.recorder", "--out", str(out), "--status-period-s", "0.2", *flags)
+    recorder = bus.start("recorder", "rssiloc.services.recorder", "--out", str(out), "--status-period-s", "0.2", *flags)
     bus.wait_alive("recorder", proc=recorder)
     me = Bus(bus.session)
     status = Waiter()

@@ -24,9 +24,9 @@ from collections.abc import Sequence
 from dataclasses import replace
 from typing import NoReturn
 
-from schemas import keys
-from schemas.messages import Calibration, RssiSample, ServiceStatus
-from services.estimator.cli_args import (
+from rssiloc.schemas import keys
+from rssiloc.schemas.messages import Calibration, RssiSample, ServiceStatus
+from rssiloc.services.estimator.cli_args import (
     add_calibration_args,
     add_method_args,
     engine_config,
@@ -34,9 +34,19 @@ from services.estimator.cli_args import (
     parse_channels,
     parse_methods,
 )
-from services.estimator.engine import DEFAULT_METHOD, MAX_TRACKS, METHODS, EngineConfig, Estimator, Outputs, Rejected
-from services.runtime.bus import Bus
-from services.runtime.service import Ready, add_common_args, default_instance, service_main
+from rssiloc.services.estimator.engine import (
+    DEFAULT_METHOD,
+    MAX_TRACKS,
+    METHODS,
+    EngineConfig,
+    Estimator,
+    Outputs,
+    Rejected,
+)
+from rssiloc.services.runtime.bus import Bus
+from rssiloc.services.runtime.service import Ready, add_common_args, default_instance, service_main
+
+from rssiloc import __version__
 
 log = logging.getLogger("rssiloc.estimator")
 STATUS_PERIOD_S = 5.0  # a human watching a dashboard; cheap on a thin radio link
@@ -125,7 +135,7 @@ def run(bus: Bus, args: argparse.Namespace, stop: threading.Event, ready: Ready)
             snap["restarted_tracks"] = engine.restarted
             try:
                 bus.publish(keys.status(status_vehicle, "estimator"),
-                            ServiceStatus(engine.newest_t_ns, status_vehicle, "estimator", instance, snap))
+                            ServiceStatus(engine.newest_t_ns, status_vehicle, "estimator", instance, snap, __version__))
             except Exception:  # a status is news, not a reason to stop estimating
                 counters.add("status_errors")
                 log.exception("status not published")

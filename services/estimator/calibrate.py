@@ -15,11 +15,11 @@ import threading
 import time
 from collections.abc import Sequence
 
-from schemas import keys
-from schemas.messages import Calibration
-from schemas.validation import encode
-from services.runtime.bus import Bus
-from services.runtime.service import Ready, add_common_args, service_main
+from rssiloc.schemas import keys
+from rssiloc.schemas.messages import Calibration
+from rssiloc.schemas.validation import encode
+from rssiloc.services.runtime.bus import Bus
+from rssiloc.services.runtime.service import Ready, add_common_args, service_main
 
 log = logging.getLogger("rssiloc.calibrate")
 DELIVERY_GRACE_S = 0.5  # after a match: time for the put (and a late subscriber's history query) to complete

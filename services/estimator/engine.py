@@ -34,17 +34,16 @@ from dataclasses import dataclass, field
 from typing import TypeVar
 
 import numpy as np
-
-from schemas import keys
-from schemas.messages import T_NS_MAX, Calibration, Estimate, RssiSample
-from services.estimator.calibration import D0_M, fit_pathloss
-from services.estimator.hull import hull_vertices, max_pairwise_haversine_m
-from services.estimator.loiter import LoiterParams, detect_first_loiter
-from services.estimator.ml import MLSolution, Prior, ml_estimate, weak_prior
-from services.estimator.paper import PaperParams, PaperTrack, paper_iteration, spread_ratio
-from services.estimator.svd import svd_estimate
-from services.estimator.track import Track
-from services.runtime.geo import geodesic_distance_m, haversine_m
+from rssiloc.schemas import keys
+from rssiloc.schemas.messages import T_NS_MAX, Calibration, Estimate, RssiSample
+from rssiloc.services.estimator.calibration import D0_M, fit_pathloss
+from rssiloc.services.estimator.hull import hull_vertices, max_pairwise_haversine_m
+from rssiloc.services.estimator.loiter import LoiterParams, detect_first_loiter
+from rssiloc.services.estimator.ml import MLSolution, Prior, ml_estimate, weak_prior
+from rssiloc.services.estimator.paper import PaperParams, PaperTrack, paper_iteration, spread_ratio
+from rssiloc.services.estimator.svd import svd_estimate
+from rssiloc.services.estimator.track import Track
+from rssiloc.services.runtime.geo import geodesic_distance_m, haversine_m
 
 log = logging.getLogger(__name__)
 

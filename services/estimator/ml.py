@@ -35,15 +35,14 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 import numpy.typing as npt
+from rssiloc.services.estimator.antenna import body_z_ned, dipole_gain_db
+from rssiloc.services.estimator.calibration import D0_M
+from rssiloc.services.estimator.censoring import censored_flags, detect_limits
+from rssiloc.services.estimator.dedup import Merged, merge_repeated
+from rssiloc.services.estimator.latency import best_lag, max_lag_samples, shift
+from rssiloc.services.estimator.segments import airborne_mask
+from rssiloc.services.estimator.uncertainty import CHI2_2_95, radius_for
 from scipy.optimize import least_squares
-
-from services.estimator.antenna import body_z_ned, dipole_gain_db
-from services.estimator.calibration import D0_M
-from services.estimator.censoring import censored_flags, detect_limits
-from services.estimator.dedup import Merged, merge_repeated
-from services.estimator.latency import best_lag, max_lag_samples, shift
-from services.estimator.segments import airborne_mask
-from services.estimator.uncertainty import CHI2_2_95, radius_for
 
 Array = npt.NDArray[np.float64]
 LN10 = float(np.log(10.0))

@@ -33,11 +33,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
+from rssiloc.services.estimator.multilateration import solve
+from rssiloc.services.estimator.pathloss import horizontal_range_sq, rssi_to_distance
 from sklearn.cluster import KMeans
 from threadpoolctl import threadpool_limits
-
-from services.estimator.multilateration import solve
-from services.estimator.pathloss import horizontal_range_sq, rssi_to_distance
 
 Array = npt.NDArray[np.float64]
 

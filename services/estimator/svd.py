@@ -3,9 +3,8 @@
 from __future__ import annotations
 
 import numpy.typing as npt
-
-from services.estimator.multilateration import LinearSolution, solve
-from services.estimator.pathloss import horizontal_range_sq, rssi_to_distance
+from rssiloc.services.estimator.multilateration import LinearSolution, solve
+from rssiloc.services.estimator.pathloss import horizontal_range_sq, rssi_to_distance
 
 
 def svd_estimate(x_m: npt.ArrayLike, y_m: npt.ArrayLike, dz_m: npt.ArrayLike, rssi_dbm: npt.ArrayLike,

@@ -23,16 +23,18 @@ import time
 from collections import Counter
 from collections.abc import Sequence
 
-from schemas import keys
-from schemas.messages import ID_PATTERN, ServiceStatus
-from services.ingest.decoder import DEFAULT_POSITION_RATE_HZ, Decoder, Output
-from services.ingest.reader import MessageReader
-from services.ingest.signing import SignatureChecker, load_key
-from services.ingest.sources import check_conn, open_source
-from services.runtime import mavlink_dialect
-from services.runtime.bus import Bus
-from services.runtime.counters import Counters
-from services.runtime.service import Ready, add_common_args, default_instance, service_main
+from rssiloc.schemas import keys
+from rssiloc.schemas.messages import ID_PATTERN, ServiceStatus
+from rssiloc.services.ingest.decoder import DEFAULT_POSITION_RATE_HZ, Decoder, Output
+from rssiloc.services.ingest.reader import MessageReader
+from rssiloc.services.ingest.signing import SignatureChecker, load_key
+from rssiloc.services.ingest.sources import check_conn, open_source
+from rssiloc.services.runtime import mavlink_dialect
+from rssiloc.services.runtime.bus import Bus
+from rssiloc.services.runtime.counters import Counters
+from rssiloc.services.runtime.service import Ready, add_common_args, default_instance, service_main
+
+from rssiloc import __version__
 
 log = logging.getLogger("rssiloc.ingest")
 
@@ -118,7 +120,7 @@ class Publisher:
             link[name if name.startswith("link_") else f"link_{name}"] += n
         for vid in decoder.vehicle_ids or [self.fixed_vehicle or NO_VEHICLE_YET]:
             counters = {**link, **decoder.vehicle_counters(vid)}
-            msg = ServiceStatus(decoder.newest_t_ns, vid, SERVICE, self.instance, counters)
+            msg = ServiceStatus(decoder.newest_t_ns, vid, SERVICE, self.instance, counters, __version__)
             self.bus.publish(keys.status(vid, SERVICE), msg, cache=1)
 
 

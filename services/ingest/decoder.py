@@ -36,14 +36,14 @@ from collections import Counter, OrderedDict, deque
 from dataclasses import dataclass, field
 from typing import Any
 
-from schemas import keys
-from schemas.messages import RssiSample, VehiclePosition
-from services.ingest.attitudes import Attitude, AttitudeTrack
-from services.ingest.attitudes import valid as valid_attitude
-from services.ingest.clock import BootClock, Update
-from services.ingest.positions import MAX_GAP_S, Fix, Miss, PositionTrack
-from services.ingest.validate import JumpGuard, TimeGuard, check_position, check_rssi, check_time
-from services.runtime.counters import Counters
+from rssiloc.schemas import keys
+from rssiloc.schemas.messages import RssiSample, VehiclePosition
+from rssiloc.services.ingest.attitudes import Attitude, AttitudeTrack
+from rssiloc.services.ingest.attitudes import valid as valid_attitude
+from rssiloc.services.ingest.clock import BootClock, Update
+from rssiloc.services.ingest.positions import MAX_GAP_S, Fix, Miss, PositionTrack
+from rssiloc.services.ingest.validate import JumpGuard, TimeGuard, check_position, check_rssi, check_time
+from rssiloc.services.runtime.counters import Counters
 
 INT16_MAX = 32767  # RSSI_SCAN: no reading on this channel
 INT32_MAX = 2147483647  # RSSI_SCAN: the scan carries no position

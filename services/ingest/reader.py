@@ -18,10 +18,10 @@ from __future__ import annotations
 
 from typing import Any
 
-from services.ingest.framing import Frame, Framer
-from services.ingest.signing import SignatureChecker
-from services.runtime import mavlink_dialect
-from services.runtime.counters import Counters
+from rssiloc.services.ingest.framing import Frame, Framer
+from rssiloc.services.ingest.signing import SignatureChecker
+from rssiloc.services.runtime import mavlink_dialect
+from rssiloc.services.runtime.counters import Counters
 
 
 class MessageReader:

@@ -18,9 +18,9 @@ from __future__ import annotations
 import math
 from collections import deque
 
-from schemas.messages import T_NS_MAX
-from services.ingest.clock import MIN_UNIX_US
-from services.runtime.geo import haversine_m
+from rssiloc.schemas.messages import T_NS_MAX
+from rssiloc.services.ingest.clock import MIN_UNIX_US
+from rssiloc.services.runtime.geo import haversine_m
 
 RSSI_MIN_DBM = -130.0  # below any receiver's sensitivity: a sensor fault, not a reading
 RSSI_MAX_DBM = 0.0  # 1 mW into the receiver at the paper's distances means a fault or the transmitter on board

@@ -20,9 +20,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-
-from schemas.messages import Calibration, Estimate, RssiSample
-from services.estimator.cli_args import (
+from rssiloc.schemas.messages import Calibration, Estimate, RssiSample
+from rssiloc.services.estimator.cli_args import (
     add_calibration_args,
     add_method_args,
     engine_config,
@@ -30,12 +29,12 @@ from services.estimator.cli_args import (
     parse_channels,
     parse_methods,
 )
-from services.estimator.engine import DEFAULT_METHOD, EngineConfig, Estimator, Rejected
-from services.estimator.paper import spread_ratio
-from services.estimator.selfcal import self_calibrate
-from services.offline.loaders import Columns, Loaded, load
-from services.runtime.geo import LocalFrame
-from services.runtime.service import add_common_args, one_line_errors, setup_logging
+from rssiloc.services.estimator.engine import DEFAULT_METHOD, EngineConfig, Estimator, Rejected
+from rssiloc.services.estimator.paper import spread_ratio
+from rssiloc.services.estimator.selfcal import self_calibrate
+from rssiloc.services.offline.loaders import Columns, Loaded, load
+from rssiloc.services.runtime.geo import LocalFrame
+from rssiloc.services.runtime.service import add_common_args, one_line_errors, setup_logging
 
 log = logging.getLogger("rssiloc.estimate")
 
@@ -203,7 +202,7 @@ def _run(cols: Columns, beacon: np.ndarray, cals: list[Calibration], config: Eng
 
 def skip_reason(engine: Estimator, ch: object, method: str) -> str:
     """Why `method` has no estimate for a channel of a finished engine (the engine's own rules, in words)."""
-    from services.estimator.engine import _Channel
+    from rssiloc.services.estimator.engine import _Channel
 
     assert isinstance(ch, _Channel)
     every = engine.config.every

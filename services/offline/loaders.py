@@ -25,15 +25,14 @@ from typing import IO
 
 import numpy as np
 import numpy.typing as npt
-
-from schemas import keys
-from schemas.messages import T_NS_MAX, Calibration, RssiSample
-from schemas.validation import MessageError
-from services.ingest.decoder import Decoder
-from services.ingest.reader import MessageReader
-from services.ingest.sources import TlogSource
-from services.runtime.counters import Counters
-from services.runtime.recording import read_recording
+from rssiloc.schemas import keys
+from rssiloc.schemas.messages import T_NS_MAX, Calibration, RssiSample
+from rssiloc.schemas.validation import MessageError
+from rssiloc.services.ingest.decoder import Decoder
+from rssiloc.services.ingest.reader import MessageReader
+from rssiloc.services.ingest.sources import TlogSource
+from rssiloc.services.runtime.counters import Counters
+from rssiloc.services.runtime.recording import read_recording
 
 log = logging.getLogger("rssiloc.estimate")
 

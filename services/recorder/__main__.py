@@ -30,12 +30,13 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import zenoh
+from rssiloc.schemas import keys
+from rssiloc.schemas.messages import ServiceStatus
+from rssiloc.services.recorder.mcap_sink import McapSink, RecordRejected, is_stream
+from rssiloc.services.runtime.bus import Bus
+from rssiloc.services.runtime.service import Ready, add_common_args, service_main
 
-from schemas import keys
-from schemas.messages import ServiceStatus
-from services.recorder.mcap_sink import McapSink, RecordRejected, is_stream
-from services.runtime.bus import Bus
-from services.runtime.service import Ready, add_common_args, service_main
+from rssiloc import __version__
 
 STATUS_VEHICLE = "all"
 RECOVERED_KEYS = (keys.rssi_all(), keys.calibration_all(), f"{keys.ROOT}/*/truth")
@@ -116,7 +117,7 @@ def run(bus: Bus, args: argparse.Namespace, stop: threading.Event, ready: Ready)
     instance = args.instance or "recorder"
 
     def publish_status() -> None:
-        status = ServiceStatus(0, STATUS_VEHICLE, "recorder", instance, bus.counters.snapshot())
+        status = ServiceStatus(0, STATUS_VEHICLE, "recorder", instance, bus.counters.snapshot(), __version__)
         bus.publish(keys.status(STATUS_VEHICLE, "recorder"), status)
 
     selected = zenoh.KeyExpr(args.keys)

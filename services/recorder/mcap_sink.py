@@ -27,9 +27,10 @@ from typing import IO
 from mcap.data_stream import RecordBuilder
 from mcap.records import Channel, Message, Schema
 from mcap.writer import CompressionType, Writer
+from rssiloc.schemas.messages import BY_NAME
+from rssiloc.schemas.validation import MessageError, check_shape, jsonschema_of
 
-from schemas.messages import BY_NAME
-from schemas.validation import MessageError, check_shape, jsonschema_of
+from rssiloc import __version__
 
 log = logging.getLogger(__name__)
 PROFILE = "rssiloc"
@@ -130,7 +131,8 @@ class McapSink:
                     taken, path = path, free_path(path)
                     log.warning("%s exists: not touched; recording to %s instead", taken, path)
         self._writer = Writer(self._stream, chunk_size=self.chunk_size, compression=CompressionType.ZSTD)
-        self._writer.start(profile=PROFILE, library="rssiloc recorder")
+        self._writer.start(profile=PROFILE, library=f"rssiloc {__version__} recorder")
+        self._writer.add_metadata("rssiloc", {"version": __version__})  # which software wrote this recording
         self._schemas.clear()
         self._channels.clear()
         self.paths.append(path)

@@ -24,9 +24,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from mcap.writer import CompressionType, Writer
+from rssiloc.services.runtime.recording import RecordingError, RecordingScan
+from rssiloc.services.runtime.service import add_common_args, setup_logging
 
-from services.runtime.recording import RecordingError, RecordingScan
-from services.runtime.service import add_common_args, setup_logging
+from rssiloc import __version__
 
 log = logging.getLogger("rssiloc.recover")
 
@@ -55,7 +56,7 @@ def recover(src: Path, dst: Path) -> RecoveryResult:
     with open(dst, "xb") as out:
         try:
             writer = Writer(out, compression=CompressionType.ZSTD)
-            writer.start(profile="rssiloc", library="rssiloc recover")
+            writer.start(profile="rssiloc", library=f"rssiloc {__version__} recover")
             for schema, channel, log_time, publish_time, sequence, data in scan.messages():
                 if channel.id not in out_channel:
                     schema_id = 0

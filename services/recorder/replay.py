@@ -23,11 +23,10 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import zenoh
-
-from schemas import keys
-from services.runtime.bus import Bus
-from services.runtime.recording import MAGIC, NOT_MCAP_HINT, RecordingError, read_recording
-from services.runtime.service import Ready, add_common_args, service_main
+from rssiloc.schemas import keys
+from rssiloc.services.runtime.bus import Bus
+from rssiloc.services.runtime.recording import MAGIC, NOT_MCAP_HINT, RecordingError, read_recording
+from rssiloc.services.runtime.service import Ready, add_common_args, service_main
 
 CACHED_KINDS = frozenset({"calibration", "estimate"})  # what live publishers keep for late joiners
 

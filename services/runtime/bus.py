@@ -16,10 +16,9 @@ from typing import Any, TypeVar
 
 import zenoh
 import zenoh.ext as zext
-
-from schemas import keys
-from schemas.validation import MessageError, decode, encode
-from services.runtime.counters import Counters
+from rssiloc.schemas import keys
+from rssiloc.schemas.validation import MessageError, decode, encode
+from rssiloc.services.runtime.counters import Counters
 
 T = TypeVar("T")
 log = logging.getLogger(__name__)

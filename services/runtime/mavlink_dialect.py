@@ -1,6 +1,6 @@
 """The rssiloc MAVLink dialect: generated from `schemas/mavlink/rssiloc.xml` by pymavlink's mavgen.
 
-Generated code is a build product (`make setup` runs `python -m services.runtime.mavlink_dialect`), never committed.
+Generated code is a build product (`make setup` runs `python -m rssiloc.services.runtime.mavlink_dialect`), never committed.
 It is written to `services/runtime/_generated/` together with the SHA-256 of the XML it came from; `load()`
 regenerates when the file is missing or stale, so a source checkout cannot run with a dialect that differs from
 the XML (both ends of a link must use the identical XML, or CRC_EXTRA rejects every RSSI_SCAN).

@@ -10,8 +10,7 @@ from __future__ import annotations
 from typing import Any
 
 from pymavlink import mavutil
-
-from services.runtime import mavlink_dialect
+from rssiloc.services.runtime import mavlink_dialect
 
 
 def dialect() -> Any:

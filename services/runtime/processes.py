@@ -20,8 +20,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import zenoh
-
-from schemas import keys
+from rssiloc.schemas import keys
 
 REPO = Path(__file__).resolve().parents[2]
 LOCAL_FLAGS = ("--no-multicast-scouting",)
@@ -153,7 +152,7 @@ class LocalBus:
     @classmethod
     def start_router(cls, log_dir: Path) -> LocalBus:
         endpoint = f"tcp/127.0.0.1:{free_port()}"
-        router = spawn("router", ["services.runtime.router", "--listen", endpoint, *LOCAL_FLAGS], log_dir)
+        router = spawn("router", ["rssiloc.services.runtime.router", "--listen", endpoint, *LOCAL_FLAGS], log_dir)
         try:
             session = zenoh.open(client_config(endpoint))
         except Exception:

@@ -32,9 +32,8 @@ import zenoh
 import zstandard
 from mcap.data_stream import ReadDataStream
 from mcap.records import Channel, Schema
-
-from schemas.messages import BY_NAME
-from schemas.validation import MessageError, decode, jsonschema_of
+from rssiloc.schemas.messages import BY_NAME
+from rssiloc.schemas.validation import MessageError, decode, jsonschema_of
 
 log = logging.getLogger("rssiloc.recording")
 

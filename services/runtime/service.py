@@ -19,10 +19,10 @@ import threading
 from collections.abc import Callable, Sequence
 from typing import NoReturn, Protocol
 
-from schemas import keys
-from services.runtime.bus import Bus
-from services.runtime.counters import Counters
-from services.runtime.zenoh_flags import add_zenoh_args, config_from_args
+from rssiloc.schemas import keys
+from rssiloc.services.runtime.bus import Bus
+from rssiloc.services.runtime.counters import Counters
+from rssiloc.services.runtime.zenoh_flags import add_zenoh_args, config_from_args
 
 
 class Ready(Protocol):

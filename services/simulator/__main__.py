@@ -19,15 +19,15 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from schemas import keys
-from schemas.messages import T_NS_MAX, SimTruth, TransmitterTruth
-from services.runtime.arg_types import positive, seed
-from services.runtime.bus import Bus
-from services.runtime.mavlink_link import open_link
-from services.runtime.service import Ready, add_common_args, service_main
-from services.simulator.api import iso_to_ns, simulate
-from services.simulator.mavlink_out import AUTOPILOT_COMP, SYSID, Encoders, send
-from services.simulator.scenarios import SCENARIOS
+from rssiloc.schemas import keys
+from rssiloc.schemas.messages import T_NS_MAX, SimTruth, TransmitterTruth
+from rssiloc.services.runtime.arg_types import positive, seed
+from rssiloc.services.runtime.bus import Bus
+from rssiloc.services.runtime.mavlink_link import open_link
+from rssiloc.services.runtime.service import Ready, add_common_args, service_main
+from rssiloc.services.simulator.api import iso_to_ns, simulate
+from rssiloc.services.simulator.mavlink_out import AUTOPILOT_COMP, SYSID, Encoders, send
+from rssiloc.services.simulator.scenarios import SCENARIOS
 
 log = logging.getLogger("rssiloc.simulator")
 MAX_DURATION_S = 7 * 86_400.0  # a week of flight; the whole flight is computed in memory before it is sent

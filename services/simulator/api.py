@@ -15,14 +15,13 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
-
-from services.runtime.geo import LocalFrame
-from services.simulator import sensor as S
-from services.simulator.channel import Link, ShadowingField, received_power_dbm
-from services.simulator.flight import Trajectory, fly
-from services.simulator.gps import gps_fixes
-from services.simulator.plan import Leg, leg_dict
-from services.simulator.scenarios import Scenario, Streams, build
+from rssiloc.services.runtime.geo import LocalFrame
+from rssiloc.services.simulator import sensor as S
+from rssiloc.services.simulator.channel import Link, ShadowingField, received_power_dbm
+from rssiloc.services.simulator.flight import Trajectory, fly
+from rssiloc.services.simulator.gps import gps_fixes
+from rssiloc.services.simulator.plan import Leg, leg_dict
+from rssiloc.services.simulator.scenarios import Scenario, Streams, build
 
 N_CHANNELS = 8  # RSSI_SCAN carries int16[8]
 DT_S = 0.1  # physics step: the sensor's read rate, and 2 steps per 5 Hz GPS fix

@@ -17,8 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
-
-from services.simulator.plan import Land, Leg, Loiter, Plan, Takeoff, Waypoint
+from rssiloc.services.simulator.plan import Land, Leg, Loiter, Plan, Takeoff, Waypoint
 
 G = 9.80665
 Array = npt.NDArray[np.float64]

@@ -18,9 +18,8 @@ from dataclasses import dataclass
 from typing import Any, BinaryIO
 
 import numpy as np
-
-from services.runtime import mavlink_dialect
-from services.simulator.api import SimResult
+from rssiloc.services.runtime import mavlink_dialect
+from rssiloc.services.simulator.api import SimResult
 
 SYSID = 1
 AUTOPILOT_COMP = 1

@@ -21,12 +21,11 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
-
-from services.simulator import plan as P
-from services.simulator.channel import Link, friis_p0_dbm
-from services.simulator.flight import Airframe, Wind
-from services.simulator.gps import GpsModel
-from services.simulator.sensor import SensorModel
+from rssiloc.services.simulator import plan as P
+from rssiloc.services.simulator.channel import Link, friis_p0_dbm
+from rssiloc.services.simulator.flight import Airframe, Wind
+from rssiloc.services.simulator.gps import GpsModel
+from rssiloc.services.simulator.sensor import SensorModel
 
 BEACON_CHANNEL = 7
 DEFAULT_T0 = "2024-05-01T09:00:00Z"

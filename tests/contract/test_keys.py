@@ -4,9 +4,8 @@ from __future__ import annotations
 
 import pytest
 import zenoh
-
-from schemas import keys
-from schemas.messages import Calibration, Estimate, RssiSample, ServiceStatus, SimTruth, VehiclePosition
+from rssiloc.schemas import keys
+from rssiloc.schemas.messages import Calibration, Estimate, RssiSample, ServiceStatus, SimTruth, VehiclePosition
 
 CONCRETE = [
     (keys.rssi("v1", 0), "rssi", RssiSample, {"vehicle": "v1", "channel": "0"}),

@@ -6,8 +6,8 @@ import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import pytest
+from rssiloc.services.runtime import mavlink_dialect
 
-from services.runtime import mavlink_dialect
 from tests.stock_mavlink import build_stock_dialect
 
 RSSI_SCAN_FIELDS = [

@@ -10,9 +10,8 @@ import jsonschema
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-from schemas import export
-from schemas.messages import (
+from rssiloc.schemas import export
+from rssiloc.schemas.messages import (
     MESSAGES,
     Calibration,
     Estimate,
@@ -22,7 +21,7 @@ from schemas.messages import (
     TransmitterTruth,
     VehiclePosition,
 )
-from schemas.validation import MessageError, decode, encode
+from rssiloc.schemas.validation import MessageError, decode, encode
 
 SAMPLE = RssiSample(t_ns=1_700_000_000_000_000_000, vehicle="v1", channel=3, lat=40.8, lon=29.36,
                     alt_m=150.0, rel_alt_m=100.0, rssi_dbm=-71.5)

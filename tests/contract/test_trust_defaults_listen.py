@@ -12,8 +12,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
+from rssiloc.services.runtime.processes import Proc, free_port, spawn
 
-from services.runtime.processes import Proc, free_port, spawn
 from tests.harness import wait_until
 
 TCP_LISTEN = "0A"
@@ -58,7 +58,7 @@ def sockets_of(pid: int) -> list[Sock]:
 
 
 def start(tmp_path: Path, name: str, *flags: str) -> Proc:
-    proc = spawn(name, ["services.runtime.router", "--instance", name, "--log-level", "INFO", *flags], tmp_path)
+    proc = spawn(name, ["rssiloc.services.runtime.router", "--instance", name, "--log-level", "INFO", *flags], tmp_path)
     wait_until(lambda: "ready (rssiloc/alive/" in proc.log(), 20, lambda: f"{name} never ready:\n{proc.log()}",
                [proc])
     return proc

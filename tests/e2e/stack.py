@@ -20,11 +20,11 @@ from typing import Any
 
 import zenoh
 import zenoh.ext as zext
+from rssiloc.schemas import keys
+from rssiloc.schemas.messages import Estimate, RssiSample, ServiceStatus
+from rssiloc.schemas.validation import decode
+from rssiloc.services.runtime.processes import LivelinessWatch, Proc
 
-from schemas import keys
-from schemas.messages import Estimate, RssiSample, ServiceStatus
-from schemas.validation import decode
-from services.runtime.processes import LivelinessWatch, Proc
 from tests.e2e.netns import Host, TwoHosts
 from tests.harness import wait_until
 
@@ -44,7 +44,7 @@ def router_args(host: Host, peer: Host | None, config: Path | None, extra: Seque
     `rssiloc router`; "zenohd": the arguments of the zenohd program (the same flags, but -c for the config)."""
     args = ["--listen", host.local_endpoint, "--listen", host.sock_endpoint, "--no-multicast-scouting"]
     if impl == "rssiloc":
-        args = ["services.runtime.router", "--instance", host.role, *args, "--log-level", "INFO"]
+        args = ["rssiloc.services.runtime.router", "--instance", host.role, *args, "--log-level", "INFO"]
     if config is not None:
         args += ["--config" if impl == "rssiloc" else "-c", str(config)]
     if peer is None:

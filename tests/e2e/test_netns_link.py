@@ -32,11 +32,11 @@ from pathlib import Path
 
 import pytest
 from mcap.reader import make_reader
+from rssiloc.schemas.messages import Estimate, RssiSample
+from rssiloc.schemas.validation import decode
+from rssiloc.services.runtime.geo import geodesic_distance_m
+from rssiloc.services.runtime.processes import spawn
 
-from schemas.messages import Estimate, RssiSample
-from schemas.validation import decode
-from services.runtime.geo import geodesic_distance_m
-from services.runtime.processes import spawn
 from tests.e2e.netns import TwoHosts, two_hosts
 from tests.e2e.stack import DEPLOY, ROUTERS, Stack, start_routers, wait_for
 
@@ -85,7 +85,7 @@ class Flight:
 
 def fly(hosts: TwoHosts, work: Path, router: str = "rssiloc") -> Flight:
     res = Flight(work)
-    prep = spawn("truth", ["services.simulator", *SCENARIO, "--truth", str(work / "truth.json"),
+    prep = spawn("truth", ["rssiloc.services.simulator", *SCENARIO, "--truth", str(work / "truth.json"),
                            "--csv", str(work / "flight.csv"), "--truth-only"], work / "logs")
     assert prep.wait(60) == 0, prep.log()
     res.truth = json.loads((work / "truth.json").read_text())
@@ -103,15 +103,15 @@ def fly(hosts: TwoHosts, work: Path, router: str = "rssiloc") -> Flight:
         stack.gcs_obs.count_samples(recover=False)  # what crossed the radio live (the gaps stay gaps here)
         stack.gcs_obs.collect_status("estimator")  # the GCS estimator's own count of the samples it received
         uav, gcs = hosts.uav, hosts.gcs
-        rec = stack.start(gcs, "recorder", "services.recorder", "--out", str(work / "flight.mcap"))
-        est_gcs = stack.start(gcs, "estimator-gcs", "services.estimator", *estimator_args("gcs", beacon))
-        stack.start(uav, "estimator-onboard", "services.estimator", *estimator_args("onboard", beacon))
-        stack.start(uav, "ingest", "services.ingest", "--mavlink", "udpin:127.0.0.1:14550",
+        rec = stack.start(gcs, "recorder", "rssiloc.services.recorder", "--out", str(work / "flight.mcap"))
+        est_gcs = stack.start(gcs, "estimator-gcs", "rssiloc.services.estimator", *estimator_args("gcs", beacon))
+        stack.start(uav, "estimator-onboard", "rssiloc.services.estimator", *estimator_args("onboard", beacon))
+        stack.start(uav, "ingest", "rssiloc.services.ingest", "--mavlink", "udpin:127.0.0.1:14550",
                     "--position-rate-hz", "1")
         watched = list(stack.services.values()) + list(stack.routers.values())
         for svc, n in (("recorder", 1), ("estimator", 2), ("ingest", 1)):
             stack.gcs_obs.watch.wait(svc, n, 60, watched)  # every token crossed the radio to the GCS
-        sim = hosts.spawn(uav, "simulator", ["services.simulator", *SCENARIO, "--speed", str(SPEED),
+        sim = hosts.spawn(uav, "simulator", ["rssiloc.services.simulator", *SCENARIO, "--speed", str(SPEED),
                                              "--mavlink", "udpout:127.0.0.1:14550", "--no-multicast-scouting"])
 
         def flight_s() -> float:
@@ -124,7 +124,7 @@ def fly(hosts: TwoHosts, work: Path, router: str = "rssiloc") -> Flight:
         est_gcs.wait(10)
         res.gcs_log = est_gcs.log()
         res.restart_at = time.monotonic()
-        est_gcs2 = stack.start(gcs, "estimator-gcs-2", "services.estimator", *estimator_args("gcs", beacon))
+        est_gcs2 = stack.start(gcs, "estimator-gcs-2", "rssiloc.services.estimator", *estimator_args("gcs", beacon))
 
         # 2. outage: the radio link down for OUTAGE_S, then up
         wait_for(lambda: flight_s() >= OUTAGE_AT_S, (OUTAGE_AT_S - RESTART_AT_S) / SPEED + 60,

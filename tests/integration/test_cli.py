@@ -6,9 +6,9 @@ import subprocess
 import sys
 
 import pytest
+from rssiloc.services.cli import COMMANDS
+from rssiloc.services.runtime.processes import child_env
 
-from services.cli import COMMANDS
-from services.runtime.processes import child_env
 from tests.harness import REPO
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(60)]
@@ -24,7 +24,7 @@ def run(*argv: str) -> subprocess.CompletedProcess[str]:
 
 def test_every_required_command_exists() -> None:
     assert set(REQUIRED) <= set(COMMANDS)
-    top = run("-m", "services.cli", "--help")
+    top = run("-m", "rssiloc", "--help")
     assert top.returncode == 0
     for name in REQUIRED:
         assert name in top.stdout
@@ -32,7 +32,7 @@ def test_every_required_command_exists() -> None:
 
 @pytest.mark.parametrize("name", sorted(COMMANDS))
 def test_help(name: str) -> None:
-    result = run("-m", "services.cli", name, "--help")
+    result = run("-m", "rssiloc", name, "--help")
     assert result.returncode == 0, result.stderr
     assert result.stdout.startswith("usage: rssiloc " + name)
     if name in SERVICES:
@@ -42,12 +42,12 @@ def test_help(name: str) -> None:
 
 @pytest.mark.parametrize("package", ["ingest", "estimator", "recorder", "simulator"])
 def test_python_dash_m_works_too(package: str) -> None:
-    result = run("-m", f"services.{package}", "--help")
+    result = run("-m", f"rssiloc.services.{package}", "--help")
     assert result.returncode == 0, result.stderr
     assert "--no-multicast-scouting" in result.stdout
 
 
 def test_unknown_command_is_a_clear_error() -> None:
-    result = run("-m", "services.cli", "fly-to-the-moon")
+    result = run("-m", "rssiloc", "fly-to-the-moon")
     assert result.returncode == 2
     assert "unknown command" in result.stderr

@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 import pytest
+from rssiloc.schemas import keys
+from rssiloc.schemas.messages import Estimate
+from rssiloc.services.estimator.synthetic import flight
+from rssiloc.services.runtime.bus import Bus
+from rssiloc.services.runtime.geo import geodesic_distance_m
 
-from schemas import keys
-from schemas.messages import Estimate
-from services.estimator.synthetic import flight
-from services.runtime.bus import Bus
-from services.runtime.geo import geodesic_distance_m
 from tests.harness import LocalBus, Waiter, wait_until
 
 N = 200
@@ -17,8 +17,9 @@ N = 200
 @pytest.mark.integration
 @pytest.mark.timeout(90)
 def test_late_calibration_and_two_sites(bus: LocalBus) -> None:
-    gcs = bus.start("est-gcs", "services.estimator", "--site", "gcs", "--method", "svd,paper", "--log-level", "DEBUG")
-    onboard = bus.start("est-onboard", "services.estimator", "--site", "onboard", "--method", "svd")
+    gcs = bus.start("est-gcs", "rssiloc.services.estimator", "--site", "gcs", "--method", "svd,paper",
+                    "--log-level", "DEBUG")
+    onboard = bus.start("est-onboard", "rssiloc.services.estimator", "--site", "onboard", "--method", "svd")
     bus.wait_alive("estimator", 2, timeout=30, proc=gcs)
     estimates = Waiter()
     pub = Bus(bus.session)
@@ -33,7 +34,7 @@ def test_late_calibration_and_two_sites(bus: LocalBus) -> None:
     with estimates.cond:
         assert got == []
     # the calibration comes late, by hand: `rssiloc calibrate` (AdvancedPublisher with a cache)
-    cal = bus.start("calibrate", "services.estimator.calibrate", "--channel", "0", "--p0", "-40", "--d0", "100",
+    cal = bus.start("calibrate", "rssiloc.services.estimator.calibrate", "--channel", "0", "--p0", "-40", "--d0", "100",
                     "--n", "2", "--vehicle", "7")
     assert cal.popen.wait(30) == 0, cal.log()
     assert "a subscriber matched" in cal.log()

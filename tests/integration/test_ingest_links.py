@@ -9,10 +9,10 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from rssiloc.schemas.messages import RssiSample, ServiceStatus, VehiclePosition
+from rssiloc.schemas.validation import decode
+from rssiloc.services.runtime import mavlink_dialect
 
-from schemas.messages import RssiSample, ServiceStatus, VehiclePosition
-from schemas.validation import decode
-from services.runtime import mavlink_dialect
 from tests.harness import REPO, LocalBus, free_port, wait_on
 
 MOD = mavlink_dialect.load()
@@ -53,7 +53,7 @@ def scans(mav: Any, first: int, n: int) -> list[bytes]:
 def test_tlog_is_a_one_shot_conversion(bus: LocalBus) -> None:
     inbox = Inbox()
     sub = bus.session.declare_subscriber("rssiloc/**", inbox)
-    proc = bus.start("ingest", "services.ingest", "--mavlink", str(REPO / "tests/data/sunsun24_prefix.tlog"),
+    proc = bus.start("ingest", "rssiloc.services.ingest", "--mavlink", str(REPO / "tests/data/sunsun24_prefix.tlog"),
                      "--position-rate-hz", "0")
     assert proc.popen.wait(30) == 0, proc.log()
     assert inbox.wait(lambda: len(inbox.positions) == 29 and inbox.status)
@@ -70,7 +70,8 @@ def test_udp_source_that_goes_silent_and_comes_back(bus: LocalBus) -> None:
     port = free_port(socket.SOCK_DGRAM)
     inbox = Inbox()
     bus.session.declare_subscriber("rssiloc/**", inbox)
-    proc = bus.start("ingest", "services.ingest", "--mavlink", f"udpin:127.0.0.1:{port}", "--status-period-s", "0.2")
+    proc = bus.start("ingest", "rssiloc.services.ingest", "--mavlink", f"udpin:127.0.0.1:{port}",
+                     "--status-period-s", "0.2")
     bus.wait_alive("ingest", proc=proc)
     mav = MOD.MAVLink(None, srcSystem=2, srcComponent=158)
     for frame in scans(mav, 0, 5):
@@ -98,7 +99,7 @@ def test_tcp_link_that_drops_and_comes_back(bus: LocalBus) -> None:
     port = server.getsockname()[1]
     inbox = Inbox()
     bus.session.declare_subscriber("rssiloc/**", inbox)
-    proc = bus.start("ingest", "services.ingest", "--mavlink", f"tcp:127.0.0.1:{port}", "--vehicle", "uav9")
+    proc = bus.start("ingest", "rssiloc.services.ingest", "--mavlink", f"tcp:127.0.0.1:{port}", "--vehicle", "uav9")
     bus.wait_alive("ingest", proc=proc)
     mav = MOD.MAVLink(None, srcSystem=1, srcComponent=158)
     try:
@@ -126,7 +127,7 @@ def test_signing_key_rejects_unsigned_scans(bus: LocalBus, tmp_path: Path) -> No
     port = free_port(socket.SOCK_DGRAM)
     inbox = Inbox()
     bus.session.declare_subscriber("rssiloc/**", inbox)
-    proc = bus.start("ingest", "services.ingest", "--mavlink", f"udpin:127.0.0.1:{port}",
+    proc = bus.start("ingest", "rssiloc.services.ingest", "--mavlink", f"udpin:127.0.0.1:{port}",
                      "--signing-key", str(key_file), "--status-period-s", "0.2")
     bus.wait_alive("ingest", proc=proc)
     signed = MOD.MAVLink(None, srcSystem=1, srcComponent=158)

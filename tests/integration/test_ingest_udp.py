@@ -15,9 +15,9 @@ from typing import Any
 
 import numpy as np
 import pytest
+from rssiloc.schemas.messages import RssiSample, ServiceStatus
+from rssiloc.schemas.validation import decode
 
-from schemas.messages import RssiSample, ServiceStatus
-from schemas.validation import decode
 from tests.harness import LocalBus, free_port, wait_on
 from tests.stock_mavlink import build_stock_dialect
 
@@ -74,7 +74,7 @@ def test_10000_scans_with_garbage_and_broken_crcs(bus: LocalBus, tmp_path: Path)
     port = free_port(socket.SOCK_DGRAM)
     got = Collector()
     sub = bus.session.declare_subscriber("rssiloc/**", got.on_sample)
-    proc = bus.start("ingest", "services.ingest", "--mavlink", f"udpin:127.0.0.1:{port}", "--vehicle", "uav1",
+    proc = bus.start("ingest", "rssiloc.services.ingest", "--mavlink", f"udpin:127.0.0.1:{port}", "--vehicle", "uav1",
                      "--status-period-s", "0.5")
     bus.wait_alive("ingest", proc=proc)
 

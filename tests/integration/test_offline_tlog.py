@@ -9,9 +9,8 @@ import sys
 from pathlib import Path
 
 import pytest
-
-from services.offline.loaders import load
-from services.runtime.processes import REPO, child_env, free_port
+from rssiloc.services.offline.loaders import load
+from rssiloc.services.runtime.processes import REPO, child_env, free_port
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(120)]
 
@@ -19,7 +18,7 @@ pytestmark = [pytest.mark.integration, pytest.mark.timeout(120)]
 def fly(tmp_path: Path, *extra: str) -> tuple[Path, Path]:
     tlog, csv_path = tmp_path / "f.tlog", tmp_path / "f.csv"
     sink = f"udpout:127.0.0.1:{free_port(socket.SOCK_DGRAM)}"  # nobody listens: the tlog is what we want
-    run = subprocess.run([sys.executable, "-m", "services.cli", "simulate", "--scenario", "demo", "--seed", "5",
+    run = subprocess.run([sys.executable, "-m", "rssiloc", "simulate", "--scenario", "demo", "--seed", "5",
                           "--duration", "300", "--max", "--mavlink", sink, "--tlog", str(tlog), "--csv", str(csv_path),
                           "--no-multicast-scouting", "--log-level", "WARNING", *extra],
                          cwd=REPO, env=child_env(), capture_output=True, text=True, timeout=100)
@@ -46,7 +45,7 @@ def test_tlog_samples_match_the_csv(tmp_path: Path, onboard: bool) -> None:
         g_lat, g_lon, g_rssi = got[k]
         assert abs(g_lat - lat) <= tol and abs(g_lon - lon) <= tol and g_rssi == pytest.approx(rssi, abs=0.005)
 
-    out = subprocess.run([sys.executable, "-m", "services.cli", "estimate", str(tlog), "--json"], cwd=REPO,
+    out = subprocess.run([sys.executable, "-m", "rssiloc", "estimate", str(tlog), "--json"], cwd=REPO,
                          env=child_env(), capture_output=True, text=True, timeout=100)
     assert out.returncode == 0, out.stderr
     assert '"method": "ml"' in out.stdout

@@ -16,14 +16,14 @@ from pathlib import Path
 
 import pytest
 from mcap.reader import make_reader
+from rssiloc.schemas import keys
+from rssiloc.schemas.messages import BY_NAME, Estimate, RssiSample, SimTruth
+from rssiloc.schemas.validation import decode
+from rssiloc.services.demo import EVERY, SITES, DemoResult, run_pipeline
+from rssiloc.services.estimator import __main__ as estimator_cli
+from rssiloc.services.estimator.engine import Estimator
+from rssiloc.services.runtime.bus import Bus
 
-from schemas import keys
-from schemas.messages import BY_NAME, Estimate, RssiSample, SimTruth
-from schemas.validation import decode
-from services.demo import EVERY, SITES, DemoResult, run_pipeline
-from services.estimator import __main__ as estimator_cli
-from services.estimator.engine import Estimator
-from services.runtime.bus import Bus
 from tests.harness import local_bus
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(240)]
@@ -118,11 +118,11 @@ def test_replay_into_a_fresh_estimator_gives_the_live_estimates(flown: tuple[Dem
                 cond.notify_all()
 
         Bus(bus.session).subscribe(keys.estimate_all(site="replayed"), Estimate, on_estimate)
-        est_proc = bus.start("estimator", "services.estimator", "--site", "replayed",
+        est_proc = bus.start("estimator", "rssiloc.services.estimator", "--site", "replayed",
                              "--method", ",".join(REPLAYED_METHODS), "--every", str(EVERY), "--beacon",
                              f"{beacon['channel']},{beacon['lat']},{beacon['lon']},{beacon['height_m']}")
         bus.wait_alive("estimator", proc=est_proc)
-        replay = bus.start("replay", "services.recorder.replay", str(result.mcap_path), "--max",
+        replay = bus.start("replay", "rssiloc.services.recorder.replay", str(result.mcap_path), "--max",
                            "--keys", "rssiloc/*/rssi/*")
         assert replay.wait(60) == 0, replay.log()
         deadline = time.monotonic() + 60

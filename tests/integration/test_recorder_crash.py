@@ -10,12 +10,12 @@ from pathlib import Path
 
 import pytest
 from mcap.reader import make_reader
+from rssiloc.schemas import keys
+from rssiloc.schemas.messages import RssiSample
+from rssiloc.schemas.validation import decode
+from rssiloc.services.recorder.recover import recover
+from rssiloc.services.runtime.processes import child_env
 
-from schemas import keys
-from schemas.messages import RssiSample
-from schemas.validation import decode
-from services.recorder.recover import recover
-from services.runtime.processes import child_env
 from tests.harness import REPO, LocalBus, start_recorder
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(90)]
@@ -52,6 +52,6 @@ def test_sigkill_loses_at_most_the_last_second(bus: LocalBus, tmp_path: Path) ->
     kept = sum(1 for t in older if t in got)
     assert kept >= 0.99 * len(older), (kept, len(older))
 
-    cli = subprocess.run([sys.executable, "-m", "services.cli", "recover", str(out), "--out", str(tmp_path / "c.mcap")],
+    cli = subprocess.run([sys.executable, "-m", "rssiloc", "recover", str(out), "--out", str(tmp_path / "c.mcap")],
                          cwd=REPO, env=child_env(), capture_output=True, text=True, timeout=60)
     assert cli.returncode == 0 and f"recovered {result.messages} messages" in cli.stdout, cli.stderr

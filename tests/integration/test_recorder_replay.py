@@ -7,10 +7,10 @@ from pathlib import Path
 import pytest
 import zenoh
 from mcap.reader import make_reader
+from rssiloc.schemas import keys
+from rssiloc.schemas.messages import RssiSample
+from rssiloc.schemas.validation import decode, encode
 
-from schemas import keys
-from schemas.messages import RssiSample
-from schemas.validation import decode, encode
 from tests.harness import LocalBus, Waiter, spawn, start_recorder
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(90)]
@@ -44,7 +44,7 @@ def test_record_then_replay_reproduces_the_stream(bus: LocalBus, tmp_path: Path)
 
     got = Waiter()
     me.subscribe(keys.rssi_all(), RssiSample, got)
-    replay = spawn("replay", ["services.recorder.replay", str(out), "--max", "--keys", "rssiloc/*/rssi/*",
+    replay = spawn("replay", ["rssiloc.services.recorder.replay", str(out), "--max", "--keys", "rssiloc/*/rssi/*",
                               *bus.client_flags()], tmp_path)
     assert replay.wait(60) == 0, replay.log()
     assert got.wait(lambda: len(got.items) >= N, 30), len(got.items)

@@ -9,9 +9,8 @@ import sys
 from pathlib import Path
 
 import pytest
-
-from services.runtime.processes import REPO, child_env
-from services.simulator.api import simulate
+from rssiloc.services.runtime.processes import REPO, child_env
+from rssiloc.services.simulator.api import simulate
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(120)]
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
@@ -23,7 +22,7 @@ def test_report_of_a_simulated_csv(tmp_path: Path) -> None:
     result.write_csv(csv_path)
     truth_path.write_text(json.dumps(result.truth))
     out, geo = tmp_path / "r" / "report.html", tmp_path / "r.geojson"
-    run = subprocess.run([sys.executable, "-m", "services.cli", "report", str(csv_path), "--truth", str(truth_path),
+    run = subprocess.run([sys.executable, "-m", "rssiloc", "report", str(csv_path), "--truth", str(truth_path),
                           "--out", str(out), "--geojson", str(geo), "--log-level", "WARNING"],
                          cwd=REPO, env=child_env(), capture_output=True, text=True, timeout=100)
     assert run.returncode == 0, run.stderr
@@ -52,6 +51,6 @@ def test_report_of_a_simulated_csv(tmp_path: Path) -> None:
 
 
 def test_report_of_a_missing_file_is_a_clear_error(tmp_path: Path) -> None:
-    run = subprocess.run([sys.executable, "-m", "services.cli", "report", str(tmp_path / "nope.mcap")],
+    run = subprocess.run([sys.executable, "-m", "rssiloc", "report", str(tmp_path / "nope.mcap")],
                          cwd=REPO, env=child_env(), capture_output=True, text=True, timeout=60)
     assert run.returncode == 2 and "no such file" in run.stderr

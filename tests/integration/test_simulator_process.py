@@ -1,4 +1,4 @@
-"""`python -m services.simulator` as a real process: liveliness on Zenoh, MAVLink over UDP, files, clean stop."""
+"""`python -m rssiloc.services.simulator` as a real process: liveliness on Zenoh, MAVLink over UDP, files, clean stop."""
 
 from __future__ import annotations
 
@@ -23,7 +23,7 @@ def test_simulator_process_sends_mavlink_and_writes_files(bus: LocalBus, tmp_pat
     sock.bind(("127.0.0.1", port))
     sock.settimeout(0.5)
     truth, csv, tlog = tmp_path / "truth.json", tmp_path / "sim.csv", tmp_path / "sim.tlog"
-    proc = bus.start("simulator", "services.simulator", "--scenario", "demo", "--seed", "4", "--duration", "40",
+    proc = bus.start("simulator", "rssiloc.services.simulator", "--scenario", "demo", "--seed", "4", "--duration", "40",
                      "--speed", "8", "--mavlink", f"udpout:127.0.0.1:{port}", "--truth", str(truth),
                      "--csv", str(csv), "--tlog", str(tlog))
     bus.wait_alive("simulator", 1, timeout=60, proc=proc)
@@ -55,7 +55,7 @@ def test_simulator_stops_cleanly_on_sigterm(bus: LocalBus, tmp_path: Path) -> No
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind(("127.0.0.1", port))
     sock.settimeout(20)
-    proc = bus.start("simulator", "services.simulator", "--scenario", "demo", "--speed", "1",
+    proc = bus.start("simulator", "rssiloc.services.simulator", "--scenario", "demo", "--speed", "1",
                      "--mavlink", f"udpout:127.0.0.1:{port}", "--tlog", str(tlog))
     bus.wait_alive("simulator", 1, timeout=60, proc=proc)
     first = sock.recv(65536)  # it is flying: a frame arrived

@@ -7,10 +7,10 @@ import csv
 from pathlib import Path
 
 import pytest
+from rssiloc.schemas import keys
+from rssiloc.schemas.messages import RssiSample
+from rssiloc.services.runtime.bus import Bus
 
-from schemas import keys
-from schemas.messages import RssiSample
-from services.runtime.bus import Bus
 from tests.harness import LocalBus, Waiter, free_port
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(120)]
@@ -20,10 +20,10 @@ def test_simulator_over_tcp_into_ingest(bus: LocalBus, tmp_path: Path) -> None:
     port = free_port()
     samples = Waiter()
     Bus(bus.session).subscribe(keys.rssi_all(), RssiSample, samples)
-    ingest = bus.start("ingest", "services.ingest", "--mavlink", f"tcpin:127.0.0.1:{port}")
+    ingest = bus.start("ingest", "rssiloc.services.ingest", "--mavlink", f"tcpin:127.0.0.1:{port}")
     bus.wait_alive("ingest", proc=ingest)
     csv_path = tmp_path / "f.csv"
-    sim = bus.start("simulator", "services.simulator", "--scenario", "demo", "--seed", "6", "--duration", "240",
+    sim = bus.start("simulator", "rssiloc.services.simulator", "--scenario", "demo", "--seed", "6", "--duration", "240",
                     "--speed", "60", "--mavlink", f"tcp:127.0.0.1:{port}", "--csv", str(csv_path))
     assert sim.wait(90) == 0, sim.log()
     with open(csv_path, newline="") as f:

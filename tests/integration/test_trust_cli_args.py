@@ -9,9 +9,9 @@ import time
 from pathlib import Path
 
 import pytest
+from rssiloc.services.cli import COMMANDS
+from rssiloc.services.runtime.processes import child_env
 
-from services.cli import COMMANDS
-from services.runtime.processes import child_env
 from tests.harness import REPO, free_port
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(90)]
@@ -20,7 +20,7 @@ FAST_S = 20.0  # an argument error returns at once; a session towards a router t
 
 def rssiloc(*argv: str) -> tuple[subprocess.CompletedProcess[str], float]:
     t0 = time.monotonic()
-    done = subprocess.run([sys.executable, "-m", "services.cli", *argv], cwd=REPO, env=child_env(),
+    done = subprocess.run([sys.executable, "-m", "rssiloc", *argv], cwd=REPO, env=child_env(),
                           capture_output=True, text=True, timeout=60, stdin=subprocess.DEVNULL)
     return done, time.monotonic() - t0
 
@@ -89,7 +89,7 @@ def test_estimate_exit_status_says_whether_an_estimate_was_made(tmp_path: Path) 
 
 
 def test_demo_never_overwrites_a_recording(tmp_path: Path) -> None:
-    from services.demo import free_name
+    from rssiloc.services.demo import free_name
 
     assert free_name(tmp_path, "flight", ".mcap") == tmp_path / "flight.mcap"
     (tmp_path / "flight.mcap").write_bytes(b"first")

@@ -7,8 +7,8 @@ import subprocess
 import sys
 
 import pytest
+from rssiloc.services.runtime.processes import child_env, free_port
 
-from services.runtime.processes import child_env, free_port
 from tests.harness import REPO
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(120)]
@@ -31,7 +31,7 @@ def run(module: str, *args: str) -> subprocess.CompletedProcess[str]:
     (("--site", "gcs", "--max-tracks", "0"), "--max-tracks"),
 ])
 def test_estimator_refuses_bad_flags_before_any_session(args: tuple[str, ...], names: str) -> None:
-    r = run("services.estimator", *args)
+    r = run("rssiloc.services.estimator", *args)
     assert r.returncode == 2, (r.returncode, r.stderr)
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("rssiloc estimator: error:") and names in lines[0], r.stderr
@@ -48,7 +48,7 @@ def test_estimator_refuses_bad_flags_before_any_session(args: tuple[str, ...], n
     (("--p0", "-40", "--d0", "100", "--n", "2", "--linger", "-1"), "--linger"),
 ])
 def test_calibrate_refuses_bad_flags_before_any_session(args: tuple[str, ...], names: str) -> None:
-    r = run("services.estimator.calibrate", "--channel", "0", *args)
+    r = run("rssiloc.services.estimator.calibrate", "--channel", "0", *args)
     assert r.returncode == 2, (r.returncode, r.stderr)
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("rssiloc calibrate: error:") and names in lines[0], r.stderr

@@ -16,13 +16,13 @@ from pathlib import Path
 
 import pytest
 from mcap.reader import make_reader
+from rssiloc.schemas import keys
+from rssiloc.schemas.messages import T_NS_MAX, Calibration, Estimate, RssiSample, ServiceStatus
+from rssiloc.schemas.validation import decode, encode
+from rssiloc.services.estimator.synthetic import flight
+from rssiloc.services.runtime.bus import Bus
+from rssiloc.services.runtime.geo import geodesic_distance_m
 
-from schemas import keys
-from schemas.messages import T_NS_MAX, Calibration, Estimate, RssiSample, ServiceStatus
-from schemas.validation import decode, encode
-from services.estimator.synthetic import flight
-from services.runtime.bus import Bus
-from services.runtime.geo import geodesic_distance_m
 from tests.harness import LocalBus, Waiter, start_recorder, wait_until
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(180)]
@@ -91,7 +91,7 @@ def test_hostile_cache_neither_kills_nor_crash_loops_estimator_or_recorder(bus: 
         return [e for _k, e in estimates.items if e.n_samples == N and e.channel == 0]
 
     for run in (1, 2):
-        est = bus.start(f"estimator-{run}", "services.estimator", "--site", "gcs", "--method", "ml")
+        est = bus.start(f"estimator-{run}", "rssiloc.services.estimator", "--site", "gcs", "--method", "ml")
         bus.wait_alive("estimator", proc=est)
         # every run re-reads the whole cache and gets to the valid samples' final estimate
         log_of: Callable[[], str] = est.log

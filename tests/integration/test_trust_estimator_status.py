@@ -5,19 +5,19 @@ impersonating it in the payload) talks on the same bus."""
 from __future__ import annotations
 
 import pytest
+from rssiloc.schemas import keys
+from rssiloc.schemas.messages import ServiceStatus
+from rssiloc.schemas.validation import encode
+from rssiloc.services.estimator.synthetic import flight
+from rssiloc.services.runtime.bus import Bus
 
-from schemas import keys
-from schemas.messages import ServiceStatus
-from schemas.validation import encode
-from services.estimator.synthetic import flight
-from services.runtime.bus import Bus
 from tests.harness import LocalBus, Waiter
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(90)]
 
 
 def test_a_vehicle_status_counts_only_that_vehicle(bus: LocalBus) -> None:
-    est = bus.start("estimator", "services.estimator", "--site", "gcs", "--vehicle", "v1")
+    est = bus.start("estimator", "rssiloc.services.estimator", "--site", "gcs", "--vehicle", "v1")
     bus.wait_alive("estimator", proc=est)
     me = Bus(bus.session)
     status = Waiter()

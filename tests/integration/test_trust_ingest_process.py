@@ -10,10 +10,10 @@ from typing import Any
 
 import numpy as np
 import pytest
+from rssiloc.schemas.messages import RssiSample, ServiceStatus
+from rssiloc.schemas.validation import decode
+from rssiloc.services.runtime import mavlink_dialect
 
-from schemas.messages import RssiSample, ServiceStatus
-from schemas.validation import decode
-from services.runtime import mavlink_dialect
 from tests.harness import LocalBus, free_port, wait_on
 from tests.unit.test_trust_ingest_signing import KEY, flight, off_track_m
 
@@ -53,7 +53,8 @@ def test_hostile_frames_then_100_valid_scans_all_pass(bus: LocalBus) -> None:
     port = free_port(socket.SOCK_DGRAM)
     inbox = Inbox()
     sub = bus.session.declare_subscriber("rssiloc/**", inbox)
-    proc = bus.start("ingest", "services.ingest", "--mavlink", f"udpin:127.0.0.1:{port}", "--status-period-s", "0.2")
+    proc = bus.start("ingest", "rssiloc.services.ingest", "--mavlink", f"udpin:127.0.0.1:{port}",
+                     "--status-period-s", "0.2")
     bus.wait_alive("ingest", proc=proc)
     m = MOD.MAVLink(None, srcSystem=3, srcComponent=158)
     other = MOD.MAVLink(None, srcSystem=4, srcComponent=158)
@@ -93,7 +94,7 @@ def test_signed_link_forged_unsigned_position_and_clock_are_rejected(bus: LocalB
     port = free_port(socket.SOCK_DGRAM)
     inbox = Inbox()
     sub = bus.session.declare_subscriber("rssiloc/**", inbox)
-    proc = bus.start("ingest", "services.ingest", "--mavlink", f"udpin:127.0.0.1:{port}", "--signing-key",
+    proc = bus.start("ingest", "rssiloc.services.ingest", "--mavlink", f"udpin:127.0.0.1:{port}", "--signing-key",
                      str(key_file), "--status-period-s", "0.2")
     bus.wait_alive("ingest", proc=proc)
     frames, forged = flight()

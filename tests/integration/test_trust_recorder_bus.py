@@ -10,12 +10,12 @@ from pathlib import Path
 import pytest
 import zenoh
 from mcap.reader import make_reader
+from rssiloc.schemas import keys
+from rssiloc.schemas.messages import RssiSample
+from rssiloc.schemas.validation import encode
+from rssiloc.services.recorder.mcap_sink import McapSink
+from rssiloc.services.runtime.bus import Bus
 
-from schemas import keys
-from schemas.messages import RssiSample
-from schemas.validation import encode
-from services.recorder.mcap_sink import McapSink
-from services.runtime.bus import Bus
 from tests.harness import LocalBus, Proc, Waiter, start_recorder
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(90)]
@@ -103,7 +103,7 @@ def test_replay_of_a_crashed_recording_sends_what_is_intact_then_names_recover(b
     got = Waiter()
     me = Bus(bus.session)
     me.subscribe(keys.rssi("v1", 0), RssiSample, got)
-    replay = bus.start("replay", "services.recorder.replay", str(crashed), "--max")
+    replay = bus.start("replay", "rssiloc.services.recorder.replay", str(crashed), "--max")
     assert replay.wait(30) == 1
     assert got.wait(lambda: len(got.items) >= 40, 10)
     assert sorted(m.t_ns for _k, m in got.items) == [T0 + i for i in range(40)]

@@ -14,12 +14,12 @@ from pathlib import Path
 
 import pytest
 from mcap.reader import make_reader
+from rssiloc.schemas import keys
+from rssiloc.schemas.messages import RssiSample
+from rssiloc.schemas.validation import encode
+from rssiloc.services.recorder.mcap_sink import McapSink
+from rssiloc.services.runtime.processes import child_env, free_port
 
-from schemas import keys
-from schemas.messages import RssiSample
-from schemas.validation import encode
-from services.recorder.mcap_sink import McapSink
-from services.runtime.processes import child_env, free_port
 from tests.harness import REPO
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(120)]
@@ -27,7 +27,7 @@ T0 = 1_714_554_000_000_000_000
 
 
 def rssiloc(*argv: str, timeout: float = 60) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "services.cli", *argv], cwd=REPO, env=child_env(),
+    return subprocess.run([sys.executable, "-m", "rssiloc", *argv], cwd=REPO, env=child_env(),
                           capture_output=True, text=True, timeout=timeout)
 
 

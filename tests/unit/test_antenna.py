@@ -5,9 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from services.estimator.antenna import FLOOR_DB, body_z_ned, dipole_gain_db
-from services.simulator.channel import Link, antenna_gain_db
+from rssiloc.services.estimator.antenna import FLOOR_DB, body_z_ned, dipole_gain_db
+from rssiloc.services.simulator.channel import Link, antenna_gain_db
 
 
 def test_agrees_with_the_simulators_pattern_above_the_floor() -> None:

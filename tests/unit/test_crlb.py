@@ -4,17 +4,16 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from services.estimator.crlb import (
+from rssiloc.services.estimator.crlb import (
     bound_median_error_m,
     bound_rms_error_m,
     fading_max_std_db,
     fisher_information,
     position_bound,
 )
-from services.estimator.ml import ml_estimate, weak_prior
-from services.estimator.pathloss import distance_to_rssi
-from services.estimator.synthetic import lawnmower_xy
+from rssiloc.services.estimator.ml import ml_estimate, weak_prior
+from rssiloc.services.estimator.pathloss import distance_to_rssi
+from rssiloc.services.estimator.synthetic import lawnmower_xy
 
 
 def geometry(n: int = 300) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

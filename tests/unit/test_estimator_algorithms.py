@@ -4,16 +4,15 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from services.estimator.calibration import fit_pathloss
-from services.estimator.hull import max_pairwise_haversine_m
-from services.estimator.loiter import detect_first_loiter
-from services.estimator.multilateration import solve
-from services.estimator.paper import PaperParams, PaperTrack, paper_iteration, select_nodes
-from services.estimator.pathloss import distance_to_rssi, horizontal_range_sq, rssi_to_distance
-from services.estimator.svd import svd_estimate
-from services.estimator.synthetic import circle_xy, flight
-from services.runtime.geo import LocalFrame, geodesic_distance_m, haversine_m
+from rssiloc.services.estimator.calibration import fit_pathloss
+from rssiloc.services.estimator.hull import max_pairwise_haversine_m
+from rssiloc.services.estimator.loiter import detect_first_loiter
+from rssiloc.services.estimator.multilateration import solve
+from rssiloc.services.estimator.paper import PaperParams, PaperTrack, paper_iteration, select_nodes
+from rssiloc.services.estimator.pathloss import distance_to_rssi, horizontal_range_sq, rssi_to_distance
+from rssiloc.services.estimator.svd import svd_estimate
+from rssiloc.services.estimator.synthetic import circle_xy, flight
+from rssiloc.services.runtime.geo import LocalFrame, geodesic_distance_m, haversine_m
 
 SITES = [(40.806, 29.359), (69.65, 18.96), (-33.9, 151.2), (0.5, 179.9995)]  # GTU, 69 N, south, antimeridian
 
@@ -45,7 +44,7 @@ def test_three_nodes_is_determined_with_zero_error() -> None:
 
 
 def test_three_node_iteration_does_not_win_over_four() -> None:
-    from services.estimator.paper import Iteration
+    from rssiloc.services.estimator.paper import Iteration
 
     idx = np.zeros(0, dtype=np.intp)
     it3 = Iteration(1, 0.0, 0.0, 0.0, 3, 3, 50, idx)

@@ -4,12 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from schemas.messages import Calibration, RssiSample
-from services.estimator.engine import Beacon, EngineConfig, Estimator, FixedCalibration
-from services.estimator.pathloss import distance_to_rssi
-from services.estimator.synthetic import T0_NS, circle_xy, flight, lawnmower_xy
-from services.runtime.geo import LocalFrame, geodesic_distance_m
+from rssiloc.schemas.messages import Calibration, RssiSample
+from rssiloc.services.estimator.engine import Beacon, EngineConfig, Estimator, FixedCalibration
+from rssiloc.services.estimator.pathloss import distance_to_rssi
+from rssiloc.services.estimator.synthetic import T0_NS, circle_xy, flight, lawnmower_xy
+from rssiloc.services.runtime.geo import LocalFrame, geodesic_distance_m
 
 TX = (40.806, 29.359)
 

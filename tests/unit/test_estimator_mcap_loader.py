@@ -4,11 +4,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from schemas import keys
-from schemas.messages import Calibration, RssiSample
-from schemas.validation import encode
-from services.offline.loaders import load
-from services.recorder.mcap_sink import McapSink
+from rssiloc.schemas import keys
+from rssiloc.schemas.messages import Calibration, RssiSample
+from rssiloc.schemas.validation import encode
+from rssiloc.services.offline.loaders import load
+from rssiloc.services.recorder.mcap_sink import McapSink
 
 
 def test_mcap_samples_and_calibrations(tmp_path: Path) -> None:

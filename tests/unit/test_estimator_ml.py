@@ -4,16 +4,15 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from services.estimator.censoring import censored_flags, detect_limits
-from services.estimator.dedup import merge_repeated
-from services.estimator.engine import EngineConfig, Estimator
-from services.estimator.ml import ml_estimate, weak_prior
-from services.estimator.pathloss import distance_to_rssi
-from services.estimator.segments import airborne_mask
-from services.estimator.synthetic import flight, lawnmower_xy
-from services.estimator.uncertainty import circle_probability, inside_ellipse, radius_for
-from services.runtime.geo import geodesic_distance_m
+from rssiloc.services.estimator.censoring import censored_flags, detect_limits
+from rssiloc.services.estimator.dedup import merge_repeated
+from rssiloc.services.estimator.engine import EngineConfig, Estimator
+from rssiloc.services.estimator.ml import ml_estimate, weak_prior
+from rssiloc.services.estimator.pathloss import distance_to_rssi
+from rssiloc.services.estimator.segments import airborne_mask
+from rssiloc.services.estimator.synthetic import flight, lawnmower_xy
+from rssiloc.services.estimator.uncertainty import circle_probability, inside_ellipse, radius_for
+from rssiloc.services.runtime.geo import geodesic_distance_m
 
 TX = (40.806, 29.359)
 

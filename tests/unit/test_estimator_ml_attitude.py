@@ -9,12 +9,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-from services.estimator.ml import ml_estimate, weak_prior
-from services.estimator.pathloss import distance_to_rssi
-from services.estimator.track import Track
-from services.offline.loaders import load_csv
-from services.simulator.channel import Link, antenna_gain_db
+from rssiloc.services.estimator.ml import ml_estimate, weak_prior
+from rssiloc.services.estimator.pathloss import distance_to_rssi
+from rssiloc.services.estimator.track import Track
+from rssiloc.services.offline.loaders import load_csv
+from rssiloc.services.simulator.channel import Link, antenna_gain_db
 
 G = 9.81
 

@@ -4,10 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from services.estimator.latency import best_lag, shift
-from services.estimator.ml import Prior, ml_estimate, weak_prior
-from services.estimator.synthetic import lawnmower_xy
+from rssiloc.services.estimator.latency import best_lag, shift
+from rssiloc.services.estimator.ml import Prior, ml_estimate, weak_prior
+from rssiloc.services.estimator.synthetic import lawnmower_xy
 
 POS_REPEAT = 10  # a 30 Hz receiver against a 3 Hz GPS, as on the AERPAW runs
 

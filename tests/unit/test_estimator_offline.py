@@ -6,10 +6,9 @@ import json
 from pathlib import Path
 
 import pytest
-
-from services.estimator.synthetic import flight
-from services.offline import estimate as offline
-from services.runtime.geo import geodesic_distance_m
+from rssiloc.services.estimator.synthetic import flight
+from rssiloc.services.offline import estimate as offline
+from rssiloc.services.runtime.geo import geodesic_distance_m
 
 TX = (69.65, 18.96)  # 69 N
 

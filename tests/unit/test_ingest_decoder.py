@@ -6,11 +6,10 @@ import logging
 from types import SimpleNamespace
 
 import pytest
-
-from schemas.messages import RssiSample, VehiclePosition
-from services.ingest.decoder import Decoder
-from services.ingest.positions import Fix, PositionTrack, interpolate
-from services.runtime.counters import Counters
+from rssiloc.schemas.messages import RssiSample, VehiclePosition
+from rssiloc.services.ingest.decoder import Decoder
+from rssiloc.services.ingest.positions import Fix, PositionTrack, interpolate
+from rssiloc.services.runtime.counters import Counters
 
 NO = 32767
 NOPOS = 2147483647

@@ -5,10 +5,9 @@ from __future__ import annotations
 import logging
 
 import numpy as np
-
-from services.ingest.reader import MessageReader
-from services.runtime import mavlink_dialect
-from services.runtime.counters import Counters
+from rssiloc.services.ingest.reader import MessageReader
+from rssiloc.services.runtime import mavlink_dialect
+from rssiloc.services.runtime.counters import Counters
 
 MOD = mavlink_dialect.load()
 NO = 32767

@@ -7,12 +7,11 @@ from types import SimpleNamespace
 
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-from schemas.validation import decode, encode
-from services.ingest.decoder import Decoder
-from services.ingest.reader import MessageReader
-from services.runtime import mavlink_dialect
-from services.runtime.counters import Counters
+from rssiloc.schemas.validation import decode, encode
+from rssiloc.services.ingest.decoder import Decoder
+from rssiloc.services.ingest.reader import MessageReader
+from rssiloc.services.runtime import mavlink_dialect
+from rssiloc.services.runtime.counters import Counters
 
 MOD = mavlink_dialect.load()
 NO = 32767

@@ -7,11 +7,10 @@ import logging
 from pathlib import Path
 
 import pytest
-
-from services.ingest.reader import MessageReader
-from services.ingest.signing import SignatureChecker, load_key
-from services.runtime import mavlink_dialect
-from services.runtime.counters import Counters
+from rssiloc.services.ingest.reader import MessageReader
+from rssiloc.services.ingest.signing import SignatureChecker, load_key
+from rssiloc.services.runtime import mavlink_dialect
+from rssiloc.services.runtime.counters import Counters
 
 MOD = mavlink_dialect.load()
 KEY = hashlib.sha256(b"correct horse battery staple").digest()

@@ -7,7 +7,7 @@ import struct
 import tty
 from pathlib import Path
 
-from services.ingest.sources import SerialSource, TlogSource, open_source
+from rssiloc.services.ingest.sources import SerialSource, TlogSource, open_source
 
 
 def test_serial_pty_read_then_device_disappears() -> None:

@@ -6,12 +6,11 @@ import logging
 from pathlib import Path
 
 import pytest
-
-from schemas.messages import VehiclePosition
-from services.ingest.decoder import Decoder
-from services.ingest.reader import MessageReader
-from services.ingest.sources import TlogSource
-from services.runtime.counters import Counters
+from rssiloc.schemas.messages import VehiclePosition
+from rssiloc.services.ingest.decoder import Decoder
+from rssiloc.services.ingest.reader import MessageReader
+from rssiloc.services.ingest.sources import TlogSource
+from rssiloc.services.runtime.counters import Counters
 
 DATA = Path(__file__).resolve().parents[1] / "data"
 

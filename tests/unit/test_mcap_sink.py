@@ -6,11 +6,10 @@ import json
 from pathlib import Path
 
 from mcap.reader import make_reader
-
-from schemas import keys
-from schemas.messages import RssiSample
-from schemas.validation import encode
-from services.recorder.mcap_sink import McapSink
+from rssiloc.schemas import keys
+from rssiloc.schemas.messages import RssiSample
+from rssiloc.schemas.validation import encode
+from rssiloc.services.recorder.mcap_sink import McapSink
 
 
 def sample(i: int) -> RssiSample:

@@ -6,10 +6,9 @@ import math
 
 import numpy as np
 import pytest
-
-from services.simulator import channel as C
-from services.simulator import plan as P
-from services.simulator.flight import Airframe, Wind, fly
+from rssiloc.services.simulator import channel as C
+from rssiloc.services.simulator import plan as P
+from rssiloc.services.simulator.flight import Airframe, Wind, fly
 
 
 def _link(**kw: object) -> C.Link:

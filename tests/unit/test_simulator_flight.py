@@ -6,9 +6,8 @@ import math
 
 import numpy as np
 import pytest
-
-from services.simulator import plan as P
-from services.simulator.flight import MODE_LOITER, Airframe, G, Wind, fly
+from rssiloc.services.simulator import plan as P
+from rssiloc.services.simulator.flight import MODE_LOITER, Airframe, G, Wind, fly
 
 
 def _plan(loiter_radius: float = 150.0, survey: tuple[P.Leg, ...] = ()) -> P.Plan:

@@ -12,9 +12,9 @@ from types import ModuleType
 
 import numpy as np
 import pytest
+from rssiloc.services.simulator.api import SimResult, simulate
+from rssiloc.services.simulator.mavlink_out import INT16_MAX, INT32_MAX, Encoders, send
 
-from services.simulator.api import SimResult, simulate
-from services.simulator.mavlink_out import INT16_MAX, INT32_MAX, Encoders, send
 from tests.stock_mavlink import build_stock_dialect
 
 REPO = Path(__file__).resolve().parents[2]

@@ -9,10 +9,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-from services.runtime.geo import geodesic_distance_m
-from services.simulator.api import simulate
-from services.simulator.sensor import SensorModel, add_noise, quantise, window_max
+from rssiloc.services.runtime.geo import geodesic_distance_m
+from rssiloc.services.simulator.api import simulate
+from rssiloc.services.simulator.sensor import SensorModel, add_noise, quantise, window_max
 
 
 def test_quantisation_and_clipping() -> None:
@@ -59,7 +58,7 @@ def test_scans_are_1hz_quantised_and_in_range(demo) -> None:  # type: ignore[no-
 def test_scan_positions_are_gps_positions_near_the_truth(demo) -> None:  # type: ignore[no-untyped-def]
     tr, s = demo.trajectory, demo.scans
     steps = np.round((s.t_ns - demo.truth["t0_ns"]) / 1e8).astype(int)
-    from services.runtime.geo import LocalFrame
+    from rssiloc.services.runtime.geo import LocalFrame
     home = demo.truth["home"]
     lat, lon = LocalFrame(home["lat"], home["lon"]).to_geodetic(tr.x[steps], tr.y[steps])
     err = geodesic_distance_m(s.lat, s.lon, lat, lon)

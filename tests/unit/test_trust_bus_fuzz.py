@@ -21,12 +21,11 @@ from typing import Any
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-
-from schemas import keys
-from schemas.messages import MESSAGES, RssiSample
-from schemas.validation import INT64_MAX, INT64_MIN, MAX_PAYLOAD_BYTES, MessageError, decode, encode
-from services.runtime.bus import Bus
-from services.runtime.counters import Counters
+from rssiloc.schemas import keys
+from rssiloc.schemas.messages import MESSAGES, RssiSample
+from rssiloc.schemas.validation import INT64_MAX, INT64_MIN, MAX_PAYLOAD_BYTES, MessageError, decode, encode
+from rssiloc.services.runtime.bus import Bus
+from rssiloc.services.runtime.counters import Counters
 
 EXAMPLES = 300  # per test and message class; `pytest -q` reports each test's run, --hypothesis-show-statistics more
 FUZZ = settings(max_examples=EXAMPLES, deadline=None, suppress_health_check=[HealthCheck.too_slow])

@@ -10,19 +10,18 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-
-from services.runtime import router
-from services.runtime.zenoh_flags import add_zenoh_args, build_config, config_from_args
+from rssiloc.services.runtime import router
+from rssiloc.services.runtime.zenoh_flags import add_zenoh_args, build_config, config_from_args
 
 # every command with zenoh flags, with the least it needs to parse
 SERVICES: dict[str, list[str]] = {
-    "services.runtime.router": [],
-    "services.ingest.__main__": [],
-    "services.simulator.__main__": [],
-    "services.estimator.__main__": ["--site", "gcs"],
-    "services.estimator.calibrate": ["--channel", "0", "--p0", "-55", "--d0", "100", "--n", "2.2"],
-    "services.recorder.__main__": ["--out", "x.mcap"],
-    "services.recorder.replay": ["x.mcap"],
+    "rssiloc.services.runtime.router": [],
+    "rssiloc.services.ingest.__main__": [],
+    "rssiloc.services.simulator.__main__": [],
+    "rssiloc.services.estimator.__main__": ["--site", "gcs"],
+    "rssiloc.services.estimator.calibrate": ["--channel", "0", "--p0", "-55", "--d0", "100", "--n", "2.2"],
+    "rssiloc.services.recorder.__main__": ["--out", "x.mcap"],
+    "rssiloc.services.recorder.replay": ["x.mcap"],
 }
 
 
@@ -35,7 +34,7 @@ def listen_for(conf: object, mode: str) -> list[str]:
     return list(value.get(mode) or []) if isinstance(value, dict) else list(value)
 
 
-def parse(argv: list[str], module: str = "services.ingest.__main__") -> argparse.Namespace:
+def parse(argv: list[str], module: str = "rssiloc.services.ingest.__main__") -> argparse.Namespace:
     return importlib.import_module(module).build_parser().parse_args(argv)  # type: ignore[no-any-return]
 
 
@@ -47,7 +46,7 @@ def is_loopback(endpoint: str) -> bool:
 def test_every_service_without_flags_is_loopback_only_and_does_not_scout(module: str) -> None:
     conf = config_from_args(parse(SERVICES[module], module))
     mode = get(conf, "mode")
-    assert mode == ("router" if module == "services.runtime.router" else "peer")
+    assert mode == ("router" if module == "rssiloc.services.runtime.router" else "peer")
     assert get(conf, "scouting/multicast/enabled") is False
     assert get(conf, "scouting/gossip/enabled") is False
     endpoints = listen_for(conf, mode)

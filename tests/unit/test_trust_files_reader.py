@@ -13,14 +13,13 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from mcap.reader import make_reader
-
-from schemas import keys
-from schemas.messages import RssiSample
-from schemas.validation import encode
-from services.recorder import recover as recover_cli
-from services.recorder.mcap_sink import McapSink
-from services.recorder.recover import NothingToRecover, recover
-from services.runtime.recording import RecordingError, RecordingScan, read_recording
+from rssiloc.schemas import keys
+from rssiloc.schemas.messages import RssiSample
+from rssiloc.schemas.validation import encode
+from rssiloc.services.recorder import recover as recover_cli
+from rssiloc.services.recorder.mcap_sink import McapSink
+from rssiloc.services.recorder.recover import NothingToRecover, recover
+from rssiloc.services.runtime.recording import RecordingError, RecordingScan, read_recording
 
 pytestmark = pytest.mark.timeout(60)
 CHUNKS = 5

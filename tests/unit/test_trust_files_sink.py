@@ -10,11 +10,10 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from mcap.reader import make_reader
-
-from schemas import keys
-from schemas.messages import RssiSample
-from schemas.validation import encode
-from services.recorder.mcap_sink import McapSink, RecordRejected, free_path, source_time_ns
+from rssiloc.schemas import keys
+from rssiloc.schemas.messages import RssiSample
+from rssiloc.schemas.validation import encode
+from rssiloc.services.recorder.mcap_sink import McapSink, RecordRejected, free_path, source_time_ns
 
 pytestmark = pytest.mark.timeout(120)
 JSON_RSSI = "application/json;RssiSample"

@@ -6,8 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-
-from services.ingest.__main__ import build_parser, main
+from rssiloc.services.ingest.__main__ import build_parser, main
 
 
 @pytest.mark.timeout(10)

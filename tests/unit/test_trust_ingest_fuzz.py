@@ -12,12 +12,11 @@ from dataclasses import dataclass
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-
-from schemas.messages import RssiSample
-from services.ingest.decoder import Decoder
-from services.ingest.reader import MessageReader
-from services.runtime import mavlink_dialect
-from services.runtime.counters import Counters
+from rssiloc.schemas.messages import RssiSample
+from rssiloc.services.ingest.decoder import Decoder
+from rssiloc.services.ingest.reader import MessageReader
+from rssiloc.services.runtime import mavlink_dialect
+from rssiloc.services.runtime.counters import Counters
 
 MOD = mavlink_dialect.load()
 NO = 32767

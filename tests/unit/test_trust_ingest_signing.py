@@ -9,14 +9,13 @@ import logging
 from typing import Any
 
 import pytest
-
-from schemas.messages import RssiSample
-from services.ingest.decoder import Decoder
-from services.ingest.reader import MessageReader
-from services.ingest.signing import SignatureChecker
-from services.runtime import mavlink_dialect
-from services.runtime.counters import Counters
-from services.runtime.geo import haversine_m
+from rssiloc.schemas.messages import RssiSample
+from rssiloc.services.ingest.decoder import Decoder
+from rssiloc.services.ingest.reader import MessageReader
+from rssiloc.services.ingest.signing import SignatureChecker
+from rssiloc.services.runtime import mavlink_dialect
+from rssiloc.services.runtime.counters import Counters
+from rssiloc.services.runtime.geo import haversine_m
 
 MOD = mavlink_dialect.load()
 KEY = hashlib.sha256(b"field key").digest()

@@ -7,12 +7,11 @@ import logging
 from types import SimpleNamespace
 
 import pytest
-
-from schemas.messages import T_NS_MAX, RssiSample
-from services.ingest.clock import BootClock, Update
-from services.ingest.decoder import MAX_SYSTEMS, Decoder
-from services.ingest.validate import TIME_CONFIRM, TimeGuard
-from services.runtime.counters import Counters
+from rssiloc.schemas.messages import T_NS_MAX, RssiSample
+from rssiloc.services.ingest.clock import BootClock, Update
+from rssiloc.services.ingest.decoder import MAX_SYSTEMS, Decoder
+from rssiloc.services.ingest.validate import TIME_CONFIRM, TimeGuard
+from rssiloc.services.runtime.counters import Counters
 
 NO = 32767
 NOPOS = 2147483647

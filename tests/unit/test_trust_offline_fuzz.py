@@ -9,8 +9,7 @@ from pathlib import Path
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-
-from services.offline.loaders import load
+from rssiloc.services.offline.loaders import load
 
 pytestmark = pytest.mark.timeout(120)
 HEAD = "time_s,lat,lon,alt_m,channel,rssi_dbm"

@@ -9,14 +9,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-from schemas.messages import Estimate
-from services.estimator import ml
-from services.estimator.engine import Beacon, EngineConfig, Estimator, FixedCalibration
-from services.estimator.synthetic import circle_xy, flight
-from services.offline import estimate as offline
-from services.offline.loaders import MAX_ROW_CHARS, Columns, Loaded, load
-from services.runtime.geo import geodesic_distance_m
+from rssiloc.schemas.messages import Estimate
+from rssiloc.services.estimator import ml
+from rssiloc.services.estimator.engine import Beacon, EngineConfig, Estimator, FixedCalibration
+from rssiloc.services.estimator.synthetic import circle_xy, flight
+from rssiloc.services.offline import estimate as offline
+from rssiloc.services.offline.loaders import MAX_ROW_CHARS, Columns, Loaded, load
+from rssiloc.services.runtime.geo import geodesic_distance_m
 
 pytestmark = pytest.mark.timeout(120)
 TX = (40.806, 29.359)
@@ -199,7 +198,7 @@ def test_offline_bulk_path_equals_the_live_engine(case: str) -> None:
 
 def test_ml_fits_a_bounded_number_of_samples(monkeypatch: pytest.MonkeyPatch) -> None:
     f = flight(*TX, n=3000, sigma_db=4.0, seed=2)
-    from services.runtime.geo import LocalFrame
+    from rssiloc.services.runtime.geo import LocalFrame
 
     x, y = LocalFrame(*TX).to_local(f.lat, f.lon)
     whole = ml.ml_estimate(x, y, f.rel_alt_m, f.rssi_dbm, ml.weak_prior(), sample_interval_s=1.0)
@@ -215,10 +214,10 @@ def test_ml_fits_a_bounded_number_of_samples(monkeypatch: pytest.MonkeyPatch) ->
 
 def test_a_recording_whose_first_sample_is_at_the_pole_still_estimates(tmp_path: Path,
                                                                        capsys: pytest.CaptureFixture[str]) -> None:
-    from schemas import keys
-    from schemas.messages import RssiSample
-    from schemas.validation import encode
-    from services.recorder.mcap_sink import McapSink
+    from rssiloc.schemas import keys
+    from rssiloc.schemas.messages import RssiSample
+    from rssiloc.schemas.validation import encode
+    from rssiloc.services.recorder.mcap_sink import McapSink
 
     f = flight(*TX, n=400, sigma_db=2.0)
     samples = [RssiSample(int(f.t_ns[0]) - 10**9, "v1", 0, 90.0, 0.0, 150.0, 100.0, -60.0)] + f.samples("v1")
@@ -234,7 +233,7 @@ def test_a_recording_whose_first_sample_is_at_the_pole_still_estimates(tmp_path:
 
 @pytest.mark.parametrize("case", ["one_wild_fix", "starts_wild", "moves_away", "moves_and_back"])
 def test_offline_bulk_path_applies_the_far_from_track_rule_as_live(case: str) -> None:
-    from services.estimator.engine import RESTART_AFTER, Rejected
+    from rssiloc.services.estimator.engine import RESTART_AFTER, Rejected
 
     f = flight(*TX, n=400, sigma_db=3.0, seed=7)
     good = f.samples(vehicle="v1")

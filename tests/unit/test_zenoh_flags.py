@@ -7,8 +7,7 @@ import json
 from pathlib import Path
 
 import pytest
-
-from services.runtime.zenoh_flags import add_zenoh_args, build_config, config_from_args
+from rssiloc.services.runtime.zenoh_flags import add_zenoh_args, build_config, config_from_args
 
 
 def conf_json(conf: object, key: str) -> object:

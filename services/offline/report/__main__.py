@@ -14,7 +14,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from services.estimator.cli_args import (
+from rssiloc.services.estimator.cli_args import (
     add_calibration_args,
     add_method_args,
     engine_config,
@@ -22,12 +22,12 @@ from services.estimator.cli_args import (
     parse_channels,
     parse_methods,
 )
-from services.offline.report.analysis import analyse
-from services.offline.report.data import load_report_input
-from services.offline.report.figure import render
-from services.offline.report.geojson import feature_collection
-from services.offline.report.html import render_html
-from services.runtime.service import add_common_args, one_line_errors, setup_logging
+from rssiloc.services.offline.report.analysis import analyse
+from rssiloc.services.offline.report.data import load_report_input
+from rssiloc.services.offline.report.figure import render
+from rssiloc.services.offline.report.geojson import feature_collection
+from rssiloc.services.offline.report.html import render_html
+from rssiloc.services.runtime.service import add_common_args, one_line_errors, setup_logging
 
 log = logging.getLogger("rssiloc.report")
 

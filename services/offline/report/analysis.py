@@ -6,14 +6,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
-
-from schemas.messages import Calibration, Estimate, TransmitterTruth
-from services.estimator.engine import EngineConfig, Estimator
-from services.estimator.loiter import Loiter, detect_first_loiter
-from services.estimator.paper import Iteration, cluster_labels
-from services.offline.estimate import self_calibrations
-from services.offline.report.data import ReportInput
-from services.runtime.geo import LocalFrame, haversine_m
+from rssiloc.schemas.messages import Calibration, Estimate, TransmitterTruth
+from rssiloc.services.estimator.engine import EngineConfig, Estimator
+from rssiloc.services.estimator.loiter import Loiter, detect_first_loiter
+from rssiloc.services.estimator.paper import Iteration, cluster_labels
+from rssiloc.services.offline.estimate import self_calibrations
+from rssiloc.services.offline.report.data import ReportInput
+from rssiloc.services.runtime.geo import LocalFrame, haversine_m
 
 Array = npt.NDArray[np.float64]
 

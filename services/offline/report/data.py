@@ -7,10 +7,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from schemas.messages import Calibration, Estimate, RssiSample, SimTruth, TransmitterTruth
-from schemas.validation import MessageError
-from services.offline.loaders import load
-from services.runtime.recording import read_recording
+from rssiloc.schemas.messages import Calibration, Estimate, RssiSample, SimTruth, TransmitterTruth
+from rssiloc.schemas.validation import MessageError
+from rssiloc.services.offline.loaders import load
+from rssiloc.services.runtime.recording import read_recording
 
 
 @dataclass

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from services.offline.report.analysis import Analysis
+from rssiloc.services.offline.report.analysis import Analysis
 
 MAX_TRACK_POINTS = 5000  # a LineString for a map; decimate long flights
 

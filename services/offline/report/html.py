@@ -6,8 +6,8 @@ import base64
 import html
 from pathlib import Path
 
-from services.offline.report.analysis import Analysis
-from services.offline.report.data import ReportInput
+from rssiloc.services.offline.report.analysis import Analysis
+from rssiloc.services.offline.report.data import ReportInput
 
 
 def _table(head: list[str], rows: list[list[str]], ident: str) -> str:
