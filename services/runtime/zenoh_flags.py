@@ -4,14 +4,18 @@ Safe defaults: nothing is exposed unless asked. Without flags a service is a pee
 (`tcp/127.0.0.1:0`; `rssiloc router` on `tcp/127.0.0.1:7447`) with multicast and gossip scouting off, so it talks
 only to the endpoints it is given. Listening on another interface is an explicit `--listen`, discovery an explicit
 `--multicast-scouting`, or either one a `--config` file. Precedence, per setting (mode, listen, scouting): a flag
-given on the command line, else the `--config` file's value, else the safe default. Every flag is unset (None or
-empty) by default so that a file's value is never overridden by a default nobody typed.
+given on the command line, else a `--cfg KEY:VALUE`, else the `--config` file's value, else the safe default. Every
+flag is unset (None or empty) by default so that a file's value is never overridden by a default nobody typed.
+`--cfg KEY:VALUE` (repeatable, as zenoh's own examples take it) sets any other zenoh setting: KEY a config path,
+VALUE JSON5, e.g. `--cfg 'transport/unicast/max_links:2'`; it is applied on top of the file and under the explicit
+flags, and a bad KEY or VALUE is an argument error (one line, exit 2) before any session opens.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import re
 from pathlib import Path
 from typing import Any
 
@@ -38,6 +42,9 @@ def add_zenoh_args(parser: argparse.ArgumentParser, default_mode: str = "peer") 
                             f"tcp/{LOOPBACK}:{ROUTER_PORT})")
     group.add_argument("--config", type=Path, metavar="FILE.json5",
                        help="zenoh configuration file; a flag given explicitly overrides it, defaults never do")
+    group.add_argument("--cfg", action="append", default=[], metavar="KEY:VALUE", type=cfg_item,
+                       help="any other zenoh setting: a config path and a JSON5 value, e.g. "
+                            "'transport/unicast/max_links:2' (repeatable; over the --config file, under the flags)")
     scouting = group.add_mutually_exclusive_group()
     scouting.add_argument("--multicast-scouting", dest="multicast_scouting", action="store_const", const=True,
                           default=None, help="discover peers and routers by UDP multicast and gossip "
@@ -45,6 +52,35 @@ def add_zenoh_args(parser: argparse.ArgumentParser, default_mode: str = "peer") 
     scouting.add_argument("--no-multicast-scouting", dest="multicast_scouting", action="store_const", const=False,
                           help="no multicast or gossip scouting: talk only to the endpoints given (the default)")
     parser.set_defaults(default_mode=default_mode)
+
+
+def cfg_item(text: str) -> tuple[str, str]:
+    """A `--cfg KEY:VALUE` flag, split at the first ':' (a VALUE such as an endpoint holds ':' itself)."""
+    key, sep, value = text.partition(":")
+    if not sep or not key.strip() or not value.strip():
+        raise argparse.ArgumentTypeError(f"--cfg {text!r}: expected KEY:VALUE, e.g. transport/unicast/max_links:2")
+    return key.strip(), value
+
+
+def _zenoh_reason(exc: BaseException) -> str:
+    """zenoh's ZError text as one line: its JSON5 message's last line ("expected ..."), without the source path."""
+    text = str(exc).split(" at /", 1)[0]
+    inner = re.search(r'msg: "(.*?)", location', text)
+    if inner:
+        lines = [ln.strip(" |=") for ln in inner.group(1).replace("\\n", "\n").splitlines()]
+        text = next((ln for ln in reversed(lines) if ln and not ln.startswith("-->")), text)
+    text = re.sub(r'^Str\("(.*)"\)$', r"\1", text.strip())
+    return text or type(exc).__name__
+
+
+def apply_cfg(conf: zenoh.Config, items: list[tuple[str, str]]) -> None:
+    """Each `--cfg` KEY:VALUE into `conf` (Config.insert_json5); ValueError with one line for a key zenoh does not
+    know or a value that is not JSON5 of the key's type."""
+    for key, value in items:
+        try:
+            conf.insert_json5(key, value)
+        except Exception as exc:  # zenoh.ZError; the reason is what the user needs
+            raise ValueError(f"--cfg {key}:{value}: {_zenoh_reason(exc)}") from None
 
 
 def _get(conf: zenoh.Config, key: str) -> Any:
@@ -84,10 +120,13 @@ def build_config(
     config_file: Path | None = None,
     multicast_scouting: bool | None = None,
     default_mode: str = "peer",
+    cfg: list[tuple[str, str]] | None = None,
 ) -> zenoh.Config:
-    """A zenoh.Config from the service flags (None/empty = not given): flag, else file, else the safe default.
-    Raises ValueError with one clear line for a bad file or a client that could reach nothing."""
+    """A zenoh.Config from the service flags (None/empty = not given): flag, else `cfg` (KEY, JSON5 VALUE) pairs,
+    else file, else the safe default. Raises ValueError with one clear line for a bad file, a bad `cfg` pair or a
+    client that could reach nothing."""
     conf = _load(config_file)
+    apply_cfg(conf, cfg or [])  # as if the file said it: the explicit flags below still win
     effective = mode or _get(conf, "mode") or default_mode
     if effective not in MODES:
         raise ValueError(f"zenoh mode {effective!r} in {config_file} is not one of {', '.join(MODES)}")
@@ -134,4 +173,4 @@ def _has_endpoints(value: Any, mode: str) -> bool:
 
 def config_from_args(args: argparse.Namespace) -> zenoh.Config:
     return build_config(args.mode, args.connect, args.listen, args.config, args.multicast_scouting,
-                        getattr(args, "default_mode", "peer"))
+                        getattr(args, "default_mode", "peer"), getattr(args, "cfg", None))
