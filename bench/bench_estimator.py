@@ -15,7 +15,8 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")  # process start, before numpy/skl
 
 import numpy as np  # noqa: E402
 from rssiloc.services.estimator.engine import EngineConfig, Estimator, FixedCalibration  # noqa: E402
-from rssiloc.services.estimator.synthetic import flight  # noqa: E402
+
+from tests.support.synthetic import flight  # noqa: E402
 
 TX = (40.806, 29.359)
 

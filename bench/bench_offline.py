@@ -8,7 +8,7 @@ fails on time.
 consecutive samples) costs in accuracy: N seeds of a 100,000-row log fitted whole and in runs of 5 (the 1M-row case's
 ratio), errors to the truth.
 
-The CSV is synthetic (services/estimator/synthetic): a UAV at 20 m/s, 100 m up, flying a 3 km lawnmower over and
+The CSV is synthetic (tests/support/synthetic): a UAV at 20 m/s, 100 m up, flying a 3 km lawnmower over and
 over, a reading every 0.1 s per channel (rows round-robin over the channels), log-distance RSSI with 6 dB of
 Gaussian shadowing and GPS noise of 1.5 m, one transmitter per channel. The estimate runs as a child process, so
 its peak RSS is its own (getrusage of the child).
@@ -27,8 +27,9 @@ from pathlib import Path
 
 import numpy as np
 from rssiloc.services.estimator.pathloss import distance_to_rssi
-from rssiloc.services.estimator.synthetic import T0_NS, lawnmower_xy
 from rssiloc.services.runtime.geo import LocalFrame, geodesic_distance_m
+
+from tests.support.synthetic import T0_NS, lawnmower_xy
 
 CENTRE = (40.806, 29.359)
 SPEED_MPS = 20.0

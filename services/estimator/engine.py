@@ -30,7 +30,9 @@ import logging
 import math
 import time
 from collections import OrderedDict
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import TypeVar
 
 import numpy as np
@@ -40,6 +42,7 @@ from rssiloc.services.estimator.calibration import D0_M, fit_pathloss
 from rssiloc.services.estimator.hull import hull_vertices, max_pairwise_haversine_m
 from rssiloc.services.estimator.loiter import LoiterParams, detect_first_loiter
 from rssiloc.services.estimator.ml import MLSolution, Prior, ml_estimate, weak_prior
+from rssiloc.services.estimator.multilateration import LinearSolution
 from rssiloc.services.estimator.paper import PaperParams, PaperTrack, paper_iteration, spread_ratio
 from rssiloc.services.estimator.svd import svd_estimate
 from rssiloc.services.estimator.track import Track
@@ -47,7 +50,6 @@ from rssiloc.services.runtime.geo import geodesic_distance_m, haversine_m
 
 log = logging.getLogger(__name__)
 
-METHODS = ("ml", "svd", "paper", "paper-rms")
 DEFAULT_METHOD = "ml"  # the best measured (bench/bench_accuracy.py); the paper's method stays available by name
 CAL_P0_SD_DB = 3.0  # a calibration's P0 as the ml prior: transmitter-to-transmitter spread of nominally equal units
 CAL_N_SD = 0.3  # ... and its n: a loiter's n is fitted on another link (the beacon's)
@@ -142,7 +144,8 @@ class _Channel:
         self.dmax: list[float] = []  # dmax[i-1]: diameter of samples [0, i*every)
         self._hull: np.ndarray = np.zeros(0, dtype=np.intp)
         self._hull_n = 0
-        self.papers = {m: PaperTrack(_paper_params(m, config)) for m in config.methods if m.startswith("paper")}
+        self.papers = {m: PaperTrack(_paper_params(m, config)) for m in config.methods
+                       if METHOD_TABLE[m].keeps_history}
         self.waiting_logged = False
         self.far: list[RssiSample] = []  # consecutive samples too far from the track (see RESTART_AFTER)
 
@@ -211,7 +214,7 @@ class Estimator:
         if n % cfg.every == 0:
             ch.note_boundary(n)
             if ch.active is None:
-                if "ml" in cfg.methods:
+                if _runs_uncalibrated(cfg):
                     out.estimates.extend(self._iterate(ch, n // cfg.every, final=True))
                 if not ch.waiting_logged:
                     log.info("%s channel %d: %d samples, waiting for a calibration", s.vehicle, s.channel, n)
@@ -291,7 +294,7 @@ class Estimator:
                     p.iterations.clear()
                     p.best = None
             if ch.active is None:
-                if "ml" in self.config.methods:
+                if _runs_uncalibrated(self.config):
                     out.estimates.extend(self._iterate(ch, last, final=True))
                 continue
             for i in range(1 if ch.papers else last, last + 1):
@@ -394,82 +397,153 @@ class Estimator:
     # -- estimation ---------------------------------------------------------------------------------------------
     def _iterate(self, ch: _Channel, i: int, final: bool) -> list[Estimate]:
         """Iteration i of a channel on samples [0, i*every); an Estimate per method when `final`. Without a
-        calibration only "ml" runs."""
-        cal = ch.active
-        n = i * self.config.every
+        calibration only the methods that need none (ml) run."""
+        it = Iteration(ch, i, i * self.config.every, final, self.config)
         tr = ch.track
-        x, y, rssi = tr.x[:n], tr.y[:n], tr.rssi_dbm[:n]
-        dz = tr.rel_alt_m[:n] - self.config.tx_height_m
         ests: list[Estimate] = []
         for method in self.config.methods:
-            t0 = time.perf_counter()
-            cov: MLSolution | None = None
-            if method == "ml":
-                if not final:
-                    continue  # a pure function of the samples: no history to keep
-                try:
-                    dt = np.diff(tr.t_ns[:n].astype(np.float64)) / 1e9  # float: no int64 overflow at any t_ns
-                    interval = float(np.median(dt)) if dt.size else None  # lag search only where it can matter
-                    cov = sol_ml = ml_estimate(x, y, dz, rssi, _ml_prior(cal, self.config.n_prior),
-                                               cal.d0_m if cal is not None else D0_M, starts=self._ml_starts(ch, n),
-                                               sample_interval_s=interval, attitude_rad=tr.attitude_rad[:n])
-                except ValueError as exc:
-                    log.debug("%s channel %d ml: %s", ch.vehicle, ch.channel, exc)
-                    continue
-                ex, ey, it, err, nodes = sol_ml.x, sol_ml.y, i, sol_ml.sigma_db, sol_ml.n_used
-                p0, d0, n_exp = sol_ml.p0_dbm, sol_ml.d0_m, sol_ml.n
-                source = cal.source if cal is not None and cal.source != "self" else "ml-self"
-            elif cal is None:
+            spec = METHOD_TABLE[method]
+            if spec.needs_calibration and it.cal is None:
                 continue
-            elif method == "svd":
-                if not final or spread_ratio(x, y) < self.config.paper.min_spread_ratio:
-                    continue  # samples on a line: the side of the line is unknown (see paper.PaperParams)
-                sol = svd_estimate(x, y, dz, rssi, cal.p0_dbm, cal.d0_m, cal.n)
-                ex, ey, it, err, nodes = sol.x, sol.y, i, sol.residual, sol.n_nodes
-                p0, d0, n_exp, source = cal.p0_dbm, cal.d0_m, cal.n, cal.source
-            else:
-                track = ch.papers[method]
-                it_res = paper_iteration(x, y, dz, rssi, ch.dmax[i - 1], i, cal.p0_dbm, cal.d0_m, cal.n,
-                                         track.params)
-                best = track.add(it_res)
-                if not final or best is None:
-                    continue
-                ex, ey, it, err, nodes = best.x, best.y, best.iteration, best.error, best.n_nodes
-                p0, d0, n_exp, source = cal.p0_dbm, cal.d0_m, cal.n, cal.source
+            t0 = time.perf_counter()
+            res = spec.fn(it, method)
+            if res is None:
+                continue
             assert tr.frame is not None
-            if not (np.isfinite(ex) and np.isfinite(ey) and np.isfinite(err) and np.hypot(ex, ey) < MAX_OFFSET_M):
+            if not (np.isfinite(res.x) and np.isfinite(res.y) and np.isfinite(res.error)
+                    and np.hypot(res.x, res.y) < MAX_OFFSET_M):
                 log.warning("%s channel %d %s: no usable solution at iteration %d", ch.vehicle, ch.channel, method, i)
                 continue
-            lat, lon = tr.frame.to_geodetic([ex], [ey])
-            mirror: tuple[float, float] | None = None
-            if cov is not None and cov.ambiguous and cov.mirror_x is not None and cov.mirror_y is not None:
-                mla, mlo = tr.frame.to_geodetic([cov.mirror_x], [cov.mirror_y])
-                if np.isfinite(mla[0]) and np.isfinite(mlo[0]):
-                    mirror = float(np.clip(mla[0], -90.0, 90.0)), float(mlo[0])
-            ms = (time.perf_counter() - t0) * 1e3
-            ests.append(Estimate(
-                t_ns=int(tr.t_ns[n - 1]), vehicle=ch.vehicle, channel=ch.channel, site=self.config.site,
-                method=method, lat=float(np.clip(lat[0], -90.0, 90.0)), lon=float(lon[0]), n_samples=n,
-                iteration=int(it), iteration_error=float(err), n_nodes=int(nodes), p0_dbm=p0, d0_m=d0,
-                n=n_exp, compute_ms=ms, calibration_source=source,
-                cov_ee_m2=None if cov is None else float(cov.cov_xy[0, 0]),
-                cov_en_m2=None if cov is None else float(cov.cov_xy[0, 1]),
-                cov_nn_m2=None if cov is None else float(cov.cov_xy[1, 1]),
-                radius95_m=None if cov is None else cov.radius95_m,
-                ambiguous=cov is not None and cov.ambiguous,
-                mirror_lat=None if mirror is None else mirror[0], mirror_lon=None if mirror is None else mirror[1],
-            ))
+            ests.append(self._estimate(it, method, res, (time.perf_counter() - t0) * 1e3))
         return ests
 
-    def _ml_starts(self, ch: _Channel, n: int) -> list[tuple[float, float]]:
-        """The svd solution as an extra start for ml, when a calibration exists (the grid covers the rest)."""
-        cal = ch.active
+    def _estimate(self, it: Iteration, method: str, res: MethodResult, compute_ms: float) -> Estimate:
+        """A method's result as the Estimate of the bus: back to WGS84, with ml's covariance and mirror."""
+        ch, n = it.ch, it.n
+        frame = ch.track.frame
+        assert frame is not None
+        lat, lon = frame.to_geodetic([res.x], [res.y])
+        sol = res.solution
+        mirror: tuple[float, float] | None = None
+        if sol is not None and sol.ambiguous and sol.mirror_x is not None and sol.mirror_y is not None:
+            mla, mlo = frame.to_geodetic([sol.mirror_x], [sol.mirror_y])
+            if np.isfinite(mla[0]) and np.isfinite(mlo[0]):
+                mirror = float(np.clip(mla[0], -90.0, 90.0)), float(mlo[0])
+        return Estimate(
+            t_ns=int(ch.track.t_ns[n - 1]), vehicle=ch.vehicle, channel=ch.channel, site=self.config.site,
+            method=method, lat=float(np.clip(lat[0], -90.0, 90.0)), lon=float(lon[0]), n_samples=n,
+            iteration=int(res.iteration), iteration_error=float(res.error), n_nodes=int(res.n_nodes),
+            p0_dbm=res.p0_dbm, d0_m=res.d0_m, n=res.n, compute_ms=compute_ms, calibration_source=res.source,
+            cov_ee_m2=None if sol is None else float(sol.cov_xy[0, 0]),
+            cov_en_m2=None if sol is None else float(sol.cov_xy[0, 1]),
+            cov_nn_m2=None if sol is None else float(sol.cov_xy[1, 1]),
+            radius95_m=None if sol is None else sol.radius95_m,
+            ambiguous=sol is not None and sol.ambiguous,
+            mirror_lat=None if mirror is None else mirror[0], mirror_lon=None if mirror is None else mirror[1],
+        )
+
+
+# -- the method table ---------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class MethodResult:
+    """One method's answer at one iteration: x, y local m; the iteration it comes from (paper: its best so far);
+    error its fit's error (dB for ml, the method's own residual otherwise); n_nodes the points it used; the path
+    loss (p0_dbm at d0_m, n) and calibration source it used; ml's full solution (covariance, mirror), else None."""
+
+    x: float
+    y: float
+    iteration: int
+    error: float
+    n_nodes: int
+    p0_dbm: float
+    d0_m: float
+    n: float
+    source: str
+    solution: MLSolution | None = None
+
+
+class Iteration:
+    """Iteration i of a channel: samples [0, n) of its track (n = i * every), the calibration in force, and the svd
+    solution computed at most once (svd's answer, and ml's extra start)."""
+
+    def __init__(self, ch: _Channel, i: int, n: int, final: bool, config: EngineConfig) -> None:
         tr = ch.track
-        if cal is None or spread_ratio(tr.x[:n], tr.y[:n]) < self.config.paper.min_spread_ratio:
-            return []
-        sol = svd_estimate(tr.x[:n], tr.y[:n], tr.rel_alt_m[:n] - self.config.tx_height_m, tr.rssi_dbm[:n],
-                           cal.p0_dbm, cal.d0_m, cal.n)
-        return [(sol.x, sol.y)] if np.isfinite(sol.x) and np.isfinite(sol.y) else []
+        self.ch, self.i, self.n, self.final, self.config = ch, i, n, final, config
+        self.cal = ch.active
+        self.x, self.y, self.rssi = tr.x[:n], tr.y[:n], tr.rssi_dbm[:n]
+        self.dz = tr.rel_alt_m[:n] - config.tx_height_m
+
+    @cached_property
+    def spread_ok(self) -> bool:
+        """False for samples on a line: the side of the line is unknown (see paper.PaperParams)."""
+        return bool(spread_ratio(self.x, self.y) >= self.config.paper.min_spread_ratio)
+
+    @cached_property
+    def svd(self) -> LinearSolution | None:
+        """The svd solution with the calibration, or None without one or on a line."""
+        cal = self.cal
+        if cal is None or not self.spread_ok:
+            return None
+        return svd_estimate(self.x, self.y, self.dz, self.rssi, cal.p0_dbm, cal.d0_m, cal.n)
+
+
+def _method_ml(it: Iteration, method: str) -> MethodResult | None:
+    if not it.final:
+        return None  # a pure function of the samples: no history to keep
+    ch, cal, n = it.ch, it.cal, it.n
+    tr = ch.track
+    try:
+        dt = np.diff(tr.t_ns[:n].astype(np.float64)) / 1e9  # float: no int64 overflow at any t_ns
+        interval = float(np.median(dt)) if dt.size else None  # lag search only where it can matter
+        svd = it.svd
+        starts = [(svd.x, svd.y)] if svd is not None and np.isfinite(svd.x) and np.isfinite(svd.y) else []
+        sol = ml_estimate(it.x, it.y, it.dz, it.rssi, _ml_prior(cal, it.config.n_prior),
+                          cal.d0_m if cal is not None else D0_M, starts=starts, sample_interval_s=interval,
+                          attitude_rad=tr.attitude_rad[:n])
+    except ValueError as exc:
+        log.debug("%s channel %d ml: %s", ch.vehicle, ch.channel, exc)
+        return None
+    source = cal.source if cal is not None and cal.source != "self" else "ml-self"
+    return MethodResult(sol.x, sol.y, it.i, sol.sigma_db, sol.n_used, sol.p0_dbm, sol.d0_m, sol.n, source, sol)
+
+
+def _method_svd(it: Iteration, method: str) -> MethodResult | None:
+    sol, cal = it.svd, it.cal
+    if not it.final or sol is None or cal is None:
+        return None
+    return MethodResult(sol.x, sol.y, it.i, sol.residual, sol.n_nodes, cal.p0_dbm, cal.d0_m, cal.n, cal.source)
+
+
+def _method_paper(it: Iteration, method: str) -> MethodResult | None:
+    cal = it.cal
+    assert cal is not None
+    track = it.ch.papers[method]
+    best = track.add(paper_iteration(it.x, it.y, it.dz, it.rssi, it.ch.dmax[it.i - 1], it.i, cal.p0_dbm, cal.d0_m,
+                                     cal.n, track.params))
+    if not it.final or best is None:
+        return None
+    return MethodResult(best.x, best.y, best.iteration, best.error, best.n_nodes, cal.p0_dbm, cal.d0_m, cal.n,
+                        cal.source)
+
+
+@dataclass(frozen=True)
+class MethodSpec:
+    """fn(iteration, method name) -> its result, or None (not at this iteration, or no solution);
+    needs_calibration: skipped until a calibration exists; keeps_history: every iteration must be computed, in
+    order (the paper's best-so-far), not only the final one."""
+
+    fn: Callable[[Iteration, str], MethodResult | None]
+    needs_calibration: bool
+    keeps_history: bool
+
+
+METHOD_TABLE: dict[str, MethodSpec] = {
+    "ml": MethodSpec(_method_ml, needs_calibration=False, keeps_history=False),
+    "svd": MethodSpec(_method_svd, needs_calibration=True, keeps_history=False),
+    "paper": MethodSpec(_method_paper, needs_calibration=True, keeps_history=True),
+    "paper-rms": MethodSpec(_method_paper, needs_calibration=True, keeps_history=True),
+}
+METHODS = tuple(METHOD_TABLE)
 
 
 def check_sample(s: RssiSample) -> None:
@@ -531,6 +605,11 @@ def attitude_rad(s: RssiSample) -> tuple[float, float, float] | None:
     return math.radians(s.roll_deg), math.radians(s.pitch_deg), math.radians(s.yaw_deg)
 
 
+def _runs_uncalibrated(config: EngineConfig) -> bool:
+    """Does any configured method run without a calibration (so an iteration is worth computing before one)?"""
+    return any(not METHOD_TABLE[m].needs_calibration for m in config.methods)
+
+
 def _ml_prior(cal: Calibration | None, n_prior: float) -> Prior:
     """A calibration is a prior for ml, not a constraint (it may be stale, or from another link); a self-calibration
     comes from these same samples, so it is no prior at all."""
@@ -549,5 +628,5 @@ def _same(a: Calibration, b: Calibration) -> bool:
     return (a.p0_dbm, a.d0_m, a.n, a.source) == (b.p0_dbm, b.d0_m, b.n, b.source)
 
 
-__all__ = ["DEFAULT_METHOD", "MAX_TRACKS", "METHODS", "Beacon", "EngineConfig", "Estimator", "FixedCalibration",
-           "Outputs", "Rejected", "check_sample"]
+__all__ = ["DEFAULT_METHOD", "MAX_TRACKS", "METHODS", "METHOD_TABLE", "Beacon", "EngineConfig", "Estimator",
+           "FixedCalibration", "Iteration", "MethodResult", "MethodSpec", "Outputs", "Rejected", "check_sample"]

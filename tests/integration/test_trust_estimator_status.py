@@ -8,10 +8,10 @@ import pytest
 from rssiloc.schemas import keys
 from rssiloc.schemas.messages import ServiceStatus
 from rssiloc.schemas.validation import encode
-from rssiloc.services.estimator.synthetic import flight
 from rssiloc.services.runtime.bus import Bus
 
 from tests.harness import LocalBus, Waiter
+from tests.support.synthetic import flight
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(90)]
 

@@ -13,7 +13,8 @@ from rssiloc.services.estimator.crlb import (
 )
 from rssiloc.services.estimator.ml import ml_estimate, weak_prior
 from rssiloc.services.estimator.pathloss import distance_to_rssi
-from rssiloc.services.estimator.synthetic import lawnmower_xy
+
+from tests.support.synthetic import lawnmower_xy
 
 
 def geometry(n: int = 300) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -10,9 +10,10 @@ from rssiloc.services.estimator.engine import EngineConfig, Estimator
 from rssiloc.services.estimator.ml import ml_estimate, weak_prior
 from rssiloc.services.estimator.pathloss import distance_to_rssi
 from rssiloc.services.estimator.segments import airborne_mask
-from rssiloc.services.estimator.synthetic import flight, lawnmower_xy
 from rssiloc.services.estimator.uncertainty import circle_probability, inside_ellipse, radius_for
 from rssiloc.services.runtime.geo import geodesic_distance_m
+
+from tests.support.synthetic import flight, lawnmower_xy
 
 TX = (40.806, 29.359)
 

@@ -12,10 +12,11 @@ import pytest
 from rssiloc.schemas.messages import Estimate
 from rssiloc.services.estimator import ml
 from rssiloc.services.estimator.engine import Beacon, EngineConfig, Estimator, FixedCalibration
-from rssiloc.services.estimator.synthetic import circle_xy, flight
 from rssiloc.services.offline import estimate as offline
 from rssiloc.services.offline.loaders import MAX_ROW_CHARS, Columns, Loaded, load
 from rssiloc.services.runtime.geo import geodesic_distance_m
+
+from tests.support.synthetic import circle_xy, flight
 
 pytestmark = pytest.mark.timeout(120)
 TX = (40.806, 29.359)
