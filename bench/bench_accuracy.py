@@ -35,8 +35,8 @@ from rssiloc.services.estimator.crlb import (  # noqa: E402
     position_bound,
 )
 from rssiloc.services.estimator.ml import ml_estimate, weak_prior  # noqa: E402
-from rssiloc.services.estimator.segments import airborne_mask  # noqa: E402
-from rssiloc.services.estimator.uncertainty import inside_ellipse  # noqa: E402
+from rssiloc.services.estimator.ml.segments import airborne_mask  # noqa: E402
+from rssiloc.services.estimator.ml.uncertainty import inside_ellipse  # noqa: E402
 from rssiloc.services.runtime.geo import LocalFrame  # noqa: E402
 
 SCENARIOS = ("gtu-sim", "gtu-flight", "konya", "line")

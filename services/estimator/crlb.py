@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 import numpy.typing as npt
-from rssiloc.services.estimator.uncertainty import radius_for
+from rssiloc.services.estimator.ml.uncertainty import radius_for
 from scipy.linalg import cho_factor, cho_solve
 from scipy.spatial.distance import pdist, squareform
 

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from rssiloc.services.estimator.latency import best_lag, shift
 from rssiloc.services.estimator.ml import Prior, ml_estimate, weak_prior
+from rssiloc.services.estimator.ml.latency import best_lag, shift
 
 from tests.support.synthetic import lawnmower_xy
 

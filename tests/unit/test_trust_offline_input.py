@@ -197,19 +197,18 @@ def test_offline_bulk_path_equals_the_live_engine(case: str) -> None:
         assert _strip(bulk[k]) == _strip(e), k
 
 
-def test_ml_fits_a_bounded_number_of_samples(monkeypatch: pytest.MonkeyPatch) -> None:
+def test_ml_fits_a_bounded_number_of_samples() -> None:
     f = flight(*TX, n=3000, sigma_db=4.0, seed=2)
     from rssiloc.services.runtime.geo import LocalFrame
 
     x, y = LocalFrame(*TX).to_local(f.lat, f.lon)
     whole = ml.ml_estimate(x, y, f.rel_alt_m, f.rssi_dbm, ml.weak_prior(), sample_interval_s=1.0)
-    monkeypatch.setattr(ml, "ML_MAX_SAMPLES", 1000)
-    thin = ml.ml_estimate(x, y, f.rel_alt_m, f.rssi_dbm, ml.weak_prior(), sample_interval_s=1.0)
+    thin = ml.ml_estimate(x, y, f.rel_alt_m, f.rssi_dbm, ml.weak_prior(), sample_interval_s=1.0, max_samples=1000)
     assert thin.n_used <= 1000 < whole.n_used
     assert np.hypot(thin.x - whole.x, thin.y - whole.y) < 2 * whole.radius95_m
-    monkeypatch.setattr(ml, "ML_MAX_SAMPLES", 10**9)
-    monkeypatch.setattr(ml, "GRID_MAX_SAMPLES", 500)  # the start grid on a subset: the same fit
-    sub = ml.ml_estimate(x, y, f.rel_alt_m, f.rssi_dbm, ml.weak_prior(), sample_interval_s=1.0)
+    # the start grid on a subset: the same fit
+    sub = ml.ml_estimate(x, y, f.rel_alt_m, f.rssi_dbm, ml.weak_prior(), sample_interval_s=1.0, max_samples=10**9,
+                         grid_max_samples=500)
     assert np.hypot(sub.x - whole.x, sub.y - whole.y) < 0.01
 
 

@@ -1,0 +1,176 @@
+"""ml's fit: latency, the grid's starts, the robust refine in two passes, the covariance and the mirror step
+(the pipeline is described in the package docstring). Pure: every value a fit uses is an argument."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from rssiloc.services.estimator.calibration import D0_M
+from rssiloc.services.estimator.ml.covariance import COVERAGE_INFLATION, cell_size_m, sandwich_cov
+from rssiloc.services.estimator.ml.grid import (
+    GRID,
+    GRID_MAX_SAMPLES,
+    GRID_STARTS,
+    LAG_GRID,
+    closed_form_grid,
+    grid_starts,
+    local_scale,
+)
+from rssiloc.services.estimator.ml.latency import best_lag, max_lag_samples, shift
+from rssiloc.services.estimator.ml.mirror import AMBIGUITY_CHI2, mirror_fit
+from rssiloc.services.estimator.ml.prepare import prepare
+from rssiloc.services.estimator.ml.prior import Prior
+from rssiloc.services.estimator.ml.problem import Array, Problem
+from rssiloc.services.estimator.ml.robust import lag1, robust_sigma
+from rssiloc.services.estimator.ml.uncertainty import CHI2_2_95, radius_for
+from scipy.optimize import least_squares
+
+HUBER_K = 1.5  # robust sigmas: the classic 95%-efficient Huber point, outliers (NLOS, pattern nulls) down-weighted
+# A fit takes at most this many samples (55 h at 1 Hz): a longer series is fitted as runs of k consecutive samples,
+# each one reading (mean dB at the mean position; the attitude of its first). A 10 Hz all-day log's runs span a few
+# metres, far inside the shadowing's correlation distance, so little is lost (bench/bench_offline.py
+# --thinning-seeds 8: median error 2.64 -> 2.73 m at k = 5), while the fit's time and memory stop growing with N
+# (1M samples: 27 s and ~800 MB whole). A run that straddles the sensor's floor or ceiling is no longer censored.
+ML_MAX_SAMPLES = 200_000
+
+
+@dataclass(frozen=True)
+class MLSolution:
+    """x, y local m; p0_dbm at d0_m, n; cov (5, 5) of (x, y, P0, n, tilt); cov_xy (2, 2) m^2; radius95_m;
+    sigma_db robust residual scale; phi serial correlation used; n_used merged positions fitted (n_censored of
+    them censored); cost the final robust cost."""
+
+    x: float
+    y: float
+    p0_dbm: float
+    d0_m: float
+    n: float
+    cov: Array
+    cov_xy: Array
+    radius95_m: float
+    sigma_db: float
+    phi: float
+    n_used: int
+    n_censored: int
+    cost: float
+    tilt: float = 0.0  # the pattern term's coefficient: the elevation exponent (gain tilt * 10 log10(cos^2 el)) or,
+    # with attitude, the scale of the body-z dipole's gain (1 = as modelled)
+    lag: int = 0  # samples the power stream was found to lag the positions (latency.py)
+    attitude_pattern: bool = False  # the receive dipole's pattern came from the attitude (else elevation only)
+    ambiguous: bool = False  # the mirror point (mirror_x, mirror_y local m) fits as well: cov_xy/radius95_m hold both
+    mirror_x: float | None = None
+    mirror_y: float | None = None
+    mirror_chi2: float | None = None  # the mirror's deflated -2 log likelihood ratio to the solution (None: none)
+
+
+def refine(pb: Problem, start: Array) -> tuple[Array, float]:
+    """scipy least_squares (trf, Huber loss at HUBER_K x pb.scale, analytic Jacobian) from theta `start` (5,):
+    (theta, its robust cost)."""
+    last: dict[bytes, tuple[Array, Array]] = {}
+
+    def evaluate(th: Array) -> tuple[Array, Array]:
+        # least_squares asks for the residuals and then the Jacobian at the same point: compute them once
+        key = np.asarray(th, dtype=float).tobytes()
+        if key not in last:
+            last.clear()
+            last[key] = pb.residuals(th)
+        return last[key]
+
+    fit = least_squares(lambda th: evaluate(th)[0], start, jac=lambda th: evaluate(th)[1], method="trf",
+                        loss="huber", f_scale=HUBER_K * pb.scale, x_scale="jac", max_nfev=200)
+    return fit.x, float(fit.cost)
+
+
+def ml_estimate(x_m: Array, y_m: Array, dz_m: Array, rssi_dbm: Array, prior: Prior, d0_m: float = D0_M,
+                starts: list[tuple[float, float]] | None = None, ceiling_dbm: float | None = None,
+                floor_dbm: float | None = None, estimate_lag: bool = True,
+                sample_interval_s: float | None = None, attitude_rad: Array | None = None, *,
+                max_samples: int = ML_MAX_SAMPLES, grid_max_samples: int = GRID_MAX_SAMPLES) -> MLSolution:
+    """Fit (x, y, P0, n, tilt). x, y (N,) local m; dz (N,) receiver height above the transmitter, m; rssi (N,)
+    dB(m); prior on P0/n; starts: extra (x, y) starting points (e.g. the svd solution); estimate_lag: self-calibrate
+    the power stream's latency (latency.py; the arrays must then be in time order) up to MAX_LAG_S, given the median
+    `sample_interval_s` between readings (None: unknown, every candidate); attitude_rad: (N, 3) roll, pitch, yaw of
+    the aircraft at each sample (NaN where unknown) for the receive dipole's pattern; max_samples: a longer series is
+    fitted as runs (see ML_MAX_SAMPLES); grid_max_samples: the start grid's subset (see GRID_MAX_SAMPLES). Raises
+    ValueError with fewer than MIN_SAMPLES distinct airborne positions."""
+    x_m, y_m, dz_m, rssi_dbm = (np.asarray(v, dtype=float) for v in (x_m, y_m, dz_m, rssi_dbm))
+    ok = np.isfinite(x_m) & np.isfinite(y_m) & np.isfinite(dz_m) & np.isfinite(rssi_dbm)
+    x_m, y_m, dz_m, rssi_dbm = x_m[ok], y_m[ok], dz_m[ok], rssi_dbm[ok]
+    att = None if attitude_rad is None else np.asarray(attitude_rad, dtype=float).reshape(-1, 3)[ok]
+    if x_m.size > max_samples:  # runs of k consecutive samples as one (see ML_MAX_SAMPLES)
+        k = -(-x_m.size // max_samples)
+        m = x_m.size // k * k
+        x_m, y_m, dz_m, rssi_dbm = (v[:m].reshape(-1, k).mean(axis=1) for v in (x_m, y_m, dz_m, rssi_dbm))
+        att = None if att is None else att[:m:k]
+        sample_interval_s = None if sample_interval_s is None else sample_interval_s * k
+    att_used = att  # the attitude rides with the positions through the latency shift
+
+    def quick_scale(x: Array, y: Array, dz: Array, r: Array) -> float:
+        try:
+            q = prepare(x, y, dz, r, prior, d0_m, ceiling_dbm, floor_dbm, None if att is None else att[: x.size])[0]
+        except ValueError:
+            return float("inf")
+        st = grid_starts(q, LAG_GRID, 1, grid_max_samples)
+        return local_scale(q, st[0], grid_max_samples) if st else float("inf")
+
+    lag, _s, _s0 = (best_lag(x_m, y_m, dz_m, rssi_dbm, quick_scale, max_lag_samples(sample_interval_s))
+                    if estimate_lag else (0, 0.0, 0.0))
+    x_m, y_m, dz_m, rssi_dbm = shift(x_m, y_m, dz_m, rssi_dbm, lag)
+    if att_used is not None:
+        att_used = att_used[: x_m.size]
+    pb0, mg, grp_hi, grp_lo = prepare(x_m, y_m, dz_m, rssi_dbm, prior, d0_m, ceiling_dbm, floor_dbm, att_used)
+
+    # pass 1: iid residuals, scale from the best grid point's closed-form fit
+    cands = grid_starts(pb0, GRID, GRID_STARTS, grid_max_samples)
+    i0 = pb0.ex[int(np.argmax(pb0.r[pb0.ex]))]
+    for sx, sy in [(float(pb0.x[i0]), float(pb0.y[i0])), *(starts or [])]:
+        if np.isfinite(sx) and np.isfinite(sy):
+            p0, n, tilt, _c = closed_form_grid(pb0, np.array([sx]), np.array([sy]), grid_max_samples)
+            cands.append(np.array([sx, sy, float(np.clip(p0[0], -200, 50)), float(np.clip(n[0], 1.0, 6.0)),
+                                   float(np.clip(tilt[0], -3.0, 3.0))]))
+    best: tuple[Array, float] | None = None
+    for c in cands:
+        e0 = pb0.predict(c)[0][pb0.ex] - pb0.r[pb0.ex]
+        th, _cost = refine(pb0.with_scale(robust_sigma(e0)), c)
+        e = pb0.predict(th)[0][pb0.ex] - pb0.r[pb0.ex]
+        # compare candidates on one yardstick: the robust scale of their residuals
+        score = robust_sigma(e)
+        if best is None or score < best[1]:
+            best = (th, score)
+    assert best is not None
+    th = best[0]
+    # pass 2: serial correlation from pass 1's residuals, then the whitened fit (scale of the whitened residuals)
+    e = pb0.predict(th)[0][pb0.ex] - pb0.r[pb0.ex]
+    phi = lag1(e, pb0.step, pb0.step_med)
+    pb = pb0.with_phi(phi).with_scale(robust_sigma(e))
+    for _ in range(2):  # the whitened scale depends on the fit; two rounds settle it
+        pb = pb.with_scale(robust_sigma(pb.residuals(th)[0][: pb.ex.size]))
+        th, cost = refine(pb, th)
+    cell = cell_size_m(pb, phi)
+    mirror = mirror_fit(pb, th, refine, grid_max_samples)
+    if mirror is not None and mirror[1] < cost:  # the reflection's basin is deeper: the first fit was the wrong side
+        (th, cost), mirror = mirror, (th, cost)
+    f_scale = HUBER_K * pb.scale
+    cov = sandwich_cov(pb, th, f_scale, cell) * COVERAGE_INFLATION
+    cov_xy = 0.5 * (cov[:2, :2] + cov[:2, :2].T)
+    r95 = radius_for(cov_xy)
+    ambiguous, mirror_x, mirror_y, mirror_chi2 = False, None, None, None
+    if mirror is not None:
+        th_m, cost_m = mirror
+        mirror_chi2 = float(2.0 * (cost_m - cost) / pb.scale**2 / COVERAGE_INFLATION)
+        dd = th_m[:2] - th[:2]
+        distinct = float(dd @ np.linalg.pinv(cov_xy) @ dd) > CHI2_2_95  # outside the 95% ellipse already
+        if distinct and mirror_chi2 < AMBIGUITY_CHI2:
+            cov_m = sandwich_cov(pb, th_m, f_scale, cell)[:2, :2] * COVERAGE_INFLATION
+            cov_m = 0.5 * (cov_m + cov_m.T)
+            # either point may be the truth: the second moment about the reported one of an even mixture of both
+            cov_xy = 0.5 * (cov_xy + cov_m + np.outer(dd, dd))
+            cov[:2, :2] = cov_xy
+            # the circle about the solution that holds the mirror's own 95% circle (and, being larger, its own)
+            r95 = max(r95, float(np.hypot(*dd)) + radius_for(cov_m))
+            ambiguous, mirror_x, mirror_y = True, float(th_m[0]), float(th_m[1])
+    return MLSolution(float(th[0]), float(th[1]), float(th[2]), d0_m, float(th[3]), cov, cov_xy,
+                      r95, float(robust_sigma(e)), float(phi), int(mg.x.size),
+                      int(grp_hi.sum() + grp_lo.sum()), cost, float(th[4]), int(lag), pb.axis is not None,
+                      ambiguous, mirror_x, mirror_y, mirror_chi2)

@@ -1,0 +1,58 @@
+"""From raw samples to ml's Problem: airborne samples only (segments.py), readings at the sensor's limits flagged as
+censored (censoring.py), repeated positions merged (dedup.py), the receive dipole's axis from the attitude
+(antenna.py) and the prior for the pattern term that follows from it (prior.pattern_prior)."""
+
+from __future__ import annotations
+
+import numpy as np
+import numpy.typing as npt
+from rssiloc.services.estimator.ml.antenna import body_z_ned
+from rssiloc.services.estimator.ml.censoring import censored_flags, detect_limits
+from rssiloc.services.estimator.ml.dedup import Merged, merge_repeated
+from rssiloc.services.estimator.ml.prior import Prior, pattern_prior
+from rssiloc.services.estimator.ml.problem import Array, Axis, Problem, make_problem
+from rssiloc.services.estimator.ml.segments import airborne_mask
+
+MIN_SAMPLES = 8
+MIN_ATTITUDE_FRAC = 0.5  # fewer samples with an attitude than this: the elevation-only term
+
+
+def dipole_axis(att: Array | None) -> Axis | None:
+    """The dipole axis per sample from (N, 3) roll, pitch, yaw rad (NaN rows: level flight), or None when fewer
+    than MIN_ATTITUDE_FRAC of the samples have an attitude."""
+    if att is None or att.shape[0] == 0:
+        return None
+    known = np.all(np.isfinite(att), axis=1)
+    if known.mean() < MIN_ATTITUDE_FRAC:
+        return None
+    a = np.where(known[:, None], att, 0.0)
+    return body_z_ned(a[:, 0], a[:, 1], a[:, 2])
+
+
+def prepare(x_m: Array, y_m: Array, dz_m: Array, rssi_dbm: Array, prior: Prior, d0_m: float,
+            ceiling_dbm: float | None, floor_dbm: float | None, att: Array | None = None
+            ) -> tuple[Problem, Merged, npt.NDArray[np.bool_], npt.NDArray[np.bool_]]:
+    """Airborne samples, censoring, merged repeats -> the fit's problem (and the merge and censored groups).
+    Arrays (N,) local m, m above the transmitter, dB; att: (N, 3) roll, pitch, yaw rad per sample or None.
+    ValueError with fewer than MIN_SAMPLES distinct airborne positions or uncensored readings."""
+    air = airborne_mask(dz_m)
+    x_m, y_m, dz_m, rssi_dbm = x_m[air], y_m[air], dz_m[air], rssi_dbm[air]
+    att = None if att is None else att[air]
+    limits = detect_limits(rssi_dbm, ceiling_dbm, floor_dbm)
+    at_hi, at_lo = censored_flags(rssi_dbm, limits)
+    mg = merge_repeated(x_m, y_m, dz_m, rssi_dbm, at_hi | at_lo)
+    if mg.x.size < MIN_SAMPLES:
+        raise ValueError(f"need at least {MIN_SAMPLES} distinct airborne positions, got {mg.x.size}")
+    # a group mostly at a limit is censored at that limit; its mean (pulled by the limit) is not a reading
+    grp_hi = np.zeros(mg.x.size, dtype=bool)
+    grp_lo = np.zeros(mg.x.size, dtype=bool)
+    if limits.ceiling_dbm is not None:
+        grp_hi = (mg.censored_frac >= 0.5) & (mg.rssi_dbm >= 0.5 * (limits.ceiling_dbm + float(np.median(mg.rssi_dbm))))
+    if limits.floor_dbm is not None:
+        grp_lo = (mg.censored_frac >= 0.5) & ~grp_hi
+    axis = dipole_axis(None if att is None else att[mg.first])
+    pb = make_problem(mg.x, mg.y, mg.dz, mg.rssi_dbm, grp_hi, grp_lo, limits.ceiling_dbm, limits.floor_dbm, d0_m,
+                      pattern_prior(prior, axis is not None), axis)
+    if pb.ex.size < MIN_SAMPLES:
+        raise ValueError("too few uncensored readings")
+    return pb, mg, grp_hi, grp_lo

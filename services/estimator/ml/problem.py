@@ -1,0 +1,117 @@
+"""The data of one ml fit as an immutable value: merged samples, censoring, the whitening chain, the prior.
+
+The model: rssi_i = P0 - 10 n log10(d_i / d0) + tilt * q_i + e_i, d_i the slant range from sample i to (x, y);
+q_i the receive antenna's pattern term (antenna.py with the attitude, else 10 log10(cos^2 el)). A fit's passes
+differ only in the residual scale and the serial correlation: `with_scale` / `with_phi` give a new Problem (the
+arrays are shared, never written), so a Problem is a pure function of its inputs and fits cannot leak into each other.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+import numpy.typing as npt
+from rssiloc.services.estimator.ml.antenna import dipole_gain_db
+from rssiloc.services.estimator.ml.prior import Prior
+
+Array = npt.NDArray[np.float64]
+Axis = tuple[Array, Array, Array]
+LN10 = float(np.log(10.0))
+MIN_RANGE_M = 1.0  # the far-field model is meaningless closer than this
+PHI_MAX = 0.95  # a stronger serial correlation than this is a fit failure, not shadowing
+# Elevation pattern: gain tilt * 10 log10(cos^2 el), cos el = horizontal / slant range. A vertical dipole (on the
+# rover and under the UAV) has its null overhead: the AERPAW runs read up to ~9 dB less directly above the rover
+# than 50 m off. Linear in tilt, so the grid still solves (P0, n, tilt) in closed form. The prior keeps it near 0
+# where the data do not ask for it (the simulator has an isotropic antenna).
+COS2_MIN = 0.03  # cos^2 el floor (el ~ 80 deg): a real null is filled by the pattern's ripple and reflections
+N_THETA = 5  # x, y, P0, n, tilt
+
+
+@dataclass(frozen=True, eq=False)
+class Problem:
+    """x, y, dz, r (M,) merged samples (local m, m above the transmitter, dB); hi/lo (M,) censored at the ceiling /
+    floor (dB, +-inf when none); d0 m; the prior; `axis` the receive dipole's axis per sample (zn, ze, zd NED, each
+    (M,)) when the attitude is known, else None (the elevation-only term). Derived: ex the exact (uncensored)
+    samples, step (len(ex) - 1,) m between consecutive ones and its median; phi_i the AR(1) chain's coefficients;
+    scale the dB unit the prior's rows are expressed in."""
+
+    x: Array
+    y: Array
+    dz: Array
+    dz2: Array
+    r: Array
+    hi: npt.NDArray[np.bool_]
+    lo: npt.NDArray[np.bool_]
+    ceiling: float
+    floor: float
+    d0: float
+    prior: Prior
+    axis: Axis | None
+    ex: npt.NDArray[np.intp]
+    step: Array
+    step_med: float
+    phi_i: Array
+    scale: float = 1.0
+
+    def with_scale(self, scale: float) -> Problem:
+        return replace(self, scale=scale)
+
+    def with_phi(self, phi: float) -> Problem:
+        """The chain's coefficient per step: phi^(step / median step), phi clipped to [0, PHI_MAX]."""
+        return replace(self, phi_i=np.clip(phi, 0.0, PHI_MAX) ** (self.step / self.step_med))
+
+    def predict(self, th: Array, pattern_locates: bool = True) -> tuple[Array, Array]:
+        """Predicted rssi (M,) and its Jacobian (M, 5) in (x_t, y_t, P0, n, tilt). `pattern_locates=False` drops the
+        elevation term's position derivative from the Jacobian (see covariance.sandwich_cov)."""
+        dx, dy = self.x - th[0], self.y - th[1]
+        h2 = dx * dx + dy * dy
+        d2 = np.maximum(h2 + self.dz2, MIN_RANGE_M**2)
+        g = -5.0 * np.log10(d2) + 10.0 * np.log10(self.d0)  # -10 log10(d / d0)
+        k = 10.0 * th[3] / LN10 / d2
+        if self.axis is None:
+            c2 = h2 / d2
+            live = c2 > COS2_MIN
+            q = 10.0 * np.log10(np.maximum(c2, COS2_MIN))  # 10 log10(cos^2 el)
+            # d q / d x_t = 10/ln10 * (-2 dx / h2 + 2 dx / d2), zero on the floor
+            kq = np.where(live & pattern_locates, th[4] * 20.0 / LN10 * (1.0 / d2 - 1.0 / np.maximum(h2, 1e-9)), 0.0)
+            jx, jy = (k + kq) * dx, (k + kq) * dy
+        else:
+            q, qe, qn = dipole_gain_db(*self.axis, -dx, -dy, self.dz, with_gradient=pattern_locates)
+            jx, jy = k * dx, k * dy
+            if qe is not None and qn is not None:
+                jx, jy = jx + th[4] * qe, jy + th[4] * qn
+        pred = th[2] + th[3] * g + th[4] * q
+        jac = np.column_stack((jx, jy, np.ones_like(g), g, q))
+        return pred, jac
+
+    def residuals(self, th: Array, pattern_locates: bool = True) -> tuple[Array, Array]:
+        """Whitened residuals and Jacobian: exact chain, then censored hinges, then the three prior rows."""
+        pred, jac = self.predict(th, pattern_locates)
+        e = pred - self.r
+        ex = self.ex
+        ee, je = e[ex], jac[ex]
+        c = 1.0 / np.sqrt(1.0 - self.phi_i**2)
+        we = np.concatenate((ee[:1], (ee[1:] - self.phi_i * ee[:-1]) * c))
+        wj = np.vstack((je[:1], (je[1:] - self.phi_i[:, None] * je[:-1]) * c[:, None]))
+        hi_e = np.minimum(pred[self.hi] - self.ceiling, 0.0)  # prediction below the ceiling: wrong side
+        hi_j = jac[self.hi] * (pred[self.hi] < self.ceiling)[:, None]
+        lo_e = np.maximum(pred[self.lo] - self.floor, 0.0)
+        lo_j = jac[self.lo] * (pred[self.lo] > self.floor)[:, None]
+        p = self.prior
+        pr_e = np.array([(th[2] - p.p0_dbm) / p.p0_sd_db, (th[3] - p.n) / p.n_sd, (th[4] - p.tilt) / p.tilt_sd])
+        pr_e = pr_e * self.scale
+        pr_j = np.zeros((3, N_THETA))
+        pr_j[0, 2], pr_j[1, 3], pr_j[2, 4] = self.scale / p.p0_sd_db, self.scale / p.n_sd, self.scale / p.tilt_sd
+        return np.concatenate((we, hi_e, lo_e, pr_e)), np.vstack((wj, hi_j, lo_j, pr_j))
+
+
+def make_problem(x: Array, y: Array, dz: Array, r: Array, hi: npt.NDArray[np.bool_], lo: npt.NDArray[np.bool_],
+                 ceiling: float | None, floor: float | None, d0: float, prior: Prior,
+                 axis: Axis | None = None) -> Problem:
+    """A Problem with iid residuals (phi 0) in unit scale; ceiling/floor None: no such limit."""
+    ex = np.flatnonzero(~(hi | lo))
+    step = np.sqrt(np.diff(x[ex]) ** 2 + np.diff(y[ex]) ** 2 + np.diff(dz[ex]) ** 2)
+    step_med = float(np.median(step[step > 0])) if np.any(step > 0) else 1.0
+    return Problem(x, y, dz, dz * dz, r, hi, lo, ceiling if ceiling is not None else np.inf,
+                   floor if floor is not None else -np.inf, d0, prior, axis, ex, step, step_med, np.zeros(step.size))
