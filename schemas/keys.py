@@ -82,25 +82,68 @@ def estimate_all(vehicle: str = "*", site: str = "*") -> str:
     return f"{ROOT}/{vehicle}/estimate/*/{site}"
 
 
+PLAIN = "plain"  # a zenoh Publisher: live only
+ADVANCED = "advanced"  # a zenoh.ext AdvancedPublisher: a cache for late joiners, sequence numbers for miss detection
+LIVELINESS = "liveliness"  # a liveliness token, not a publication
+
+
 @dataclass(frozen=True)
 class KeySpec:
-    """One row of the registry: a key template, the message on it, and who publishes it."""
+    """One row of the registry: a key template, the message on it, who publishes it, and how it is delivered.
+
+    delivery  PLAIN, ADVANCED or LIVELINESS (what the Bus declares for a key of this row).
+    cache     samples an AdvancedPublisher keeps per key for late joiners and gap recovery (0 when PLAIN); ingest's
+              `--cache` overrides the rssi depth.
+    history   a subscriber (Bus.subscribe) asks the publishers' caches for what was published before it joined.
+    recovered a subscriber also recovers samples it missed (heartbeat miss detection, retransmission from the
+              cache); the recorder records this row through such a subscriber by default.
+    on_get    the publishing Bus answers a plain zenoh `get` on the key with the latest payload it published.
+    rate      the expected rate, for a human sizing a link.
+    """
 
     name: str
     template: str
     message: type | None
     publisher: str
+    delivery: str = PLAIN
+    cache: int = 0
+    history: bool = False
+    recovered: bool = False
+    on_get: bool = False
+    rate: str = ""
 
+    @property
+    def advanced(self) -> bool:
+        return self.delivery == ADVANCED
+
+    @property
+    def pattern(self) -> str:
+        """The template with every id a `*`: the key expression of every key of this row."""
+        return re.sub(r"\{\w+\}", "*", self.template)
+
+
+RSSI_CACHE = 3600  # an hour of 1 Hz scans per channel: a restarted estimator recovers the whole flight so far
 
 REGISTRY: tuple[KeySpec, ...] = (
-    KeySpec("rssi", f"{ROOT}/{{vehicle}}/rssi/{{channel}}", RssiSample, "ingest"),
-    KeySpec("position", f"{ROOT}/{{vehicle}}/position", VehiclePosition, "ingest"),
-    KeySpec("calibration", f"{ROOT}/{{vehicle}}/calibration/{{channel}}", Calibration, "estimator or operator"),
-    KeySpec("estimate", f"{ROOT}/{{vehicle}}/estimate/{{channel}}/{{site}}", Estimate, "estimator"),
-    KeySpec("status", f"{ROOT}/{{vehicle}}/status/{{service}}", ServiceStatus, "every service"),
-    KeySpec("truth", f"{ROOT}/{{vehicle}}/truth", SimTruth, "simulator"),
-    KeySpec("alive", f"{ALIVE_PREFIX}/{{service}}/{{instance}}", None, "every service (liveliness token)"),
+    KeySpec("rssi", f"{ROOT}/{{vehicle}}/rssi/{{channel}}", RssiSample, "ingest",
+            ADVANCED, RSSI_CACHE, history=True, recovered=True, rate="1 Hz per channel (one RSSI_SCAN a second)"),
+    # positions at map rate are not recovered: after an outage they would double what must cross the radio
+    KeySpec("position", f"{ROOT}/{{vehicle}}/position", VehiclePosition, "ingest",
+            PLAIN, on_get=True, rate="<= 5 Hz (ingest --position-rate-hz)"),
+    KeySpec("calibration", f"{ROOT}/{{vehicle}}/calibration/{{channel}}", Calibration, "estimator or operator",
+            ADVANCED, 1, history=True, recovered=True, on_get=True, rate="once per flight (first loiter) or by hand"),
+    KeySpec("estimate", f"{ROOT}/{{vehicle}}/estimate/{{channel}}/{{site}}", Estimate, "estimator",
+            ADVANCED, 1, history=True, on_get=True, rate="every --every samples (50) per channel and method"),
+    KeySpec("status", f"{ROOT}/{{vehicle}}/status/{{service}}", ServiceStatus, "every service",
+            ADVANCED, 1, history=True, on_get=True, rate="1 Hz (ingest, recorder), 0.2 Hz (estimator)"),
+    KeySpec("truth", f"{ROOT}/{{vehicle}}/truth", SimTruth, "simulator",
+            ADVANCED, 1, history=True, recovered=True, on_get=True, rate="once per simulated flight"),
+    KeySpec("alive", f"{ALIVE_PREFIX}/{{service}}/{{instance}}", None, "every service (liveliness token)",
+            LIVELINESS, rate="one token per running service"),
 )
+BY_NAME = {spec.name: spec for spec in REGISTRY}
+RECOVERED: tuple[str, ...] = tuple(spec.pattern for spec in REGISTRY if spec.recovered)  # the recorder's default
+
 
 _PARSERS: tuple[tuple[re.Pattern[str], KeySpec], ...] = tuple(
     (re.compile("^" + re.sub(r"\\\{(\w+)\\\}", r"(?P<\1>[^/]+)", re.escape(spec.template)) + "$"), spec)
@@ -115,3 +158,32 @@ def parse(key: str) -> tuple[KeySpec, dict[str, str]]:
         if m:
             return spec, m.groupdict()
     raise ValueError(f"key {key!r} is not in the rssiloc registry")
+
+
+def spec_for(key_expr: str) -> KeySpec | None:
+    """The registry row a key or key expression belongs to: the row of a concrete key (`parse`), else the one row
+    whose pattern includes the expression (`rssiloc/*/rssi/*`, `rssiloc/v1/calibration/*`); None for an expression
+    that spans several rows (`rssiloc/**`) or none."""
+    if "*" not in key_expr and "$" not in key_expr:
+        try:
+            return parse(key_expr)[0]
+        except ValueError:
+            return None
+    chunks = key_expr.split("/")
+    rows = [spec for spec in REGISTRY if _includes(spec.pattern.split("/"), chunks)]
+    return rows[0] if len(rows) == 1 else None
+
+
+def _includes(pattern: list[str], chunks: list[str]) -> bool:
+    """Whether a pattern of literal and `*` chunks includes the expression `chunks` (chunk for chunk, `*` including
+    any one chunk, `*` or `a$*`; a `**` is included by nothing: it may span rows).
+    Pure string logic: schemas/ imports no zenoh."""
+    if len(pattern) != len(chunks):
+        return False
+    for p, c in zip(pattern, chunks, strict=True):
+        if p == "*":
+            if c == "**":  # the one wildcard that spans chunks
+                return False
+        elif p != c:  # a literal chunk, or a `$*` sub-chunk wildcard that may be anything
+            return False
+    return True

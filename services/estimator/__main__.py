@@ -112,8 +112,8 @@ def run(bus: Bus, args: argparse.Namespace, stop: threading.Event, ready: Ready)
     engine = Estimator(config)
     inbox: queue.Queue[RssiSample | Calibration] = queue.Queue()
     counters = bus.counters
-    bus.subscribe(keys.rssi_all(args.vehicle), RssiSample, lambda _k, m: inbox.put(m), history=True)
-    bus.subscribe(keys.calibration_all(args.vehicle), Calibration, lambda _k, m: inbox.put(m), history=True)
+    bus.subscribe(keys.rssi_all(args.vehicle), RssiSample, lambda _k, m: inbox.put(m))  # registry: history, recovery
+    bus.subscribe(keys.calibration_all(args.vehicle), Calibration, lambda _k, m: inbox.put(m))
     instance = args.instance or default_instance()
     status_vehicle = "all" if args.vehicle == "*" else args.vehicle
     ready()
@@ -169,10 +169,10 @@ def handle(bus: Bus, engine: Estimator, msg: RssiSample | Calibration) -> None:
 
 def publish(bus: Bus, out: Outputs) -> None:
     for cal in out.calibrations:
-        bus.publish(keys.calibration(cal.vehicle, cal.channel), cal, cache=1)
+        bus.publish(keys.calibration(cal.vehicle, cal.channel), cal)
         bus.counters.add("calibrations_published")
     for est in out.estimates:
-        bus.publish(keys.estimate(est.vehicle, est.channel, est.site), est, cache=1)
+        bus.publish(keys.estimate(est.vehicle, est.channel, est.site), est)
         bus.counters.add("estimates_published")
         log.debug("estimate %s ch %d %s it %d: %.6f %.6f", est.vehicle, est.channel, est.method, est.iteration,
                   est.lat, est.lon)

@@ -64,7 +64,7 @@ def run(bus: Bus, args: argparse.Namespace, stop: threading.Event, ready: Ready)
     try:
         key = keys.calibration(args.vehicle, args.channel)
         cal = make_calibration(args, time.time_ns())
-        bus.publish(key, cal, cache=1)
+        bus.publish(key, cal)
     except Exception as exc:  # check() passed, so only a clock outside the schema's window gets here
         log.error("%s", exc)
         return 2

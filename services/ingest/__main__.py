@@ -2,8 +2,8 @@
 
 Consumes: MAVLink (RSSI_SCAN, GLOBAL_POSITION_INT, SYSTEM_TIME) from `--mavlink CONN`: udpin:/udp:/udpout:HOST:PORT,
 tcp:/tcpin:HOST:PORT, a serial DEVICE[,BAUD], or a .tlog file (`--rate asfast|realtime`).
-Produces: RssiSample on rssiloc/{vehicle}/rssi/{channel}, VehiclePosition on rssiloc/{vehicle}/position (both
-AdvancedPublishers with a cache of `--cache` samples per key), ServiceStatus (the counters) on
+Produces: RssiSample on rssiloc/{vehicle}/rssi/{channel} (an AdvancedPublisher with a cache of `--cache` samples
+per key), VehiclePosition on rssiloc/{vehicle}/position (plain, at map rate), ServiceStatus (the counters) on
 rssiloc/{vehicle}/status/ingest every `--status-period-s` of wall time and once at exit: each vehicle's status has
 that vehicle's own counters, plus the counters of the link that belong to no vehicle (framing, CRC, signing, other
 systems), prefixed `link_`.
@@ -39,7 +39,7 @@ from rssiloc import __version__
 log = logging.getLogger("rssiloc.ingest")
 
 SERVICE = "ingest"
-DEFAULT_CACHE = 3600  # an hour of 1 Hz scans per channel: a restarted estimator recovers the whole flight so far
+DEFAULT_CACHE = keys.RSSI_CACHE  # the registry's rssi depth: a restarted estimator recovers the flight so far
 POLL_S = 0.2  # longest wait for input before the loop looks at the stop flag and the status clock
 NO_VEHICLE_YET = "unknown"  # status key before any vehicle has been heard (and no --vehicle given)
 GCS_SYSID, GCS_COMPID = 255, 190  # the ids a ground station uses (MAV_COMP_ID_MISSIONPLANNER)
@@ -103,16 +103,15 @@ class Publisher:
 
     def __init__(self, bus: Bus, cache: int, instance: str, fixed_vehicle: str | None) -> None:
         self.bus = bus
-        self.cache = cache
+        bus.set_cache("rssi", cache)  # --cache: the registry's rssi row, deeper or shallower on this bus
         self.instance = instance
         self.fixed_vehicle = fixed_vehicle
 
     def outputs(self, outs: list[Output]) -> None:
-        """Samples and positions. The decoder's checks (`validate`) are stricter than the schema's, so the bus's
-        second validation is skipped: it was half of ingest's per-scan cost (a property test proves every decoder
-        output passes the schema)."""
+        """Samples and positions, each validated by the bus's encode like every message (the decoder's own checks
+        are stricter than the schema's: a property test proves every decoder output passes the schema)."""
         for key, msg in outs:
-            self.bus.publish(key, msg, self.cache, check=False)
+            self.bus.publish(key, msg)
 
     def status(self, decoder: Decoder) -> None:
         link: Counter[str] = Counter()
@@ -121,7 +120,7 @@ class Publisher:
         for vid in decoder.vehicle_ids or [self.fixed_vehicle or NO_VEHICLE_YET]:
             counters = {**link, **decoder.vehicle_counters(vid)}
             msg = ServiceStatus(decoder.newest_t_ns, vid, SERVICE, self.instance, counters, __version__)
-            self.bus.publish(keys.status(vid, SERVICE), msg, cache=1)
+            self.bus.publish(keys.status(vid, SERVICE), msg)
 
 
 def run(bus: Bus, args: argparse.Namespace, stop: threading.Event, ready: Ready) -> int:

@@ -39,7 +39,7 @@ from rssiloc.services.runtime.service import Ready, add_common_args, service_mai
 from rssiloc import __version__
 
 STATUS_VEHICLE = "all"
-RECOVERED_KEYS = (keys.rssi_all(), keys.calibration_all(), f"{keys.ROOT}/*/truth")
+RECOVERED_KEYS = keys.RECOVERED  # the registry's recovered rows: samples, calibrations, the simulator's truth
 STOP_DRAIN_S = 5.0  # after SIGINT/SIGTERM: at most this long writing what still arrives, then the file is finished
 
 
@@ -138,7 +138,7 @@ def run(bus: Bus, args: argparse.Namespace, stop: threading.Event, ready: Ready)
         if not taken:
             on_sample(sample)
 
-    bus.subscribe_raw(args.keys, on_live_sample)
+    bus.subscribe_raw(args.keys, on_live_sample, history=False)  # live only, whatever row --keys names
     ready()
     code = 0
     last_flush = last_status = time.monotonic()

@@ -6,7 +6,7 @@ times the recorded pace, `--max` publishes as fast as the bus takes them (conges
 dropped). The payloads, and therefore every t_ns, are the recorded ones and the per-key order is the live order, so
 an estimator fed by a replay computes what it computed live. A recording also holds the live estimates: replay only
 the inputs (`--keys 'rssiloc/*/rssi/**'`, plus calibration) when a fresh estimator should publish its own.
-Calibration and estimate keys are republished through AdvancedPublishers with a cache of 1, as live.
+Every key is republished with its registry delivery (keys.REGISTRY: cache depth, answers to `get`), as live.
 A file that is not an MCAP (or empty, or missing) is refused before any session opens (exit 2, one line); a damaged
 one (a corrupted chunk, a crashed recorder's file without footer) has its intact messages replayed, then one line
 naming `rssiloc recover` and exit 1.
@@ -23,12 +23,9 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import zenoh
-from rssiloc.schemas import keys
 from rssiloc.services.runtime.bus import Bus
 from rssiloc.services.runtime.recording import MAGIC, NOT_MCAP_HINT, RecordingError, read_recording
 from rssiloc.services.runtime.service import Ready, add_common_args, service_main
-
-CACHED_KINDS = frozenset({"calibration", "estimate"})  # what live publishers keep for late joiners
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -42,14 +39,6 @@ def build_parser() -> argparse.ArgumentParser:
                         help="replay only keys intersecting this key expression (repeatable)")
     add_common_args(parser)
     return parser
-
-
-def cache_for(key: str) -> int | None:
-    try:
-        spec, _ = keys.parse(key)
-    except ValueError:
-        return None
-    return 1 if spec.name in CACHED_KINDS else None
 
 
 def check(args: argparse.Namespace) -> None:
@@ -91,7 +80,7 @@ def run(bus: Bus, args: argparse.Namespace, stop: threading.Event, ready: Ready)
                 if delay > 0 and stop.wait(delay):
                     break
             if rec.schema is not None:
-                bus.publish_raw(rec.key, rec.schema, rec.payload, cache_for(rec.key))
+                bus.publish_raw(rec.key, rec.schema, rec.payload)
             else:
                 bus.session.put(rec.key, rec.payload, encoding=rec.encoding or None)
             sent += 1

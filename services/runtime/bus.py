@@ -5,6 +5,15 @@ Subscribers decode and validate every payload; one that fails is counted (`rejec
 service's Counters, never raised into Zenoh's callback thread. Identity is the key: a message whose ids (vehicle,
 channel, site, service) disagree with the key it arrived on is rejected (`rejected_key_mismatch`), so a publisher
 allowed only under its own keys cannot speak for another vehicle.
+
+Delivery is the key registry's (`keys.REGISTRY`), never the caller's: `publish(key, msg)` finds the key's row and
+declares a plain Publisher or an AdvancedPublisher with the row's cache depth (`set_cache` overrides a row's depth
+for this bus: ingest's `--cache`); `subscribe(expr, ...)` gives the subscriber the row's history (the publishers'
+caches at join) and recovery (gap retransmission). Every AdvancedSubscriber has a sample-miss listener: samples it
+could not recover are counted as `missed_samples` and `missed_samples_<row>` in the service's status. For every row
+that says `on_get`, the bus also answers a plain zenoh `get` (no zenoh-ext needed) with the latest payload it
+published on each key of that row, its encoding and a timestamp: a stranger's `get("rssiloc/**")` returns the
+current calibrations, estimates, statuses, positions and truth.
 """
 
 from __future__ import annotations
@@ -59,23 +68,45 @@ class Bus:
         self._publishers: dict[str, Any] = {}
         self._lock = threading.Lock()
         self._declared: list[Any] = []
+        self._cache: dict[str, int] = {}  # row name -> cache depth, where this bus overrides the registry
+        self._queryables: dict[str, Any] = {}  # row name -> the queryable answering `get` on the row's pattern
+        self._latest: dict[str, tuple[bytes, zenoh.Encoding, zenoh.Timestamp]] = {}  # key -> its last payload
+        self._latest_lock = threading.Lock()
+        self._keys_answered: dict[str, keys.KeySpec] = {}  # the keys of `on_get` rows published here
 
     @classmethod
     def open(cls, config: zenoh.Config, counters: Counters | None = None) -> Bus:
         return cls(zenoh.open(config), counters)
 
     # -- publishing ---------------------------------------------------------------------------------------------
+    def set_cache(self, row: str, depth: int) -> None:
+        """Keep `depth` samples per key of registry row `row` (instead of the registry's), for the publishers this
+        bus declares from now on; ingest's `--cache` for rssi."""
+        spec = keys.BY_NAME[row]
+        if not spec.advanced or depth < 1:
+            raise ValueError(f"{row}: only an advanced row has a cache, of >= 1 sample (not {depth})")
+        self._cache[row] = depth
+
+    def cache_depth(self, key: str) -> int:
+        """Samples the publisher of `key` keeps: its registry row's depth (or this bus's override), 0 = plain."""
+        spec = keys.spec_for(key)
+        if spec is None or not spec.advanced:
+            return 0
+        return self._cache.get(spec.name, spec.cache)
+
     def declare_publisher(self, key: str, cls: type | str, cache: int | None = None) -> Any:
-        """Declare (once) the publisher of `key`. With `cache`, an AdvancedPublisher keeps the last `cache`
-        samples for late joiners and gap recovery (heartbeat-based miss detection)."""
+        """Declare (once) the publisher of `key`, as its registry row says (`cache_depth`); `cache` overrides the
+        depth for this one key (tests that fill a cache; 0 = a plain publisher). With a depth, an AdvancedPublisher
+        keeps the last `depth` samples for late joiners and gap recovery (heartbeat-based miss detection)."""
         with self._lock:
             pub = self._publishers.get(key)
             if pub is None:
-                if cache:
+                depth = self.cache_depth(key) if cache is None else cache
+                if depth:
                     pub = zext.declare_advanced_publisher(
                         self.session, key, encoding=encoding_for(cls),
                         congestion_control=zenoh.CongestionControl.BLOCK,
-                        cache=zext.CacheConfig(max_samples=cache),
+                        cache=zext.CacheConfig(max_samples=depth),
                         # sporadic: a heartbeat only when the last sequence number changed; cheap on a thin radio link
                         sample_miss_detection=zext.MissDetectionConfig(heartbeat=None, sporadic_heartbeat=0.5),
                         publisher_detection=True,
@@ -85,17 +116,49 @@ class Bus:
                         key, encoding=encoding_for(cls), congestion_control=zenoh.CongestionControl.BLOCK
                     )
                 self._publishers[key] = pub
+                self._declare_queryable(key)
             return pub
 
-    def publish(self, key: str, msg: Any, cache: int | None = None, check: bool = True) -> None:
-        """Validate and publish `msg` on `key` (a MessageError for an invalid message, before anything is sent);
-        `check=False` only for values already validated more strictly by the caller (see `encode`)."""
-        payload = encode(msg, check)
-        self.declare_publisher(key, type(msg), cache).put(payload)
+    def publish(self, key: str, msg: Any, cache: int | None = None) -> None:
+        """Validate and publish `msg` on `key` (a MessageError for an invalid message, before anything is sent),
+        delivered as the key's registry row says; `cache` as in `declare_publisher`."""
+        payload = encode(msg)
+        self._put(key, type(msg), payload, cache)
 
     def publish_raw(self, key: str, schema: str, payload: bytes, cache: int | None = None) -> None:
-        """Publish an already-encoded payload (replay) with the encoding of message `schema`."""
-        self.declare_publisher(key, schema, cache).put(payload)
+        """Publish an already-encoded payload (replay) with the encoding of message `schema`, delivered as `publish`
+        delivers it."""
+        self._put(key, schema, payload, cache)
+
+    def _put(self, key: str, cls: type | str, payload: bytes, cache: int | None) -> None:
+        pub = self.declare_publisher(key, cls, cache)
+        pub.put(payload)
+        if key in self._keys_answered:
+            with self._latest_lock:
+                self._latest[key] = (payload, pub.encoding, self.session.new_timestamp())
+
+    # -- answering plain `get` ----------------------------------------------------------------------------------
+    def _declare_queryable(self, key: str) -> None:
+        """One queryable per `on_get` row, on the row's pattern, declared with the row's first publisher (under
+        self._lock); it answers for every key of the row this bus published."""
+        spec = keys.spec_for(key)
+        if spec is None or not spec.on_get:
+            return
+        self._keys_answered[key] = spec
+        if spec.name not in self._queryables:
+            self._queryables[spec.name] = queryable = self.session.declare_queryable(spec.pattern, self._on_query)
+            self._declared.append(queryable)
+
+    def _on_query(self, query: zenoh.Query) -> None:
+        asked = query.key_expr
+        with self._latest_lock:
+            latest = list(self._latest.items())
+        for key, (payload, encoding, stamp) in latest:
+            try:
+                if asked.intersects(zenoh.KeyExpr(key)):
+                    query.reply(key, payload, encoding=encoding, timestamp=stamp)
+            except Exception:  # a querier gone mid-reply; one failed reply must not kill Zenoh's thread
+                log.debug("reply on %s failed", key, exc_info=True)
 
     # -- subscribing --------------------------------------------------------------------------------------------
     def _decoder(self, cls: type[T], callback: Callable[[str, T], None]) -> Callable[[zenoh.Sample], None]:
@@ -122,25 +185,51 @@ class Bus:
         return on_sample
 
     def subscribe(self, key_expr: str, cls: type[T], callback: Callable[[str, T], None],
-                  history: bool = False) -> Any:
-        """Subscribe to `key_expr`, decoding each payload as `cls`. With `history`, an AdvancedSubscriber also
-        fetches what AdvancedPublishers cached (late join) and recovers missed samples."""
+                  history: bool | None = None) -> Any:
+        """Subscribe to `key_expr`, decoding each payload as `cls`, with the delivery of the expression's registry row
+        (`keys.spec_for`: the row of a key, or the one row whose pattern includes a wildcard expression): with the
+        row's history, an AdvancedSubscriber also fetches what AdvancedPublishers cached (late join); with its
+        recovery, it recovers missed samples. `history` True/False overrides the row: both history and recovery, or
+        neither (a plain subscriber)."""
         return self.subscribe_raw(key_expr, self._decoder(cls, callback), history)
 
-    def subscribe_raw(self, key_expr: str, callback: Callable[[zenoh.Sample], None], history: bool = False) -> Any:
+    def subscribe_raw(self, key_expr: str, callback: Callable[[zenoh.Sample], None],
+                      history: bool | None = None) -> Any:
         """Undecoded samples of `key_expr` (the recorder); `history` as in `subscribe`."""
+        spec = keys.spec_for(key_expr)
+        if history is None:
+            late = spec is not None and spec.advanced and spec.history
+            recover = spec is not None and spec.advanced and spec.recovered
+        else:
+            late = recover = history
         sub: Any
-        if history:
+        if late or recover:
             sub = zext.declare_advanced_subscriber(
                 self.session, key_expr, callback,
-                history=zext.HistoryConfig(detect_late_publishers=True),
-                recovery=zext.RecoveryConfig(periodic_queries=None, heartbeat=True),
+                history=zext.HistoryConfig(detect_late_publishers=True) if late else None,
+                recovery=zext.RecoveryConfig(periodic_queries=None, heartbeat=True) if recover else None,
                 subscriber_detection=True,
             )
+            self._declared.append(sub)
+            self._declared.append(sub.sample_miss_listener(self._miss_counter(spec.name if spec else "other")))
         else:
             sub = self.session.declare_subscriber(key_expr, callback)
-        self._declared.append(sub)
+            self._declared.append(sub)
         return sub
+
+    def _miss_counter(self, row: str) -> Callable[[Any], None]:
+        """A sample-miss listener: samples an AdvancedSubscriber saw missing and could not recover (from a
+        publisher's cache too shallow for the gap, or none), counted in total and per registry row."""
+        def on_miss(miss: Any) -> None:
+            try:
+                n = int(miss.nb)
+                self.counters.add("missed_samples", n)
+                self.counters.add(f"missed_samples_{row}", n)
+                log.warning("missed %d %s sample(s) from publisher %s", n, row, miss.source)
+            except Exception:  # never raise into Zenoh's thread
+                log.debug("miss listener failed", exc_info=True)
+
+        return on_miss
 
     # -- liveliness ---------------------------------------------------------------------------------------------
     def declare_alive(self, service: str, instance: str) -> Any:

@@ -109,7 +109,7 @@ def run(bus: Bus, args: argparse.Namespace, stop: threading.Event, ready: Ready)
     if args.truth_only:
         ready()
         return 0
-    bus.publish(keys.truth(args.vehicle), truth_message(result.truth, args.vehicle), cache=1)
+    bus.publish(keys.truth(args.vehicle), truth_message(result.truth, args.vehicle))
     link = open_link(args.mavlink, source_system=SYSID, source_component=AUTOPILOT_COMP, input=False)
     with contextlib.ExitStack() as files:
         files.callback(link.close)
