@@ -24,6 +24,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "report": ("rssiloc.services.offline.report.__main__", "map and error table of a recording or CSV"),
     "router": ("rssiloc.services.runtime.router", "a Zenoh router (a Python session in router mode)"),
     "demo": ("rssiloc.services.demo", "simulator -> ingest -> estimator -> recorder as processes, then a result table"),
+    "mavlink": ("rssiloc.services.runtime.mavlink_tools", "the MAVLink dialect: where it is; --install-pymavlink"),
 }
 
 

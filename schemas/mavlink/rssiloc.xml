@@ -19,7 +19,7 @@
       <field type="int32_t" name="lon" units="degE7">Longitude (WGS84), INT32_MAX if the scan carries no position.</field>
       <field type="int32_t" name="alt" units="mm">Altitude (MSL).</field>
       <field type="int32_t" name="relative_alt" units="mm">Altitude above home.</field>
-      <field type="int16_t[8]" name="rssi" units="cdBm">RSSI per channel (index = channel) in centi-dBm; INT16_MAX = no reading.</field>
+      <field type="int16_t[8]" name="rssi" units="dBm" multiplier="1E-2">RSSI per channel (index = channel) in centi-dBm (dBm * 100: -7150 is -71.50 dBm); INT16_MAX = no reading.</field>
     </message>
   </messages>
 </mavlink>

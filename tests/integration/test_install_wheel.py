@@ -1,0 +1,217 @@
+"""Issue 13 item 2: the MAVLink dialect is built into the wheel, and an installed rssiloc never writes at run time.
+
+A wheel is built (with build isolation: the declared build requirements are all it has) from a copy of the work tree
+that holds a decoy `services/runtime/_generated/` (so the wheel cannot depend on whether `make setup` ran), installed
+with --no-deps into a fresh venv owned by root (the dependencies come from the project's .venv through a .pth line),
+and run as the unprivileged user `nobody`: `rssiloc --version`, `rssiloc estimate FLIGHT.tlog`, and
+`rssiloc ingest --mavlink FLIGHT.tlog` on a loopback router. Nothing in the venv may change.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import math
+import os
+import shutil
+import struct
+import subprocess
+import sys
+import tempfile
+import threading
+import zipfile
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+from rssiloc.services.runtime import mavlink_dialect
+
+from tests.harness import REPO, LocalBus
+
+T0_US = 1_714_554_000_000_000
+LAT0, LON0 = 47.3977, 8.5456
+TX_NORTH_M, TX_EAST_M = 40.0, -25.0
+USER = "nobody"
+DEPENDENCIES = ("zenoh", "pymavlink", "serial", "numpy", "scipy", "sklearn", "threadpoolctl", "mcap", "zstandard",
+                "pyproj", "matplotlib", "lxml")
+COPY_IGNORE = shutil.ignore_patterns(".git", ".venv", "out", "build", "*.egg-info", "_generated", "__pycache__",
+                                     ".*_cache", ".hypothesis", "*.mcap", "*.tlog")
+
+
+def write_scan_tlog(path: Path, n: int = 180) -> int:
+    """A tlog of `n` RSSI_SCAN at 1 Hz carrying their own position: a 200 m circle at 100 m above a transmitter
+    40 m north, 25 m west of the centre, RSSI = -40 - 25 log10(d) dBm on channel 0. Returns the scan count."""
+    mod = mavlink_dialect.load()
+    mav = mod.MAVLink(None, srcSystem=1, srcComponent=158)
+    out = bytearray()
+    m_per_deg = 111_320.0
+    for i in range(n):
+        t_us = T0_US + i * 1_000_000
+        a = 2 * math.pi * i / 60
+        north, east = 200 * math.cos(a), 200 * math.sin(a)
+        lat = LAT0 + north / m_per_deg
+        lon = LON0 + east / (m_per_deg * math.cos(math.radians(LAT0)))
+        d = math.dist((north, east, 100.0), (TX_NORTH_M, TX_EAST_M, 0.0))
+        rssi = [round((-40.0 - 25.0 * math.log10(d)) * 100)] + [32767] * 7
+        frame = mod.MAVLink_rssi_scan_message(t_us, round(lat * 1e7), round(lon * 1e7), 600_000, 100_000, rssi)
+        out += struct.pack(">Q", t_us) + bytes(frame.pack(mav))
+    path.write_bytes(bytes(out))
+    return n
+
+
+def tree_state(root: Path) -> dict[str, tuple[int, int]]:
+    """path -> (size, mtime_ns) of every file and directory under root: any write shows."""
+    state = {}
+    for dirpath, dirnames, filenames in os.walk(root):
+        for name in dirnames + filenames:
+            p = Path(dirpath, name)
+            st = p.lstat()
+            state[str(p.relative_to(root))] = (st.st_size, st.st_mtime_ns)
+    return state
+
+
+def as_user(*argv: str) -> list[str]:
+    """argv run as USER with a clean environment (no PYTHONPATH: only the fresh venv's own paths)."""
+    runuser = shutil.which("runuser")
+    assert os.geteuid() == 0, "this test must run as root: it installs into a root-owned venv, then switches user"
+    assert runuser is not None, "runuser (util-linux) is needed to run as an unprivileged user"
+    return [runuser, "-u", USER, "--", *argv]
+
+
+def base_python() -> str:
+    """A Python of this minor version that USER may execute: this venv's base interpreter, or (when that lives in
+    root's 0700 home, as pyenv's does) the system's. The venv's compiled dependencies need the same minor version."""
+    name = f"python{sys.version_info.major}.{sys.version_info.minor}"
+    for candidate in (getattr(sys, "_base_executable", sys.executable), f"/usr/bin/{name}", f"/usr/local/bin/{name}"):
+        if os.path.exists(candidate) and subprocess.run(as_user(candidate, "-c", "pass"), capture_output=True,
+                                                        timeout=30).returncode == 0:
+            return candidate
+    raise AssertionError(f"no {name} that {USER} may execute (tried the base interpreter and /usr/bin, /usr/local/bin)")
+
+
+def dependency_dirs() -> list[str]:
+    """The directories the installed dependencies of rssiloc are imported from (the project's venv)."""
+    dirs = []
+    for name in DEPENDENCIES:
+        spec = importlib.util.find_spec(name)
+        assert spec is not None and spec.origin is not None, name
+        d = str(Path(spec.origin).parents[1])
+        if d not in dirs:
+            dirs.append(d)
+    return dirs
+
+
+def user_env(home: Path) -> dict[str, str]:
+    return {"PATH": "/usr/bin:/bin", "HOME": str(home), "LANG": "C.UTF-8", "OMP_NUM_THREADS": "1",
+            "PYTHONUNBUFFERED": "1"}
+
+
+@pytest.fixture(scope="module")
+def installed() -> Iterator[dict[str, Path]]:
+    """Wheel built, venv made and the wheel installed (all as root), user files in a place `nobody` can read."""
+    root = Path(tempfile.mkdtemp(prefix="rssiloc-install-"))
+    try:
+        root.chmod(0o755)  # pytest's tmp_path is 0700 to root: nobody could not even reach the venv
+        src = root / "src"
+        shutil.copytree(REPO, src, ignore=COPY_IGNORE)
+        decoy = src / "services" / "runtime" / "_generated"
+        decoy.mkdir()
+        (decoy / "__init__.py").write_text("")
+        (decoy / "rssiloc_mavlink.py").write_text("raise ImportError('decoy: a stale make-setup module')\n")
+        wheels = root / "wheels"
+        build = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", str(src), "-w", str(wheels)],
+                               capture_output=True, text=True, timeout=180)
+        assert build.returncode == 0, build.stderr[-4000:]
+        (wheel,) = wheels.glob("rssiloc-*.whl")
+
+        venv = root / "venv"
+        subprocess.run([base_python(), "-m", "venv", "--without-pip", str(venv)], check=True, timeout=60)
+        py = venv / "bin" / "python"
+        inst = subprocess.run([sys.executable, "-m", "pip", "--python", str(py), "install", "--no-deps", "-q",
+                               str(wheel)], capture_output=True, text=True, timeout=120)
+        assert inst.returncode == 0, inst.stderr[-4000:]
+        purelib = Path(subprocess.run([str(py), "-c", "import sysconfig; print(sysconfig.get_path('purelib'))"],
+                                      capture_output=True, text=True, check=True).stdout.strip())
+        # the dependencies (numpy, zenoh, pymavlink, ...) from the project's venv, as a plain path line: the .pth
+        # files there (the editable finder of the checkout among them) are not processed from it
+        (purelib / "deps.pth").write_text("".join(f"{p}\n" for p in dependency_dirs()))
+
+        data = root / "data"
+        data.mkdir()
+        tlog = data / "flight.tlog"
+        write_scan_tlog(tlog)
+        home = root / "home"
+        home.mkdir()
+        shutil.chown(home, USER)
+        yield {"root": root, "wheel": wheel, "venv": venv, "py": py, "purelib": purelib, "tlog": tlog,
+               "home": home}
+    finally:
+        shutil.rmtree(root, ignore_errors=True)
+
+
+@pytest.mark.integration
+@pytest.mark.timeout(240)
+def test_wheel_holds_the_generated_dialect_under_rssiloc_only(installed: dict[str, Path]) -> None:
+    with zipfile.ZipFile(installed["wheel"]) as z:
+        names = z.namelist()
+        tops = {n.split("/")[0] for n in names}
+        assert {t for t in tops if not t.endswith(".dist-info")} == {"rssiloc"}, tops  # no schemas/, services/
+        generated = z.read("rssiloc/services/runtime/_generated/rssiloc_mavlink.py").decode()
+        digest = z.read("rssiloc/services/runtime/_generated/rssiloc_mavlink.sha256").decode().strip()
+        packaged_xml = z.read("rssiloc/schemas/mavlink/rssiloc.xml")
+    assert "decoy" not in generated and "MAVLINK_MSG_ID_RSSI_SCAN = 51000" in generated
+    assert 'WIRE_PROTOCOL_VERSION = "2.0"' in generated
+    assert packaged_xml == mavlink_dialect.XML.read_bytes()
+    assert digest == mavlink_dialect.xml_digest()
+
+
+@pytest.mark.integration
+@pytest.mark.timeout(240)
+def test_unprivileged_user_runs_estimate_and_ingest_and_writes_nothing(installed: dict[str, Path],
+                                                                       bus: LocalBus) -> None:
+    venv, home = installed["venv"], installed["home"]
+    env = user_env(home)
+    before = tree_state(venv)
+    assert venv.stat().st_uid == 0 and not (venv.stat().st_mode & 0o022)  # root's, not writable by others
+
+    where = subprocess.run(as_user(str(installed["py"]), "-c", "import rssiloc, rssiloc.services.runtime."
+                                   "mavlink_dialect as d; m = d.load(); print(rssiloc.__file__); print(m.__file__); "
+                                   "print(d.CHECKOUT)"),
+                           env=env, cwd=home, capture_output=True, text=True, timeout=60)
+    assert where.returncode == 0, where.stderr
+    init, module, checkout = where.stdout.split()
+    assert Path(init).is_relative_to(installed["purelib"]), init  # the wheel's, not the checkout's editable one
+    assert Path(module) == installed["purelib"] / "rssiloc/services/runtime/_generated/rssiloc_mavlink.py"
+    assert checkout == "False"
+
+    rssiloc = str(venv / "bin" / "rssiloc")
+    version = subprocess.run(as_user(rssiloc, "--version"), env=env, cwd=home, capture_output=True, text=True,
+                             timeout=60)
+    assert version.returncode == 0 and version.stdout.startswith("rssiloc "), version
+
+    est = subprocess.run(as_user(rssiloc, "estimate", str(installed["tlog"]), "--json"), env=env, cwd=home,
+                         capture_output=True, text=True, timeout=120)
+    assert est.returncode == 0, est.stderr[-4000:]
+    assert "Traceback" not in est.stderr and json.loads(est.stdout), est.stdout[-2000:]
+
+    got: list[str] = []
+    cond = threading.Condition()
+
+    def on_sample(sample: object) -> None:
+        with cond:
+            got.append(str(sample.key_expr))  # type: ignore[attr-defined]
+            cond.notify_all()
+
+    sub = bus.session.declare_subscriber("rssiloc/**", on_sample)
+    try:
+        ingest = subprocess.run(as_user(rssiloc, "ingest", "--mavlink", str(installed["tlog"]), "--status-period-s",
+                                        "0.2", *bus.client_flags()),
+                                env=env, cwd=home, capture_output=True, text=True, timeout=120)
+        assert ingest.returncode == 0, ingest.stderr[-4000:]
+        assert "Traceback" not in ingest.stderr and "PermissionError" not in ingest.stderr, ingest.stderr[-4000:]
+        with cond:
+            assert cond.wait_for(lambda: any("/status/ingest" in k for k in got), timeout=30), got[-20:]
+        assert any("/rssi/" in k for k in got), sorted(set(got))
+    finally:
+        sub.undeclare()
+    assert tree_state(venv) == before  # no module generated, no bytecode, nothing
