@@ -1,4 +1,5 @@
-"""Integration-test harness: the loopback bus of services/runtime/processes.py, as a context manager.
+"""Integration-test harness: the loopback bus of services/runtime/processes.py (run from the checkout:
+tests/support/processes.py), as a context manager.
 
 A real Zenoh router on `tcp/127.0.0.1:<free port>`, multicast and gossip scouting off, services as real subprocesses
 (`start_new_session=True`, always stopped), readiness by liveliness tokens.
@@ -16,9 +17,11 @@ from typing import Any
 from rssiloc.schemas import keys
 from rssiloc.schemas.messages import ServiceStatus
 from rssiloc.services.runtime.bus import Bus
-from rssiloc.services.runtime.processes import REPO, LocalBus, Proc, client_config, free_port, spawn
+from rssiloc.services.runtime.processes import Proc, client_config, free_port
 
-__all__ = ["REPO", "LocalBus", "Proc", "Waiter", "client_config", "free_port", "local_bus", "spawn",
+from tests.support.processes import REPO, LocalBus, child_env, spawn
+
+__all__ = ["REPO", "LocalBus", "Proc", "Waiter", "child_env", "client_config", "free_port", "local_bus", "spawn",
            "start_recorder", "wait_on", "wait_until"]
 
 

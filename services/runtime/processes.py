@@ -1,7 +1,10 @@
 """Run rssiloc services as child processes on one loopback bus, and know when they are ready.
 
-Used by `rssiloc demo` and by the integration tests: a router on a free port, services as clients of it, each in its
-own process session (so a stop reaches its children too), readiness by liveliness tokens, never by sleeping.
+Used by `rssiloc demo` (and, through tests/harness.py, by the integration tests): a router on a free port, services
+as clients of it, each in its own process session (so a stop reaches its children too), readiness by liveliness
+tokens, never by sleeping. Nothing here assumes a checkout: children are `python -m rssiloc...` of the same
+interpreter, in the caller's directory; the tests' harness runs them from the checkout instead (LocalBus.cwd,
+LocalBus.python_path).
 """
 
 from __future__ import annotations
@@ -18,11 +21,11 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import ClassVar
 
 import zenoh
 from rssiloc.schemas import keys
 
-REPO = Path(__file__).resolve().parents[2]
 LOCAL_FLAGS = ("--no-multicast-scouting",)
 
 
@@ -33,9 +36,11 @@ def free_port(kind: int = socket.SOCK_STREAM) -> int:
         return int(s.getsockname()[1])
 
 
-def child_env() -> dict[str, str]:
+def child_env(python_path: Sequence[str | Path] = ()) -> dict[str, str]:
+    """The environment of a child: this one, with `python_path` prepended to PYTHONPATH (none by default)."""
     env = dict(os.environ)
-    env["PYTHONPATH"] = str(REPO) + os.pathsep + env.get("PYTHONPATH", "")
+    if python_path:
+        env["PYTHONPATH"] = os.pathsep.join([*map(str, python_path), env.get("PYTHONPATH", "")])
     env.setdefault("OMP_NUM_THREADS", "1")  # two shared cores: BLAS/OpenMP oversubscription is ruinous
     env["PYTHONUNBUFFERED"] = "1"
     return env
@@ -89,14 +94,16 @@ class Proc:
         return int(self.popen.returncode)
 
 
-def spawn(name: str, argv: Sequence[str], log_dir: Path) -> Proc:
-    """Start `python -m argv...` in its own session, output to `log_dir/name.log`."""
+def spawn(name: str, argv: Sequence[str], log_dir: Path, *, cwd: Path | None = None,
+          env: dict[str, str] | None = None) -> Proc:
+    """Start `python -m argv...` in its own session, output to `log_dir/name.log`; in `cwd` (None: this process's)
+    with `env` (None: child_env())."""
     log_dir.mkdir(parents=True, exist_ok=True)
     log_path = log_dir / f"{name}.log"
     with open(log_path, "wb") as out:
         popen = subprocess.Popen(
-            [sys.executable, "-m", *argv], cwd=REPO, env=child_env(), stdout=out, stderr=subprocess.STDOUT,
-            stdin=subprocess.DEVNULL, start_new_session=True,
+            [sys.executable, "-m", *argv], cwd=cwd, env=child_env() if env is None else env, stdout=out,
+            stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True,
         )
     return Proc(name, popen, log_path)
 
@@ -140,7 +147,11 @@ class LivelinessWatch:
 
 @dataclass
 class LocalBus:
-    """A router on a loopback port, a client session of the caller's own, and the services started on it."""
+    """A router on a loopback port, a client session of the caller's own, and the services started on it.
+    Children run in `cwd` (None: the caller's) with `python_path` prepended to PYTHONPATH (class settings)."""
+
+    cwd: ClassVar[Path | None] = None
+    python_path: ClassVar[tuple[str, ...]] = ()
 
     endpoint: str
     log_dir: Path
@@ -152,7 +163,7 @@ class LocalBus:
     @classmethod
     def start_router(cls, log_dir: Path) -> LocalBus:
         endpoint = f"tcp/127.0.0.1:{free_port()}"
-        router = spawn("router", ["rssiloc.services.runtime.router", "--listen", endpoint, *LOCAL_FLAGS], log_dir)
+        router = cls.spawn("router", ["rssiloc.services.runtime.router", "--listen", endpoint, *LOCAL_FLAGS], log_dir)
         try:
             session = zenoh.open(client_config(endpoint))
         except Exception:
@@ -162,12 +173,17 @@ class LocalBus:
         watch.attach(session)
         return cls(endpoint, log_dir, router, session, watch)
 
+    @classmethod
+    def spawn(cls, name: str, argv: Sequence[str], log_dir: Path) -> Proc:
+        """`spawn` with this bus's working directory and PYTHONPATH."""
+        return spawn(name, argv, log_dir, cwd=cls.cwd, env=child_env(cls.python_path))
+
     def client_flags(self) -> list[str]:
         return ["--mode", "client", "--connect", self.endpoint, *LOCAL_FLAGS]
 
     def start(self, name: str, module: str, *args: str) -> Proc:
         """Start `python -m module args...` as a client of the router."""
-        proc = spawn(name, [module, *args, *self.client_flags()], self.log_dir)
+        proc = self.spawn(name, [module, *args, *self.client_flags()], self.log_dir)
         self.procs.append(proc)
         return proc
 

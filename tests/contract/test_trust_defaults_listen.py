@@ -12,9 +12,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
-from rssiloc.services.runtime.processes import Proc, free_port, spawn
 
-from tests.harness import wait_until
+from tests.harness import Proc, free_port, spawn, wait_until
 
 TCP_LISTEN = "0A"
 SCOUTING_PORT = 7446  # zenoh's multicast scouting port (224.0.0.224:7446)

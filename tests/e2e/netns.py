@@ -30,7 +30,7 @@ from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from rssiloc.services.runtime.processes import REPO, Proc, child_env
+from tests.harness import REPO, Proc, child_env
 
 RADIO_RATE = "57600bit"  # the paper's telemetry radio (SiK, 57600 baud air rate)
 # tbf needs a bucket of at least one MTU-sized packet; the queue (latency) is a radio's small buffer: bursts above

@@ -35,10 +35,10 @@ from mcap.reader import make_reader
 from rssiloc.schemas.messages import Estimate, RssiSample
 from rssiloc.schemas.validation import decode
 from rssiloc.services.runtime.geo import geodesic_distance_m
-from rssiloc.services.runtime.processes import spawn
 
 from tests.e2e.netns import TwoHosts, two_hosts
 from tests.e2e.stack import DEPLOY, ROUTERS, Stack, start_routers, wait_for
+from tests.harness import spawn
 
 pytestmark = [pytest.mark.integration]
 

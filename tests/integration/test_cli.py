@@ -7,9 +7,8 @@ import sys
 
 import pytest
 from rssiloc.services.cli import COMMANDS
-from rssiloc.services.runtime.processes import child_env
 
-from tests.harness import REPO
+from tests.harness import REPO, child_env
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(60)]
 SERVICES = ("simulate", "ingest", "estimator", "recorder", "replay", "router", "calibrate")

@@ -10,7 +10,8 @@ from pathlib import Path
 
 import pytest
 from rssiloc.services.offline.loaders import load
-from rssiloc.services.runtime.processes import REPO, child_env, free_port
+
+from tests.harness import REPO, child_env, free_port
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(120)]
 

@@ -14,9 +14,8 @@ from rssiloc.schemas import keys
 from rssiloc.schemas.messages import RssiSample
 from rssiloc.schemas.validation import decode
 from rssiloc.services.recorder.recover import recover
-from rssiloc.services.runtime.processes import child_env
 
-from tests.harness import REPO, LocalBus, start_recorder
+from tests.harness import REPO, LocalBus, child_env, start_recorder
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(90)]
 RATE_HZ = 400

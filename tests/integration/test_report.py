@@ -9,8 +9,9 @@ import sys
 from pathlib import Path
 
 import pytest
-from rssiloc.services.runtime.processes import REPO, child_env
 from rssiloc.services.simulator.api import simulate
+
+from tests.harness import REPO, child_env
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(120)]
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"

@@ -10,9 +10,8 @@ from pathlib import Path
 
 import pytest
 from rssiloc.services.cli import COMMANDS
-from rssiloc.services.runtime.processes import child_env
 
-from tests.harness import REPO, free_port
+from tests.harness import REPO, child_env, free_port
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(90)]
 FAST_S = 20.0  # an argument error returns at once; a session towards a router that does not exist would hang

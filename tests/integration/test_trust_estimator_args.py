@@ -7,9 +7,8 @@ import subprocess
 import sys
 
 import pytest
-from rssiloc.services.runtime.processes import child_env, free_port
 
-from tests.harness import REPO
+from tests.harness import REPO, child_env, free_port
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(120)]
 

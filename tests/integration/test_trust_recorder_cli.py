@@ -18,9 +18,8 @@ from rssiloc.schemas import keys
 from rssiloc.schemas.messages import RssiSample
 from rssiloc.schemas.validation import encode
 from rssiloc.services.recorder.mcap_sink import McapSink
-from rssiloc.services.runtime.processes import child_env, free_port
 
-from tests.harness import REPO
+from tests.harness import REPO, child_env, free_port
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(120)]
 T0 = 1_714_554_000_000_000_000
