@@ -211,7 +211,10 @@ class Bus:
                 subscriber_detection=True,
             )
             self._declared.append(sub)
-            self._declared.append(sub.sample_miss_listener(self._miss_counter(spec.name if spec else "other")))
+            row = spec.name if spec else "other"
+            self._declared.append(sub.sample_miss_listener(self._miss_counter(row)))
+            for name in ("missed_samples", f"missed_samples_{row}"):
+                self.counters.add(name, 0)  # in the status from the start: 0 is news too
         else:
             sub = self.session.declare_subscriber(key_expr, callback)
             self._declared.append(sub)
