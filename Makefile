@@ -14,6 +14,8 @@ $(STAMP): pyproject.toml setup.py constraints.txt schemas/mavlink/rssiloc.xml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -c constraints.txt -e '.[dev]'
+	@# pip's editable build step already generated the dialect into services/runtime/_generated (git-ignored);
+	@# running it again is cheap and covers a setuptools that skips build_py for editable installs
 	$(PY) -m rssiloc.services.runtime.mavlink_dialect
 	touch $(STAMP)
 

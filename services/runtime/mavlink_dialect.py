@@ -19,6 +19,7 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import importlib.util
+import io
 import os
 import shutil
 import sys
@@ -90,13 +91,16 @@ def generate(out_path: Path, xml: Path | None = None, include_dir: Path | None =
             shutil.copy(include_dir / name, work / name)
         opts = mavgen.Opts(str(work / MODULE_NAME), wire_protocol="2.0", language="Python3", validate=True,
                            strict_units=strict_units)
-        with contextlib.redirect_stdout(sys.stderr):  # mavgen chats on stdout; ours may carry JSON
+        chat = io.StringIO()  # mavgen chats on stdout (ours may carry JSON): kept for the error only
+        with contextlib.redirect_stdout(chat), contextlib.redirect_stderr(chat):
             try:
                 ok = mavgen.mavgen(opts, [str(work / "rssiloc.xml")])
-            except SystemExit:  # mavgen exit(1)s when the XML fails validation (its reason is on stderr)
+            except SystemExit as exc:  # mavgen sys.exit()s with the reason when the XML fails validation
+                print(exc.code, file=chat)
                 ok = False
         if not ok:
-            raise DialectError(f"mavgen failed on {xml}")
+            errors = [line for line in chat.getvalue().splitlines() if "ERROR" in line] or ["see mavgen's output"]
+            raise DialectError(f"mavgen failed on {xml}: {errors[0].replace(str(work), '')}")
         out_path.parent.mkdir(parents=True, exist_ok=True)
         write_atomic(out_path, (work / f"{MODULE_NAME}.py").read_bytes())
     return out_path

@@ -32,13 +32,14 @@ T0_US = 1_714_554_000_000_000
 LAT0, LON0 = 47.3977, 8.5456
 TX_NORTH_M, TX_EAST_M = 40.0, -25.0
 USER = "nobody"
+SCANS = 180
 DEPENDENCIES = ("zenoh", "pymavlink", "serial", "numpy", "scipy", "sklearn", "threadpoolctl", "mcap", "zstandard",
                 "pyproj", "matplotlib", "lxml")
 COPY_IGNORE = shutil.ignore_patterns(".git", ".venv", "out", "build", "*.egg-info", "_generated", "__pycache__",
                                      ".*_cache", ".hypothesis", "*.mcap", "*.tlog")
 
 
-def write_scan_tlog(path: Path, n: int = 180) -> int:
+def write_scan_tlog(path: Path, n: int = SCANS) -> int:
     """A tlog of `n` RSSI_SCAN at 1 Hz carrying their own position: a 200 m circle at 100 m above a transmitter
     40 m north, 25 m west of the centre, RSSI = -40 - 25 log10(d) dBm on channel 0. Returns the scan count."""
     mod = mavlink_dialect.load()
@@ -209,6 +210,7 @@ def test_unprivileged_user_runs_estimate_and_ingest_and_writes_nothing(installed
                                 env=env, cwd=home, capture_output=True, text=True, timeout=120)
         assert ingest.returncode == 0, ingest.stderr[-4000:]
         assert "Traceback" not in ingest.stderr and "PermissionError" not in ingest.stderr, ingest.stderr[-4000:]
+        assert f"'samples': {SCANS}" in ingest.stderr, ingest.stderr[-4000:]  # every scan decoded and published
         with cond:
             assert cond.wait_for(lambda: any("/status/ingest" in k for k in got), timeout=30), got[-20:]
         assert any("/rssi/" in k for k in got), sorted(set(got))

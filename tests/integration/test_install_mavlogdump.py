@@ -1,0 +1,78 @@
+"""Issue 13 item 2: `rssiloc mavlink dialect --install-pymavlink` makes stock `mavlogdump.py --dialect rssiloc` print
+RSSI_SCAN. Run against a copy of pymavlink (a tree of symlinks to the project venv's, with a real dialects/v20/), so
+the shared venv's pymavlink is never modified."""
+
+from __future__ import annotations
+
+import importlib.metadata
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pymavlink
+import pytest
+
+from tests.harness import REPO
+from tests.integration.test_install_wheel import write_scan_tlog
+
+
+def pymavlink_copy(dest: Path) -> Path:
+    """dest/pymavlink: symlinks to every file of the installed pymavlink except dialects/ and dialects/v20/, which are
+    real directories (so what is written into them stays in the copy). Returns the directory to put on PYTHONPATH."""
+    real = Path(pymavlink.__file__).parent
+
+    def farm(src: Path, dst: Path, own: dict[str, dict]) -> None:
+        dst.mkdir()
+        for entry in src.iterdir():
+            if entry.name == "__pycache__":
+                continue
+            if entry.name in own:
+                farm(entry, dst / entry.name, own[entry.name])
+            else:
+                os.symlink(entry, dst / entry.name)
+
+    dest.mkdir(parents=True, exist_ok=True)
+    farm(real, dest / "pymavlink", {"dialects": {"v20": {}}})
+    return dest
+
+
+def stock_script(name: str) -> Path:
+    """One of the scripts pip installed with pymavlink (in the venv's bin/), found through pymavlink's RECORD."""
+    dist = importlib.metadata.distribution("pymavlink")
+    found = [Path(str(dist.locate_file(f))).resolve() for f in dist.files or [] if f.name == name]
+    assert found and found[0].is_file(), f"pymavlink installed no {name}"
+    return found[0]
+
+
+def stock_names() -> set[str]:
+    return {p.name for p in (Path(pymavlink.__file__).parent / "dialects" / "v20").iterdir()}
+
+
+@pytest.mark.integration
+@pytest.mark.timeout(120)
+def test_install_pymavlink_makes_stock_mavlogdump_print_rssi_scan(tmp_path: Path) -> None:
+    stock_before = stock_names()
+    path = pymavlink_copy(tmp_path / "pm")
+    env = {**os.environ, "PYTHONPATH": str(path), "OMP_NUM_THREADS": "1"}
+    tlog = tmp_path / "flight.tlog"
+    scans = write_scan_tlog(tlog, n=20)
+    mavlogdump = stock_script("mavlogdump.py")
+    dump = [sys.executable, str(mavlogdump), "--dialect", "rssiloc", "--types", "RSSI_SCAN", str(tlog)]
+
+    before = subprocess.run(dump, env=env, cwd=tmp_path, capture_output=True, text=True, timeout=60)
+    assert before.returncode != 0 and "RSSI_SCAN {" not in before.stdout  # the step is needed: stock has no rssiloc
+
+    inst = subprocess.run([sys.executable, "-m", "rssiloc", "mavlink", "dialect", "--install-pymavlink"], env=env,
+                          cwd=REPO, capture_output=True, text=True, timeout=60)
+    assert inst.returncode == 0, inst.stderr[-3000:]
+    v20 = path / "pymavlink" / "dialects" / "v20"
+    assert (v20 / "rssiloc.xml").read_bytes() == (REPO / "schemas" / "mavlink" / "rssiloc.xml").read_bytes()
+    assert not (v20 / "rssiloc.py").is_symlink() and str(v20 / "rssiloc.py") in inst.stdout
+
+    after = subprocess.run(dump, env=env, cwd=tmp_path, capture_output=True, text=True, timeout=60)
+    assert after.returncode == 0, after.stderr[-3000:]
+    lines = [line for line in after.stdout.splitlines() if "RSSI_SCAN {" in line]
+    assert len(lines) == scans, after.stdout[-3000:]
+    assert "time_usec : 1714554000000000" in lines[0] and "rssi : [" in lines[0] and "32767" in lines[0]
+    assert stock_names() == stock_before  # the shared venv's pymavlink is untouched
