@@ -7,7 +7,7 @@ import importlib.util
 from pathlib import Path
 from types import ModuleType
 
-from setuptools import find_packages, setup
+from setuptools import find_namespace_packages, setup
 from setuptools.command.build_py import build_py
 
 HERE = Path(__file__).resolve().parent
@@ -17,9 +17,11 @@ GENERATED = "rssiloc/services/runtime/_generated"  # in the wheel; the checkout'
 
 
 def packages() -> list[str]:
+    """rssiloc and every directory under schemas/ and services/ (schemas/mavlink holds only the XML: listed, as
+    setuptools asks of a data directory), but no __pycache__ and not the checkout's _generated."""
     names = ["rssiloc"]
     for top in MAPPED:
-        subs = find_packages(top, exclude=["*._generated", "*._generated.*"])
+        subs = find_namespace_packages(top, exclude=["*__pycache__*", "_generated*", "*._generated", "*._generated.*"])
         names += [f"rssiloc.{top}"] + [f"rssiloc.{top}.{sub}" for sub in subs]
     return names
 
