@@ -15,16 +15,19 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from rssiloc.services.runtime import mavlink_dialect
+from rssiloc.services.runtime.service import one_line_errors
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="rssiloc mavlink", description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(prog="rssiloc mavlink", description=__doc__.split("\n\n")[0], allow_abbrev=False)
     sub = p.add_subparsers(dest="what", required=True, metavar="dialect")
-    d = sub.add_parser("dialect", help="where the rssiloc dialect is; --install-pymavlink for stock tools")
+    d = sub.add_parser("dialect", allow_abbrev=False,  # an abbreviated flag must not write into pymavlink
+                       help="where the rssiloc dialect is; --install-pymavlink for stock tools")
     d.add_argument("--install-pymavlink", action="store_true",
                    help="copy rssiloc.xml into pymavlink's dialects/v20 and generate rssiloc.py there "
                         "(then: mavlogdump.py --dialect rssiloc FLIGHT.tlog)")
-    return p
+    one_line_errors(d)
+    return one_line_errors(p)
 
 
 def install_pymavlink(target: Path | None = None) -> tuple[Path, Path]:

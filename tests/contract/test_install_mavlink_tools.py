@@ -45,3 +45,11 @@ def test_a_pymavlink_it_may_not_write_is_one_line_and_exit_1(monkeypatch: pytest
     assert cli.main(["mavlink", "dialect", "--install-pymavlink"]) == 1
     err = capsys.readouterr().err
     assert len(err.strip().splitlines()) == 1 and "permission denied" in err and "dist-packages/pymavlink" in err
+
+
+@pytest.mark.parametrize("argv", [[], ["dialect", "--install"], ["dialect", "--install-pymavlink", "x"], ["dialects"]])
+def test_bad_arguments_are_one_line_and_exit_2(argv: list[str], capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["mavlink", *argv])
+    err = capsys.readouterr().err
+    assert exc.value.code == 2 and len(err.strip().splitlines()) == 1 and "error: " in err, err
