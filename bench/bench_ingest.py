@@ -57,7 +57,7 @@ def in_process(data: list[bytes]) -> float:
     for d in data:
         for m in reader.unit(d):
             for _key, msg in decoder.on_message(m):
-                encode(msg, check=False)
+                encode(msg)
     return len(data) / (time.perf_counter() - t0)
 
 

@@ -83,7 +83,7 @@ def publish_worker(endpoint: str, indices: Sequence[int], channels: int, seconds
                 if ahead > 0:
                     time.sleep(ahead)  # pacing the source clock, not waiting for readiness
             for s in row:
-                bus.publish(keys.rssi(s.vehicle, s.channel), s, cache=seconds, check=False)  # as ingest: a cache
+                bus.publish(keys.rssi(s.vehicle, s.channel), s, cache=seconds)  # as ingest: a cache
                 n += 1
         # a round trip behind the puts on the same link: once it returns, the router has every put (closing at once
         # could drop what is still queued in this session)

@@ -1,17 +1,21 @@
-"""The messages of rssiloc, as frozen dataclasses.
+"""The messages of rssiloc, as frozen msgspec Structs (the codec and the JSON Schema: `schemas/validation.py`).
 
 Every message carries `t_ns`: UNIX epoch nanoseconds of the SOURCE (GPS/MAVLink time), never the receiver's wall
 clock, so that a replay reproduces a live run. Units are SI unless the field name carries them. Schemas only grow:
 a new field must have a default; a breaking change is a new message name.
+
+A field's bounds, pattern and description live in `Annotated[..., Meta(...)]`, so mypy sees the plain type and a
+missing required field is a type error (`RssiSample()` fails mypy: msgspec.Struct is a dataclass_transform). Build
+messages by keyword or position as before; `msgspec.structs.replace` / `asdict` / `fields` replace the dataclasses
+functions. Integer fields take JSON integer literals only (3, never 3.0); number fields take any JSON number.
 """
 
 from __future__ import annotations
 
-import dataclasses
-from dataclasses import dataclass
-from typing import Any
+from typing import Annotated
 
-from rssiloc.schemas.validation import decode, encode, jsonschema_of
+from msgspec import Meta, Struct
+from rssiloc.schemas.validation import INT64_MAX, INT64_MIN, decode, encode, jsonschema_of
 
 ID_PATTERN = r"[A-Za-z0-9_\-]{1,64}"  # a single key chunk: no '/', no wildcards
 MAX_CHANNEL = 255
@@ -20,150 +24,160 @@ MAX_CHANNEL = 255
 T_NS_MAX = 4_102_444_800 * 10**9
 
 
-def meta(doc: str, **kw: Any) -> Any:
-    """A dataclass field with a description and validation bounds (min, max, pattern, length)."""
-    default = kw.pop("default", dataclasses.MISSING)
-    return dataclasses.field(default=default, metadata={"doc": doc, **kw})
+def doc(text: str) -> Meta:
+    """A field's description (in the JSON Schema)."""
+    return Meta(description=text)
 
+
+# msgspec matches `pattern` with re.search, where `$` also matches before a trailing newline ("v1\n" would pass
+# ^..$): \A..\Z is exact; jsonschema_of writes it as ^..$, the ECMA-262 form of the same rule.
+Id = Annotated[str, Meta(pattern=rf"\A{ID_PATTERN}\Z")]
+TNs = Annotated[int, Meta(ge=0, le=T_NS_MAX)]
+Channel = Annotated[int, Meta(ge=0, le=MAX_CHANNEL)]
+Count = Annotated[int, Meta(ge=0, le=INT64_MAX)]
+Int64 = Annotated[int, Meta(ge=INT64_MIN, le=INT64_MAX)]  # every integer fits int64 (numpy, MCAP)
+Lat = Annotated[float, Meta(ge=-90.0, le=90.0)]
+Lon = Annotated[float, Meta(ge=-180.0, le=180.0)]
+Alt = Annotated[float, Meta(ge=-1000.0, le=20000.0)]
+Dbm = Annotated[float, Meta(ge=-200.0, le=50.0)]
+NonNeg = Annotated[float, Meta(ge=0.0)]
 
 T_NS = "source time, UNIX epoch nanoseconds (GPS/MAVLink time, not the receiver's clock)"
 
 
-@dataclass(frozen=True, slots=True)
-class RssiSample:
+class _Message(Struct, frozen=True, forbid_unknown_fields=True, omit_defaults=False):
+    """Common config: immutable (and hashable), unknown fields rejected, every field written (None as null).
+    msgspec passes it on to subclasses; mypy needs `frozen=True` repeated on each to see them as frozen."""
+
+
+class RssiSample(_Message, frozen=True):
     """One RSSI reading of one channel at one vehicle position."""
 
-    t_ns: int = meta(T_NS, min=0, max=T_NS_MAX)
-    vehicle: str = meta("vehicle id", pattern=ID_PATTERN)
-    channel: int = meta("receiver channel index", min=0, max=MAX_CHANNEL)
-    lat: float = meta("latitude, degrees WGS84", min=-90.0, max=90.0)
-    lon: float = meta("longitude, degrees WGS84", min=-180.0, max=180.0)
-    alt_m: float = meta("altitude above mean sea level, m", min=-1000.0, max=20000.0)
-    rel_alt_m: float = meta("altitude above home, m", min=-1000.0, max=20000.0)
-    rssi_dbm: float = meta("received signal strength, dBm", min=-200.0, max=50.0)
+    t_ns: Annotated[TNs, doc(T_NS)]
+    vehicle: Annotated[Id, doc("vehicle id")]
+    channel: Annotated[Channel, doc("receiver channel index")]
+    lat: Annotated[Lat, doc("latitude, degrees WGS84")]
+    lon: Annotated[Lon, doc("longitude, degrees WGS84")]
+    alt_m: Annotated[Alt, doc("altitude above mean sea level, m")]
+    rel_alt_m: Annotated[Alt, doc("altitude above home, m")]
+    rssi_dbm: Annotated[Dbm, doc("received signal strength, dBm")]
     # the aircraft's attitude at t_ns (MAVLink ATTITUDE, interpolated); null when unknown. The estimator uses it for
     # the receive antenna's pattern.
-    roll_deg: float | None = meta("roll, degrees, right wing down positive; null when unknown", default=None,
-                                  min=-180.0, max=180.0)
-    pitch_deg: float | None = meta("pitch, degrees, nose up positive; null when unknown", default=None,
-                                   min=-90.0, max=90.0)
-    yaw_deg: float | None = meta("yaw, degrees from north; null when unknown", default=None, min=-180.0, max=360.0)
+    roll_deg: Annotated[Annotated[float, Meta(ge=-180.0, le=180.0)] | None,
+                        doc("roll, degrees, right wing down positive; null when unknown")] = None
+    pitch_deg: Annotated[Annotated[float, Meta(ge=-90.0, le=90.0)] | None,
+                         doc("pitch, degrees, nose up positive; null when unknown")] = None
+    yaw_deg: Annotated[Annotated[float, Meta(ge=-180.0, le=360.0)] | None,
+                       doc("yaw, degrees from north; null when unknown")] = None
 
 
-@dataclass(frozen=True, slots=True)
-class VehiclePosition:
+class VehiclePosition(_Message, frozen=True):
     """A position fix of a vehicle (GLOBAL_POSITION_INT)."""
 
-    t_ns: int = meta(T_NS, min=0, max=T_NS_MAX)
-    vehicle: str = meta("vehicle id", pattern=ID_PATTERN)
-    lat: float = meta("latitude, degrees WGS84", min=-90.0, max=90.0)
-    lon: float = meta("longitude, degrees WGS84", min=-180.0, max=180.0)
-    alt_m: float = meta("altitude above mean sea level, m", min=-1000.0, max=20000.0)
-    rel_alt_m: float = meta("altitude above home, m", min=-1000.0, max=20000.0)
-    vn_mps: float = meta("velocity north, m/s", default=0.0)
-    ve_mps: float = meta("velocity east, m/s", default=0.0)
-    vd_mps: float = meta("velocity down, m/s", default=0.0)
-    heading_deg: float | None = meta("heading, degrees from north; null when unknown", default=None, min=0, max=360)
+    t_ns: Annotated[TNs, doc(T_NS)]
+    vehicle: Annotated[Id, doc("vehicle id")]
+    lat: Annotated[Lat, doc("latitude, degrees WGS84")]
+    lon: Annotated[Lon, doc("longitude, degrees WGS84")]
+    alt_m: Annotated[Alt, doc("altitude above mean sea level, m")]
+    rel_alt_m: Annotated[Alt, doc("altitude above home, m")]
+    vn_mps: Annotated[float, doc("velocity north, m/s")] = 0.0
+    ve_mps: Annotated[float, doc("velocity east, m/s")] = 0.0
+    vd_mps: Annotated[float, doc("velocity down, m/s")] = 0.0
+    heading_deg: Annotated[Annotated[float, Meta(ge=0, le=360)] | None,
+                           doc("heading, degrees from north; null when unknown")] = None
 
 
-@dataclass(frozen=True, slots=True)
-class Calibration:
+class Calibration(_Message, frozen=True):
     """Log-distance path-loss parameters of one channel: P_r(d) = p0_dbm - 10 n log10(d / d0_m) + X, X ~ N(0, sigma)."""
 
-    t_ns: int = meta(T_NS, min=0, max=T_NS_MAX)
-    vehicle: str = meta("vehicle id", pattern=ID_PATTERN)
-    channel: int = meta("receiver channel index", min=0, max=MAX_CHANNEL)
-    p0_dbm: float = meta("received power at the reference distance d0_m, dBm", min=-200.0, max=50.0)
-    d0_m: float = meta("reference distance, m", min=0.001, max=1.0e6)
-    n: float = meta("path-loss exponent", min=0.5, max=10.0)
-    sigma_db: float = meta("standard deviation of the shadowing, dB", min=0.0, max=100.0)
-    n_samples: int = meta("samples the fit used (0 for a calibration entered by hand)", min=0)
-    source: str = meta("how it was obtained: first-loiter, manual, prior, self", pattern=ID_PATTERN)
-    p0_se_db: float | None = meta("standard error of p0_dbm, dB", default=None, min=0.0)
-    n_se: float | None = meta("standard error of n", default=None, min=0.0)
-    n_from_prior: bool = meta("n was taken from the configured prior, not fitted", default=False)
+    t_ns: Annotated[TNs, doc(T_NS)]
+    vehicle: Annotated[Id, doc("vehicle id")]
+    channel: Annotated[Channel, doc("receiver channel index")]
+    p0_dbm: Annotated[Dbm, doc("received power at the reference distance d0_m, dBm")]
+    d0_m: Annotated[float, Meta(ge=0.001, le=1.0e6), doc("reference distance, m")]
+    n: Annotated[float, Meta(ge=0.5, le=10.0), doc("path-loss exponent")]
+    sigma_db: Annotated[float, Meta(ge=0.0, le=100.0), doc("standard deviation of the shadowing, dB")]
+    n_samples: Annotated[Count, doc("samples the fit used (0 for a calibration entered by hand)")]
+    source: Annotated[Id, doc("how it was obtained: first-loiter, manual, prior, self")]
+    p0_se_db: Annotated[NonNeg | None, doc("standard error of p0_dbm, dB")] = None
+    n_se: Annotated[NonNeg | None, doc("standard error of n")] = None
+    n_from_prior: Annotated[bool, doc("n was taken from the configured prior, not fitted")] = False
 
 
-@dataclass(frozen=True, slots=True)
-class Estimate:
+class Estimate(_Message, frozen=True):
     """A transmitter position estimate of one channel, by one method, at one site (onboard, gcs, ...)."""
 
-    t_ns: int = meta("source time of the newest sample used, UNIX epoch ns", min=0, max=T_NS_MAX)
-    vehicle: str = meta("vehicle id (or fused group id)", pattern=ID_PATTERN)
-    channel: int = meta("receiver channel index", min=0, max=MAX_CHANNEL)
-    site: str = meta("where the estimator runs: onboard, gcs, ...", pattern=ID_PATTERN)
-    method: str = meta("estimator method name: svd, paper, ...", pattern=ID_PATTERN)
-    lat: float = meta("estimated latitude, degrees WGS84", min=-90.0, max=90.0)
-    lon: float = meta("estimated longitude, degrees WGS84", min=-180.0, max=180.0)
-    n_samples: int = meta("samples available to this estimate", min=0)
-    iteration: int = meta("iteration number (one per `every` samples), from 1", default=0, min=0)
-    iteration_error: float | None = meta("the method's residual norm for this iteration", default=None, min=0.0)
-    n_nodes: int = meta("reference nodes in the solved system", default=0, min=0)
-    p0_dbm: float | None = meta("P0 used, dBm", default=None)
-    d0_m: float | None = meta("d0 used, m", default=None)
-    n: float | None = meta("path-loss exponent used", default=None)
-    compute_ms: float | None = meta("wall time this estimate took to compute, ms", default=None, min=0.0)
-    calibration_source: str | None = meta("source of the calibration used", default=None)
-    cov_ee_m2: float | None = meta("position covariance, east-east, m^2 (local east/north at the estimate)",
-                                   default=None, min=0.0)
-    cov_en_m2: float | None = meta("position covariance, east-north, m^2", default=None)
-    cov_nn_m2: float | None = meta("position covariance, north-north, m^2", default=None, min=0.0)
-    radius95_m: float | None = meta("radius of the circle about the estimate holding the truth with 95% "
-                                    "probability, m", default=None, min=0.0)
-    ambiguous: bool = meta("the samples cannot tell the estimate from its mirror across their principal line (a "
-                           "straight or short track): the mirror fits as well, and radius95_m and the covariance "
-                           "hold both", default=False)
-    mirror_lat: float | None = meta("latitude of the mirror candidate when ambiguous, degrees WGS84", default=None,
-                                    min=-90.0, max=90.0)
-    mirror_lon: float | None = meta("longitude of the mirror candidate when ambiguous, degrees WGS84", default=None,
-                                    min=-180.0, max=180.0)
+    t_ns: Annotated[TNs, doc("source time of the newest sample used, UNIX epoch ns")]
+    vehicle: Annotated[Id, doc("vehicle id (or fused group id)")]
+    channel: Annotated[Channel, doc("receiver channel index")]
+    site: Annotated[Id, doc("where the estimator runs: onboard, gcs, ...")]
+    method: Annotated[Id, doc("estimator method name: svd, paper, ...")]
+    lat: Annotated[Lat, doc("estimated latitude, degrees WGS84")]
+    lon: Annotated[Lon, doc("estimated longitude, degrees WGS84")]
+    n_samples: Annotated[Count, doc("samples available to this estimate")]
+    iteration: Annotated[Count, doc("iteration number (one per `every` samples), from 1")] = 0
+    iteration_error: Annotated[NonNeg | None, doc("the method's residual norm for this iteration")] = None
+    n_nodes: Annotated[Count, doc("reference nodes in the solved system")] = 0
+    p0_dbm: Annotated[float | None, doc("P0 used, dBm")] = None
+    d0_m: Annotated[float | None, doc("d0 used, m")] = None
+    n: Annotated[float | None, doc("path-loss exponent used")] = None
+    compute_ms: Annotated[NonNeg | None, doc("wall time this estimate took to compute, ms")] = None
+    calibration_source: Annotated[str | None, doc("source of the calibration used")] = None
+    cov_ee_m2: Annotated[NonNeg | None,
+                         doc("position covariance, east-east, m^2 (local east/north at the estimate)")] = None
+    cov_en_m2: Annotated[float | None, doc("position covariance, east-north, m^2")] = None
+    cov_nn_m2: Annotated[NonNeg | None, doc("position covariance, north-north, m^2")] = None
+    radius95_m: Annotated[NonNeg | None, doc("radius of the circle about the estimate holding the truth with 95% "
+                                             "probability, m")] = None
+    ambiguous: Annotated[bool, doc("the samples cannot tell the estimate from its mirror across their principal line "
+                                   "(a straight or short track): the mirror fits as well, and radius95_m and the "
+                                   "covariance hold both")] = False
+    mirror_lat: Annotated[Lat | None, doc("latitude of the mirror candidate when ambiguous, degrees WGS84")] = None
+    mirror_lon: Annotated[Lon | None, doc("longitude of the mirror candidate when ambiguous, degrees WGS84")] = None
 
 
-@dataclass(frozen=True, slots=True)
-class ServiceStatus:
+class ServiceStatus(_Message, frozen=True):
     """Periodic counters of a service (received, published, rejected by reason)."""
 
-    t_ns: int = meta("source time of the newest message handled (0 before any), UNIX epoch ns", min=0, max=T_NS_MAX)
-    vehicle: str = meta("vehicle id", pattern=ID_PATTERN)
-    service: str = meta("service name", pattern=ID_PATTERN)
-    instance: str = meta("service instance id", pattern=ID_PATTERN)
-    counters: dict[str, int] = meta("counter name -> count")
-    version: str | None = meta("the service's rssiloc version (null from services before it was sent)", default=None)
+    t_ns: Annotated[TNs, doc("source time of the newest message handled (0 before any), UNIX epoch ns")]
+    vehicle: Annotated[Id, doc("vehicle id")]
+    service: Annotated[Id, doc("service name")]
+    instance: Annotated[Id, doc("service instance id")]
+    counters: Annotated[dict[str, Count], doc("counter name -> count")]
+    version: Annotated[str | None, doc("the service's rssiloc version (null from services before it was sent)")] = None
 
 
-@dataclass(frozen=True, slots=True)
-class TransmitterTruth:
+class TransmitterTruth(_Message, frozen=True):
     """A simulated transmitter: where it is and the channel the simulator gave it."""
 
-    channel: int = meta("receiver channel index", min=0, max=MAX_CHANNEL)
-    role: str = meta("target or beacon (the known-position reference for calibration)", pattern=ID_PATTERN)
-    lat: float = meta("latitude, degrees WGS84", min=-90.0, max=90.0)
-    lon: float = meta("longitude, degrees WGS84", min=-180.0, max=180.0)
-    height_m: float = meta("antenna height above home, m")
-    p0_dbm: float = meta("mean received power at d0_m, dBm", min=-200.0, max=50.0)
-    d0_m: float = meta("reference distance, m", min=0.001)
-    n: float = meta("path-loss exponent", min=0.5, max=10.0)
-    sigma_db: float = meta("shadowing standard deviation, dB", min=0.0)
+    channel: Annotated[Channel, doc("receiver channel index")]
+    role: Annotated[Id, doc("target or beacon (the known-position reference for calibration)")]
+    lat: Annotated[Lat, doc("latitude, degrees WGS84")]
+    lon: Annotated[Lon, doc("longitude, degrees WGS84")]
+    height_m: Annotated[float, doc("antenna height above home, m")]
+    p0_dbm: Annotated[Dbm, doc("mean received power at d0_m, dBm")]
+    d0_m: Annotated[float, Meta(ge=0.001), doc("reference distance, m")]
+    n: Annotated[float, Meta(ge=0.5, le=10.0), doc("path-loss exponent")]
+    sigma_db: Annotated[NonNeg, doc("shadowing standard deviation, dB")]
 
 
-@dataclass(frozen=True, slots=True)
-class SimTruth:
+class SimTruth(_Message, frozen=True):
     """The ground truth of a simulated flight, published by the simulator so recordings carry it."""
 
-    t_ns: int = meta("source time of the flight's start, UNIX epoch ns", min=0, max=T_NS_MAX)
-    vehicle: str = meta("vehicle id", pattern=ID_PATTERN)
-    scenario: str = meta("scenario name", pattern=ID_PATTERN)
-    seed: int = meta("simulation seed")
-    transmitters: tuple[TransmitterTruth, ...] = meta("targets and the beacon")
-    loiter_lat: float | None = meta("first loiter centre latitude", default=None, min=-90.0, max=90.0)
-    loiter_lon: float | None = meta("first loiter centre longitude", default=None, min=-180.0, max=180.0)
-    loiter_radius_m: float | None = meta("first loiter radius, m", default=None, min=0.0)
-    loiter_t_start_ns: int | None = meta("first loiter start, UNIX epoch ns", default=None, min=0, max=T_NS_MAX)
-    loiter_t_end_ns: int | None = meta("first loiter end, UNIX epoch ns", default=None, min=0, max=T_NS_MAX)
+    t_ns: Annotated[TNs, doc("source time of the flight's start, UNIX epoch ns")]
+    vehicle: Annotated[Id, doc("vehicle id")]
+    scenario: Annotated[Id, doc("scenario name")]
+    seed: Annotated[Int64, doc("simulation seed")]
+    transmitters: Annotated[tuple[TransmitterTruth, ...], doc("targets and the beacon")]
+    loiter_lat: Annotated[Lat | None, doc("first loiter centre latitude")] = None
+    loiter_lon: Annotated[Lon | None, doc("first loiter centre longitude")] = None
+    loiter_radius_m: Annotated[NonNeg | None, doc("first loiter radius, m")] = None
+    loiter_t_start_ns: Annotated[TNs | None, doc("first loiter start, UNIX epoch ns")] = None
+    loiter_t_end_ns: Annotated[TNs | None, doc("first loiter end, UNIX epoch ns")] = None
 
 
-MESSAGES: tuple[type, ...] = (RssiSample, VehiclePosition, Calibration, Estimate, ServiceStatus, SimTruth)
-BY_NAME: dict[str, type] = {cls.__name__: cls for cls in MESSAGES}
+MESSAGES: tuple[type[Struct], ...] = (RssiSample, VehiclePosition, Calibration, Estimate, ServiceStatus, SimTruth)
+BY_NAME: dict[str, type[Struct]] = {cls.__name__: cls for cls in MESSAGES}
 
 __all__ = [
     "BY_NAME",

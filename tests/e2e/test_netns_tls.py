@@ -21,7 +21,6 @@ with openssl (tests/e2e/tls.py) in its tmp dir: a fleet CA, `gcs` (SAN IP:10.77.
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import os
 import re
 import subprocess
@@ -29,6 +28,7 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
+import msgspec
 import pytest
 import zenoh
 from rssiloc.schemas import keys
@@ -204,7 +204,7 @@ def test_history_recovery_crosses_the_access_control(tls_stack: TlsStack) -> Non
     bus = Bus(stack.uav_obs.session)
     n = 30
     for i in range(n):  # all before anyone at the gcs subscribes: only the cache can deliver them
-        bus.publish(keys.rssi(VEHICLE, 1), dataclasses.replace(sample(VEHICLE, i), channel=1), cache=100)
+        bus.publish(keys.rssi(VEHICLE, 1), msgspec.structs.replace(sample(VEHICLE, i), channel=1), cache=100)
     late = Observer.open(stack.hosts.gcs)
     try:
         late.count_samples(recover=True)

@@ -90,5 +90,4 @@ def test_decoder_outputs_pass_the_schema(f: dict, boot_ms: int, v: int, hdg: int
     outs += decoder.on_global_position(1, gpi)
     assert outs
     for _key, msg in outs:
-        assert encode(msg, check=False) == encode(msg)  # encode(check=True) raises on anything the schema rejects
-        assert decode(type(msg), encode(msg, check=False)) == msg
+        assert decode(type(msg), encode(msg)) == msg  # encode raises on anything the schema rejects

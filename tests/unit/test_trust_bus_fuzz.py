@@ -3,8 +3,9 @@ random JSON values, random bytes and mutations of valid encoded messages raises 
 valid message round-trips; Bus's subscriber callback (Bus._decoder) never raises and either delivers a valid
 message on a key that agrees with it or counts exactly one rejection.
 
-Valid messages are generated from the dataclasses themselves (type hints, and the min/max/pattern metadata that
-also drives the JSON Schemas), so a new field or message is fuzzed without touching this file.
+Valid messages are generated from the msgspec Structs themselves (msgspec.inspect: each field's type and its Meta
+bounds and pattern, which also drive the JSON Schemas), so a new field or message is fuzzed without touching this
+file.
 """
 
 from __future__ import annotations
@@ -14,10 +15,10 @@ import json
 import logging
 import re
 import string
-import types
-import typing
 from typing import Any
 
+import msgspec
+import msgspec.inspect as mi
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -43,44 +44,51 @@ json_values = st.recursive(json_scalars, lambda inner: st.one_of(
 field_values = st.one_of(EDGE_NUMBERS, json_scalars, json_values)
 
 
-# -- valid messages from the dataclasses ------------------------------------------------------------------------
-def _split_optional(tp: Any) -> tuple[Any, bool]:
-    if isinstance(tp, types.UnionType) or typing.get_origin(tp) is typing.Union:
-        args = [a for a in typing.get_args(tp) if a is not type(None)]
+# -- valid messages from the Structs ----------------------------------------------------------------------------
+def _unwrap(t: mi.Type) -> mi.Type:
+    return _unwrap(t.type) if isinstance(t, mi.Metadata) else t
+
+
+def _split_optional(t: mi.Type) -> tuple[mi.Type, bool]:
+    t = _unwrap(t)
+    if isinstance(t, mi.UnionType):
+        args = [_unwrap(a) for a in t.types if not isinstance(a, mi.NoneType)]
         return args[0], True
-    return tp, False
+    return t, False
 
 
-def _value(tp: Any, meta: typing.Mapping[str, Any]) -> st.SearchStrategy[Any]:
-    inner, nullable = _split_optional(tp)
-    origin = typing.get_origin(inner)
-    lo, hi = meta.get("min"), meta.get("max")
+def _value(t: mi.Type) -> st.SearchStrategy[Any]:
+    inner, nullable = _split_optional(t)
     base: st.SearchStrategy[Any]
-    if inner is bool:
+    if isinstance(inner, mi.BoolType):
         base = st.booleans()
-    elif inner is int:
-        base = st.integers(INT64_MIN if lo is None else lo, INT64_MAX if hi is None else hi)
-    elif inner is float:
-        base = st.floats(lo, hi, allow_nan=False, allow_infinity=False)
-    elif inner is str:
-        pattern = meta.get("pattern")
-        base = st.from_regex(re.compile(pattern), fullmatch=True) if pattern else st.text(max_size=40)
-    elif dataclasses.is_dataclass(inner):
-        base = message(inner)
-    elif origin is tuple:
-        item = _value(typing.get_args(inner)[0], {})
-        n = meta.get("length")
-        base = st.lists(item, min_size=n or 0, max_size=n or 4).map(tuple)
-    elif origin is dict:
-        base = st.dictionaries(st.text(max_size=30), _value(typing.get_args(inner)[1], {"min": 0}), max_size=8)
+    elif isinstance(inner, mi.IntType):
+        base = st.integers(INT64_MIN if inner.ge is None else inner.ge, INT64_MAX if inner.le is None else inner.le)
+    elif isinstance(inner, mi.FloatType):
+        base = st.floats(inner.ge, inner.le, allow_nan=False, allow_infinity=False)
+    elif isinstance(inner, mi.StrType):
+        pattern = inner.pattern  # \A..\Z (exact): what fullmatch asks for
+        base = (st.from_regex(re.compile(pattern.removeprefix("\\A").removesuffix("\\Z")), fullmatch=True)
+                if pattern else st.text(max_size=40))
+    elif isinstance(inner, mi.StructType):
+        base = message(inner.cls)
+    elif isinstance(inner, mi.VarTupleType):
+        base = st.lists(_value(inner.item_type), max_size=4).map(tuple)
+    elif isinstance(inner, mi.DictType):
+        base = st.dictionaries(st.text(max_size=30), _value(inner.value_type), max_size=8)
     else:
         raise TypeError(f"no strategy for {inner!r}: extend tests/unit/test_trust_bus_fuzz.py")
     return st.one_of(st.none(), base) if nullable else base
 
 
+def _fields(cls: type) -> tuple[mi.Field, ...]:
+    info = mi.type_info(cls)
+    assert isinstance(info, mi.StructType)
+    return info.fields
+
+
 def message(cls: type) -> st.SearchStrategy[Any]:
-    hints = typing.get_type_hints(cls)
-    return st.builds(cls, **{f.name: _value(hints[f.name], f.metadata) for f in dataclasses.fields(cls)})
+    return st.builds(cls, **{f.name: _value(f.type) for f in _fields(cls)})
 
 
 def key_for(msg: Any) -> str:
@@ -122,7 +130,7 @@ def test_random_json_value_raises_only_message_error(cls: type, value: Any) -> N
 @given(data=st.data())
 def test_right_field_names_with_random_values_raise_only_message_error(cls: type, data: st.DataObject) -> None:
     """Objects with the message's own field names (the path past the field checks) and random values."""
-    names = [f.name for f in dataclasses.fields(cls)]
+    names = [f.name for f in msgspec.structs.fields(cls)]
     obj = data.draw(st.dictionaries(st.sampled_from(names), field_values, min_size=1))
     got = decode_or_reject(cls, json.dumps(obj).encode())
     if got is not None:
@@ -276,8 +284,7 @@ def test_a_handler_that_raises_is_counted_not_raised() -> None:
 def test_a_huge_integer_in_any_number_field_is_a_message_error(cls: type, data: st.DataObject) -> None:
     """Regression (found by this fuzz): an integer beyond float range in a float field raised OverflowError."""
     obj = json.loads(encode(data.draw(message(cls))))
-    hints = typing.get_type_hints(cls)
-    numeric = [f.name for f in dataclasses.fields(cls) if _split_optional(hints[f.name])[0] in (int, float)]
+    numeric = [f.name for f in _fields(cls) if isinstance(_split_optional(f.type)[0], mi.IntType | mi.FloatType)]
     assert numeric
     for name in numeric:
         for big in (10**309, -(10**400)):

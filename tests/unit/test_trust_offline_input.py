@@ -3,10 +3,10 @@ the exit status says whether an estimate was made, and the bulk offline path equ
 
 from __future__ import annotations
 
-import dataclasses
 import json
 from pathlib import Path
 
+import msgspec
 import numpy as np
 import pytest
 from rssiloc.schemas.messages import Estimate
@@ -163,7 +163,7 @@ def _last_live(config: EngineConfig, samples: list, cals: tuple = ()) -> dict:
 
 
 def _strip(e: Estimate) -> dict:
-    d = dataclasses.asdict(e)
+    d = msgspec.structs.asdict(e)
     d.pop("compute_ms")
     return d
 
@@ -174,7 +174,7 @@ def test_offline_bulk_path_equals_the_live_engine(case: str) -> None:
     samples = [s for ch in (0, 2) for s in f.samples(vehicle="v1", channel=ch)]
     if case == "fuse":  # a second vehicle, its readings interleaved with the first's
         g = flight(*TX, n=300, sigma_db=3.0, seed=6, offset_m=(-200.0, 150.0))
-        samples += [dataclasses.replace(s, t_ns=s.t_ns + 500_000_000) for s in g.samples(vehicle="v2")]
+        samples += [msgspec.structs.replace(s, t_ns=s.t_ns + 500_000_000) for s in g.samples(vehicle="v2")]
     samples.sort(key=lambda s: s.t_ns)
     config = EngineConfig(methods=("ml", "svd", "paper", "paper-rms"), every=50,
                           fixed=None if case in ("beacon", "none") else FixedCalibration(-40.0, 100.0, 2.0),
@@ -182,7 +182,7 @@ def test_offline_bulk_path_equals_the_live_engine(case: str) -> None:
     if case == "beacon":  # a loiter over a beacon on channel 5 first, then the survey
         cx, cy = circle_xy(240, 250.0, turns=3.0)
         lo = flight(*TX, xy=(cx, cy), offset_m=(0.0, 0.0), n_exp=2.2, sigma_db=1.0, seed=5)
-        beacon = [dataclasses.replace(s, t_ns=s.t_ns - 10**12) for s in lo.samples(vehicle="v1", channel=5)]
+        beacon = [msgspec.structs.replace(s, t_ns=s.t_ns - 10**12) for s in lo.samples(vehicle="v1", channel=5)]
         samples = beacon + samples
         config = EngineConfig(methods=config.methods, every=50, beacon=Beacon(5, *TX))
     live = _last_live(config, samples)
@@ -246,7 +246,7 @@ def test_offline_bulk_path_applies_the_far_from_track_rule_as_live(case: str) ->
         samples = good[:200] + far[:RESTART_AFTER + 60]
     else:
         samples = good[:120] + far[:RESTART_AFTER + 2] + good[120:] + far[:3] + good[:5]
-    samples = [dataclasses.replace(s, t_ns=good[0].t_ns + i * 10**9) for i, s in enumerate(samples)]
+    samples = [msgspec.structs.replace(s, t_ns=good[0].t_ns + i * 10**9) for i, s in enumerate(samples)]
     config = EngineConfig(methods=("ml", "svd"), every=50, fixed=FixedCalibration(-40.0, 100.0, 2.0))
     live_eng = Estimator(config)
     live, live_rejected = {}, 0
