@@ -43,7 +43,7 @@ def test_record_then_replay_reproduces_the_stream(bus: LocalBus, tmp_path: Path)
     assert junk == [b"\x00not json"]
 
     got = Waiter()
-    me.subscribe(keys.rssi_all(), RssiSample, got)
+    me.subscribe(keys.rssi_all(), RssiSample, got, history=False)  # the replay's samples, not me's own cache
     replay = spawn("replay", ["rssiloc.services.recorder.replay", str(out), "--max", "--keys", "rssiloc/*/rssi/*",
                               *bus.client_flags()], tmp_path)
     assert replay.wait(60) == 0, replay.log()
