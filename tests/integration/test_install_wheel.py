@@ -161,6 +161,7 @@ def test_wheel_holds_the_generated_dialect_under_rssiloc_only(installed: dict[st
         digest = z.read("rssiloc/services/runtime/_generated/rssiloc_mavlink.sha256").decode().strip()
         packaged_xml = z.read("rssiloc/schemas/mavlink/rssiloc.xml")
     assert "decoy" not in generated and "MAVLINK_MSG_ID_RSSI_SCAN = 51000" in generated
+    assert generated == Path(str(mavlink_dialect.load().__file__)).read_text()  # mavgen is deterministic: same bytes
     assert 'WIRE_PROTOCOL_VERSION = "2.0"' in generated
     assert packaged_xml == mavlink_dialect.XML.read_bytes()
     assert digest == mavlink_dialect.xml_digest()
