@@ -9,16 +9,18 @@ and run as the unprivileged user `nobody`: `rssiloc --version`, `rssiloc estimat
 
 from __future__ import annotations
 
-import importlib.util
+import importlib.metadata
 import json
 import math
 import os
+import re
 import shutil
 import struct
 import subprocess
 import sys
 import tempfile
 import threading
+import tomllib
 import zipfile
 from collections.abc import Iterator
 from pathlib import Path
@@ -33,8 +35,6 @@ LAT0, LON0 = 47.3977, 8.5456
 TX_NORTH_M, TX_EAST_M = 40.0, -25.0
 USER = "nobody"
 SCANS = 180
-DEPENDENCIES = ("zenoh", "pymavlink", "serial", "numpy", "scipy", "sklearn", "threadpoolctl", "mcap", "zstandard",
-                "pyproj", "matplotlib", "lxml")
 COPY_IGNORE = shutil.ignore_patterns(".git", ".venv", "out", "build", "*.egg-info", "_generated", "__pycache__",
                                      ".*_cache", ".hypothesis", "*.mcap", "*.tlog")
 
@@ -91,12 +91,11 @@ def base_python() -> str:
 
 
 def dependency_dirs() -> list[str]:
-    """The directories the installed dependencies of rssiloc are imported from (the project's venv)."""
+    """The directories the dependencies in pyproject.toml are imported from here (the project's venv)."""
     dirs = []
-    for name in DEPENDENCIES:
-        spec = importlib.util.find_spec(name)
-        assert spec is not None and spec.origin is not None, name
-        d = str(Path(spec.origin).parents[1])
+    for requirement in tomllib.loads((REPO / "pyproject.toml").read_text())["project"]["dependencies"]:
+        name = re.split(r"[<>=!~ \[;]", requirement, maxsplit=1)[0]
+        d = str(Path(str(importlib.metadata.distribution(name).locate_file(""))).resolve())
         if d not in dirs:
             dirs.append(d)
     return dirs
