@@ -17,16 +17,15 @@ import sys
 import threading
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
 
 from rssiloc.schemas import keys
-from rssiloc.schemas.messages import T_NS_MAX, SimTruth, TransmitterTruth
+from rssiloc.schemas.messages import T_NS_MAX
 from rssiloc.services.runtime.arg_types import positive, seed
 from rssiloc.services.runtime.bus import Bus
 from rssiloc.services.runtime.mavlink_link import open_link
 from rssiloc.services.runtime.service import Ready, add_common_args, service_main
 from rssiloc.services.simulator.api import iso_to_ns, simulate
-from rssiloc.services.simulator.mavlink_out import AUTOPILOT_COMP, SYSID, Encoders, send
+from rssiloc.services.simulator.mavlink_out import SYSID, Encoders, identity, send
 from rssiloc.services.simulator.scenarios import SCENARIOS
 
 log = logging.getLogger("rssiloc.simulator")
@@ -60,21 +59,6 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def truth_message(truth: dict[str, Any], vehicle: str) -> SimTruth:
-    """The truth dict of a simulation as the SimTruth message of the bus."""
-    def tx(t: dict[str, Any], role: str) -> TransmitterTruth:
-        return TransmitterTruth(int(t["channel"]), role, float(t["lat"]), float(t["lon"]), float(t["height_m"]),
-                                float(t["p0_dbm"]), float(t["d0_m"]), float(t["n"]), float(t["sigma_db"]))
-
-    loiter = truth.get("loiter") or {}
-    return SimTruth(
-        t_ns=int(truth["t0_ns"]), vehicle=vehicle, scenario=str(truth["scenario"]), seed=int(truth["seed"]),
-        transmitters=tuple([tx(t, "target") for t in truth["transmitters"]] + [tx(truth["beacon"], "beacon")]),
-        loiter_lat=loiter.get("lat"), loiter_lon=loiter.get("lon"), loiter_radius_m=loiter.get("radius_m"),
-        loiter_t_start_ns=loiter.get("t_start_ns"), loiter_t_end_ns=loiter.get("t_end_ns"),
-    )
-
-
 def check(args: argparse.Namespace) -> None:
     """Every flag, before the session opens or a file is touched (ValueError: one line, exit 2)."""
     keys.truth(args.vehicle)  # ValueError for an id that is no key chunk
@@ -102,15 +86,15 @@ def run(bus: Bus, args: argparse.Namespace, stop: threading.Event, ready: Ready)
     t0 = iso_to_ns(args.start_time) if args.start_time else None
     result = simulate(args.scenario, args.seed, args.duration, t0_ns=t0)
     if args.truth:
-        args.truth.write_text(json.dumps(result.truth, indent=1))
+        args.truth.write_text(json.dumps(result.sim_truth.as_dict(), indent=1))
     if args.csv:
         rows = result.write_csv(args.csv)
         log.info("wrote %d CSV rows to %s", rows, args.csv)
     if args.truth_only:
         ready()
         return 0
-    bus.publish(keys.truth(args.vehicle), truth_message(result.truth, args.vehicle))
-    link = open_link(args.mavlink, source_system=SYSID, source_component=AUTOPILOT_COMP, input=False)
+    bus.publish(keys.truth(args.vehicle), result.sim_truth.message(args.vehicle))
+    link = open_link(args.mavlink, source_system=SYSID, source_component=identity().autopilot_comp, input=False)
     with contextlib.ExitStack() as files:
         files.callback(link.close)
         tlog = files.enter_context(open(args.tlog, "xb")) if args.tlog else None

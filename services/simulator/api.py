@@ -7,9 +7,9 @@ onboard computer marshals the latest fix with each report (so a report's positio
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 from datetime import datetime
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
@@ -17,11 +17,12 @@ import numpy as np
 import numpy.typing as npt
 from rssiloc.services.runtime.geo import LocalFrame
 from rssiloc.services.simulator import sensor as S
-from rssiloc.services.simulator.channel import Link, ShadowingField, received_power_dbm
+from rssiloc.services.simulator.channel import ShadowingField, received_power_dbm
 from rssiloc.services.simulator.flight import Trajectory, fly
 from rssiloc.services.simulator.gps import gps_fixes
 from rssiloc.services.simulator.plan import Leg, leg_dict
 from rssiloc.services.simulator.scenarios import Scenario, Streams, build
+from rssiloc.services.simulator.truth import LinkTruth, LoiterTruth, SimulationTruth
 
 N_CHANNELS = 8  # RSSI_SCAN carries int16[8]
 DT_S = 0.1  # physics step: the sensor's read rate, and 2 steps per 5 Hz GPS fix
@@ -81,12 +82,20 @@ class Attitude:
 
 @dataclass
 class SimResult:
+    """A simulated flight: the sensor's reports, the GPS fixes, the attitude, its typed truth (`truth`: the same as
+    the `--truth` JSON document), the true trajectory (local frame, for tests and plots) and the scenario flown."""
+
     scans: Scans
     fixes: GpsFixes
     attitude: Attitude
-    truth: dict[str, Any]
-    trajectory: Trajectory  # the true flight, local frame (for tests and plots)
+    sim_truth: SimulationTruth
+    trajectory: Trajectory
     scenario: Scenario
+
+    @cached_property
+    def truth(self) -> dict[str, Any]:
+        """The truth as the `--truth` JSON document (SimulationTruth.as_dict)."""
+        return self.sim_truth.as_dict()
 
     def attitude_at_scans(self) -> npt.NDArray[np.float64]:
         """(S, 3) roll, pitch, yaw radians (yaw -pi..pi, as ATTITUDE sends it) at each scan's time: the attitude
@@ -112,21 +121,6 @@ class SimResult:
                    delimiter=",", header="time_s,lat,lon,alt_m,channel,rssi_dbm,roll_deg,pitch_deg,yaw_deg",
                    comments="")
         return int(rows.shape[0])
-
-
-def _link_truth(link: Link, frame: LocalFrame) -> dict[str, Any]:
-    lat, lon = frame.to_geodetic([link.x], [link.y])
-    patches = []
-    for px, py, radius, loss in link.nlos_patches:
-        plat, plon = frame.to_geodetic([px], [py])
-        patches.append({"lat": float(plat[0]), "lon": float(plon[0]), "radius_m": radius, "loss_db": loss})
-    return {
-        "channel": link.channel, "lat": float(lat[0]), "lon": float(lon[0]), "height_m": link.height_m,
-        "p0_dbm": round(link.p0_dbm, 3), "d0_m": link.d0_m, "n": round(link.n, 4), "sigma_db": link.sigma_db,
-        "shadowing_corr_m": link.shadowing_corr_m, "fading": link.fading, "k_factor": link.k_factor,
-        "freq_hz": link.freq_hz, "pt_dbm": round(link.pt_dbm, 3), "antenna_pattern": link.antenna_pattern,
-        "nlos_patches": patches, "role": link.role,
-    }
 
 
 def _leg_truth(leg: Leg, frame: LocalFrame) -> dict[str, Any]:
@@ -189,25 +183,15 @@ def simulate(scenario: str | Scenario, seed: int = 0, duration_s: float | None =
     lo_start, lo_end = traj.first_loiter_t
     first = sc.plan.first_loiter
     lo_lat, lo_lon = frame.to_geodetic([first.x], [first.y])
-    truth: dict[str, Any] = {
-        "scenario": sc.name, "seed": int(seed), "vehicle_sysid": VEHICLE_SYSID, "t0_ns": int(t0),
-        "home": {"lat": sc.home[0], "lon": sc.home[1], "alt_m": home_alt},
-        "transmitters": [_link_truth(link, frame) for link in sc.targets],
-        "beacon": _link_truth(sc.beacon, frame),
-        "loiter": {"lat": float(lo_lat[0]), "lon": float(lo_lon[0]), "radius_m": first.radius_m,
-                   "alt_m": first.alt_m, "turns": first.turns,
-                   "t_start_ns": None if np.isnan(lo_start) else int(t0 + round(lo_start * 1e9)),
-                   "t_end_ns": None if np.isnan(lo_end) else int(t0 + round(lo_end * 1e9))},
-        "sensor": {"floor_dbm": model.floor_dbm, "ceiling_dbm": model.ceiling_dbm, "step_db": model.step_db,
-                   "window_s": model.window_s, "rate_hz": model.rate_hz, "read_hz": model.read_hz,
-                   "noise_dbm": model.noise_dbm},
-        "gps": dataclasses.asdict(sc.gps),
-        "wind": dataclasses.asdict(sc.wind),
-        "airframe": dataclasses.asdict(sc.airframe),
-        "survey_area": {"x_m": sc.area[0], "y_m": sc.area[1], "half_side_m": sc.area[2]},
-        "patterns": list(sc.plan.patterns),
-        "flight_plan": [_leg_truth(leg, frame) for leg in traj.legs],
-        "n_scans": int(scans.t_ns.size),
-        "duration_s": float(traj.t[-1]),
-    }
-    return SimResult(scans=scans, fixes=fixes, attitude=attitude, truth=truth, trajectory=traj, scenario=sc)
+    truth = SimulationTruth(
+        scenario=sc.name, seed=int(seed), vehicle_sysid=VEHICLE_SYSID, t0_ns=int(t0),
+        home=(sc.home[0], sc.home[1], home_alt),
+        transmitters=tuple(LinkTruth.of(link, frame) for link in sc.targets), beacon=LinkTruth.of(sc.beacon, frame),
+        loiter=LoiterTruth(float(lo_lat[0]), float(lo_lon[0]), first.radius_m, first.alt_m, first.turns,
+                           None if np.isnan(lo_start) else int(t0 + round(lo_start * 1e9)),
+                           None if np.isnan(lo_end) else int(t0 + round(lo_end * 1e9))),
+        sensor=model, gps=sc.gps, wind=sc.wind, airframe=sc.airframe, survey_area=sc.area,
+        patterns=tuple(sc.plan.patterns), flight_plan=tuple(_leg_truth(leg, frame) for leg in traj.legs),
+        n_scans=int(scans.t_ns.size), duration_s=float(traj.t[-1]),
+    )
+    return SimResult(scans=scans, fixes=fixes, attitude=attitude, sim_truth=truth, trajectory=traj, scenario=sc)

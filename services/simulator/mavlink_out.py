@@ -21,20 +21,55 @@ import numpy as np
 from rssiloc.services.runtime import mavlink_dialect
 from rssiloc.services.simulator.api import SimResult
 
-SYSID = 1
-AUTOPILOT_COMP = 1
-ONBOARD_COMP = 191  # MAV_COMP_ID_ONBOARD_COMPUTER
+SYSID = 1  # the simulated aircraft's MAVLink system id (ingest names the vehicle v1)
 INT32_MAX = 2**31 - 1
-RSSI_SCAN_ID = (51000).to_bytes(3, "little")  # bytes 7..9 of a MAVLink 2 frame: the 24-bit message id
 INT16_MAX = 2**15 - 1
 BOOT_OFFSET_MS = 60_000  # the autopilot booted a minute before the flight began (time_boot_ms never starts at 0)
 ATTITUDE_EVERY = 1  # physics steps (10 Hz) per ATTITUDE: ArduPlane's default stream rates are 4-10 Hz
-# MAV_MODE_FLAG: CUSTOM_MODE_ENABLED | AUTO | GUIDED | STABILIZE | SAFETY_ARMED, as an armed ArduPlane in AUTO
-BASE_MODE_ARMED = 1 | 4 | 8 | 16 | 128
-# MAV_SYS_STATUS_SENSOR: 3D gyro, accel, mag, abs pressure, diff pressure, GPS, rate control, attitude, yaw,
-# z/alt control, xy control, motor outputs, AHRS
-SENSORS = 0x1 | 0x2 | 0x4 | 0x8 | 0x10 | 0x20 | 0x400 | 0x800 | 0x1000 | 0x2000 | 0x4000 | 0x8000 | 0x200000
 BATTERY_FULL_MV, BATTERY_EMPTY_MV, ENDURANCE_S = 16_800, 14_000, 2 * 3600.0  # 4S pack, two-hour endurance
+
+
+@dataclass(frozen=True)
+class Identity:
+    """What the stream says about its senders, in the dialect's enums: component ids, HEARTBEAT type/autopilot/
+    state, an armed ArduPlane's base mode, the sensors SYS_STATUS reports, and RSSI_SCAN's 24-bit id as bytes 7..9
+    of a MAVLink 2 frame."""
+
+    autopilot_comp: int
+    onboard_comp: int
+    autopilot_type: int
+    autopilot_kind: int
+    onboard_type: int
+    onboard_kind: int
+    state_active: int
+    state_standby: int
+    base_mode_armed: int
+    sensors: int
+    rssi_scan_id: bytes
+
+
+def identity(mod: Any | None = None) -> Identity:
+    """The senders' Identity from the dialect module `mod` (None: the project's dialect)."""
+    m = mod if mod is not None else mavlink_dialect.load()
+    return Identity(
+        autopilot_comp=m.MAV_COMP_ID_AUTOPILOT1, onboard_comp=m.MAV_COMP_ID_ONBOARD_COMPUTER,
+        autopilot_type=m.MAV_TYPE_FIXED_WING, autopilot_kind=m.MAV_AUTOPILOT_ARDUPILOTMEGA,
+        onboard_type=m.MAV_TYPE_ONBOARD_CONTROLLER, onboard_kind=m.MAV_AUTOPILOT_INVALID,
+        state_active=m.MAV_STATE_ACTIVE, state_standby=m.MAV_STATE_STANDBY,
+        # an armed ArduPlane in AUTO
+        base_mode_armed=(m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | m.MAV_MODE_FLAG_AUTO_ENABLED
+                         | m.MAV_MODE_FLAG_GUIDED_ENABLED | m.MAV_MODE_FLAG_STABILIZE_ENABLED
+                         | m.MAV_MODE_FLAG_SAFETY_ARMED),
+        # a fixed-wing autopilot's sensors and controllers, all present, enabled and healthy
+        sensors=(m.MAV_SYS_STATUS_SENSOR_3D_GYRO | m.MAV_SYS_STATUS_SENSOR_3D_ACCEL | m.MAV_SYS_STATUS_SENSOR_3D_MAG
+                 | m.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE | m.MAV_SYS_STATUS_SENSOR_DIFFERENTIAL_PRESSURE
+                 | m.MAV_SYS_STATUS_SENSOR_GPS | m.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
+                 | m.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION | m.MAV_SYS_STATUS_SENSOR_YAW_POSITION
+                 | m.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL | m.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
+                 | m.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS | m.MAV_SYS_STATUS_AHRS),
+        rssi_scan_id=int(m.MAVLINK_MSG_ID_RSSI_SCAN).to_bytes(3, "little"),
+    )
+
 
 # event kinds, in the order frames of the same instant go out
 HEARTBEAT, SYSTEM_TIME, SYS_STATUS, GPI, ATTITUDE, OBC_HEARTBEAT, RSSI_SCAN = range(7)
@@ -75,8 +110,10 @@ class Encoders:
 
     def __init__(self, autopilot: Any | None = None) -> None:
         dialect = mavlink_dialect.load()
-        self.autopilot = autopilot if autopilot is not None else dialect.MAVLink(None, SYSID, AUTOPILOT_COMP)
-        self.onboard = dialect.MAVLink(None, SYSID, ONBOARD_COMP)
+        self.ids = identity(dialect)
+        self.autopilot = (autopilot if autopilot is not None
+                          else dialect.MAVLink(None, SYSID, self.ids.autopilot_comp))
+        self.onboard = dialect.MAVLink(None, SYSID, self.ids.onboard_comp)
         for enc in (self.autopilot, self.onboard):
             enc.WIRE_PROTOCOL_VERSION = "2.0"
 
@@ -93,8 +130,8 @@ def pack(enc: Any, msg: Any) -> bytes:
 def frames(result: SimResult, enc: Encoders, onboard_sensor: bool = False) -> Iterator[tuple[int, bytes]]:
     """(UNIX µs, frame bytes) for every frame of the flight, in send order."""
     sch = schedule(result)
-    ap, ob = enc.autopilot, enc.onboard
-    t0_ns = int(result.truth["t0_ns"])
+    ap, ob, ids = enc.autopilot, enc.onboard, enc.ids
+    t0_ns = result.sim_truth.t0_ns
     att, fx, sc = result.attitude, result.fixes, result.scans
     a_roll, a_pitch = att.roll.tolist(), att.pitch.tolist()
     a_yaw = (((att.yaw + math.pi) % (2 * math.pi)) - math.pi).tolist()  # ATTITUDE yaw is -pi..pi
@@ -122,15 +159,15 @@ def frames(result: SimResult, enc: Encoders, onboard_sensor: bool = False) -> It
         boot_ms = (t_ns - t0_ns) // 1_000_000 + BOOT_OFFSET_MS
         if kind == HEARTBEAT:
             k = i * steps_per_s
-            status = 4 if airborne[k] or k < 100 else 3  # ACTIVE in flight, STANDBY once landed
-            msg = ap.heartbeat_encode(1, 3, BASE_MODE_ARMED, mode[k], status)  # FIXED_WING, ARDUPILOTMEGA
+            status = ids.state_active if airborne[k] or k < 100 else ids.state_standby  # STANDBY once landed
+            msg = ap.heartbeat_encode(ids.autopilot_type, ids.autopilot_kind, ids.base_mode_armed, mode[k], status)
         elif kind == SYSTEM_TIME:
             msg = ap.system_time_encode(t_us, boot_ms)
         elif kind == SYS_STATUS:
             frac = min(1.0, (t_ns - t0_ns) / 1e9 / ENDURANCE_S)
             mv = int(BATTERY_FULL_MV - (BATTERY_FULL_MV - BATTERY_EMPTY_MV) * frac)
             amps_c = 1200 if airborne[i * steps_per_s] else 150  # cA
-            msg = ap.sys_status_encode(SENSORS, SENSORS, SENSORS, 250, mv, amps_c, int(100 * (1 - frac)),
+            msg = ap.sys_status_encode(ids.sensors, ids.sensors, ids.sensors, 250, mv, amps_c, int(100 * (1 - frac)),
                                        0, 0, 0, 0, 0, 0)
         elif kind == GPI:
             msg = ap.global_position_int_encode(boot_ms, f_lat[i], f_lon[i], f_alt[i], f_rel[i], f_v[0][i],
@@ -138,7 +175,7 @@ def frames(result: SimResult, enc: Encoders, onboard_sensor: bool = False) -> It
         elif kind == ATTITUDE:
             msg = ap.attitude_encode(boot_ms, a_roll[i], a_pitch[i], a_yaw[i], a_rs[i], a_ps[i], a_ys[i])
         elif kind == OBC_HEARTBEAT:
-            msg = ob.heartbeat_encode(18, 8, 0, 0, 4)  # ONBOARD_CONTROLLER, AUTOPILOT_INVALID, ACTIVE
+            msg = ob.heartbeat_encode(ids.onboard_type, ids.onboard_kind, 0, 0, ids.state_active)
             yield t_us, pack(ob, msg)
             continue
         else:
@@ -183,7 +220,7 @@ def send(result: SimResult, write: Callable[[bytes], Any] | None, tlog: BinaryIO
             tlog.write(struct.pack(">Q", t_us) + buf)
         stats.frames += 1
         stats.bytes += len(buf)
-        if buf[7:10] == RSSI_SCAN_ID:
+        if buf[7:10] == enc.ids.rssi_scan_id:
             stats.scans += 1
         last_us = t_us
     stats.sim_s = 0.0 if first_us is None else (last_us - first_us) / 1e6
