@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import importlib.metadata
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -18,22 +19,26 @@ from tests.integration.test_install_wheel import write_scan_tlog
 
 
 def pymavlink_copy(dest: Path) -> Path:
-    """dest/pymavlink: symlinks to every file of the installed pymavlink except dialects/ and dialects/v20/, which are
-    real directories (so what is written into them stays in the copy). Returns the directory to put on PYTHONPATH."""
+    """dest/pymavlink: symlinks to the installed pymavlink's files, except that dialects/ and dialects/v20/ are real
+    directories (what is written there stays in the copy; any rssiloc.* already in the original is left out) and
+    generator/'s modules are real copies (mavutil finds the dialect directory it auto-generates into from
+    realpath(generator/mavgen.py): a symlink would lead it back to the original). Returns the PYTHONPATH entry."""
     real = Path(pymavlink.__file__).parent
 
-    def farm(src: Path, dst: Path, own: dict[str, dict]) -> None:
+    def farm(src: Path, dst: Path, own: dict[str, dict], copy_files: bool = False) -> None:
         dst.mkdir()
         for entry in src.iterdir():
-            if entry.name == "__pycache__":
+            if entry.name == "__pycache__" or entry.name.startswith("rssiloc."):
                 continue
             if entry.name in own:
-                farm(entry, dst / entry.name, own[entry.name])
+                farm(entry, dst / entry.name, own[entry.name], copy_files=entry.name == "generator")
+            elif copy_files and entry.is_file():
+                shutil.copy2(entry, dst / entry.name)
             else:
                 os.symlink(entry, dst / entry.name)
 
     dest.mkdir(parents=True, exist_ok=True)
-    farm(real, dest / "pymavlink", {"dialects": {"v20": {}}})
+    farm(real, dest / "pymavlink", {"dialects": {"v20": {}}, "generator": {}})
     return dest
 
 
@@ -45,14 +50,17 @@ def stock_script(name: str) -> Path:
     return found[0]
 
 
-def stock_names() -> set[str]:
-    return {p.name for p in (Path(pymavlink.__file__).parent / "dialects" / "v20").iterdir()}
+def stock_state() -> dict[str, tuple[int, int]]:
+    """name -> (size, mtime_ns) in the original pymavlink's dialects/v20 and generator/."""
+    real = Path(pymavlink.__file__).parent
+    return {f"{d}/{p.name}": (p.stat().st_size, p.stat().st_mtime_ns)
+            for d in ("dialects/v20", "generator") for p in (real / d).iterdir() if p.is_file()}
 
 
 @pytest.mark.integration
 @pytest.mark.timeout(120)
 def test_install_pymavlink_makes_stock_mavlogdump_print_rssi_scan(tmp_path: Path) -> None:
-    stock_before = stock_names()
+    stock_before = stock_state()
     path = pymavlink_copy(tmp_path / "pm")
     env = {**os.environ, "PYTHONPATH": str(path), "OMP_NUM_THREADS": "1"}
     tlog = tmp_path / "flight.tlog"
@@ -61,7 +69,9 @@ def test_install_pymavlink_makes_stock_mavlogdump_print_rssi_scan(tmp_path: Path
     dump = [sys.executable, str(mavlogdump), "--dialect", "rssiloc", "--types", "RSSI_SCAN", str(tlog)]
 
     before = subprocess.run(dump, env=env, cwd=tmp_path, capture_output=True, text=True, timeout=60)
-    assert before.returncode != 0 and "RSSI_SCAN {" not in before.stdout  # the step is needed: stock has no rssiloc
+    # the step is needed: stock pymavlink has no rssiloc (the issue's FileNotFoundError)
+    assert before.returncode != 0 and "RSSI_SCAN {" not in before.stdout
+    assert "FileNotFoundError" in before.stderr and "rssiloc.xml" in before.stderr, before.stderr[-2000:]
 
     inst = subprocess.run([sys.executable, "-m", "rssiloc", "mavlink", "dialect", "--install-pymavlink"], env=env,
                           cwd=REPO, capture_output=True, text=True, timeout=60)
@@ -75,4 +85,4 @@ def test_install_pymavlink_makes_stock_mavlogdump_print_rssi_scan(tmp_path: Path
     lines = [line for line in after.stdout.splitlines() if "RSSI_SCAN {" in line]
     assert len(lines) == scans, after.stdout[-3000:]
     assert "time_usec : 1714554000000000" in lines[0] and "rssi : [" in lines[0] and "32767" in lines[0]
-    assert stock_names() == stock_before  # the shared venv's pymavlink is untouched
+    assert stock_state() == stock_before  # the shared venv's pymavlink is untouched
