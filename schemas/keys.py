@@ -1,6 +1,9 @@
 """The key registry: every Zenoh key expression rssiloc uses, in one place.
 
 Ids go in the path, versions never do. Every id is one key chunk (`ID_PATTERN`): no '/', no wildcards.
+Each row (`KeySpec`) also carries the key's delivery policy, which the Bus applies (services/runtime/bus.py): plain or
+advanced publisher, cache depth, history and recovery for late joiners, recovered by the recorder, answered to a
+plain `get`, expected rate. `markdown_table()` renders the rows for the README.
 """
 
 from __future__ import annotations
@@ -142,6 +145,21 @@ REGISTRY: tuple[KeySpec, ...] = (
             LIVELINESS, rate="one token per running service"),
 )
 BY_NAME = {spec.name: spec for spec in REGISTRY}
+
+
+def markdown_table() -> str:
+    """The registry as the README's markdown table: key, message, publisher, delivery, cache, recovered, get, rate."""
+    def delivery(spec: KeySpec) -> str:
+        late = "history + recovery" if spec.recovered else "history" if spec.history else "live only"
+        return f"{spec.delivery} ({late})" if spec.delivery != LIVELINESS else spec.delivery
+
+    lines = ["| key | message | publisher | delivery | cache | recovered | latest on `get` | rate |",
+             "|---|---|---|---|---|---|---|---|"]
+    for spec in REGISTRY:
+        lines.append(f"| `{spec.template}` | {spec.message.__name__ if spec.message else '-'} | {spec.publisher} | "
+                     f"{delivery(spec)} | {spec.cache or '-'} | {'yes' if spec.recovered else 'no'} | "
+                     f"{'yes' if spec.on_get else 'no'} | {spec.rate} |")
+    return "\n".join(lines)
 RECOVERED: tuple[str, ...] = tuple(spec.pattern for spec in REGISTRY if spec.recovered)  # the recorder's default
 
 

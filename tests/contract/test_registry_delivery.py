@@ -126,3 +126,12 @@ def test_the_bus_declares_what_the_row_says() -> None:
         assert type(bus.declare_publisher(keys.rssi("v3", 0), "RssiSample", cache=0)).__name__ == "Publisher"
     finally:
         bus.close()
+
+
+def test_the_readme_table_has_one_line_per_row() -> None:
+    lines = keys.markdown_table().splitlines()
+    assert len(lines) == 2 + len(keys.REGISTRY)
+    for spec, line in zip(keys.REGISTRY, lines[2:], strict=True):
+        cells = [c.strip() for c in line.strip("|").split("|")]
+        assert cells[0] == f"`{spec.template}`" and cells[4] == (str(spec.cache) if spec.cache else "-")
+        assert cells[5] == ("yes" if spec.recovered else "no") and cells[6] == ("yes" if spec.on_get else "no")
