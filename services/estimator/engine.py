@@ -25,6 +25,7 @@ track that began with the wild fix) start the track afresh on them, calibration 
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import logging
 import math
@@ -233,10 +234,8 @@ class Estimator:
         self.channels[(ch.vehicle, ch.channel)] = fresh
         self.restarted += 1
         for s in ch.far:
-            try:
+            with contextlib.suppress(Rejected):  # far from the fresh track too: counted once already
                 out.extend(self.on_sample(s))
-            except Rejected:
-                pass  # far from the fresh track too: counted once already
         return out
 
     def on_calibration(self, cal: Calibration) -> Outputs:

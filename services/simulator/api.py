@@ -147,8 +147,8 @@ def simulate(scenario: str | Scenario, seed: int = 0, duration_s: float | None =
 
     # raw sensor reads at every physics step (10 Hz), then 1 s window maxima
     model = sc.sensor
-    per_window = int(round(model.read_hz * model.window_s))
-    read_every = max(1, int(round(1.0 / (model.read_hz * DT_S))))
+    per_window = round(model.read_hz * model.window_s)
+    read_every = max(1, round(1.0 / (model.read_hz * DT_S)))
     r = np.arange(0, traj.t.size, read_every)
     reads = np.full((r.size, N_CHANNELS), -np.inf)
     for link in sc.links:
@@ -163,7 +163,7 @@ def simulate(scenario: str | Scenario, seed: int = 0, duration_s: float | None =
     rssi[:, unused] = np.nan
 
     # report k (1-based) at t = k * window with the fix of that instant
-    fixes_per_report = int(round(sc.gps.rate_hz / model.rate_hz))
+    fixes_per_report = round(sc.gps.rate_hz / model.rate_hz)
     fix_idx = np.arange(1, rssi.shape[0] + 1) * fixes_per_report
     keep = fix_idx < fx.t.size
     fix_idx, rssi = fix_idx[keep], rssi[keep]

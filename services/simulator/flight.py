@@ -177,7 +177,7 @@ def fly(plan: Plan, airframe: Airframe, wind: Wind, rng: np.random.Generator, dt
     rho = math.exp(-dt / wind.gust_tau_s)
     gust_k = wind.gust_std * math.sqrt(1.0 - rho * rho)
     limit = duration_s if duration_s is not None else max_s
-    n_steps = int(round(limit / dt)) + 1
+    n_steps = round(limit / dt) + 1
     gust_noise = rng.standard_normal((n_steps, 2)) * gust_k
     pilot = _Pilot(plan, duration_s, af.v_cruise)
     ac = Aircraft(psi=math.radians(plan.takeoff.heading_deg))
@@ -259,4 +259,4 @@ def fly(plan: Plan, airframe: Airframe, wind: Wind, rng: np.random.Generator, dt
     return Trajectory.from_steps(steps, list(pilot.legs), (float(first[0]), float(first[1])))
 
 
-__all__ = ["G", "MODE_AUTO", "MODE_LOITER", "MODE_TAKEOFF", "Airframe", "StepRecord", "Trajectory", "Wind", "fly"]
+__all__ = ["MODE_AUTO", "MODE_LOITER", "MODE_TAKEOFF", "Airframe", "G", "StepRecord", "Trajectory", "Wind", "fly"]

@@ -49,7 +49,7 @@ def _gauss_markov(rng: np.random.Generator, n: int, std: float, rho: float) -> A
 
 def gps_fixes(traj: Trajectory, model: GpsModel, rng: np.random.Generator, dt: float) -> Fixes:
     """Sample `traj` (physics step `dt` s) at `model.rate_hz` and add the receiver's error."""
-    every = max(1, int(round(1.0 / (model.rate_hz * dt))))
+    every = max(1, round(1.0 / (model.rate_hz * dt)))
     step = np.arange(0, traj.t.size, every, dtype=np.int64)
     n = step.size
     rho = float(np.exp(-every * dt / model.offset_tau_s))

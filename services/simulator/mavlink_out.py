@@ -92,7 +92,7 @@ class Schedule:
 
 def schedule(result: SimResult) -> Schedule:
     att = result.attitude
-    seconds = att.t_ns[:: int(round(1.0 / 0.1))]  # 1 Hz instants on the physics clock (0.1 s steps)
+    seconds = att.t_ns[:: round(1.0 / 0.1)]  # 1 Hz instants on the physics clock (0.1 s steps)
     att_idx = np.arange(0, att.t_ns.size, ATTITUDE_EVERY)
     parts = [
         (seconds, HEARTBEAT), (seconds, SYSTEM_TIME), (seconds, SYS_STATUS), (result.fixes.t_ns, GPI),

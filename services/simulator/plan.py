@@ -81,7 +81,7 @@ def lawnmower(cx: float, cy: float, width_m: float, height_m: float, spacing_m: 
               heading_deg: float = 0.0, speed_mps: float | None = None) -> list[Leg]:
     """Back-and-forth passes covering a width x height rectangle centred on (cx, cy), rotated by `heading_deg`
     (passes run along the rotated y axis); spacing between passes in metres."""
-    n_pass = max(1, int(math.floor(width_m / spacing_m)) + 1)
+    n_pass = max(1, math.floor(width_m / spacing_m) + 1)
     offsets = np.linspace(-width_m / 2, width_m / 2, n_pass)
     h = math.radians(heading_deg)
     ux, uy = math.sin(h), math.cos(h)  # along-pass unit vector (east, north)

@@ -72,11 +72,11 @@ def test_svd_is_computed_once_per_iteration_and_is_mls_start(monkeypatch: pytest
 
     def counting_svd(*a: object, **k: object) -> object:
         calls.append(1)
-        return real_svd(*a, **k)  # type: ignore[arg-type]
+        return real_svd(*a, **k)
 
     def spying_ml(*a: object, **k: object) -> object:
         starts.append(k["starts"])
-        return real_ml(*a, **k)  # type: ignore[arg-type]
+        return real_ml(*a, **k)
 
     monkeypatch.setattr(engine, "svd_estimate", counting_svd)
     monkeypatch.setattr(engine, "ml_estimate", spying_ml)

@@ -40,7 +40,7 @@ def merge_repeated(x_m: Array, y_m: Array, dz_m: Array, rssi_dbm: Array,
         z = np.zeros(0)
         return Merged(z, z, z, z, np.zeros(0, dtype=np.int64), z, np.zeros(0, dtype=np.int64))
     keys = np.round(np.column_stack((x_m, y_m, dz_m)) / SAME_POSITION_M).astype(np.int64)
-    _u, first, inverse, count = np.unique(keys, axis=0, return_index=True, return_inverse=True, return_counts=True)
+    _u, first, inverse, _count = np.unique(keys, axis=0, return_index=True, return_inverse=True, return_counts=True)
     inverse = inverse.reshape(-1)
     order = np.argsort(first, kind="stable")  # group ids in first-seen order
     rank = np.empty_like(order)
