@@ -115,6 +115,16 @@ def _setup(cls: type) -> msgspec.json.Decoder[Any]:
     return dec
 
 
+_AT: Final = re.compile(r"(.*) - at `\$\.?(.*)`", re.DOTALL)
+
+
+def _why(cls: type, exc: Exception) -> MessageError:
+    """msgspec's reason, led by the field it is about: "Calibration: field 'p0_dbm': Expected `float` <= 50.0"."""
+    text = str(exc)
+    m = _AT.fullmatch(text)
+    return MessageError(f"{cls.__name__}: field {m.group(2)!r}: {m.group(1)}" if m else f"{cls.__name__}: {text}")
+
+
 def decode(cls: type[T], payload: bytes | bytearray | memoryview | str) -> T:
     """Parse JSON into a validated message of type `cls`; raises MessageError and nothing else."""
     dec = _DECODERS.get(cls) or _setup(cls)
@@ -124,7 +134,7 @@ def decode(cls: type[T], payload: bytes | bytearray | memoryview | str) -> T:
     try:
         return dec.decode(payload)  # type: ignore[no-any-return]
     except msgspec.DecodeError as exc:  # a ValidationError is a DecodeError
-        raise MessageError(f"{cls.__name__}: {exc}") from None
+        raise _why(cls, exc) from None
     except (RecursionError, UnicodeError) as exc:  # not reachable (module docstring); belt and braces
         raise MessageError(f"{cls.__name__}: invalid JSON ({type(exc).__name__})") from None
 
@@ -164,7 +174,7 @@ def encode(msg: Any) -> bytes:
         bad = _non_finite(msg, _OPTIONAL_FLOATS[cls]) if b"null" in out else None  # NaN as a valid null
     except msgspec.DecodeError as exc:
         if (bad := _non_finite(msg, _FLOATS[cls])) is None:  # else the null msgspec wrote is the error: say why
-            raise MessageError(f"{cls.__name__}: {exc}") from None
+            raise _why(cls, exc) from None
     if bad is not None:
         raise MessageError(f"{cls.__name__}: field {bad!r}: not a finite number ({getattr(msg, bad)!r})")
     if PY_COMPAT and _differs(out):

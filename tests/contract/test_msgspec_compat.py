@@ -125,7 +125,7 @@ GOOD = {"t_ns": 1_700_000_000_000_000_000, "vehicle": "v1", "channel": 3, "lat":
 @pytest.mark.parametrize("value", [3.0, 3.5, "3", True, 1e15, None])
 def test_an_integer_field_takes_integer_literals_only(value: Any) -> None:
     assert decode(RssiSample, json.dumps(GOOD)).channel == 3
-    with pytest.raises(MessageError, match=r"at `\$.channel`"):
+    with pytest.raises(MessageError, match="field 'channel': Expected `int`"):
         decode(RssiSample, json.dumps({**GOOD, "channel": value}))
 
 

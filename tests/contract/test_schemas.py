@@ -40,7 +40,7 @@ EXAMPLES = [
 def test_nested_messages_are_validated_too() -> None:
     good = json.loads(encode(EXAMPLES[-1]))
     good["transmitters"][1]["lat"] = 123.0
-    with pytest.raises(MessageError, match=r"<= 90.0 - at `\$.transmitters\[1\].lat`"):
+    with pytest.raises(MessageError, match=r"field 'transmitters\[1\].lat': Expected `float` <= 90.0"):
         decode(SimTruth, json.dumps(good))
 
 
@@ -65,7 +65,7 @@ def test_roundtrip_and_schema_accepts(msg: object) -> None:
         (json.dumps({**msgspec.structs.asdict(SAMPLE), "rssi_dbm": "loud"}).encode(), "Expected `float`, got `str`"),
         (json.dumps({**msgspec.structs.asdict(SAMPLE), "channel": True}).encode(), "Expected `int`, got `bool`"),
         (json.dumps({**msgspec.structs.asdict(SAMPLE), "channel": 1.5}).encode(), "Expected `int`, got `float`"),
-        (json.dumps({**msgspec.structs.asdict(SAMPLE), "lat": 91.0}).encode(), r"`float` <= 90.0 - at `\$.lat`"),
+        (json.dumps({**msgspec.structs.asdict(SAMPLE), "lat": 91.0}).encode(), "field 'lat': Expected `float` <= 90.0"),
         (json.dumps({**msgspec.structs.asdict(SAMPLE), "vehicle": "a/b"}).encode(), "matching regex"),
         (json.dumps({**msgspec.structs.asdict(SAMPLE), "extra": 1}).encode(), "unknown field `extra`"),
         (json.dumps({**msgspec.structs.asdict(SAMPLE), "rssi_dbm": math.nan}).encode(), "malformed"),  # NaN
@@ -86,7 +86,7 @@ def test_sample_from_before_the_attitude_fields_still_decodes() -> None:
     assert msg.roll_deg is None and msg.pitch_deg is None and msg.yaw_deg is None and msg.rssi_dbm == SAMPLE.rssi_dbm
     with_att = decode(RssiSample, json.dumps({**old, "roll_deg": 31.5, "pitch_deg": -3.0, "yaw_deg": 270.0}).encode())
     assert (with_att.roll_deg, with_att.pitch_deg, with_att.yaw_deg) == (31.5, -3.0, 270.0)
-    with pytest.raises(MessageError, match="<= 90.0 - at `\\$.pitch_deg`"):
+    with pytest.raises(MessageError, match="field 'pitch_deg': Expected `float` <= 90.0"):
         decode(RssiSample, json.dumps({**old, "pitch_deg": 95.0}).encode())
 
 
