@@ -1,6 +1,6 @@
 """The recent attitude of a vehicle (MAVLink ATTITUDE), and the attitude at a scan's time.
 
-The estimator uses the attitude for the receive antenna's pattern (services/estimator/antenna.py): a banked turn
+The estimator uses the attitude for the receive antenna's pattern (services/estimator/ml/antenna.py): a banked turn
 swings the dipole's null toward the ground. ArduPilot streams ATTITUDE at 4-10 Hz, so a scan's attitude is
 interpolated between the two that bracket it when they are at most MAX_GAP_S apart (yaw the short way round), or
 held from the newest one when the scan is at most HOLD_S after it (a scan with its own position is published as it

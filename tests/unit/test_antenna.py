@@ -1,4 +1,4 @@
-"""The receive dipole's gain (services/estimator/antenna.py) against the simulator's own implementation, its
+"""The receive dipole's gain (services/estimator/ml/antenna.py) against the simulator's own implementation, its
 gradient against finite differences, and its closed forms."""
 
 from __future__ import annotations
