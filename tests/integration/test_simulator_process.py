@@ -1,4 +1,5 @@
-"""`python -m rssiloc.services.simulator` as a real process: liveliness on Zenoh, MAVLink over UDP, files, clean stop."""
+"""`python -m rssiloc.services.simulator` as a real process: liveliness on Zenoh, MAVLink over UDP, files, clean
+stop."""
 
 from __future__ import annotations
 
