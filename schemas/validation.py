@@ -132,7 +132,7 @@ def decode(cls: type[T], payload: bytes | bytearray | memoryview | str) -> T:
     if size > MAX_PAYLOAD_BYTES:
         raise MessageError(f"{cls.__name__}: {size} bytes, more than the {MAX_PAYLOAD_BYTES} a message may have")
     try:
-        return dec.decode(payload)  # type: ignore[no-any-return]
+        return dec.decode(payload)
     except msgspec.DecodeError as exc:  # a ValidationError is a DecodeError
         raise _why(cls, exc) from None
     except (RecursionError, UnicodeError) as exc:  # not reachable (module docstring); belt and braces

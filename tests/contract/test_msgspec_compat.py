@@ -118,8 +118,9 @@ def test_msgspec_own_notation_is_what_py_compat_rewrites() -> None:
 
 
 # -- the int/float rule -----------------------------------------------------------------------------------------
-GOOD = {"t_ns": 1_700_000_000_000_000_000, "vehicle": "v1", "channel": 3, "lat": 40.8, "lon": 29.36, "alt_m": 150.0,
-        "rel_alt_m": 100.0, "rssi_dbm": -71.5, "roll_deg": None, "pitch_deg": None, "yaw_deg": None}
+GOOD: dict[str, Any] = {"t_ns": 1_700_000_000_000_000_000, "vehicle": "v1", "channel": 3, "lat": 40.8, "lon": 29.36,
+                        "alt_m": 150.0, "rel_alt_m": 100.0, "rssi_dbm": -71.5, "roll_deg": None, "pitch_deg": None,
+                        "yaw_deg": None}
 
 
 @pytest.mark.parametrize("value", [3.0, 3.5, "3", True, 1e15, None])

@@ -112,5 +112,5 @@ def test_decode_agrees_with_jsonschema(data: dict[str, object]) -> None:
         ours = True
     except MessageError:
         ours = False
-    integral_float = any(isinstance(data.get(k), float) and float(data[k]).is_integer() for k in ("t_ns", "channel"))
+    integral_float = any(isinstance(v := data.get(k), float) and v.is_integer() for k in ("t_ns", "channel"))
     assert ours == schema_ok or (schema_ok and integral_float), data
