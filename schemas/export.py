@@ -1,4 +1,4 @@
-"""Write `schemas/<Message>.schema.json` from the dataclasses (run by `make schemas`; a contract test checks drift)."""
+"""Write `schemas/<Message>.schema.json` from the Structs (run by `make schemas`; a contract test checks drift)."""
 
 from __future__ import annotations
 
