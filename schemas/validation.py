@@ -135,7 +135,7 @@ def decode(cls: type[T], payload: bytes | bytearray | memoryview | str) -> T:
         return dec.decode(payload)
     except msgspec.DecodeError as exc:  # a ValidationError is a DecodeError
         raise _why(cls, exc) from None
-    except (RecursionError, UnicodeError) as exc:  # not reachable (module docstring); belt and braces
+    except (RecursionError, UnicodeError) as exc:  # a str with a lone surrogate is no UTF-8; RecursionError: never
         raise MessageError(f"{cls.__name__}: invalid JSON ({type(exc).__name__})") from None
 
 

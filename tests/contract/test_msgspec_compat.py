@@ -209,6 +209,13 @@ def test_a_deeply_nested_value_in_any_field_is_one_message_error(cls: type) -> N
             decode(cls, '{"' + f.name + '":' + deep + "}")
 
 
+@pytest.mark.parametrize("payload", ['{"vehicle":"\ud800"}', memoryview(b"{"), bytearray(b"\xff"), b'{"t_ns":1e999}'],
+                         ids=["lone surrogate in a str", "memoryview", "bytearray", "beyond float range"])
+def test_any_payload_type_fails_as_a_message_error(payload: Any) -> None:
+    with pytest.raises(MessageError):
+        decode(RssiSample, payload)
+
+
 def test_payload_size_is_capped_before_parsing() -> None:
     big = json.dumps({**GOOD, "vehicle": "x" * (validation.MAX_PAYLOAD_BYTES + 1)})
     with pytest.raises(MessageError, match="more than the 65536"):
