@@ -14,11 +14,13 @@ Goal (issue 4): >= 5,000 scans/s end to end (the paper's 57,600 bps telemetry ra
 from __future__ import annotations
 
 import argparse
+import functools
 import logging
 import socket
 import tempfile
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -75,6 +77,9 @@ def end_to_end(data: list[bytes]) -> tuple[float, int]:
                     if count[0] % 300 == 0 or count[0] >= CHANNELS * len(data):
                         cond.notify_all()
 
+            def at_least(n: int) -> Callable[[], bool]:
+                return lambda: count[0] >= n
+
             bus.session.declare_subscriber("rssiloc/*/rssi/*", on_sample)
             proc = bus.start("ingest", "rssiloc.services.ingest", "--mavlink", f"udpin:127.0.0.1:{port}",
                              "--log-level", "WARNING")
@@ -85,9 +90,9 @@ def end_to_end(data: list[bytes]) -> tuple[float, int]:
                 tx.sendto(d, ("127.0.0.1", port))
                 if i % 100 == 99:
                     with cond:
-                        cond.wait_for(lambda i=i: count[0] >= CHANNELS * (i + 1 - WINDOW), timeout=30)
+                        cond.wait_for(at_least(CHANNELS * (i + 1 - WINDOW)), timeout=30)
             with cond:
-                cond.wait_for(lambda: count[0] >= CHANNELS * len(data), timeout=60)
+                cond.wait_for(at_least(CHANNELS * len(data)), timeout=60)
             elapsed = time.perf_counter() - t0
             tx.close()
             return len(data) / elapsed, count[0]
@@ -102,7 +107,7 @@ def tlogs() -> None:
     for path in sorted(TLOGS.glob("*.tlog")):
         counters = quiet_counters()
         reader, decoder = MessageReader(counters), Decoder(counters)
-        source = TlogSource(str(path), "asfast", lambda d, c=counters: c.reject("garbage", d))
+        source = TlogSource(str(path), "asfast", functools.partial(counters.reject, "garbage"))
         t0 = time.perf_counter()
         while (chunks := source.read(0.1)) is not None:
             for chunk in chunks:

@@ -94,7 +94,8 @@ def thinning_accuracy(seeds: int, rows: int = 100_000, k: int = 5) -> None:
     from rssiloc.services.estimator import ml
     from rssiloc.services.estimator.track import Track
 
-    whole, thin = [], []
+    whole: list[tuple[float, float, float]] = []  # (error m, 95% radius m, fit s) per seed
+    thin: list[tuple[float, float, float]] = []
     with tempfile.TemporaryDirectory() as tmp:
         for seed in range(seeds):
             path = Path(tmp) / "log.csv"

@@ -16,6 +16,7 @@ import sys
 import time
 from dataclasses import replace
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")  # process start, before numpy/sklearn load: no oversubscription
 
@@ -25,12 +26,15 @@ from rssiloc.services.estimator.engine import Beacon, EngineConfig, Estimator  #
 from rssiloc.services.estimator.paper import PaperParams  # noqa: E402
 from rssiloc.services.runtime.geo import LocalFrame, haversine_m  # noqa: E402
 
+if TYPE_CHECKING:
+    from rssiloc.services.simulator.api import Scans
+
 SCENARIOS = {"gtu-sim": 130.0, "gtu-flight": 50.0, "konya": 50.0}  # the paper's m_a per kind of data
 PAPER_TABLE = {"gtu-sim": (23, 7), "gtu-flight": (157, 43), "konya": (435, 145)}  # its Table I: SVD, ours (m)
 METHODS = ("svd", "paper", "paper-rms")
 
 
-def samples_of(scans, vehicle: str = "v1") -> list[RssiSample]:  # type: ignore[no-untyped-def]
+def samples_of(scans: Scans, vehicle: str = "v1") -> list[RssiSample]:
     out = []
     for i in range(scans.t_ns.size):
         for ch in np.flatnonzero(np.isfinite(scans.rssi_dbm[i])):
@@ -40,7 +44,7 @@ def samples_of(scans, vehicle: str = "v1") -> list[RssiSample]:  # type: ignore[
 
 
 def run(scenario: str, seed: int, m_a: float, calibration: str, methods: tuple[str, ...] = METHODS,
-        ) -> tuple[dict[tuple[int, str], float], Estimator, dict]:  # type: ignore[type-arg]
+        ) -> tuple[dict[tuple[int, str], float], Estimator, dict[str, Any]]:
     """Errors (m) per (channel, method) of one simulated flight, the engine (for its iterations), the truth."""
     from rssiloc.services.simulator.api import simulate
 
@@ -56,8 +60,8 @@ def run(scenario: str, seed: int, m_a: float, calibration: str, methods: tuple[s
                                            tx["sigma_db"], 0, "truth"))
     last = {}
     for s in samples_of(sim.scans):
-        for e in eng.on_sample(s).estimates:
-            last[(e.channel, e.method)] = e
+        for est in eng.on_sample(s).estimates:
+            last[(est.channel, est.method)] = est
     errs = {}
     for tx in truth["transmitters"]:
         for m in methods:

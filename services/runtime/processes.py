@@ -21,7 +21,7 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import ClassVar
+from typing import ClassVar, Self
 
 import zenoh
 from rssiloc.schemas import keys
@@ -161,7 +161,7 @@ class LocalBus:
     procs: list[Proc] = field(default_factory=list)
 
     @classmethod
-    def start_router(cls, log_dir: Path) -> LocalBus:
+    def start_router(cls, log_dir: Path) -> Self:
         endpoint = f"tcp/127.0.0.1:{free_port()}"
         router = cls.spawn("router", ["rssiloc.services.runtime.router", "--listen", endpoint, *LOCAL_FLAGS], log_dir)
         try:

@@ -90,7 +90,9 @@ def test_an_installed_package_imports_its_module_and_never_writes(tmp_path: Path
     (pymavlink upgraded under it, say) still imports the packaged module, and a missing one is a clear error."""
     gen = tmp_path / "gen"
     gen.mkdir()
-    shutil.copy(mavlink_dialect.load().__file__, gen / "rssiloc_mavlink.py")
+    source = mavlink_dialect.load().__file__
+    assert source is not None
+    shutil.copy(source, gen / "rssiloc_mavlink.py")
     (gen / "rssiloc_mavlink.sha256").write_text("0" * 64)
     before = tree(gen)
     monkeypatch.setattr(mavlink_dialect, "CHECKOUT", False)

@@ -125,6 +125,11 @@ def tls_stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[TlsStack]:
             stack.close()
 
 
+def matching(pub: zenoh.Publisher) -> bool:
+    """Whether a subscriber matches `pub`'s key."""
+    return bool(pub.matching_status.matching)  # type: ignore[attr-defined]  # stubs: bool; it's a MatchingStatus
+
+
 def sample(vehicle: str, i: int) -> RssiSample:
     return RssiSample(t_ns=1_700_000_000_000_000_000 + i * 1_000_000_000, vehicle=vehicle, channel=0, lat=35.7,
                       lon=-78.7, alt_m=150.0, rel_alt_m=60.0, rssi_dbm=-80.0 - i % 7)
@@ -141,7 +146,7 @@ def test_mtls_link_admits_vehicle_and_acl_holds_it_to_its_own_keys(tls_stack: Tl
     pubs = {v: uav.declare_publisher(keys.rssi(v, 0), encoding=zenoh.Encoding.APPLICATION_JSON,
                                      congestion_control=block) for v in ("v2", VEHICLE)}
     # the gcs subscriber's declaration must reach the uav side first, or its session drops the puts as unwanted
-    wait_for(lambda: all(p.matching_status.matching for p in pubs.values()), 30,
+    wait_for(lambda: all(matching(p) for p in pubs.values()), 30,
              "the gcs subscriber never reached the uav side", list(stack.routers.values()))
     for i in range(N_PUTS):
         for vehicle in ("v2", VEHICLE):
@@ -241,7 +246,7 @@ def test_vehicle_receives_its_own_keys_never_another_vehicles(tls_stack: TlsStac
             for k in keys_other + keys_own}
     try:
         # the vehicle's subscription reached the gcs router for v2's keys as well: only its egress rule can stop them
-        wait_for(lambda: all(p.matching_status.matching for p in pubs.values()), 30,
+        wait_for(lambda: all(matching(p) for p in pubs.values()), 30,
                  "the uav subscription never reached the gcs side", list(stack.routers.values()))
         for i in range(N_PUTS):
             for k in keys_other + keys_own:  # v2's first on the same link and priority: had they passed, they'd be in

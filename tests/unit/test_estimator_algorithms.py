@@ -103,7 +103,7 @@ def test_select_nodes_strongest_and_threshold() -> None:
     centres = np.array([[0, 0], [1000, 0], [0, 1000]], dtype=float)
     sizes = [30, 30, 5]
     pts = np.vstack([c + rng.normal(0, 20, (m, 2)) for c, m in zip(centres, sizes, strict=True)])
-    rssi = rng.uniform(-90, -60, pts.shape[0])
+    rssi = rng.uniform(-90, -60, len(pts))
     idx = select_nodes(pts[:, 0], pts[:, 1], rssi, 3, r_thresh=5, seed=0)
     assert idx.size == 2  # the 5-member cluster has no more than r_thresh members
     for i in idx:

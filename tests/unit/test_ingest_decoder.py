@@ -118,7 +118,8 @@ def test_position_before_first_system_time_is_held_then_published() -> None:
     outs = d.on_system_time(1, systime(100_200))
     (pos,) = [m for _, m in outs]
     assert pos == VehiclePosition(T0_US * 1000, "v1", 47.3977, 8.5455, 500.0, 100.0, 1.23, -0.45, 0.06, 90.0)
-    assert d.on_global_position(1, gpi(100_250, hdg=65535))[0][1].heading_deg is None
+    later = d.on_global_position(1, gpi(100_250, hdg=65535))[0][1]
+    assert isinstance(later, VehiclePosition) and later.heading_deg is None
 
 
 def test_fixes_without_any_system_time_rejected_at_the_end() -> None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+from typing import Any
 
 import numpy as np
 from rssiloc.services.ingest.reader import MessageReader
@@ -13,13 +14,13 @@ MOD = mavlink_dialect.load()
 NO = 32767
 
 
-def scan_frame(mav: object, i: int) -> bytes:
+def scan_frame(mav: Any, i: int) -> bytes:
     return bytes(MOD.MAVLink_rssi_scan_message(
         1_700_000_000_000_000 + i * 1000, 473_977_000 + i, 85_455_000, 500_000, 100_000,
         [-7000 - i, NO, NO, NO, NO, NO, NO, NO]).pack(mav))
 
 
-def make() -> tuple[MessageReader, Counters, object]:
+def make() -> tuple[MessageReader, Counters, Any]:
     counters = Counters(logging.getLogger("test"))
     return MessageReader(counters), counters, MOD.MAVLink(None, srcSystem=1, srcComponent=1)
 

@@ -7,6 +7,7 @@ from types import SimpleNamespace
 
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from rssiloc.schemas.messages import RssiSample
 from rssiloc.schemas.validation import decode, encode
 from rssiloc.services.ingest.decoder import Decoder
 from rssiloc.services.ingest.reader import MessageReader
@@ -46,7 +47,9 @@ def pack(f: dict) -> bytes:
 @given(scan_fields, st.binary(max_size=64), st.binary(max_size=64))
 def test_a_scan_frame_gives_exactly_its_samples_whatever_surrounds_it(f: dict, before: bytes, after: bytes) -> None:
     reader, decoder, counters = pipeline()
-    outs = [o for m in reader.unit(before + pack(f) + after) for o in decoder.on_message(m)]
+    made = [o for m in reader.unit(before + pack(f) + after) for o in decoder.on_message(m)]
+    outs = [(key, s) for key, s in made if isinstance(s, RssiSample)]
+    assert len(outs) == len(made), "a scan frame made something other than samples"
     want = [(ch, v) for ch, v in enumerate(f["rssi"]) if v != NO]
     assert [(s.channel, s.rssi_dbm) for _, s in outs] == [(ch, v / 100) for ch, v in want]
     for key, s in outs:

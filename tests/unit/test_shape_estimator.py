@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import hashlib
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 import pytest
@@ -70,11 +71,12 @@ def test_svd_is_computed_once_per_iteration_and_is_mls_start(monkeypatch: pytest
     starts: list[object] = []
     real_svd, real_ml = engine.svd_estimate, engine.ml_estimate
 
-    def counting_svd(*a: object, **k: object) -> object:
+    # Any: pass-through spies, called as the engine calls the real functions
+    def counting_svd(*a: Any, **k: Any) -> Any:
         calls.append(1)
         return real_svd(*a, **k)
 
-    def spying_ml(*a: object, **k: object) -> object:
+    def spying_ml(*a: Any, **k: Any) -> Any:
         starts.append(k["starts"])
         return real_ml(*a, **k)
 

@@ -63,7 +63,7 @@ def test_the_problem_is_a_value_and_the_pattern_prior_explicit() -> None:
     assert pb.prior == pattern_prior(prior, True) == dataclasses.replace(prior, tilt=1.0, tilt_sd=ATT_GAIN_SD)
     assert pattern_prior(prior, False) is prior
     with pytest.raises(dataclasses.FrozenInstanceError):
-        pb.scale = 2.0
+        pb.scale = 2.0  # type: ignore[misc]  # the point: a read-only field, and assigning it raises
     scaled = pb.with_scale(2.0).with_phi(0.5)
     assert (pb.scale, float(pb.phi_i.max(initial=0.0))) == (1.0, 0.0)
     assert scaled.scale == 2.0 and scaled.phi_i.size == pb.step.size and np.all(scaled.phi_i > 0)

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from rssiloc.services.runtime.geo import geodesic_distance_m
-from rssiloc.services.simulator.api import simulate
+from rssiloc.services.simulator.api import SimResult, simulate
 from rssiloc.services.simulator.sensor import SensorModel, add_noise, quantise, window_max
 
 
@@ -37,11 +37,11 @@ def test_noise_dominates_only_below_the_noise_floor() -> None:
 
 
 @pytest.fixture(scope="module")
-def demo():  # type: ignore[no-untyped-def]
+def demo() -> SimResult:
     return simulate("demo", seed=3)
 
 
-def test_scans_are_1hz_quantised_and_in_range(demo) -> None:  # type: ignore[no-untyped-def]
+def test_scans_are_1hz_quantised_and_in_range(demo: SimResult) -> None:
     s = demo.scans
     assert np.all(np.diff(s.t_ns) == 1_000_000_000)
     assert s.rssi_dbm.shape == (s.t_ns.size, 8)
@@ -55,7 +55,7 @@ def test_scans_are_1hz_quantised_and_in_range(demo) -> None:  # type: ignore[no-
     assert 8 * 60 <= demo.truth["duration_s"] <= 10.5 * 60  # demo is an 8-10 minute flight
 
 
-def test_scan_positions_are_gps_positions_near_the_truth(demo) -> None:  # type: ignore[no-untyped-def]
+def test_scan_positions_are_gps_positions_near_the_truth(demo: SimResult) -> None:
     tr, s = demo.trajectory, demo.scans
     steps = np.round((s.t_ns - demo.truth["t0_ns"]) / 1e8).astype(int)
     from rssiloc.services.runtime.geo import LocalFrame
@@ -66,7 +66,7 @@ def test_scan_positions_are_gps_positions_near_the_truth(demo) -> None:  # type:
     assert np.allclose(s.alt_m - s.rel_alt_m, home["alt_m"])
 
 
-def test_truth_is_complete_and_beacon_matches_the_targets(demo, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+def test_truth_is_complete_and_beacon_matches_the_targets(demo: SimResult, tmp_path: Path) -> None:
     t = json.loads(json.dumps(demo.truth))
     for key in ("scenario", "seed", "vehicle_sysid", "t0_ns", "home", "transmitters", "beacon", "loiter", "sensor",
                 "flight_plan", "n_scans"):
@@ -83,7 +83,7 @@ def test_truth_is_complete_and_beacon_matches_the_targets(demo, tmp_path: Path) 
     assert t["sensor"]["floor_dbm"] == -120 and t["sensor"]["step_db"] == 0.5
 
 
-def test_rssi_follows_the_path_loss_of_the_truth(demo) -> None:  # type: ignore[no-untyped-def]
+def test_rssi_follows_the_path_loss_of_the_truth(demo: SimResult) -> None:
     """Fitting the truth's log-distance model to the scans gives n and P0 near the truth (the max-of-window
     sensor biases P0 upward by a few dB; that is the paper's sensor, not an error)."""
     tx = demo.truth["transmitters"][0]
@@ -110,7 +110,7 @@ def test_start_time_override() -> None:
     assert r.truth["t0_ns"] == 1_000_000_000_000_000_000 and r.scans.t_ns[0] == r.truth["t0_ns"] + 1_000_000_000
 
 
-def test_csv_contract(demo, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+def test_csv_contract(demo: SimResult, tmp_path: Path) -> None:
     path = tmp_path / "demo.csv"
     rows = demo.write_csv(path)
     lines = path.read_text().splitlines()

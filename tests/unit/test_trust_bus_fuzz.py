@@ -15,6 +15,7 @@ import json
 import logging
 import re
 import string
+from collections.abc import Callable
 from typing import Any
 
 import msgspec
@@ -271,7 +272,8 @@ def test_a_handler_that_raises_is_counted_not_raised() -> None:
     def broken(_key: str, _msg: Any) -> None:
         raise RuntimeError("handler bug")
 
-    on_sample = Bus(None, counters)._decoder(RssiSample, broken)  # type: ignore[arg-type]
+    # Any: a FakeSample stands in for the zenoh.Sample the callback takes; no session: the decoder never uses it
+    on_sample: Callable[[Any], None] = Bus(None, counters)._decoder(RssiSample, broken)  # type: ignore[arg-type]
     msg = RssiSample(t_ns=1, vehicle="v1", channel=0, lat=0.0, lon=0.0, alt_m=0.0, rel_alt_m=0.0, rssi_dbm=-50.0)
     on_sample(FakeSample(key_for(msg), FakePayload(encode(msg))))
     assert counters["handler_errors"] == 1

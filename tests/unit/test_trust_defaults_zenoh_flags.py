@@ -35,7 +35,7 @@ def listen_for(conf: object, mode: str) -> list[str]:
 
 
 def parse(argv: list[str], module: str = "rssiloc.services.ingest.__main__") -> argparse.Namespace:
-    return importlib.import_module(module).build_parser().parse_args(argv)  # type: ignore[no-any-return]
+    return importlib.import_module(module).build_parser().parse_args(argv)
 
 
 def is_loopback(endpoint: str) -> bool:

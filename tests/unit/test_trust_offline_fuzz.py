@@ -13,6 +13,7 @@ from rssiloc.services.offline.loaders import load
 
 pytestmark = pytest.mark.timeout(120)
 HEAD = "time_s,lat,lon,alt_m,channel,rssi_dbm"
+Row = tuple[int, float, float, float, int, float]  # one VALID line's fields, in HEAD's order
 GARBAGE = st.text(alphabet=st.sampled_from(list('0123456789.,-+eEnaNifINF "\'\x00\t;x\ufeff\u00e9')), max_size=60)
 VALID = st.tuples(st.integers(0, 10**9), st.floats(-89.0, 89.0), st.floats(-179.0, 179.0), st.floats(0.0, 500.0),
                   st.integers(0, 255), st.floats(-120.0, 0.0)).filter(lambda r: (r[1], r[2]) != (0.0, 0.0))
@@ -21,12 +22,12 @@ VALID = st.tuples(st.integers(0, 10**9), st.floats(-89.0, 89.0), st.floats(-179.
 @settings(max_examples=1000, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.lists(st.one_of(GARBAGE.map(lambda g: ("g", g)), VALID.map(lambda v: ("v", v))), max_size=40),
        st.booleans())
-def test_any_lines_load_without_raising(lines: list[tuple[str, object]], bom: bool) -> None:
+def test_any_lines_load_without_raising(lines: list[tuple[str, str | Row]], bom: bool) -> None:
     text = []
     valid_rssi = []
-    for kind, item in lines:
-        if kind == "v":
-            t, lat, lon, alt, ch, rssi = item  # type: ignore[misc]
+    for _, item in lines:
+        if isinstance(item, tuple):  # a VALID row, else a GARBAGE line
+            t, lat, lon, alt, ch, rssi = item
             text.append(f"{t},{lat!r},{lon!r},{alt!r},{ch},{rssi!r}")
             valid_rssi.append(rssi)
         else:
