@@ -15,6 +15,7 @@ from __future__ import annotations
 from typing import Annotated
 
 from msgspec import Meta, Struct
+
 from rssiloc.schemas.validation import INT64_MAX, INT64_MIN, decode, encode, jsonschema_of
 
 ID_PATTERN = r"[A-Za-z0-9_\-]{1,64}"  # a single key chunk: no '/', no wildcards

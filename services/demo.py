@@ -28,6 +28,7 @@ from typing import Any
 
 import zenoh
 from mcap.reader import make_reader
+
 from rssiloc.schemas import keys
 from rssiloc.schemas.messages import Estimate
 from rssiloc.schemas.validation import MessageError, decode

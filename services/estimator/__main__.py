@@ -24,6 +24,7 @@ from collections.abc import Sequence
 from dataclasses import replace
 from typing import NoReturn
 
+from rssiloc import __version__
 from rssiloc.schemas import keys
 from rssiloc.schemas.messages import Calibration, RssiSample, ServiceStatus
 from rssiloc.services.estimator.cli_args import (
@@ -45,8 +46,6 @@ from rssiloc.services.estimator.engine import (
 )
 from rssiloc.services.runtime.bus import Bus
 from rssiloc.services.runtime.service import Ready, add_common_args, default_instance, service_main
-
-from rssiloc import __version__
 
 log = logging.getLogger("rssiloc.estimator")
 STATUS_PERIOD_S = 5.0  # a human watching a dashboard; cheap on a thin radio link

@@ -12,9 +12,10 @@ from __future__ import annotations
 
 import numpy as np
 import numpy.typing as npt
-from rssiloc.services.estimator.ml.uncertainty import radius_for
 from scipy.linalg import cho_factor, cho_solve
 from scipy.spatial.distance import pdist, squareform
+
+from rssiloc.services.estimator.ml.uncertainty import radius_for
 
 Array = npt.NDArray[np.float64]
 LN10 = float(np.log(10.0))

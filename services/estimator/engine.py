@@ -37,6 +37,7 @@ from functools import cached_property
 from typing import TypeVar
 
 import numpy as np
+
 from rssiloc.schemas import keys
 from rssiloc.schemas.messages import T_NS_MAX, Calibration, Estimate, RssiSample
 from rssiloc.services.estimator.calibration import D0_M, fit_pathloss

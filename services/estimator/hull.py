@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import numpy.typing as npt
-from rssiloc.services.runtime.geo import haversine_m
 from scipy.spatial import ConvexHull, QhullError
+
+from rssiloc.services.runtime.geo import haversine_m
 
 Array = npt.NDArray[np.float64]
 

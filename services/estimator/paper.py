@@ -33,10 +33,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
-from rssiloc.services.estimator.multilateration import solve
-from rssiloc.services.estimator.pathloss import horizontal_range_sq, rssi_to_distance
 from sklearn.cluster import KMeans
 from threadpoolctl import threadpool_limits
+
+from rssiloc.services.estimator.multilateration import solve
+from rssiloc.services.estimator.pathloss import horizontal_range_sq, rssi_to_distance
 
 Array = npt.NDArray[np.float64]
 

@@ -11,8 +11,9 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
-from rssiloc.services.estimator.calibration import D0_M
 from scipy.optimize import least_squares
+
+from rssiloc.services.estimator.calibration import D0_M
 
 Array = npt.NDArray[np.float64]
 

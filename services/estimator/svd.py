@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy.typing as npt
+
 from rssiloc.services.estimator.multilateration import LinearSolution, solve
 from rssiloc.services.estimator.pathloss import horizontal_range_sq, rssi_to_distance
 

@@ -23,6 +23,7 @@ import time
 from collections import Counter
 from collections.abc import Sequence
 
+from rssiloc import __version__
 from rssiloc.schemas import keys
 from rssiloc.schemas.messages import ID_PATTERN, ServiceStatus
 from rssiloc.services.ingest.decoder import DEFAULT_POSITION_RATE_HZ, Decoder, Output
@@ -33,8 +34,6 @@ from rssiloc.services.runtime import mavlink_dialect
 from rssiloc.services.runtime.bus import Bus
 from rssiloc.services.runtime.counters import Counters
 from rssiloc.services.runtime.service import Ready, add_common_args, default_instance, service_main
-
-from rssiloc import __version__
 
 log = logging.getLogger("rssiloc.ingest")
 
@@ -172,7 +171,7 @@ def run(bus: Bus, args: argparse.Namespace, stop: threading.Event, ready: Ready)
                     if outs:
                         try:
                             pub.outputs(outs)
-                        except Exception as exc:  # noqa: BLE001 - one unpublishable output must not stop ingest
+                        except Exception as exc:
                             counters.reject("internal_error", f"publishing: {type(exc).__name__}: {exc}")
             if time.monotonic() >= next_status:
                 next_status = time.monotonic() + args.status_period_s

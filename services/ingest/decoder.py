@@ -131,7 +131,7 @@ class Decoder:
         """Never raises: a message that breaks the decoder is one counted rejection (`internal_error`)."""
         try:
             return self._dispatch(msg)
-        except Exception as exc:  # noqa: BLE001 - one bad input must not stop the service
+        except Exception as exc:
             self._reject(None, "internal_error", f"{type(exc).__name__}: {exc}")
             return []
 

@@ -42,7 +42,7 @@ class MessageReader:
     def unit(self, data: bytes) -> list[Any]:
         try:
             frames = self.framer.unit(data)
-        except Exception as exc:  # noqa: BLE001 - a framing bug must cost one unit, not the service
+        except Exception as exc:
             self.counters.reject("internal_error", f"framing a {len(data)}-byte unit: {type(exc).__name__}: {exc}")
             return []
         return self._decode(frames)
@@ -50,7 +50,7 @@ class MessageReader:
     def feed(self, data: bytes) -> list[Any]:
         try:
             frames = self.framer.feed(data)
-        except Exception as exc:  # noqa: BLE001 - as in unit(); the stream resynchronises from the next bytes
+        except Exception as exc:
             self.counters.reject("internal_error", f"framing {len(data)} stream bytes: {type(exc).__name__}: {exc}")
             self.framer.reset()
             return []
@@ -60,7 +60,7 @@ class MessageReader:
         """A stream went quiet: decode what its pending tail holds."""
         try:
             frames = self.framer.flush()
-        except Exception as exc:  # noqa: BLE001 - as in unit()
+        except Exception as exc:
             self.counters.reject("internal_error", f"framing a stream tail: {type(exc).__name__}: {exc}")
             return []
         return self._decode(frames)
@@ -87,6 +87,6 @@ class MessageReader:
                     continue
             try:
                 out.append(self._mav.decode(bytearray(f.data)))
-            except Exception as exc:  # noqa: BLE001 - MAVError, and whatever else a hostile payload finds
+            except Exception as exc:
                 self.counters.reject("decode_error", f"msgid {f.msgid}: {type(exc).__name__}: {exc}")
         return out

@@ -327,7 +327,7 @@ def check_conn(conn: str) -> None:
         raise ValueError("--mavlink is empty")
     m = SCHEME_RE.match(conn)
     if m is not None and m["scheme"] in SCHEMES:
-        host, port = _host_port(m["rest"])
+        _host, port = _host_port(m["rest"])
         if not 1 <= port <= 65535:
             raise ValueError(f"--mavlink {conn!r}: port {port} is not in 1..65535")
         return

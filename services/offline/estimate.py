@@ -21,6 +21,7 @@ from pathlib import Path
 
 import msgspec
 import numpy as np
+
 from rssiloc.schemas.messages import Calibration, Estimate, RssiSample
 from rssiloc.services.estimator.cli_args import (
     add_calibration_args,

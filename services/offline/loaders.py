@@ -25,6 +25,7 @@ from typing import IO
 
 import numpy as np
 import numpy.typing as npt
+
 from rssiloc.schemas import keys
 from rssiloc.schemas.messages import T_NS_MAX, Calibration, RssiSample
 from rssiloc.schemas.validation import MessageError

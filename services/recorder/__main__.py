@@ -30,13 +30,13 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import zenoh
+
+from rssiloc import __version__
 from rssiloc.schemas import keys
 from rssiloc.schemas.messages import ServiceStatus
 from rssiloc.services.recorder.mcap_sink import McapSink, RecordRejected, is_stream
 from rssiloc.services.runtime.bus import Bus
 from rssiloc.services.runtime.service import Ready, add_common_args, service_main
-
-from rssiloc import __version__
 
 STATUS_VEHICLE = "all"
 RECOVERED_KEYS = keys.RECOVERED  # the registry's recovered rows: samples, calibrations, the simulator's truth

@@ -27,10 +27,10 @@ from typing import IO
 from mcap.data_stream import RecordBuilder
 from mcap.records import Channel, Message, Schema
 from mcap.writer import CompressionType, Writer
-from rssiloc.schemas.messages import BY_NAME
-from rssiloc.schemas.validation import MessageError, check_shape, jsonschema_of
 
 from rssiloc import __version__
+from rssiloc.schemas.messages import BY_NAME
+from rssiloc.schemas.validation import MessageError, check_shape, jsonschema_of
 
 log = logging.getLogger(__name__)
 PROFILE = "rssiloc"

@@ -24,10 +24,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from mcap.writer import CompressionType, Writer
-from rssiloc.services.runtime.recording import RecordingError, RecordingScan
-from rssiloc.services.runtime.service import add_common_args, setup_logging
 
 from rssiloc import __version__
+from rssiloc.services.runtime.recording import RecordingError, RecordingScan
+from rssiloc.services.runtime.service import add_common_args, setup_logging
 
 log = logging.getLogger("rssiloc.recover")
 

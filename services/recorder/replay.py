@@ -23,6 +23,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import zenoh
+
 from rssiloc.services.runtime.bus import Bus
 from rssiloc.services.runtime.recording import MAGIC, NOT_MCAP_HINT, RecordingError, read_recording
 from rssiloc.services.runtime.service import Ready, add_common_args, service_main

@@ -25,6 +25,7 @@ from typing import Any, TypeVar
 
 import zenoh
 import zenoh.ext as zext
+
 from rssiloc.schemas import keys
 from rssiloc.schemas.validation import MessageError, decode, encode
 from rssiloc.services.runtime.counters import Counters

@@ -10,6 +10,7 @@ from __future__ import annotations
 from typing import Any
 
 from pymavlink import mavutil
+
 from rssiloc.services.runtime import mavlink_dialect
 
 

@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import ClassVar, Self
 
 import zenoh
+
 from rssiloc.schemas import keys
 
 LOCAL_FLAGS = ("--no-multicast-scouting",)

@@ -32,6 +32,7 @@ import zenoh
 import zstandard
 from mcap.data_stream import ReadDataStream
 from mcap.records import Channel, Schema
+
 from rssiloc.schemas.messages import BY_NAME
 from rssiloc.schemas.validation import MessageError, decode, jsonschema_of
 

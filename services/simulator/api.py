@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
+
 from rssiloc.services.runtime.geo import LocalFrame
 from rssiloc.services.simulator import sensor as S
 from rssiloc.services.simulator.channel import ShadowingField, received_power_dbm

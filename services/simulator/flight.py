@@ -19,6 +19,7 @@ from typing import NamedTuple
 
 import numpy as np
 import numpy.typing as npt
+
 from rssiloc.services.simulator.guidance import (
     GUIDANCE,
     MODE_AUTO,

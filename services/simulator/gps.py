@@ -10,8 +10,9 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
-from rssiloc.services.simulator.flight import Trajectory
 from scipy.signal import lfilter
+
+from rssiloc.services.simulator.flight import Trajectory
 
 Array = npt.NDArray[np.float64]
 

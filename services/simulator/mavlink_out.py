@@ -18,6 +18,7 @@ from dataclasses import dataclass
 from typing import Any, BinaryIO
 
 import numpy as np
+
 from rssiloc.services.runtime import mavlink_dialect
 from rssiloc.services.simulator.api import SimResult
 

@@ -21,6 +21,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
+
 from rssiloc.services.simulator import plan as P
 from rssiloc.services.simulator.channel import Link, friis_p0_dbm
 from rssiloc.services.simulator.flight import Airframe, Wind

@@ -6,6 +6,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.optimize import least_squares
+
 from rssiloc.services.estimator.calibration import D0_M
 from rssiloc.services.estimator.ml.covariance import COVERAGE_INFLATION, cell_size_m, sandwich_cov
 from rssiloc.services.estimator.ml.grid import (
@@ -24,7 +26,6 @@ from rssiloc.services.estimator.ml.prior import Prior
 from rssiloc.services.estimator.ml.problem import Array, Problem
 from rssiloc.services.estimator.ml.robust import lag1, robust_sigma
 from rssiloc.services.estimator.ml.uncertainty import CHI2_2_95, radius_for
-from scipy.optimize import least_squares
 
 HUBER_K = 1.5  # robust sigmas: the classic 95%-efficient Huber point, outliers (NLOS, pattern nulls) down-weighted
 # A fit takes at most this many samples (55 h at 1 Hz): a longer series is fitted as runs of k consecutive samples,

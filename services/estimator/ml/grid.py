@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import numpy as np
+
 from rssiloc.services.estimator.ml.antenna import dipole_gain_db
 from rssiloc.services.estimator.ml.problem import COS2_MIN, MIN_RANGE_M, Array, Problem
 from rssiloc.services.estimator.ml.robust import robust_sigma

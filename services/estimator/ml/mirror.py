@@ -7,6 +7,7 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import numpy as np
+
 from rssiloc.services.estimator.ml.covariance import COVERAGE_INFLATION
 from rssiloc.services.estimator.ml.grid import closed_form_grid
 from rssiloc.services.estimator.ml.problem import Array, Problem

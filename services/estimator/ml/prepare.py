@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 import numpy.typing as npt
+
 from rssiloc.services.estimator.ml.antenna import body_z_ned
 from rssiloc.services.estimator.ml.censoring import censored_flags, detect_limits
 from rssiloc.services.estimator.ml.dedup import Merged, merge_repeated

@@ -12,6 +12,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 import numpy.typing as npt
+
 from rssiloc.services.estimator.ml.antenna import dipole_gain_db
 from rssiloc.services.estimator.ml.prior import Prior
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+
 from rssiloc.services.estimator.ml.problem import PHI_MAX, Array
 
 

@@ -6,6 +6,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
+
 from rssiloc.schemas.messages import Calibration, Estimate, TransmitterTruth
 from rssiloc.services.estimator.engine import EngineConfig, Estimator
 from rssiloc.services.estimator.loiter import Loiter, detect_first_loiter

@@ -13,11 +13,12 @@ import matplotlib
 
 matplotlib.use("Agg")  # files only: never open a window
 
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.axes import Axes  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
-from rssiloc.services.offline.report.analysis import Analysis, ChannelView  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.figure import Figure
+
+from rssiloc.services.offline.report.analysis import Analysis, ChannelView
 
 METHOD_COLOURS = {"svd": "#d62728", "paper": "#1f77b4", "paper-rms": "#17becf", "ml": "#2ca02c"}
 NICE_LENGTHS_M = (10, 20, 50, 100, 200, 500, 1000, 2000, 5000, 10000, 20000)
