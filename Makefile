@@ -23,7 +23,7 @@ demo: setup
 	$(VENV)/bin/rssiloc demo
 
 lint: setup
-	$(VENV)/bin/ruff check rssiloc schemas services tests bench setup.py
+	$(VENV)/bin/ruff check --no-cache rssiloc schemas services tests bench setup.py
 	$(VENV)/bin/mypy
 
 typecheck: lint

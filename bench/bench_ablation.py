@@ -20,11 +20,11 @@ import time
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")  # process start, before numpy loads
 
-import numpy as np  # noqa: E402
-from rssiloc.services.estimator.ml import ml_estimate, weak_prior  # noqa: E402
-from rssiloc.services.runtime.geo import LocalFrame  # noqa: E402
+import numpy as np
 
-from bench.bench_accuracy import bound_median_m  # noqa: E402
+from bench.bench_accuracy import bound_median_m
+from rssiloc.services.estimator.ml import ml_estimate, weak_prior
+from rssiloc.services.runtime.geo import LocalFrame
 
 VARIANTS = {"as simulated": (True, True), "no NLOS": (True, False), "no antenna pattern": (False, True),
             "neither": (False, False)}

@@ -27,17 +27,18 @@ import time
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")  # process start, before numpy/sklearn load
 
-import numpy as np  # noqa: E402
-from rssiloc.services.estimator.crlb import (  # noqa: E402
+import numpy as np
+
+from rssiloc.services.estimator.crlb import (
     bound_median_error_m,
     fading_max_std_db,
     fisher_information,
     position_bound,
 )
-from rssiloc.services.estimator.ml import ml_estimate, weak_prior  # noqa: E402
-from rssiloc.services.estimator.ml.segments import airborne_mask  # noqa: E402
-from rssiloc.services.estimator.ml.uncertainty import inside_ellipse  # noqa: E402
-from rssiloc.services.runtime.geo import LocalFrame  # noqa: E402
+from rssiloc.services.estimator.ml import ml_estimate, weak_prior
+from rssiloc.services.estimator.ml.segments import airborne_mask
+from rssiloc.services.estimator.ml.uncertainty import inside_ellipse
+from rssiloc.services.runtime.geo import LocalFrame
 
 SCENARIOS = ("gtu-sim", "gtu-flight", "konya", "line")
 M_A = {"gtu-sim": 130.0, "gtu-flight": 50.0, "konya": 50.0, "line": 130.0}

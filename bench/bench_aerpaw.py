@@ -17,11 +17,12 @@ from pathlib import Path
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")  # process start, before numpy/sklearn load
 
-import numpy as np  # noqa: E402
-from rssiloc.services.estimator.engine import EngineConfig  # noqa: E402
-from rssiloc.services.estimator.paper import PaperParams  # noqa: E402
-from rssiloc.services.offline.estimate import estimate_file  # noqa: E402
-from rssiloc.services.runtime.geo import haversine_m  # noqa: E402
+import numpy as np
+
+from rssiloc.services.estimator.engine import EngineConfig
+from rssiloc.services.estimator.paper import PaperParams
+from rssiloc.services.offline.estimate import estimate_file
+from rssiloc.services.runtime.geo import haversine_m
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "afar-digital-twin"
 TRUTH = {  # from the data's README

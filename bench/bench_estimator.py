@@ -13,10 +13,10 @@ import tracemalloc
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")  # process start, before numpy/sklearn load: no oversubscription
 
-import numpy as np  # noqa: E402
-from rssiloc.services.estimator.engine import EngineConfig, Estimator, FixedCalibration  # noqa: E402
+import numpy as np
 
-from tests.support.synthetic import flight  # noqa: E402
+from rssiloc.services.estimator.engine import EngineConfig, Estimator, FixedCalibration
+from tests.support.synthetic import flight
 
 TX = (40.806, 29.359)
 

@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+
 from rssiloc.schemas import keys
 from rssiloc.schemas.messages import Estimate, RssiSample, ServiceStatus
 from rssiloc.schemas.validation import decode

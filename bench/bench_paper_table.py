@@ -20,11 +20,12 @@ from typing import TYPE_CHECKING, Any
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")  # process start, before numpy/sklearn load: no oversubscription
 
-import numpy as np  # noqa: E402
-from rssiloc.schemas.messages import Calibration, RssiSample  # noqa: E402
-from rssiloc.services.estimator.engine import Beacon, EngineConfig, Estimator  # noqa: E402
-from rssiloc.services.estimator.paper import PaperParams  # noqa: E402
-from rssiloc.services.runtime.geo import LocalFrame, haversine_m  # noqa: E402
+import numpy as np
+
+from rssiloc.schemas.messages import Calibration, RssiSample
+from rssiloc.services.estimator.engine import Beacon, EngineConfig, Estimator
+from rssiloc.services.estimator.paper import PaperParams
+from rssiloc.services.runtime.geo import LocalFrame, haversine_m
 
 if TYPE_CHECKING:
     from rssiloc.services.simulator.api import Scans

@@ -13,6 +13,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+
 from rssiloc.services.simulator.api import simulate
 from rssiloc.services.simulator.mavlink_out import Encoders, send
 

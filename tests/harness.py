@@ -18,7 +18,6 @@ from rssiloc.schemas import keys
 from rssiloc.schemas.messages import ServiceStatus
 from rssiloc.services.runtime.bus import Bus
 from rssiloc.services.runtime.processes import Proc, client_config, free_port
-
 from tests.support.processes import REPO, LocalBus, child_env, spawn
 
 __all__ = ["REPO", "LocalBus", "Proc", "Waiter", "child_env", "client_config", "free_port", "local_bus", "spawn",

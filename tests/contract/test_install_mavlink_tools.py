@@ -6,6 +6,7 @@ import shutil
 from pathlib import Path
 
 import pytest
+
 from rssiloc.services import cli
 from rssiloc.services.runtime import mavlink_dialect, mavlink_tools
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import pytest
 import zenoh
+
 from rssiloc.schemas import keys
 from rssiloc.schemas.messages import Calibration, Estimate, RssiSample, ServiceStatus, SimTruth, VehiclePosition
 

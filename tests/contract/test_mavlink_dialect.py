@@ -10,8 +10,8 @@ from pathlib import Path
 
 import pymavlink
 import pytest
-from rssiloc.services.runtime import mavlink_dialect
 
+from rssiloc.services.runtime import mavlink_dialect
 from tests.stock_mavlink import REPO, build_stock_dialect
 
 RSSI_SCAN_FIELDS = [
@@ -154,7 +154,7 @@ def test_mavgen_strict_units_accepts_the_xml_and_rejects_cdbm(tmp_path: Path) ->
     assert "MAVLINK_MSG_ID_RSSI_SCAN = 51000" in out.read_text()
     bad = tmp_path / "cdbm.xml"
     bad.write_text(mavlink_dialect.XML.read_text().replace('units="dBm" multiplier="1E-2"', 'units="cdBm"'))
-    with pytest.raises(mavlink_dialect.DialectError, match="mavgen failed .*'cdBm' is not an element"):
+    with pytest.raises(mavlink_dialect.DialectError, match=r"mavgen failed .*'cdBm' is not an element"):
         mavlink_dialect.generate(tmp_path / "bad.py", xml=bad, strict_units=True)
     assert not (tmp_path / "bad.py").exists()
 

@@ -19,6 +19,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from mcap.reader import make_reader
+
 from rssiloc.schemas import validation
 from rssiloc.schemas.messages import (
     BY_NAME,
@@ -30,7 +31,6 @@ from rssiloc.schemas.messages import (
     TransmitterTruth,
 )
 from rssiloc.schemas.validation import MessageError, decode, encode
-
 from tests.unit.test_trust_bus_fuzz import message as valid_message
 
 DATA = Path(__file__).resolve().parents[1] / "data"

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import pytest
 import zenoh
+
 from rssiloc.schemas import keys
 from rssiloc.schemas.messages import Calibration, Estimate, RssiSample, ServiceStatus, SimTruth, VehiclePosition
 from rssiloc.services.recorder import __main__ as recorder
@@ -46,7 +47,7 @@ def test_the_rows_are_consistent() -> None:
 def test_the_recorders_recovered_keys_come_from_the_registry() -> None:
     assert recorder.RECOVERED_KEYS == keys.RECOVERED
     # the same three expressions the recorder recovered before the registry carried the policy
-    assert keys.RECOVERED == (keys.rssi_all(), keys.calibration_all(), f"{keys.ROOT}/*/truth")
+    assert (keys.rssi_all(), keys.calibration_all(), f"{keys.ROOT}/*/truth") == keys.RECOVERED
 
 
 @pytest.mark.parametrize(("expr", "row"), [
@@ -91,7 +92,7 @@ def test_no_service_chooses_a_cache_or_a_history_by_hand() -> None:
             name, kws = node.func.attr, {k.arg for k in node.keywords}
             if name in ("publish", "publish_raw", "declare_publisher") and "cache" in kws:
                 offenders.append(f"{path.name}:{node.lineno} {name}(cache=...)")
-            if name == "publish" and len(node.args) > 2 or name == "publish_raw" and len(node.args) > 3:
+            if (name == "publish" and len(node.args) > 2) or (name == "publish_raw" and len(node.args) > 3):
                 offenders.append(f"{path.name}:{node.lineno} {name} with a positional cache")
             if name in ("subscribe", "subscribe_raw") and "history" in kws and path.parent.name != "recorder":
                 offenders.append(f"{path.name}:{node.lineno} {name}(history=...)")

@@ -10,6 +10,7 @@ import msgspec
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+
 from rssiloc.schemas import export
 from rssiloc.schemas.messages import (
     MESSAGES,
@@ -86,7 +87,7 @@ def test_sample_from_before_the_attitude_fields_still_decodes() -> None:
     assert msg.roll_deg is None and msg.pitch_deg is None and msg.yaw_deg is None and msg.rssi_dbm == SAMPLE.rssi_dbm
     with_att = decode(RssiSample, json.dumps({**old, "roll_deg": 31.5, "pitch_deg": -3.0, "yaw_deg": 270.0}).encode())
     assert (with_att.roll_deg, with_att.pitch_deg, with_att.yaw_deg) == (31.5, -3.0, 270.0)
-    with pytest.raises(MessageError, match="field 'pitch_deg': Expected `float` <= 90.0"):
+    with pytest.raises(MessageError, match=r"field 'pitch_deg': Expected `float` <= 90\.0"):
         decode(RssiSample, json.dumps({**old, "pitch_deg": 95.0}).encode())
 
 

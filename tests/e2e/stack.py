@@ -9,6 +9,7 @@ and counts the samples it receives through an AdvancedSubscriber (history + reco
 
 from __future__ import annotations
 
+import contextlib
 import json
 import shutil
 import threading
@@ -20,11 +21,11 @@ from typing import Any
 
 import zenoh
 import zenoh.ext as zext
+
 from rssiloc.schemas import keys
 from rssiloc.schemas.messages import Estimate, RssiSample, ServiceStatus
 from rssiloc.schemas.validation import decode
 from rssiloc.services.runtime.processes import LivelinessWatch, Proc
-
 from tests.e2e.netns import Host, TwoHosts
 from tests.harness import wait_until
 
@@ -136,10 +137,8 @@ class Observer:
 
     def close(self) -> None:
         for entity in reversed(self._keep):
-            try:
+            with contextlib.suppress(Exception):
                 entity.undeclare()
-            except Exception:  # noqa: S110 - the session is closing anyway
-                pass
         self.session.close()
 
 
@@ -160,10 +159,8 @@ class Stack:
 
     def close(self) -> None:
         for obs in (self.gcs_obs, self.uav_obs):
-            try:
+            with contextlib.suppress(Exception):
                 obs.close()
-            except Exception:  # noqa: S110 - closing after a failure must not hide the failure
-                pass
 
 
 def start_routers(hosts: TwoHosts, uav_config: Path | None = None, gcs_config: Path | None = None,

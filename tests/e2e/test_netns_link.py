@@ -32,10 +32,10 @@ from pathlib import Path
 
 import pytest
 from mcap.reader import make_reader
+
 from rssiloc.schemas.messages import Estimate, RssiSample
 from rssiloc.schemas.validation import decode
 from rssiloc.services.runtime.geo import geodesic_distance_m
-
 from tests.e2e.netns import TwoHosts, two_hosts
 from tests.e2e.stack import DEPLOY, ROUTERS, Stack, start_routers, wait_for
 from tests.harness import spawn

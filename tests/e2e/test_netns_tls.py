@@ -31,12 +31,12 @@ from pathlib import Path
 import msgspec
 import pytest
 import zenoh
+
 from rssiloc.schemas import keys
 from rssiloc.schemas.messages import Calibration, RssiSample
 from rssiloc.schemas.validation import encode
 from rssiloc.services.runtime.bus import Bus
 from rssiloc.services.runtime.processes import Proc
-
 from tests.e2e.netns import ROUTER_PORT, Host, TwoHosts, sh, two_hosts
 from tests.e2e.stack import QUIET, Observer, Stack, wait_for
 from tests.e2e.tls import PROBE_REFUSED, Pki, make_pki, render

@@ -6,8 +6,8 @@ import subprocess
 import sys
 
 import pytest
-from rssiloc.services.cli import COMMANDS
 
+from rssiloc.services.cli import COMMANDS
 from tests.harness import REPO, child_env
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(60)]

@@ -9,10 +9,10 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+
 from rssiloc.schemas.messages import RssiSample, ServiceStatus, VehiclePosition
 from rssiloc.schemas.validation import decode
 from rssiloc.services.runtime import mavlink_dialect
-
 from tests.harness import REPO, LocalBus, free_port, wait_on
 
 MOD = mavlink_dialect.load()

@@ -15,9 +15,9 @@ from typing import Any
 
 import numpy as np
 import pytest
+
 from rssiloc.schemas.messages import RssiSample, ServiceStatus
 from rssiloc.schemas.validation import decode
-
 from tests.harness import LocalBus, free_port, wait_on
 from tests.stock_mavlink import build_stock_dialect
 

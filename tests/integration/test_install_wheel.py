@@ -26,8 +26,8 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from rssiloc.services.runtime import mavlink_dialect
 
+from rssiloc.services.runtime import mavlink_dialect
 from tests.harness import REPO, LocalBus
 
 T0_US = 1_714_554_000_000_000

@@ -11,12 +11,12 @@ from typing import Any
 
 import pytest
 import zenoh
+
 from rssiloc.schemas import keys
 from rssiloc.schemas.messages import BY_NAME, Calibration, Estimate, ServiceStatus
 from rssiloc.schemas.validation import decode
 from rssiloc.services.runtime.bus import Bus, schema_name
 from rssiloc.services.runtime.processes import client_config
-
 from tests.harness import LocalBus, Waiter
 from tests.support.synthetic import flight
 

@@ -9,11 +9,11 @@ from typing import Any
 
 import pytest
 import zenoh
+
 from rssiloc.schemas import keys
 from rssiloc.schemas.messages import Calibration, Estimate, RssiSample, ServiceStatus, VehiclePosition
 from rssiloc.services.runtime.bus import Bus
 from rssiloc.services.runtime.processes import client_config
-
 from tests.harness import LocalBus, Waiter
 from tests.support.synthetic import flight
 

@@ -8,6 +8,7 @@ The outage is a real one: the subscriber's session reaches the router through a 
 
 from __future__ import annotations
 
+import contextlib
 import socket
 import threading
 from collections.abc import Iterator
@@ -15,11 +16,11 @@ from pathlib import Path
 
 import pytest
 import zenoh
+
 from rssiloc.schemas import keys
 from rssiloc.schemas.messages import RssiSample, ServiceStatus
 from rssiloc.services.runtime.bus import Bus
 from rssiloc.services.runtime.processes import client_config
-
 from tests.harness import LocalBus, Waiter, start_recorder, wait_until
 from tests.support.synthetic import flight
 
@@ -61,10 +62,8 @@ class Relay:
         except OSError:
             pass
         for s in (a, b):
-            try:
+            with contextlib.suppress(OSError):
                 s.shutdown(socket.SHUT_RDWR)
-            except OSError:
-                pass
 
     def drop(self) -> None:
         with self.lock:

@@ -9,8 +9,8 @@ import sys
 from pathlib import Path
 
 import pytest
-from rssiloc.services.offline.loaders import load
 
+from rssiloc.services.offline.loaders import load
 from tests.harness import REPO, child_env, free_port
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(120)]

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import pytest
 from mcap.reader import make_reader
+
 from rssiloc.schemas import keys
 from rssiloc.schemas.messages import BY_NAME, Estimate, RssiSample, SimTruth
 from rssiloc.schemas.validation import decode
@@ -23,7 +24,6 @@ from rssiloc.services.demo import EVERY, SITES, DemoResult, run_pipeline
 from rssiloc.services.estimator import __main__ as estimator_cli
 from rssiloc.services.estimator.engine import Estimator
 from rssiloc.services.runtime.bus import Bus
-
 from tests.harness import local_bus
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(240)]
@@ -99,7 +99,7 @@ def test_pipeline_end_to_end(flown: tuple[DemoResult, Path]) -> None:
 
 def test_replay_into_a_fresh_estimator_gives_the_live_estimates(flown: tuple[DemoResult, Path], tmp_path: Path) -> None:
     """`rssiloc replay` of the recording's samples into a fresh estimator process: the estimates of the live run."""
-    result, out = flown
+    result, _out = flown
     beacon = result.truth["beacon"]
     live: dict[tuple[int, str], Estimate] = {}
     with open(result.mcap_path, "rb") as f:

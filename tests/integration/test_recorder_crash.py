@@ -10,11 +10,11 @@ from pathlib import Path
 
 import pytest
 from mcap.reader import make_reader
+
 from rssiloc.schemas import keys
 from rssiloc.schemas.messages import RssiSample
 from rssiloc.schemas.validation import decode
 from rssiloc.services.recorder.recover import recover
-
 from tests.harness import REPO, LocalBus, child_env, start_recorder
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(90)]

@@ -5,10 +5,10 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+
 from rssiloc.schemas import keys
 from rssiloc.schemas.messages import RssiSample
 from rssiloc.services.runtime.bus import Bus
-
 from tests.harness import LocalBus
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(60)]

@@ -7,10 +7,10 @@ from pathlib import Path
 import pytest
 import zenoh
 from mcap.reader import make_reader
+
 from rssiloc.schemas import keys
 from rssiloc.schemas.messages import RssiSample
 from rssiloc.schemas.validation import decode, encode
-
 from tests.harness import LocalBus, Waiter, spawn, start_recorder
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(90)]

@@ -8,10 +8,10 @@ from pathlib import Path
 
 import pytest
 from mcap.reader import make_reader
+
 from rssiloc.schemas import keys
 from rssiloc.schemas.messages import RssiSample
 from rssiloc.services.recorder.__main__ import STOP_DRAIN_S
-
 from tests.harness import LocalBus, start_recorder
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(90)]

@@ -9,8 +9,8 @@ import sys
 from pathlib import Path
 
 import pytest
-from rssiloc.services.simulator.api import simulate
 
+from rssiloc.services.simulator.api import simulate
 from tests.harness import REPO, child_env
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(120)]

@@ -9,8 +9,8 @@ import time
 from pathlib import Path
 
 import pytest
-from rssiloc.services.cli import COMMANDS
 
+from rssiloc.services.cli import COMMANDS
 from tests.harness import REPO, child_env, free_port
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(90)]

@@ -16,12 +16,12 @@ from pathlib import Path
 
 import pytest
 from mcap.reader import make_reader
+
 from rssiloc.schemas import keys
 from rssiloc.schemas.messages import T_NS_MAX, Calibration, Estimate, RssiSample, ServiceStatus
 from rssiloc.schemas.validation import decode, encode
 from rssiloc.services.runtime.bus import Bus
 from rssiloc.services.runtime.geo import geodesic_distance_m
-
 from tests.harness import LocalBus, Waiter, start_recorder, wait_until
 from tests.support.synthetic import flight
 

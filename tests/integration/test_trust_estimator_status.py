@@ -5,11 +5,11 @@ impersonating it in the payload) talks on the same bus."""
 from __future__ import annotations
 
 import pytest
+
 from rssiloc.schemas import keys
 from rssiloc.schemas.messages import ServiceStatus
 from rssiloc.schemas.validation import encode
 from rssiloc.services.runtime.bus import Bus
-
 from tests.harness import LocalBus, Waiter
 from tests.support.synthetic import flight
 

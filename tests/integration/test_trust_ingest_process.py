@@ -10,10 +10,10 @@ from typing import Any
 
 import numpy as np
 import pytest
+
 from rssiloc.schemas.messages import RssiSample, ServiceStatus
 from rssiloc.schemas.validation import decode
 from rssiloc.services.runtime import mavlink_dialect
-
 from tests.harness import LocalBus, free_port, wait_on
 from tests.unit.test_trust_ingest_signing import KEY, flight, off_track_m
 

@@ -10,6 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
+
 from rssiloc.schemas.messages import RssiSample
 from rssiloc.services.estimator.pathloss import distance_to_rssi
 from rssiloc.services.runtime.geo import LocalFrame

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
 from rssiloc.services.estimator.ml.antenna import FLOOR_DB, body_z_ned, dipole_gain_db
 from rssiloc.services.simulator.channel import Link, antenna_gain_db
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
 from rssiloc.services.estimator.crlb import (
     bound_median_error_m,
     bound_rms_error_m,
@@ -13,7 +14,6 @@ from rssiloc.services.estimator.crlb import (
 )
 from rssiloc.services.estimator.ml import ml_estimate, weak_prior
 from rssiloc.services.estimator.pathloss import distance_to_rssi
-
 from tests.support.synthetic import lawnmower_xy
 
 

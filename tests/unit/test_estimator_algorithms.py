@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
 from rssiloc.services.estimator.calibration import fit_pathloss
 from rssiloc.services.estimator.hull import max_pairwise_haversine_m
 from rssiloc.services.estimator.loiter import detect_first_loiter
@@ -12,7 +13,6 @@ from rssiloc.services.estimator.paper import PaperParams, PaperTrack, paper_iter
 from rssiloc.services.estimator.pathloss import distance_to_rssi, horizontal_range_sq, rssi_to_distance
 from rssiloc.services.estimator.svd import svd_estimate
 from rssiloc.services.runtime.geo import LocalFrame, geodesic_distance_m, haversine_m
-
 from tests.support.synthetic import circle_xy, flight
 
 SITES = [(40.806, 29.359), (69.65, 18.96), (-33.9, 151.2), (0.5, 179.9995)]  # GTU, 69 N, south, antimeridian

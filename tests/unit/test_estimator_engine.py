@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
 from rssiloc.schemas.messages import Calibration, Estimate, RssiSample
 from rssiloc.services.estimator.engine import Beacon, EngineConfig, Estimator, FixedCalibration
 from rssiloc.services.estimator.pathloss import distance_to_rssi
 from rssiloc.services.runtime.geo import LocalFrame, geodesic_distance_m
-
 from tests.support.synthetic import T0_NS, circle_xy, flight, lawnmower_xy
 
 TX = (40.806, 29.359)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
 from rssiloc.services.estimator.engine import EngineConfig, Estimator
 from rssiloc.services.estimator.ml import ml_estimate, weak_prior
 from rssiloc.services.estimator.ml.censoring import censored_flags, detect_limits
@@ -12,7 +13,6 @@ from rssiloc.services.estimator.ml.segments import airborne_mask
 from rssiloc.services.estimator.ml.uncertainty import circle_probability, inside_ellipse, radius_for
 from rssiloc.services.estimator.pathloss import distance_to_rssi
 from rssiloc.services.runtime.geo import geodesic_distance_m
-
 from tests.support.synthetic import flight, lawnmower_xy
 
 TX = (40.806, 29.359)

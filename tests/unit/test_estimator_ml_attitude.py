@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
 from rssiloc.services.estimator.ml import ml_estimate, weak_prior
 from rssiloc.services.estimator.pathloss import distance_to_rssi
 from rssiloc.services.estimator.track import Track

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
 from rssiloc.services.estimator.ml import Prior, ml_estimate, weak_prior
 from rssiloc.services.estimator.ml.latency import best_lag, shift
-
 from tests.support.synthetic import lawnmower_xy
 
 POS_REPEAT = 10  # a 30 Hz receiver against a 3 Hz GPS, as on the AERPAW runs

@@ -7,8 +7,8 @@ import math
 from types import SimpleNamespace
 
 import pytest
-from rssiloc.services.ingest.attitudes import Attitude, AttitudeTrack
 
+from rssiloc.services.ingest.attitudes import Attitude, AttitudeTrack
 from tests.unit.test_ingest_decoder import NOPOS, T0_US, gpi, make, samples, scan, systime
 
 

@@ -6,6 +6,7 @@ import logging
 from types import SimpleNamespace
 
 import pytest
+
 from rssiloc.schemas.messages import RssiSample, VehiclePosition
 from rssiloc.services.ingest.decoder import Decoder
 from rssiloc.services.ingest.positions import Fix, PositionTrack, interpolate

@@ -6,6 +6,7 @@ import logging
 from typing import Any
 
 import numpy as np
+
 from rssiloc.services.ingest.reader import MessageReader
 from rssiloc.services.runtime import mavlink_dialect
 from rssiloc.services.runtime.counters import Counters
@@ -83,7 +84,7 @@ def test_stream_resynchronises_after_a_corrupted_length_byte() -> None:
 
 
 def test_quiet_stream_releases_frames_behind_a_false_long_frame() -> None:
-    reader, counters, mav = make()
+    reader, _counters, mav = make()
     frames = [bytearray(scan_frame(mav, i)) for i in range(3)]
     frames[0][1] = 0xF0
     assert reader.feed(b"".join(bytes(f) for f in frames)) == []  # still waiting for the 240 claimed bytes

@@ -7,6 +7,7 @@ from types import SimpleNamespace
 
 from hypothesis import given, settings
 from hypothesis import strategies as st
+
 from rssiloc.schemas.messages import RssiSample
 from rssiloc.schemas.validation import decode, encode
 from rssiloc.services.ingest.decoder import Decoder

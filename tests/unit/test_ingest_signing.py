@@ -7,6 +7,7 @@ import logging
 from pathlib import Path
 
 import pytest
+
 from rssiloc.services.ingest.reader import MessageReader
 from rssiloc.services.ingest.signing import SignatureChecker, load_key
 from rssiloc.services.runtime import mavlink_dialect

@@ -6,6 +6,7 @@ import logging
 from pathlib import Path
 
 import pytest
+
 from rssiloc.schemas.messages import VehiclePosition
 from rssiloc.services.ingest.decoder import Decoder
 from rssiloc.services.ingest.reader import MessageReader

@@ -6,6 +6,7 @@ import json
 from pathlib import Path
 
 from mcap.reader import make_reader
+
 from rssiloc.schemas import keys
 from rssiloc.schemas.messages import RssiSample
 from rssiloc.schemas.validation import encode

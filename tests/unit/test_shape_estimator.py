@@ -9,6 +9,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+
 from rssiloc.schemas.messages import Calibration, Estimate
 from rssiloc.services.estimator import engine
 from rssiloc.services.estimator.engine import (
@@ -18,7 +19,6 @@ from rssiloc.services.estimator.engine import (
     Estimator,
     FixedCalibration,
 )
-
 from tests.support.synthetic import flight
 
 # computed on commit 5663662 (the if/elif chain, svd computed twice): methods, fixed calibration, attitude ->

@@ -7,12 +7,12 @@ import dataclasses
 
 import numpy as np
 import pytest
+
 from rssiloc.services.estimator import ml
 from rssiloc.services.estimator.ml import MLSolution, Prior, ml_estimate, weak_prior
 from rssiloc.services.estimator.ml.prepare import prepare
 from rssiloc.services.estimator.ml.prior import ATT_GAIN_SD, pattern_prior
 from rssiloc.services.runtime.geo import LocalFrame
-
 from tests.support.synthetic import flight
 
 pytestmark = pytest.mark.timeout(60)

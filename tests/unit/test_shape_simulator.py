@@ -11,6 +11,7 @@ from typing import Any
 import msgspec
 import numpy as np
 import pytest
+
 from rssiloc.schemas.messages import SimTruth, TransmitterTruth
 from rssiloc.services.runtime import mavlink_dialect
 from rssiloc.services.simulator import guidance

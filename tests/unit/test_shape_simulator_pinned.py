@@ -12,6 +12,7 @@ import threading
 
 import numpy as np
 import pytest
+
 from rssiloc.services.simulator.api import SimResult, simulate
 from rssiloc.services.simulator.mavlink_out import Encoders, send
 

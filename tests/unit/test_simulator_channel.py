@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+
 from rssiloc.services.simulator import channel as C
 from rssiloc.services.simulator import plan as P
 from rssiloc.services.simulator.flight import Airframe, Wind, fly

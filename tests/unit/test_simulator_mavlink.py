@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import io
+import itertools
 import struct
 import threading
 from collections import Counter, defaultdict
@@ -13,9 +14,9 @@ from typing import Any
 
 import numpy as np
 import pytest
+
 from rssiloc.services.simulator.api import SimResult, simulate
 from rssiloc.services.simulator.mavlink_out import INT16_MAX, INT32_MAX, Encoders, send
-
 from tests.stock_mavlink import build_stock_dialect
 
 REPO = Path(__file__).resolve().parents[2]
@@ -77,7 +78,7 @@ def test_stock_receiver_decodes_every_message(stock: ModuleType, flight: SimResu
     for _, m in msgs:
         seqs[m.get_srcComponent()].append(m.get_seq())
     for s in seqs.values():
-        assert all((b - a) % 256 == 1 for a, b in zip(s, s[1:], strict=False))
+        assert all((b - a) % 256 == 1 for a, b in itertools.pairwise(s))
 
 
 def test_heartbeat_is_an_armed_arduplane(stock: ModuleType, flight: SimResult) -> None:

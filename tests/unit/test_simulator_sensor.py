@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
 from rssiloc.services.runtime.geo import geodesic_distance_m
 from rssiloc.services.simulator.api import SimResult, simulate
 from rssiloc.services.simulator.sensor import SensorModel, add_noise, quantise, window_max

@@ -23,6 +23,7 @@ import msgspec.inspect as mi
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+
 from rssiloc.schemas import keys
 from rssiloc.schemas.messages import MESSAGES, RssiSample
 from rssiloc.schemas.validation import INT64_MAX, INT64_MIN, MAX_PAYLOAD_BYTES, MessageError, decode, encode

@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+
 from rssiloc.services.runtime import router
 from rssiloc.services.runtime.zenoh_flags import add_zenoh_args, build_config, config_from_args
 

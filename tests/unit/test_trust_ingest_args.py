@@ -6,6 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+
 from rssiloc.services.ingest.__main__ import build_parser, main
 
 

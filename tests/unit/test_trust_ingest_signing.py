@@ -9,6 +9,7 @@ import logging
 from typing import Any
 
 import pytest
+
 from rssiloc.schemas.messages import RssiSample
 from rssiloc.services.ingest.decoder import Decoder
 from rssiloc.services.ingest.reader import MessageReader

@@ -7,6 +7,7 @@ import logging
 from types import SimpleNamespace
 
 import pytest
+
 from rssiloc.schemas.messages import T_NS_MAX, RssiSample
 from rssiloc.services.ingest.clock import BootClock, Update
 from rssiloc.services.ingest.decoder import MAX_SYSTEMS, Decoder
@@ -170,7 +171,7 @@ class Broken:
     def get_type(self) -> str:
         return self.kind
 
-    def get_srcSystem(self) -> int:  # noqa: N802 - pymavlink's name
+    def get_srcSystem(self) -> int:
         return 1
 
 

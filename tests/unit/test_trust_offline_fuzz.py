@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+
 from rssiloc.services.offline.loaders import load
 
 pytestmark = pytest.mark.timeout(120)

@@ -9,13 +9,13 @@ from pathlib import Path
 import msgspec
 import numpy as np
 import pytest
+
 from rssiloc.schemas.messages import Estimate
 from rssiloc.services.estimator import ml
 from rssiloc.services.estimator.engine import Beacon, EngineConfig, Estimator, FixedCalibration
 from rssiloc.services.offline import estimate as offline
 from rssiloc.services.offline.loaders import MAX_ROW_CHARS, Columns, Loaded, load
 from rssiloc.services.runtime.geo import geodesic_distance_m
-
 from tests.support.synthetic import circle_xy, flight
 
 pytestmark = pytest.mark.timeout(120)
@@ -112,7 +112,7 @@ def test_a_method_that_cannot_run_says_why(tmp_path: Path, capsys: pytest.Captur
 def test_no_estimate_exits_1_with_the_reason(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     p = tmp_path / "short.csv"
     p.write_text("\n".join([HEAD, *rows()[:30]]) + "\n")
-    code, doc, err = run_json(capsys, str(p), "--method", "ml,svd")
+    code, doc, _err = run_json(capsys, str(p), "--method", "ml,svd")
     assert code == 1
     assert doc["estimates"] == []
     assert {s["method"] for s in doc["skipped"]} == {"ml", "svd"}
@@ -220,7 +220,7 @@ def test_a_recording_whose_first_sample_is_at_the_pole_still_estimates(tmp_path:
     from rssiloc.services.recorder.mcap_sink import McapSink
 
     f = flight(*TX, n=400, sigma_db=2.0)
-    samples = [RssiSample(int(f.t_ns[0]) - 10**9, "v1", 0, 90.0, 0.0, 150.0, 100.0, -60.0)] + f.samples("v1")
+    samples = [RssiSample(int(f.t_ns[0]) - 10**9, "v1", 0, 90.0, 0.0, 150.0, 100.0, -60.0), *f.samples("v1")]
     path = tmp_path / "pole.mcap"
     with McapSink(path) as sink:
         for i, s in enumerate(samples):

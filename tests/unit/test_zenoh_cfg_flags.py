@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+
 from rssiloc.services.runtime import router
 from rssiloc.services.runtime.zenoh_flags import build_config, config_from_args
 

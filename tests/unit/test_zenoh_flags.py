@@ -7,6 +7,7 @@ import json
 from pathlib import Path
 
 import pytest
+
 from rssiloc.services.runtime.zenoh_flags import add_zenoh_args, build_config, config_from_args
 
 
