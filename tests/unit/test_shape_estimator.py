@@ -22,11 +22,12 @@ from rssiloc.services.estimator.engine import (
 from tests.support.synthetic import flight
 
 # computed on commit 5663662 (the if/elif chain, svd computed twice): methods, fixed calibration, attitude ->
-# (digest of every estimate but its compute time, count)
+# (digest of every estimate but its compute time, count); re-pinned by issue 14 (ml's start grid ranks on a
+# 500-sample subset): every estimate moved by <= 6 mm and its r95 by <= 11 mm
 PINNED = [
-    (("ml", "svd", "paper", "paper-rms"), FixedCalibration(-40.0, 1.0, 2.0), False, "37c1e89f354ac24f", 28),
-    (("ml", "svd"), None, True, "d60e40c514cbc5e0", 8),
-    (("ml", "svd", "paper"), FixedCalibration(-42.0, 1.0, 2.2), True, "9ab60470049b9364", 21),
+    (("ml", "svd", "paper", "paper-rms"), FixedCalibration(-40.0, 1.0, 2.0), False, "3d0da391087bf094", 28),
+    (("ml", "svd"), None, True, "2140174a831e46de", 8),
+    (("ml", "svd", "paper"), FixedCalibration(-42.0, 1.0, 2.2), True, "6c7806415df904d3", 21),
 ]
 
 

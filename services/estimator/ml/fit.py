@@ -15,6 +15,7 @@ from rssiloc.services.estimator.ml.grid import (
     GRID_MAX_SAMPLES,
     GRID_STARTS,
     LAG_GRID,
+    START_GRID_MAX_SAMPLES,
     closed_form_grid,
     grid_starts,
     local_scale,
@@ -34,6 +35,9 @@ HUBER_K = 1.5  # robust sigmas: the classic 95%-efficient Huber point, outliers 
 # --thinning-seeds 8: median error 2.64 -> 2.73 m at k = 5), while the fit's time and memory stop growing with N
 # (1M samples: 27 s and ~800 MB whole). A run that straddles the sensor's floor or ceiling is no longer censored.
 ML_MAX_SAMPLES = 200_000
+# Pass 1 refines each of its ~5 starts on a strided subset this large and only the winner on every sample: the starts
+# only need ranking (each scored on every sample), and the winner's full refine from the subset's optimum is short
+PASS1_MAX_SAMPLES = 1_000
 
 
 @dataclass(frozen=True)
@@ -123,24 +127,28 @@ def ml_estimate(x_m: Array, y_m: Array, dz_m: Array, rssi_dbm: Array, prior: Pri
     pb0, mg, grp_hi, grp_lo = prepare(x_m, y_m, dz_m, rssi_dbm, prior, d0_m, ceiling_dbm, floor_dbm, att_used)
 
     # pass 1: iid residuals, scale from the best grid point's closed-form fit
-    cands = grid_starts(pb0, GRID, GRID_STARTS, grid_max_samples)
+    cands = grid_starts(pb0, GRID, GRID_STARTS, min(grid_max_samples, START_GRID_MAX_SAMPLES))
     i0 = pb0.ex[int(np.argmax(pb0.r[pb0.ex]))]
     for sx, sy in [(float(pb0.x[i0]), float(pb0.y[i0])), *(starts or [])]:
         if np.isfinite(sx) and np.isfinite(sy):
             p0, n, tilt, _c = closed_form_grid(pb0, np.array([sx]), np.array([sy]), grid_max_samples)
             cands.append(np.array([sx, sy, float(np.clip(p0[0], -200, 50)), float(np.clip(n[0], 1.0, 6.0)),
                                    float(np.clip(tilt[0], -3.0, 3.0))]))
-    best: tuple[Array, float] | None = None
+    pb1 = pb0.thinned(PASS1_MAX_SAMPLES)
+    best: tuple[Array, float, float] | None = None
     for c in cands:
         e0 = pb0.predict(c)[0][pb0.ex] - pb0.r[pb0.ex]
-        th, _cost = refine(pb0.with_scale(robust_sigma(e0)), c)
+        s0 = robust_sigma(e0)
+        th, _cost = refine(pb1.with_scale(s0), c)
         e = pb0.predict(th)[0][pb0.ex] - pb0.r[pb0.ex]
-        # compare candidates on one yardstick: the robust scale of their residuals
+        # compare candidates on one yardstick: the robust scale of their residuals on every sample
         score = robust_sigma(e)
         if best is None or score < best[1]:
-            best = (th, score)
+            best = (th, score, s0)
     assert best is not None
     th = best[0]
+    if pb1 is not pb0:  # the winner on every sample, at its own start's scale (as if refined there from the start)
+        th, _cost = refine(pb0.with_scale(best[2]), th)
     # pass 2: serial correlation from pass 1's residuals, then the whitened fit (scale of the whitened residuals)
     e = pb0.predict(th)[0][pb0.ex] - pb0.r[pb0.ex]
     phi = lag1(e, pb0.step, pb0.step_med)

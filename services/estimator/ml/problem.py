@@ -62,6 +62,17 @@ class Problem:
         """The chain's coefficient per step: phi^(step / median step), phi clipped to [0, PHI_MAX]."""
         return replace(self, phi_i=np.clip(phi, 0.0, PHI_MAX) ** (self.step / self.step_med))
 
+    def thinned(self, max_samples: int) -> Problem:
+        """Every k-th merged sample (k the least that leaves at most `max_samples`), same prior, scale and limits,
+        iid (phi 0); self when it is already that small. Deterministic: a pure function of the Problem."""
+        k = -(-self.x.size // max_samples)
+        if k <= 1:
+            return self
+        sl = slice(None, None, k)
+        axis = None if self.axis is None else (self.axis[0][sl], self.axis[1][sl], self.axis[2][sl])
+        return make_problem(self.x[sl], self.y[sl], self.dz[sl], self.r[sl], self.hi[sl], self.lo[sl], self.ceiling,
+                            self.floor, self.d0, self.prior, axis).with_scale(self.scale)
+
     def predict(self, th: Array, pattern_locates: bool = True) -> tuple[Array, Array]:
         """Predicted rssi (M,) and its Jacobian (M, 5) in (x_t, y_t, P0, n, tilt). `pattern_locates=False` drops the
         elevation term's position derivative from the Jacobian (see covariance.sandwich_cov)."""
