@@ -136,8 +136,8 @@ def circle_radius(cov_xy: npt.ArrayLike, p: float = P95) -> Array:
     m^2: ml's uncertainty.radius_for, vectorised. With tan theta = eps tan phi (eps^2 = lam_lo / lam_hi, the
     ellipse's own angle) the circle probability is P(r) = 1 - mean_phi exp(-r^2 / (2 lam_hi D)),
     D = cos^2 phi + eps^2 sin^2 phi: smooth however elongated the ellipse, so 64 quarter-period points stay exact to
-    ~1e-9 (radius_for's 256 angles in theta lose accuracy past an axis ratio ~30). Solved by a Newton iteration
-    bracketed by the circles of the two eigenvalues alone (Anderson's inequality)."""
+    ~1e-12 (radius_for's 256 angles in theta do not: 1% low at an axis ratio of 50, 18% at 100). Solved by a Newton
+    iteration bracketed by the circles of the two eigenvalues alone (Anderson's inequality)."""
     cov = np.asarray(cov_xy, dtype=float)
     shape = cov.shape[:-2]
     cov = cov.reshape(-1, 2, 2)
