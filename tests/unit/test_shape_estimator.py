@@ -22,12 +22,13 @@ from rssiloc.services.estimator.engine import (
 from tests.support.synthetic import flight
 
 # computed on commit 5663662 (the if/elif chain, svd computed twice): methods, fixed calibration, attitude ->
-# (digest of every estimate but its compute time, count); re-pinned by issue 14 (ml's start grid ranks on a
-# 500-sample subset): every estimate moved by <= 6 mm and its r95 by <= 11 mm
+# (digest of every estimate but its compute time, count); re-pinned by issue 14 (ml's start grid on a subset, ml's
+# own Huber LM solver): against the pins before it every estimate moved <= 0.7 m and its r95 <= 3.6% (early
+# iterations whose Huber cost is flat: the solver ends lower than scipy's trf), the ambiguity flags unchanged
 PINNED = [
-    (("ml", "svd", "paper", "paper-rms"), FixedCalibration(-40.0, 1.0, 2.0), False, "3d0da391087bf094", 28),
-    (("ml", "svd"), None, True, "2140174a831e46de", 8),
-    (("ml", "svd", "paper"), FixedCalibration(-42.0, 1.0, 2.2), True, "6c7806415df904d3", 21),
+    (("ml", "svd", "paper", "paper-rms"), FixedCalibration(-40.0, 1.0, 2.0), False, "c167d7cd29afa499", 28),
+    (("ml", "svd"), None, True, "80212940b73824e1", 8),
+    (("ml", "svd", "paper"), FixedCalibration(-42.0, 1.0, 2.2), True, "6e2e832ebe1ab4e8", 21),
 ]
 
 

@@ -14,8 +14,10 @@ Pipeline (each step is its own module):
 2. repeated positions merged (dedup.py): a 30 Hz log against a 3 Hz GPS is not 10x the evidence;
 3. start: a coarse grid over the survey (and beyond it: the transmitter can be outside) where, for each grid
    point, P0 and n are solved in closed form (the model is linear in them); the best grid points, the strongest
-   reading's position and any caller start (svd) are refined;
-4. refine: scipy least_squares (trf, Huber loss at HUBER_K robust sigmas, analytic Jacobian) on residuals
+   reading's position and any caller start (svd) are refined (for speed: the grid ranks on a strided subset of
+   START_GRID_MAX_SAMPLES, each start is refined on one of PASS1_MAX_SAMPLES and scored on every sample, and only
+   the winner is refined on every sample);
+4. refine: a Levenberg-Marquardt Huber fit (solver.py; HUBER_K robust sigmas, analytic Jacobian) on residuals
    pre-whitened along the flight: shadowing is spatially correlated (exp(-d/D)), so consecutive readings are an
    AR(1) chain with phi_i = phi^(step_i / median step), phi the lag-1 autocorrelation of a first fit's residuals;
 5. covariance: the sandwich H^-1 S H^-1 of the whitened, Huber-weighted scores, S summed over spatial cells a
@@ -27,7 +29,8 @@ Pipeline (each step is its own module):
    point (outside the first's 95% ellipse) whose cost is within AMBIGUITY_CHI2 (deflated like the covariance) the
    solution is `ambiguous`: the mirror is reported, and the covariance and the 95% circle are widened to hold both.
 Pure numpy/scipy; the caller gives local metres. One concept per module: prior (the priors), problem (the data
-of one fit, immutable), prepare (steps 1-2), grid (step 3), robust (scale, serial correlation), fit (steps 0, 4 and
+of one fit, immutable), prepare (steps 1-2), grid (step 3), robust (scale, serial correlation), solver (step 4's
+minimiser), fit (steps 0, 4 and
 the whole pipeline: ml_estimate), covariance (step 5), mirror (step 6); latency, segments, censoring, dedup,
 antenna and uncertainty are the helpers. `from rssiloc.services.estimator.ml import ml_estimate, MLSolution, Prior,
 weak_prior` is the interface.

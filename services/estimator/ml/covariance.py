@@ -25,8 +25,12 @@ def block_ids(pb: Problem, cell_m: float) -> npt.NDArray[np.int64]:
     """Spatial cell (square of side cell_m) of every exact (chain) sample: scores in one cell are summed before the
     outer product, so readings that share shadowing (crossings, revisits, repeated loiter turns) count once."""
     x, y = pb.x[pb.ex], pb.y[pb.ex]
-    keys = np.column_stack((np.floor(x / cell_m), np.floor(y / cell_m))).astype(np.int64)
-    return np.asarray(np.unique(keys, axis=0, return_inverse=True)[1].reshape(-1), dtype=np.int64)
+    kx, ky = np.floor(x / cell_m).astype(np.int64), np.floor(y / cell_m).astype(np.int64)
+    kx, ky = kx - kx.min(), ky - ky.min()
+    # one int64 key per cell, ordered as the (kx, ky) rows are: the same ids as a row-wise unique, ~10x faster
+    # (no overflow below ~3e9 cells per side)
+    keys = kx * (int(ky.max()) + 1) + ky
+    return np.asarray(np.unique(keys, return_inverse=True)[1].reshape(-1), dtype=np.int64)
 
 
 def sandwich_cov(pb: Problem, th: Array, f_scale: float, cell_m: float) -> Array:

@@ -6,7 +6,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from rssiloc.services.estimator.calibration import D0_M
 from rssiloc.services.estimator.ml.covariance import COVERAGE_INFLATION, cell_size_m, sandwich_cov
@@ -26,6 +25,7 @@ from rssiloc.services.estimator.ml.prepare import prepare
 from rssiloc.services.estimator.ml.prior import Prior
 from rssiloc.services.estimator.ml.problem import Array, Problem
 from rssiloc.services.estimator.ml.robust import lag1, robust_sigma
+from rssiloc.services.estimator.ml.solver import huber_lm
 from rssiloc.services.estimator.ml.uncertainty import CHI2_2_95, radius_for
 
 HUBER_K = 1.5  # robust sigmas: the classic 95%-efficient Huber point, outliers (NLOS, pattern nulls) down-weighted
@@ -35,8 +35,8 @@ HUBER_K = 1.5  # robust sigmas: the classic 95%-efficient Huber point, outliers 
 # --thinning-seeds 8: median error 2.64 -> 2.73 m at k = 5), while the fit's time and memory stop growing with N
 # (1M samples: 27 s and ~800 MB whole). A run that straddles the sensor's floor or ceiling is no longer censored.
 ML_MAX_SAMPLES = 200_000
-# Pass 1 refines each of its ~5 starts on a strided subset this large and only the winner on every sample: the starts
-# only need ranking (each scored on every sample), and the winner's full refine from the subset's optimum is short
+# Pass 1 refines each of its ~5 starts on a strided subset this large, each scored on every sample: pass 1 only ranks
+# the starts and gives pass 2 its start and serial correlation; pass 2 refines on every sample
 PASS1_MAX_SAMPLES = 1_000
 
 
@@ -70,34 +70,26 @@ class MLSolution:
 
 
 def refine(pb: Problem, start: Array) -> tuple[Array, float]:
-    """scipy least_squares (trf, Huber loss at HUBER_K x pb.scale, analytic Jacobian) from theta `start` (5,):
-    (theta, its robust cost)."""
-    last: dict[bytes, tuple[Array, Array]] = {}
-
-    def evaluate(th: Array) -> tuple[Array, Array]:
-        # least_squares asks for the residuals and then the Jacobian at the same point: compute them once
-        key = np.asarray(th, dtype=float).tobytes()
-        if key not in last:
-            last.clear()
-            last[key] = pb.residuals(th)
-        return last[key]
-
-    fit = least_squares(lambda th: evaluate(th)[0], start, jac=lambda th: evaluate(th)[1], method="trf",
-                        loss="huber", f_scale=HUBER_K * pb.scale, x_scale="jac", max_nfev=200)
-    return fit.x, float(fit.cost)
+    """The Huber fit (solver.huber_lm at HUBER_K x pb.scale, analytic Jacobian) from theta `start` (5,): (theta, its
+    robust cost)."""
+    th, cost, _nfev = huber_lm(pb.residuals, start, HUBER_K * pb.scale)
+    return th, cost
 
 
 def ml_estimate(x_m: Array, y_m: Array, dz_m: Array, rssi_dbm: Array, prior: Prior, d0_m: float = D0_M,
                 starts: list[tuple[float, float]] | None = None, ceiling_dbm: float | None = None,
                 floor_dbm: float | None = None, estimate_lag: bool = True,
                 sample_interval_s: float | None = None, attitude_rad: Array | None = None, *,
-                max_samples: int = ML_MAX_SAMPLES, grid_max_samples: int = GRID_MAX_SAMPLES) -> MLSolution:
+                max_samples: int = ML_MAX_SAMPLES, grid_max_samples: int = GRID_MAX_SAMPLES,
+                start_grid_samples: int = START_GRID_MAX_SAMPLES, pass1_max_samples: int = PASS1_MAX_SAMPLES
+                ) -> MLSolution:
     """Fit (x, y, P0, n, tilt). x, y (N,) local m; dz (N,) receiver height above the transmitter, m; rssi (N,)
     dB(m); prior on P0/n; starts: extra (x, y) starting points (e.g. the svd solution); estimate_lag: self-calibrate
     the power stream's latency (latency.py; the arrays must then be in time order) up to MAX_LAG_S, given the median
     `sample_interval_s` between readings (None: unknown, every candidate); attitude_rad: (N, 3) roll, pitch, yaw of
     the aircraft at each sample (NaN where unknown) for the receive dipole's pattern; max_samples: a longer series is
-    fitted as runs (see ML_MAX_SAMPLES); grid_max_samples: the start grid's subset (see GRID_MAX_SAMPLES). Raises
+    fitted as runs (see ML_MAX_SAMPLES); grid_max_samples: the closed-form grids' subset (see GRID_MAX_SAMPLES), the
+    start grid's at most start_grid_samples (START_GRID_MAX_SAMPLES); pass1_max_samples: see PASS1_MAX_SAMPLES. Raises
     ValueError with fewer than MIN_SAMPLES distinct airborne positions."""
     x_m, y_m, dz_m, rssi_dbm = (np.asarray(v, dtype=float) for v in (x_m, y_m, dz_m, rssi_dbm))
     ok = np.isfinite(x_m) & np.isfinite(y_m) & np.isfinite(dz_m) & np.isfinite(rssi_dbm)
@@ -127,14 +119,14 @@ def ml_estimate(x_m: Array, y_m: Array, dz_m: Array, rssi_dbm: Array, prior: Pri
     pb0, mg, grp_hi, grp_lo = prepare(x_m, y_m, dz_m, rssi_dbm, prior, d0_m, ceiling_dbm, floor_dbm, att_used)
 
     # pass 1: iid residuals, scale from the best grid point's closed-form fit
-    cands = grid_starts(pb0, GRID, GRID_STARTS, min(grid_max_samples, START_GRID_MAX_SAMPLES))
+    cands = grid_starts(pb0, GRID, GRID_STARTS, min(grid_max_samples, start_grid_samples))
     i0 = pb0.ex[int(np.argmax(pb0.r[pb0.ex]))]
     for sx, sy in [(float(pb0.x[i0]), float(pb0.y[i0])), *(starts or [])]:
         if np.isfinite(sx) and np.isfinite(sy):
             p0, n, tilt, _c = closed_form_grid(pb0, np.array([sx]), np.array([sy]), grid_max_samples)
             cands.append(np.array([sx, sy, float(np.clip(p0[0], -200, 50)), float(np.clip(n[0], 1.0, 6.0)),
                                    float(np.clip(tilt[0], -3.0, 3.0))]))
-    pb1 = pb0.thinned(PASS1_MAX_SAMPLES)
+    pb1 = pb0.thinned(pass1_max_samples)
     best: tuple[Array, float, float] | None = None
     for c in cands:
         e0 = pb0.predict(c)[0][pb0.ex] - pb0.r[pb0.ex]

@@ -19,7 +19,7 @@ LAG_GRID = 17  # per side of the latency scan's grid: a quarter of the start gri
 GRID_MAX_SAMPLES = 20_000
 # The start grid's own subset: ranking 1089 points ~150 m apart needs far fewer readings than the fit (at N = 3,600
 # the full grid was 60% of an update); bench/bench_accuracy.py unchanged within 2% at this size
-START_GRID_MAX_SAMPLES = 500
+START_GRID_MAX_SAMPLES = 300
 
 
 def closed_form_grid(pb: Problem, gx: Array, gy: Array, max_samples: int = GRID_MAX_SAMPLES
