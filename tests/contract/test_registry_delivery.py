@@ -13,6 +13,7 @@ from rssiloc.schemas import keys
 from rssiloc.schemas.messages import Calibration, Estimate, RssiSample, ServiceStatus, SimTruth, VehiclePosition
 from rssiloc.services.recorder import __main__ as recorder
 from rssiloc.services.runtime.bus import Bus
+from rssiloc.services.runtime.zenoh_flags import build_config
 
 SERVICES = Path(__file__).resolve().parents[2] / "services"
 
@@ -100,11 +101,7 @@ def test_no_service_chooses_a_cache_or_a_history_by_hand() -> None:
 
 
 def test_the_bus_declares_what_the_row_says() -> None:
-    conf = zenoh.Config()
-    conf.insert_json5("listen/endpoints", '["tcp/127.0.0.1:0"]')
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    conf.insert_json5("scouting/gossip/enabled", "false")
-    bus = Bus(zenoh.open(conf))
+    bus = Bus(zenoh.open(build_config(listen=["tcp/127.0.0.1:0"])))  # a loopback peer, scouting off
     try:
         kinds = {
             keys.rssi("v1", 0): "AdvancedPublisher",

@@ -14,6 +14,7 @@ from rssiloc.schemas import keys
 from rssiloc.schemas.messages import Calibration, Estimate, RssiSample, ServiceStatus, VehiclePosition
 from rssiloc.services.runtime.bus import Bus
 from rssiloc.services.runtime.processes import client_config
+from rssiloc.services.runtime.zenoh_flags import build_config
 from tests.harness import LocalBus, Waiter
 from tests.support.synthetic import flight
 
@@ -97,11 +98,7 @@ def test_a_late_subscriber_gets_what_the_registry_caches(bus: LocalBus) -> None:
 def test_ingests_cache_flag_sets_the_rssi_depth_of_its_bus() -> None:
     from rssiloc.services.ingest.__main__ import Publisher, build_parser
 
-    conf = zenoh.Config()
-    conf.insert_json5("listen/endpoints", '["tcp/127.0.0.1:0"]')
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    conf.insert_json5("scouting/gossip/enabled", "false")
-    bus = Bus(zenoh.open(conf))
+    bus = Bus(zenoh.open(build_config(listen=["tcp/127.0.0.1:0"])))  # a loopback peer, scouting off
     try:
         args = build_parser().parse_args(["--cache", "7"])
         Publisher(bus, args.cache, "i1", None)

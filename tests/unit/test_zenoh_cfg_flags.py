@@ -4,28 +4,13 @@ file and under the explicit flags; a bad KEY or VALUE is one line and exit 2 bef
 from __future__ import annotations
 
 import importlib
-import json
 from pathlib import Path
-from typing import Any
 
 import pytest
 
 from rssiloc.services.runtime import router
 from rssiloc.services.runtime.zenoh_flags import build_config, config_from_args
-
-SERVICES: dict[str, list[str]] = {
-    "rssiloc.services.runtime.router": [],
-    "rssiloc.services.ingest.__main__": [],
-    "rssiloc.services.simulator.__main__": [],
-    "rssiloc.services.estimator.__main__": ["--site", "gcs"],
-    "rssiloc.services.estimator.calibrate": ["--channel", "0", "--p0", "-55", "--d0", "100", "--n", "2.2"],
-    "rssiloc.services.recorder.__main__": ["--out", "x.mcap"],
-    "rssiloc.services.recorder.replay": ["x.mcap"],
-}
-
-
-def get(conf: object, key: str) -> Any:
-    return json.loads(conf.get_json(key))  # type: ignore[attr-defined]
+from tests.unit.test_trust_defaults_zenoh_flags import SERVICES, get
 
 
 @pytest.mark.timeout(30)
