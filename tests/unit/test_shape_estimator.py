@@ -24,11 +24,12 @@ from tests.support.synthetic import flight
 # computed on commit 5663662 (the if/elif chain, svd computed twice): methods, fixed calibration, attitude ->
 # (digest of every estimate but its compute time, count); re-pinned by issue 14 (ml's start grid on a subset, ml's
 # own Huber LM solver): against the pins before it every estimate moved <= 0.7 m and its r95 <= 3.6% (early
-# iterations whose Huber cost is flat: the solver ends lower than scipy's trf), the ambiguity flags unchanged
+# iterations whose Huber cost is flat: the solver ends lower than scipy's trf), the ambiguity flags unchanged; and
+# again when radius_for became the exact circle_radius (brentq's xtol had left every r95 ~1e-7 off; no other field)
 PINNED = [
-    (("ml", "svd", "paper", "paper-rms"), FixedCalibration(-40.0, 1.0, 2.0), False, "c167d7cd29afa499", 28),
-    (("ml", "svd"), None, True, "80212940b73824e1", 8),
-    (("ml", "svd", "paper"), FixedCalibration(-42.0, 1.0, 2.2), True, "6e2e832ebe1ab4e8", 21),
+    (("ml", "svd", "paper", "paper-rms"), FixedCalibration(-40.0, 1.0, 2.0), False, "0de6ddde2e679642", 28),
+    (("ml", "svd"), None, True, "d0d634cd0ef75f8f", 8),
+    (("ml", "svd", "paper"), FixedCalibration(-42.0, 1.0, 2.2), True, "a5c24121133d32ad", 21),
 ]
 
 

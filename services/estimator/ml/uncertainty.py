@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import numpy.typing as npt
-from scipy.optimize import brentq
+
+from rssiloc.services.runtime.information import circle_radius
 
 Array = npt.NDArray[np.float64]
 CHI2_2_95 = 5.991464547107979  # chi-square, 2 dof, 95%: the ellipse (e-t)' C^-1 (e-t) <= this
@@ -20,10 +21,10 @@ def circle_probability(cov: Array, radius_m: float) -> float:
 
 
 def radius_for(cov: Array, p: float = 0.95) -> float:
-    """Radius (m) of the circle centred on the estimate that holds probability p of N(0, cov)."""
-    lam_max = float(max(np.linalg.eigvalsh(cov)[-1], 1e-12))
-    hi = np.sqrt(-2.0 * np.log(1.0 - p) * lam_max) * 1.001  # the circle of the major axis alone: an upper bound
-    return float(brentq(lambda r: circle_probability(cov, r) - p, 0.0, hi, xtol=1e-6 * hi))
+    """Radius (m) of the circle centred on the estimate that holds probability p of N(0, cov): the shared, exact
+    computation (runtime.information.circle_radius; root-finding on circle_probability's 256 angles was 18% low at an
+    axis ratio of 100, the elongated ellipses of straight tracks)."""
+    return float(circle_radius(cov, p))
 
 
 def inside_ellipse(err_xy: npt.ArrayLike, cov: Array, chi2: float = CHI2_2_95) -> bool:
