@@ -12,6 +12,7 @@ shadowing's standard deviation, D its correlation distance. Skips cleanly (exit 
 from __future__ import annotations
 
 import argparse
+import itertools
 import math
 from pathlib import Path
 
@@ -62,7 +63,7 @@ def measure(x: Array, y: Array, h: Array, r: Array) -> dict[str, float]:
     dist = np.hypot(x[pick, None] - x[None, pick], y[pick, None] - y[None, pick])
     semi = 0.5 * (e[pick, None] - e[None, pick]) ** 2
     mids, gam = [], []
-    for lo, hi in zip(BINS_M[:-1], BINS_M[1:], strict=True):
+    for lo, hi in itertools.pairwise(BINS_M):
         k = (dist > lo) & (dist <= hi)
         if k.sum() > 20:
             mids.append(float(dist[k].mean()))

@@ -56,9 +56,12 @@ TRACE = os.environ.get("BENCH_SEARCH_TRACE") == "1"  # print every planning step
 GRID_S = np.arange(10.0, BUDGET_S + 1.0, 10.0)  # the median-error curve's times
 SCENARIO_SETUP = {  # airframe, altitude above home m, the pilot's switch to GUIDED (s into the flight)
     "afar": ("multirotor", 40.0, 20.0),
+    "afar-twin": ("multirotor", 40.0, 20.0),
     "gtu-sim": ("fixed-wing", 100.0, 60.0),
 }
-STRATEGIES = ("info", "lawnmower", "hill-climb")
+# info: the planner as `rssiloc planner --engage` (hands back once every channel is found); info-refine: with
+# --after-found refine (flies on shrinking the found regions until the budget)
+STRATEGIES = ("info", "info-refine", "lawnmower", "hill-climb")
 
 
 @dataclass
@@ -124,7 +127,8 @@ def fly(scenario: str, seed: int, strat: str, every: int = 10) -> Flight:
         choose = HillClimb(channel=min(targets)).choose
     planner = Planner(PlannerConfig(vehicle="v1", fence=fence, airframe=airframe, alt_m=alt, alt_min_m=20.0,
                                     alt_max_m=max(100.0, alt), found_radius_m=FOUND_R_M, engage=True,
-                                    time_budget_s=BUDGET_S), choose)
+                                    time_budget_s=BUDGET_S,
+                                    after_found="refine" if strat == "info-refine" else "hand-back"), choose)
     rec = Flight(scenario, seed, strat, {c: [] for c in targets})
     tracks = _Tracks()
     latest: dict[int, Estimate] = {}

@@ -47,7 +47,7 @@ from rssiloc.schemas.messages import (
 )
 from rssiloc.services.planner import safety
 from rssiloc.services.planner.fence import Fence, FenceError, load_fence
-from rssiloc.services.planner.machine import DEFAULT_TIME_BUDGET_S, Inputs, Planner, PlannerConfig
+from rssiloc.services.planner.machine import AFTER_FOUND, DEFAULT_TIME_BUDGET_S, Inputs, Planner, PlannerConfig
 from rssiloc.services.planner.search_state import AIRFRAMES, ChannelView, SampleTrack
 from rssiloc.services.runtime.arg_types import finite, positive
 from rssiloc.services.runtime.bus import Bus
@@ -91,6 +91,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="whose ml estimates to plan on (default onboard: the estimator that survives link loss)")
     p.add_argument("--min-command-interval-s", type=finite(0.5, 3600.0), default=2.0, metavar="S",
                    help="at most one command per S seconds of source time (default 2)")
+    p.add_argument("--after-found", choices=AFTER_FOUND, default="hand-back",
+                   help="once every channel heard is found: hand-back (hold over the last estimate, the default) "
+                        "or refine (go on shrinking the found regions until the time budget, then hand back)")
     p.add_argument("--time-budget-s", type=positive(86_400.0), default=DEFAULT_TIME_BUDGET_S, metavar="S",
                    help="search time from the first sample, s of source time; then the hand-back "
                         f"(default {DEFAULT_TIME_BUDGET_S:g})")
@@ -122,7 +125,8 @@ def make_config(args: argparse.Namespace, fence: Fence) -> PlannerConfig:
         alt_min_m=args.alt_m if args.alt_min_m is None else args.alt_min_m,
         alt_max_m=args.alt_m if args.alt_max_m is None else args.alt_max_m,
         found_radius_m=args.found_radius_m, engage=args.engage,
-        min_command_interval_s=args.min_command_interval_s, time_budget_s=args.time_budget_s)
+        min_command_interval_s=args.min_command_interval_s, time_budget_s=args.time_budget_s,
+        after_found=args.after_found)
 
 
 class _Samples:

@@ -12,7 +12,9 @@ States of the plan (GuidancePlan.state):
   stale     positions or estimates are too old: nothing commanded (the autopilot's failsafe owns a lost link)
   refused   the strategy's path failed the fence or altitude gate, or the aircraft is outside the fence: nothing
             commanded, no waypoint published
-  done      every channel with an estimate is found, or the time budget is spent: the hand-back
+  done      every channel with an estimate is found (--after-found hand-back, the default), or the time budget is
+            spent: the hand-back. With --after-found refine a search team keeps the aircraft: once every channel is
+            found the plans go on (engaged) shrinking the found channels' regions until the budget is spent
 
 The hand-back: one last command to hold over the last found channel's estimate (a fixed-wing loiters about it at its
 loiter radius, a multirotor hovers above it at --alt-m), or over the aircraft's own position when that path is
@@ -41,6 +43,7 @@ from rssiloc.services.runtime.geo import geodesic_distance_m
 
 NS = safety.NS
 DEFAULT_TIME_BUDGET_S = 600.0  # the AERPAW challenge's 10-minute flight
+AFTER_FOUND = ("hand-back", "refine")  # what every channel found leads to (--after-found)
 RETARGET_M = 10.0  # a new target closer than this to the commanded one is not worth a command over the radio
 RETARGET_ALT_M = 2.0
 MAX_WAYPOINTS = 64  # GuidancePlan.waypoints' bound
@@ -63,6 +66,11 @@ class PlannerConfig:
     engage: bool = False
     min_command_interval_s: float = 2.0
     time_budget_s: float = DEFAULT_TIME_BUDGET_S
+    after_found: str = "hand-back"
+
+    def __post_init__(self) -> None:
+        if self.after_found not in AFTER_FOUND:
+            raise ValueError(f"after_found must be one of {', '.join(AFTER_FOUND)}, not {self.after_found!r}")
 
 
 @dataclass(frozen=True)
@@ -166,7 +174,8 @@ class Planner:
             return self._plan(now, "found", (), current,
                               reason=f"channel {', '.join(map(str, newly))} found: 95% radius <= "
                                      f"{cfg.found_radius_m:g} m")
-        if not self.done and (time_left_s <= 0 or (searched and searched <= self.found)):
+        all_found = bool(searched) and searched <= self.found
+        if not self.done and (time_left_s <= 0 or (all_found and cfg.after_found == "hand-back")):
             self.done = True
             self._handback = self._handback_point(inputs, position)
             why = "time budget spent" if time_left_s <= 0 else "every channel found"
@@ -181,7 +190,7 @@ class Planner:
         state = SearchState(vehicle=cfg.vehicle, position=position, channels=inputs.channels,
                             found=frozenset(self.found), airframe=cfg.airframe, fence=cfg.fence, alt_m=cfg.alt_m,
                             alt_min_m=cfg.alt_min_m, alt_max_m=cfg.alt_max_m, time_left_s=time_left_s,
-                            found_radius_m=cfg.found_radius_m)
+                            found_radius_m=cfg.found_radius_m, refine=all_found)
         try:
             decision = self.choose(state, now)
             waypoints = tuple(decision.waypoints)[:MAX_WAYPOINTS]

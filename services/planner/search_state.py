@@ -113,6 +113,8 @@ class SearchState:
     alt_min_m, alt_max_m  the altitude band every waypoint must be in, m above home
     time_left_s    what is left of the time budget, s of source time
     found_radius_m a channel is found when its 95% radius is at most this, m
+    refine         every channel is found and time is left (--after-found refine): go on shrinking the found
+                   channels' regions (to REFINE_FRACTION of the found radius) instead of handing back
     """
 
     vehicle: str
@@ -126,6 +128,7 @@ class SearchState:
     alt_max_m: float
     time_left_s: float
     found_radius_m: float
+    refine: bool = False
 
 
 @dataclass(frozen=True)

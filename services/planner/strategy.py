@@ -26,11 +26,14 @@ Until a channel's estimate has MIN_SEARCH_SAMPLES samples the aircraft chases a 
 loop at EXPLORE_FRACTION of the fence's box: readings at a spread of ranges from every side, which ml's
 self-calibration of P0 and n needs.
 A channel whose estimate has a 95% radius <= found_radius_m (and is not ambiguous) is treated as found; with no
-channel left the decision has no waypoints (the service decides what "done" flies).
+channel left the decision has no waypoints (the service decides what "done" flies), unless the state asks to refine
+(--after-found refine): then the found channels are searched on, as if the found radius were REFINE_FRACTION of it
+(the time left buys a tighter fix, and flying on keeps the readings new where a hover would not).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -72,10 +75,11 @@ EXPLORE_FRACTION = 0.6  # the exploration loop's size, as a fraction of the fenc
 EXPLORE_LOOKAHEAD_M = 80.0  # the exploration carrot's distance ahead along the loop
 TEMPER = 4.0  # the grid posterior's readings count once per this many correlation distances of track
 OTHERS_WEIGHT = 0.5  # the share of the plan's information bought about the grid posterior's other places
-MIN_SEARCH_SAMPLES = 60  # the exploration loop goes on until an estimate has this many samples: ml's first fits
+MIN_SEARCH_SAMPLES = 40  # the exploration loop goes on until an estimate has this many samples: ml's first fits
 # on a short arc are erratic (95% radii of 20 m 200 m off in the simulator), and a plan about a wrong point confirms it
 MAX_SCALE_M = 400.0  # the candidate rings' scale is the 95% radius clamped to [MIN_SCALE_M, MAX_SCALE_M]
 MIN_SCALE_M = 40.0
+REFINE_FRACTION = 0.5  # --after-found refine: the found channels' regions are shrunk on toward this x found radius
 
 
 def is_found(est: Estimate | None, found_radius_m: float) -> bool:
@@ -96,6 +100,12 @@ def choose(state: SearchState, now_ns: int) -> Decision:
     ring = fence.rings_xy[0]
     box = np.array([ring[:, 0].min(), ring[:, 1].min(), ring[:, 0].max(), ring[:, 1].max()])
     here = fence.to_local(state.position.lat, state.position.lon)[0]
+    if not live and state.refine:
+        refine = {c: ch for c, ch in sorted(state.channels.items()) if _usable(ch.estimate)}
+        if refine:
+            tighter = dataclasses.replace(state, found_radius_m=REFINE_FRACTION * state.found_radius_m)
+            d = _search(tighter, here, box, refine, alt)
+            return dataclasses.replace(d, reason=f"refining the found: {d.reason}"[:256])
     if not live:
         if state.channels and all(c in state.found or is_found(ch.estimate, state.found_radius_m)
                                   for c, ch in state.channels.items()):

@@ -12,6 +12,9 @@
 |            |                                |             | at 40 m, the rover anywhere in a 280 x 285 m box  |
 |            |                                |             | partly outside the flight box; gtu-flight-like    |
 |            |                                |             | shadowing and NLOS; a 30 m lawnmower              |
+| afar-twin  | as afar                        | 300 x 270 m | afar in the environment MEASURED from the four    |
+|            |                                |             | AERPAW AFAR runs (bench/bench_afar_environment):  |
+|            |                                |             | n 2.0, shadowing 1.5 dB over 20 m, no NLOS        |
 | afar-hover | as afar                        | 300 x 270 m | the lawnmower, then a hover at its last point for |
 |            |                                |             | the rest of the 10 minutes (the hover trap)       |
 The seed draws the target positions, NLOS patches, random waypoints, wind gusts, GPS error, shadowing and fading;
@@ -244,13 +247,19 @@ AFAR_LINE_SPACING_M = 30.0
 AFAR_INSET_M = 15.0  # the lawnmower's outer lines this far inside the flight box
 
 
-def _afar(seed: int, name: str, hover: bool) -> Scenario:
+# gtu-flight's radio environment; NLOS patches at about its density (18 per 0.95 km^2) over a 400 m square
+AFAR_CAMPUS = Environment(n=2.8, sigma_db=6.0, corr_m=25.0, k_factor=3.0, n_jitter=0.15, nlos_count=3,
+                          antenna_pattern=True)
+# the four AERPAW AFAR runs' environment, `python -m bench.bench_afar_environment`: n 1.93/2.10/2.27 (run53's 0.85
+# fits no log-distance model), residual sd 0.6-1.7 dB (median 1.5; run53 3.9), the best-sampled run's correlation
+# 20 m; no NLOS structure in any run. Fading and the antenna as on the campus (our sensor, our airframe).
+AFAR_TWIN = Environment(n=2.0, sigma_db=1.5, corr_m=20.0, k_factor=3.0, n_jitter=0.17, antenna_pattern=True)
+
+
+def _afar(seed: int, name: str, hover: bool, env: Environment = AFAR_CAMPUS) -> Scenario:
     """The AERPAW Find-a-Rover challenge's shape: one rover uniform in its box, the beacon by home (circled once
     for calibration), a 30 m lawnmower over the flight box at 40 m; `hover`: then hold at its last point."""
     st = Streams.from_seed(seed)
-    # gtu-flight's radio environment; NLOS patches at about its density (18 per 0.95 km^2) over a 400 m square
-    env = Environment(n=2.8, sigma_db=6.0, corr_m=25.0, k_factor=3.0, n_jitter=0.15, nlos_count=3,
-                      antenna_pattern=True)
     x0, y0, x1, y1 = AFAR_FLIGHT_BOX
     rx0, ry0, rx1, ry1 = AFAR_ROVER_BOX
     area = ((rx0 + rx1) / 2.0, (ry0 + ry1) / 2.0, 200.0)
@@ -277,13 +286,17 @@ def afar(seed: int) -> Scenario:
     return _afar(seed, "afar", hover=False)
 
 
+def afar_twin(seed: int) -> Scenario:
+    return _afar(seed, "afar-twin", hover=False, env=AFAR_TWIN)
+
+
 def afar_hover(seed: int) -> Scenario:
     return _afar(seed, "afar-hover", hover=True)
 
 
 SCENARIOS: dict[str, Callable[[int], Scenario]] = {
     "demo": demo, "gtu-sim": gtu_sim, "gtu-flight": gtu_flight, "konya": konya, "line": line,
-    "afar": afar, "afar-hover": afar_hover,
+    "afar": afar, "afar-hover": afar_hover, "afar-twin": afar_twin,
 }
 
 

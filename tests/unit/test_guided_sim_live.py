@@ -153,3 +153,16 @@ def test_batch_heartbeat_of_a_multirotor_is_arducopters() -> None:
     assert {b.custom_mode for b in beats} == {3}
     assert all(b.base_mode & 1 and b.base_mode & 128 for b in beats)
     assert math.isclose(len(beats), 31)
+
+
+def test_afar_twin_is_afar_in_the_measured_environment() -> None:
+    """afar-twin: the same rover, box, plan and airframe as afar per seed; the radio environment measured from the
+    four AERPAW AFAR runs (bench/bench_afar_environment.py): n ~2, 1.5 dB shadowing, no NLOS patches."""
+    for seed in (0, 4):
+        campus, twin = build("afar", seed), build("afar-twin", seed)
+        (tc,), (tt,) = campus.targets, twin.targets
+        assert (tt.x, tt.y) == (tc.x, tc.y) and twin.plan == campus.plan and twin.fence == campus.fence
+        assert twin.airframe_kind == "multirotor" and twin.time_budget_s == campus.time_budget_s
+        assert tt.nlos_patches == () and tc.nlos_patches
+        assert (tt.sigma_db, tt.shadowing_corr_m) == (1.5, 20.0) and abs(tt.n - 2.0) < 0.7
+    assert fence_of("afar-twin") == fence_of("afar")

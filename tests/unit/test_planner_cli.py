@@ -41,6 +41,7 @@ def run(argv: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str]:
     (["--airframe", "multirotor", "--vehicle", "v/1"], "--vehicle"),
     (["--airframe", "multirotor", "--vehicle", "alive"], "reserved"),
     (["--airframe", "blimp"], "invalid choice"),
+    (["--airframe", "multirotor", "--after-found", "rtl"], "invalid choice"),
     ([], "--airframe"),
 ])
 def test_bad_flags_exit_2_one_line(fence: str, extra: list[str], says: str, capsys: pytest.CaptureFixture[str]) -> None:
@@ -54,6 +55,9 @@ def test_defaults(fence: str) -> None:
     assert (args.engage, args.alt_m, args.found_radius_m, args.estimate_site, args.min_command_interval_s) == (
         False, 40.0, 20.0, "onboard", 2.0)
     assert args.alt_min_m is None and args.alt_max_m is None  # the band defaults to --alt-m itself
+    assert args.after_found == "hand-back"  # the landed behaviour: every channel found hands back
+    assert build_parser().parse_args(["--vehicle", "v1", "--fence", fence, "--airframe", "multirotor",
+                                      "--after-found", "refine"]).after_found == "refine"
     assert args.fence_obj.rings_xy[0].shape == (5, 2)
     assert build_parser().parse_args(["--vehicle", "v1", "--fence", fence, "--airframe", "multirotor",
                                       "--engage"]).engage

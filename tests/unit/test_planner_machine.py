@@ -261,3 +261,23 @@ def test_replay_reproduces_the_plans() -> None:
     a = fly(Planner(config(), Script()), world, 15, step_s=0.5)
     b = fly(Planner(config(), Script()), world, 15, step_s=0.5)
     assert [(p, c) for _t, p, c in a] == [(p, c) for _t, p, c in b]
+
+
+def test_after_found_refine_flies_on_until_the_budget_then_hands_back() -> None:
+    """--after-found refine: every channel found is announced (found), then the plans stay engaged (the strategy
+    asked to refine) until the time budget, and only then the one hand-back."""
+    world = World(estimates={0: lambda t: estimate(T0 + int(t * NS), 0, 80.0 if t < 10 else 15.0)})
+    script = Script()
+    planner = Planner(config(after_found="refine", time_budget_s=30.0), script)
+    run = fly(planner, world, 40)
+    states = {t: p.state for t, p, _c in run}
+    assert states[10.0] == "found" and states[20.0] == "engaged" and states[29.0] == "engaged"
+    assert states[31.0] == "done" and "time budget" in (run[-1][1].reason or "")
+    assert all(s.refine for s in script.calls if s.found == frozenset({0}))
+    assert not any(s.refine for s in script.calls if not s.found)
+    refining = [c for t, _p, c in run if c is not None and 10 < t < 30]
+    assert refining  # it went on commanding while refining
+    late = [c for t, _p, c in run if c is not None and t >= 30]
+    assert len(late) == 1  # the hand-back, and nothing more
+    with pytest.raises(ValueError, match="after_found"):
+        config(after_found="rtl")

@@ -3,6 +3,7 @@ the airframe's limits hold, found channels are left, exploration before any esti
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Mapping
 
@@ -273,3 +274,17 @@ def test_explores_until_the_estimate_has_enough_samples() -> None:
     grown = msgspec.structs.replace(young, n_samples=strategy.MIN_SEARCH_SAMPLES)
     d = strategy.choose(state({0: grown}, position(0.0, -100.0)), 10**18)
     assert d.channel == 0 and "explore" not in d.extra
+
+
+def test_refine_flies_on_about_the_found_channels() -> None:
+    """--after-found refine: with every channel found the strategy still plans, about the found estimates, and its
+    waypoint stays near them (the region is shrunk on toward REFINE_FRACTION x the found radius)."""
+    small = estimate(-100.0, 0.0, (36.0, 0.0, 36.0), 15.0, channel=0)
+    found = dataclasses.replace(state({0: small}, position(0.0, 0.0)), refine=True)
+    d = strategy.choose(found, 10**18)
+    assert d.waypoints and d.channel == 0 and d.reason.startswith("refining the found")
+    x, y = local(d.waypoints[0].lat, d.waypoints[0].lon)
+    assert math.hypot(x + 100.0, y) < 150.0  # about the found estimate, not across the box
+    assert d.information_gain is not None and d.information_gain > 0.0  # a 15 m region still has something to buy
+    # refine asks nothing of a channel without a usable estimate: then it is the exploration as before
+    assert strategy.choose(dataclasses.replace(found, channels={}), 10**18).channel is None
