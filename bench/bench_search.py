@@ -38,7 +38,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")  # process start, before numpy loa
 
 import numpy as np
 
-from rssiloc.schemas.messages import AutopilotState, Estimate, GuidanceAck, RssiSample, VehiclePosition
+from rssiloc.schemas.messages import AutopilotState, Estimate, GuidanceAck, RssiSample, VehiclePosition, Waypoint
 from rssiloc.services.estimator.engine import EngineConfig, Estimator, Rejected
 from rssiloc.services.planner import strategy
 from rssiloc.services.planner.baselines import HillClimb
@@ -61,7 +61,11 @@ SCENARIO_SETUP = {  # airframe, altitude above home m, the pilot's switch to GUI
 }
 # info: the planner as `rssiloc planner --engage` (hands back once every channel is found); info-refine: with
 # --after-found refine (flies on shrinking the found regions until the budget)
-STRATEGIES = ("info", "info-refine", "lawnmower", "hill-climb")
+# oracle-circle is no strategy but a reference: circling the TRUE transmitter at ORACLE_RADIUS_M from the switch to
+# GUIDED on, it shows what ml makes of readings taken where they are most informative (not in the default set)
+STRATEGIES = ("info", "info-refine", "lawnmower", "hill-climb", "oracle-circle")
+DEFAULT_STRATEGIES = STRATEGIES[:4]
+ORACLE_RADIUS_M = 50.0
 
 
 @dataclass
@@ -90,6 +94,28 @@ def fence_for(scenario: str) -> Fence:
     if ring[0] != ring[-1]:
         ring.append(ring[0])
     return parse_fence({"type": "Polygon", "coordinates": [ring]})
+
+
+@dataclass
+class OracleCircle:
+    """The reference above: a carrot ORACLE_AHEAD_RAD ahead on the circle about the truth (x, y m in the fence's
+    frame), clamped EDGE_M inside the fence's box."""
+
+    x: float
+    y: float
+    box: tuple[float, float, float, float]
+    ahead_rad: float = 0.6
+    edge_m: float = 15.0
+
+    def __call__(self, state: SearchState, now_ns: int) -> Decision:
+        here = state.fence.to_local(state.position.lat, state.position.lon)[0]
+        a = math.atan2(float(here[1]) - self.y, float(here[0]) - self.x) + self.ahead_rad
+        x0, y0, x1, y1 = self.box
+        wx = min(max(self.x + ORACLE_RADIUS_M * math.cos(a), x0 + self.edge_m), x1 - self.edge_m)
+        wy = min(max(self.y + ORACLE_RADIUS_M * math.sin(a), y0 + self.edge_m), y1 - self.edge_m)
+        lat, lon = state.fence.frame.to_geodetic([wx], [wy])
+        wp = Waypoint(float(lat[0]), float(lon[0]), state.alt_m, 0.0)
+        return Decision([wp], min(state.channels) if state.channels else None, reason="oracle circle")
 
 
 class _Tracks:
@@ -125,6 +151,12 @@ def fly(scenario: str, seed: int, strat: str, every: int = 10) -> Flight:
     choose: Callable[[SearchState, int], Decision] = strategy.choose
     if strat == "hill-climb":
         choose = HillClimb(channel=min(targets)).choose
+    if strat == "oracle-circle":
+        tx = targets[min(targets)]
+        tx_x, tx_y = fence.frame.to_local([tx.lat], [tx.lon])
+        ring = fence.rings_xy[0]
+        choose = OracleCircle(float(tx_x[0]), float(tx_y[0]), (float(ring[:, 0].min()), float(ring[:, 1].min()),
+                                                              float(ring[:, 0].max()), float(ring[:, 1].max())))
     planner = Planner(PlannerConfig(vehicle="v1", fence=fence, airframe=airframe, alt_m=alt, alt_min_m=20.0,
                                     alt_max_m=max(100.0, alt), found_radius_m=FOUND_R_M, engage=True,
                                     time_budget_s=BUDGET_S,
@@ -272,7 +304,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seeds", type=int, default=50, help="seeds 0..N-1 of each scenario (default 50)")
     p.add_argument("--first-seed", type=int, default=0)
     p.add_argument("--scenarios", default="afar,gtu-sim")
-    p.add_argument("--strategies", default=",".join(STRATEGIES))
+    p.add_argument("--strategies", default=",".join(DEFAULT_STRATEGIES),
+                   help=f"comma list of {', '.join(STRATEGIES)} (default: all but oracle-circle)")
     p.add_argument("--every", type=int, default=10, help="samples per ml estimate (default 10: one every 10 s)")
     p.add_argument("--jobs", type=int, default=1, help="flights in parallel processes (default 1)")
     p.add_argument("--save", type=Path, help="also write every flight's record here (JSON), for --load")

@@ -70,7 +70,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--closed-loop", action="store_true",
                         help="fly the afar search with the planner engaged, then the same seed on the lawnmower, and "
                              "print time-to-found and the errors at 3 and 10 minutes of both "
-                             "(services/planner/closed_loop_demo.py; --scenario is ignored)")
+                             "(services/planner/closed_loop_demo.py; --scenario afar-twin flies it in the environment "
+                             "measured at AERPAW, any other --scenario is afar; the planner refines after found)")
     return one_line_errors(parser)
 
 

@@ -2,12 +2,13 @@
 
 Both flights: a Zenoh router on a free loopback port, the recorder, one estimator (`onboard`, ml, an estimate every
 EVERY samples) and ingest as processes, clients of the router with multicast scouting off. The closed loop adds
-`ingest --accept-commands`, `rssiloc planner --engage` (the flight box as its fence, multirotor, 40 m) and the
-simulator with `--accept-commands --guided-after GUIDED_AFTER_S`: the simulated pilot switches to GUIDED and the
-planner flies the aircraft. The lawnmower flight is the same seed flown on the scenario's own 30 m survey, never
-GUIDED, with no planner. Printed: for each, the ml estimate's error and 95% radius 3 and 10 minutes after the
-flight's start, the time the planner declared the transmitter found (its plan's `found`), the time to verified found
-(the first estimate with radius95_m <= 20 m and a true error <= 20 m), the commands sent, and the MCAP files.
+`ingest --accept-commands`, `rssiloc planner --engage --after-found refine` (the flight box as its fence, multirotor,
+40 m) and the simulator with `--accept-commands --guided-after GUIDED_AFTER_S`: the simulated pilot switches to
+GUIDED and the planner flies the aircraft. The lawnmower flight is the same seed flown on the scenario's own 30 m
+survey, never GUIDED, with no planner. Printed: for each, the ml estimate's error and 95% radius 3 and 10 minutes
+after the flight's start, the time the planner declared the transmitter found (its plan's `found`), the time to
+verified found (the first estimate with radius95_m <= 20 m and a true error <= 20 m), the commands sent, and the MCAP
+files.
 """
 
 from __future__ import annotations
@@ -34,7 +35,8 @@ from rssiloc.services.runtime.processes import LocalBus, free_port, spawn
 from rssiloc.services.simulator.scenarios import fence_geojson
 
 log = logging.getLogger("rssiloc.demo")
-SCENARIO = "afar"
+SCENARIO = "afar"  # the default; --scenario afar-twin flies it in the environment measured at AERPAW
+SCENARIOS = ("afar", "afar-twin")
 EVERY = 5  # samples per estimate: the planner plans on a fresh posterior every 5 s
 GUIDED_AFTER_S = 20.0
 MARKS_S = (180.0, 600.0)
@@ -102,14 +104,15 @@ def _fly(label: str, args: argparse.Namespace, out: Path, closed: bool, truth: d
         bus.wait_alive("ingest")
         if closed:
             bus.start("planner", "rssiloc", "planner", "--vehicle", VEHICLE, "--fence", str(fence), "--airframe",
-                      "multirotor", "--alt-m", "40", "--engage", "--estimate-site", "onboard")
+                      "multirotor", "--alt-m", "40", "--engage", "--estimate-site", "onboard", "--after-found",
+                      "refine")
             bus.wait_alive("planner")
-        sim = ["--scenario", SCENARIO, "--seed", str(args.seed), "--speed", str(args.speed),
+        sim = ["--scenario", args.scenario, "--seed", str(args.seed), "--speed", str(args.speed),
                "--mavlink", f"udpout:127.0.0.1:{udp}"]
         if closed:
             sim += ["--accept-commands", "--guided-after", str(GUIDED_AFTER_S)]
         log.info("%s: services ready after %.1f s; flying %s seed %d at %gx", label, time.monotonic() - t_start,
-                 SCENARIO, args.seed, args.speed)
+                 args.scenario, args.seed, args.speed)
         proc = bus.start("simulator", "rssiloc", "simulate", *sim)
         try:
             code = proc.wait(max(1.0, args.timeout - (time.monotonic() - t_start)))
@@ -142,11 +145,12 @@ def _score(label: str, got: Collected, truth: dict[str, Any], mcap: Path) -> Fli
 
 def run_closed_loop(args: argparse.Namespace) -> int:
     """Fly the closed loop and the lawnmower (module docstring), print the comparison; 0 when both flew."""
+    args = argparse.Namespace(**{**vars(args), "scenario": args.scenario if args.scenario in SCENARIOS else SCENARIO})
     out = args.out_dir.resolve()
     out.mkdir(parents=True, exist_ok=True)
-    (out / "afar-fence.geojson").write_text(json.dumps(fence_geojson(SCENARIO, args.seed)))
+    (out / "afar-fence.geojson").write_text(json.dumps(fence_geojson(args.scenario, args.seed)))
     truth_path = out / f"truth-{args.seed}.json"
-    prep = spawn("simulate-truth", ["rssiloc", "simulate", "--scenario", SCENARIO, "--seed", str(args.seed),
+    prep = spawn("simulate-truth", ["rssiloc", "simulate", "--scenario", args.scenario, "--seed", str(args.seed),
                                     "--truth", str(truth_path), "--truth-only", "--no-multicast-scouting"],
                  out / "logs")
     if prep.wait(120) != 0:
@@ -158,7 +162,7 @@ def run_closed_loop(args: argparse.Namespace) -> int:
     except (RuntimeError, TimeoutError) as exc:
         print(f"rssiloc demo --closed-loop failed: {exc}")
         return 1
-    print(f"\nrssiloc demo --closed-loop: scenario {SCENARIO!r} (multirotor, 10 min), seed {args.seed}, "
+    print(f"\nrssiloc demo --closed-loop: scenario {args.scenario!r} (multirotor, 10 min), seed {args.seed}, "
           f"{args.speed:g}x; times from the flight's start\n")
     head = (f"{'flight':<12} {'err 3 min m':>11} {'r95 3 min':>9} {'err 10 min m':>12} {'r95 10 min':>10} "
             f"{'found (plan) s':>14} {'verified found s':>16} {'commands':>8}")

@@ -10,17 +10,25 @@ its source time (no clock of this computer), so a replay gates exactly as the fl
   autopilot's own failsafe is what acts on a lost link).
 - Every waypoint in the altitude band, the straight path from the aircraft through every waypoint, and every
   waypoint's whole loiter circle inside the fence by the airframe's margin; a fixed-wing's loiter circle no tighter
-  than its turn radius. What fails is refused: never commanded, never published as a plan's waypoint.
+  than its turn radius; a multirotor's turn onto the first waypoint (out to its stopping point along its velocity,
+  then to the waypoint) inside the fence too, as a fast multirotor swings out before it follows a new target. What
+  fails is refused: never commanded, never published as a plan's waypoint.
 - At most one command per min-command-interval of source time.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
+
+import numpy as np
+import numpy.typing as npt
 
 from rssiloc.schemas.messages import AutopilotState, VehiclePosition, Waypoint
 from rssiloc.services.planner.fence import Fence
 from rssiloc.services.planner.search_state import AirframeLimits
+
+Array = npt.NDArray[np.float64]
 
 NS = 1_000_000_000
 POSITION_STALE_S = 3.0  # ingest forwards fixes at >= 1 Hz: three missed ones is a lost link or a lost GPS
@@ -61,6 +69,19 @@ def stale_reason(now_ns: int, position: VehiclePosition | None, newest_estimate_
     return None
 
 
+def stopping_point_xy(here_xy: npt.ArrayLike, velocity_en: npt.ArrayLike, airframe: AirframeLimits) -> Array:
+    """(2,) m: where an aircraft at here_xy (2,) m moving at velocity_en (2,) m/s (east, north) comes to rest if it
+    brakes now, v * response_s + v^2 / (2 brake_mps2) ahead (a multirotor turning onto a new target swings out about
+    that far first); here itself for an airframe without brake_mps2."""
+    here = np.asarray(here_xy, dtype=float)
+    vel = np.asarray(velocity_en, dtype=float)
+    speed = float(np.hypot(*vel))
+    if airframe.brake_mps2 <= 0.0 or speed < 1e-6:
+        return here.copy()
+    ahead = speed * airframe.response_s + speed**2 / (2.0 * airframe.brake_mps2)
+    return np.asarray(here + vel / speed * ahead, dtype=float)
+
+
 def path_reason(position: VehiclePosition, waypoints: Sequence[Waypoint], fence: Fence, alt_min_m: float,
                 alt_max_m: float, airframe: AirframeLimits) -> str | None:
     """None when the whole path may be flown: from the aircraft's position through each waypoint in turn, every
@@ -81,6 +102,15 @@ def path_reason(position: VehiclePosition, waypoints: Sequence[Waypoint], fence:
     points = [(position.lat, position.lon)] + [(wp.lat, wp.lon) for wp in waypoints]
     if not fence.contains_path(points[:2], 0.0):
         return "the path to waypoint 1 leaves the fence"
+    if airframe.brake_mps2 > 0.0:  # the turn onto the new target: out to the stopping point, then to waypoint 1
+        here = fence.to_local(position.lat, position.lon)
+        stop = stopping_point_xy(here[0], (position.ve_mps, position.vn_mps), airframe)[None, :]
+        wp1 = fence.to_local(waypoints[0].lat, waypoints[0].lon)
+        if not bool(fence.segments_inside_xy(here, stop, 0.0)[0]):
+            return (f"at {math.hypot(position.ve_mps, position.vn_mps):.1f} m/s its stopping point is outside "
+                    "the fence: no turn now")
+        if not bool(fence.segments_inside_xy(stop, wp1, 0.0)[0]):
+            return "the turn to waypoint 1 from its stopping point leaves the fence"
     for i in range(1, len(points) - 1):
         if not fence.contains_path(points[i:i + 2], margin):
             return f"the path from waypoint {i} to {i + 1} leaves the fence (margin {margin:g} m)"

@@ -43,6 +43,7 @@ from scipy.spatial import cKDTree
 
 from rssiloc.schemas.messages import Estimate, Waypoint
 from rssiloc.services.planner import candidates as cand
+from rssiloc.services.planner import safety
 from rssiloc.services.planner.posterior import grid_posterior, modes
 from rssiloc.services.planner.search_state import ChannelView, Decision, SearchState
 from rssiloc.services.runtime.geo import LocalFrame
@@ -75,7 +76,7 @@ EXPLORE_FRACTION = 0.6  # the exploration loop's size, as a fraction of the fenc
 EXPLORE_LOOKAHEAD_M = 80.0  # the exploration carrot's distance ahead along the loop
 TEMPER = 4.0  # the grid posterior's readings count once per this many correlation distances of track
 OTHERS_WEIGHT = 0.5  # the share of the plan's information bought about the grid posterior's other places
-MIN_SEARCH_SAMPLES = 40  # the exploration loop goes on until an estimate has this many samples: ml's first fits
+MIN_SEARCH_SAMPLES = 60  # the exploration loop goes on until an estimate has this many samples: ml's first fits
 # on a short arc are erratic (95% radii of 20 m 200 m off in the simulator), and a plan about a wrong point confirms it
 MAX_SCALE_M = 400.0  # the candidate rings' scale is the 95% radius clamped to [MIN_SCALE_M, MAX_SCALE_M]
 MIN_SCALE_M = 40.0
@@ -358,9 +359,16 @@ def _legs_ok(state: SearchState, here: Array, targets: Array) -> npt.NDArray[np.
     """(T,) the straight leg from here to each target (T, 2) m (fence frame) may be flown."""
     starts = np.broadcast_to(here, targets.shape)
     # as the safety gate checks it: the leg itself inside the fence (the aircraft may be flying along its edge, inside
-    # the margin), the target inside by the margin
-    return np.asarray(state.fence.segments_inside_xy(starts, targets, 0.0)
-                      & state.fence.points_inside_xy(targets, max(state.airframe.fence_margin_m, EDGE_MARGIN_M)))
+    # the margin), the target inside by the margin, and a multirotor's turn (out to its stopping point, then on)
+    ok = (state.fence.segments_inside_xy(starts, targets, 0.0)
+          & state.fence.points_inside_xy(targets, max(state.airframe.fence_margin_m, EDGE_MARGIN_M)))
+    if state.airframe.brake_mps2 > 0.0:
+        pos = state.position
+        stop = safety.stopping_point_xy(here, (pos.ve_mps, pos.vn_mps), state.airframe)
+        if not bool(state.fence.segments_inside_xy(here[None, :], stop[None, :], 0.0)[0]):
+            return np.zeros(len(targets), dtype=bool)
+        ok &= state.fence.segments_inside_xy(np.broadcast_to(stop, targets.shape), targets, 0.0)
+    return np.asarray(ok)
 
 
 def _tracks_ok(state: SearchState, here: Array, paths: Array, targets: Array) -> npt.NDArray[np.bool_]:

@@ -3,6 +3,8 @@ and loiter circle, and the command interval, all in source time."""
 
 from __future__ import annotations
 
+import pytest
+
 from rssiloc.schemas.messages import AutopilotState, VehiclePosition, Waypoint
 from rssiloc.services.planner import safety
 from rssiloc.services.planner.fence import Fence, parse_fence
@@ -99,3 +101,30 @@ def test_interval() -> None:
     assert safety.interval_reason(T0, None, 2.0) is None
     assert safety.interval_reason(T0 + 2 * NS - 1, T0, 2.0) is not None
     assert safety.interval_reason(T0 + 2 * NS, T0, 2.0) is None
+
+
+def test_a_fast_multirotor_turns_only_where_its_swing_stays_inside() -> None:
+    """A multirotor at speed swings out to its stopping point (v * response_s + v^2 / (2 brake)) before it follows a
+    new target: a turn whose swing leaves the fence is refused, the same turn slower or farther in is not, and a
+    fixed-wing (no brake modelled) is checked as before."""
+    fence, frame = square()
+    v = 12.0
+    ahead = v * MULTIROTOR.response_s + v**2 / (2.0 * MULTIROTOR.brake_mps2)  # 48 m at 12 m/s
+    stop = safety.stopping_point_xy((0.0, 460.0), (0.0, v), MULTIROTOR)
+    assert stop == pytest.approx((0.0, 460.0 + ahead))
+    assert safety.stopping_point_xy((3.0, 4.0), (0.0, 0.0), MULTIROTOR) == pytest.approx((3.0, 4.0))
+    assert safety.stopping_point_xy((3.0, 4.0), (0.0, v), FIXED_WING) == pytest.approx((3.0, 4.0))
+    west = (at(frame, -200, 460),)  # a turn west, 40 m inside the north edge
+
+    def moving(y: float, vn: float) -> VehiclePosition:
+        p = pos(frame, 0, y)
+        return VehiclePosition(p.t_ns, "v1", p.lat, p.lon, 100.0, 40.0, vn_mps=vn)
+
+    why = safety.path_reason(moving(460, v), west, fence, 30, 50, MULTIROTOR)
+    assert why is not None and "stopping point" in why  # 460 + 48 > 500
+    assert safety.path_reason(moving(460, 4.0), west, fence, 30, 50, MULTIROTOR) is None  # 8 m: inside
+    assert safety.path_reason(moving(400, v), (at(frame, -200, 400),), fence, 30, 50, MULTIROTOR) is None
+    assert safety.path_reason(moving(460, v), (at(frame, 0, 480),), fence, 30, 50, MULTIROTOR) is not None
+    inner = (at(frame, -200, 380),)  # its loiter circle inside the margin
+    assert safety.path_reason(moving(460, v), inner, fence, 30, 50, FIXED_WING) is None
+    assert safety.path_reason(moving(460, v), inner, fence, 30, 50, MULTIROTOR) is not None
