@@ -7,8 +7,9 @@ States of the plan (GuidancePlan.state):
             command per --min-command-interval-s)
   holding   --engage but the autopilot is not in GUIDED (or its heartbeat is stale), or the strategy failed: nothing
             is commanded; the pilot's switch into GUIDED is what starts the planner commanding
-  found     the step a channel's 95% radius first came down to --found-radius-m: nothing commanded this step; the
-            next steps search the next channel
+  found     the step a channel is first found: CONFIRM_ESTIMATES estimates in a row (ml's first fits on a short
+            track can be confidently wrong) with a 95% radius <= --found-radius-m, none ambiguous, each within
+            --found-radius-m of the one before; nothing commanded this step; the next steps search the next channel
   stale     positions or estimates are too old: nothing commanded (the autopilot's failsafe owns a lost link)
   refused   the strategy's path failed the fence or altitude gate, or the aircraft is outside the fence: nothing
             commanded, no waypoint published
@@ -47,6 +48,9 @@ AFTER_FOUND = ("hand-back", "refine")  # what every channel found leads to (--af
 RETARGET_M = 10.0  # a new target closer than this to the commanded one is not worth a command over the radio
 RETARGET_ALT_M = 2.0
 MAX_WAYPOINTS = 64  # GuidancePlan.waypoints' bound
+# found takes this many qualifying estimates in a row: bench_search afar-twin, 6 of 50 flights were "found" on one
+# estimate 23-164 m off (r95 13-18 m) that the next estimate did not confirm
+CONFIRM_ESTIMATES = 2
 
 Choose = Callable[[SearchState, int], Decision]
 
@@ -118,6 +122,8 @@ class Planner:
     _was_guided: bool = False
     _handback: Waypoint | None = None
     _handback_sent: bool = False
+    # per channel: the qualifying estimates in a row so far (t_ns, lat, lon of the newest) toward found
+    _streak: dict[int, tuple[int, int, float, float]] = field(default_factory=dict)
     _search_channel: int | None = None
     _done_reason: str = ""
     _withheld: bool = False
@@ -228,11 +234,25 @@ class Planner:
 
     # -- pieces ----------------------------------------------------------------------------------------------------
     def _update_found(self, channels: Mapping[int, ChannelView]) -> list[int]:
+        """Channels found by this step's estimates (the module docstring's rule); each new estimate counted once."""
         newly = []
+        r = self.config.found_radius_m
         for ch in sorted(channels):
             est = channels[ch].estimate
-            if (ch not in self.found and est is not None and est.radius95_m is not None
-                    and est.radius95_m <= self.config.found_radius_m and not est.ambiguous):
+            if ch in self.found or est is None:
+                continue
+            prev = self._streak.get(ch)
+            if prev is not None and prev[1] == est.t_ns:
+                continue  # the estimate already counted at an earlier step
+            ok = est.radius95_m is not None and est.radius95_m <= r and not est.ambiguous
+            if not ok:
+                self._streak[ch] = (0, est.t_ns, est.lat, est.lon)
+                continue
+            run = 1
+            if prev is not None and prev[0] > 0 and float(geodesic_distance_m(prev[2], prev[3], est.lat, est.lon)) <= r:
+                run = prev[0] + 1
+            self._streak[ch] = (run, est.t_ns, est.lat, est.lon)
+            if run >= CONFIRM_ESTIMATES:
                 self.found.add(ch)
                 newly.append(ch)
         return newly

@@ -25,8 +25,10 @@ the fence is dropped before scoring, as the safety gate would refuse it.
 Until a channel's estimate has MIN_SEARCH_SAMPLES samples the aircraft chases a carrot EXPLORE_LOOKAHEAD_M ahead on a
 loop at EXPLORE_FRACTION of the fence's box: readings at a spread of ranges from every side, which ml's
 self-calibration of P0 and n needs.
-A channel whose estimate has a 95% radius <= found_radius_m (and is not ambiguous) is treated as found; with no
-channel left the decision has no waypoints (the service decides what "done" flies), unless the state asks to refine
+The channels the planner has found (state.found) are left; one whose estimate qualifies (is_found) but is not yet
+confirmed by the planner is still searched (its gain is capped near nothing, so it yields to any unfound channel, and
+the aircraft flies on to new readings rather than hovering while the next estimate confirms it); with no channel left
+the decision has no waypoints (the service decides what "done" flies), unless the state asks to refine
 (--after-found refine): then the found channels are searched on, as if the found radius were REFINE_FRACTION of it
 (the time left buys a tighter fix, and flying on keeps the readings new where a hover would not).
 """
@@ -96,7 +98,7 @@ def choose(state: SearchState, now_ns: int) -> Decision:
         return Decision([], None, reason="time budget used")
     fence = state.fence
     live = {c: ch for c, ch in sorted(state.channels.items())
-            if c not in state.found and not is_found(ch.estimate, state.found_radius_m) and _usable(ch.estimate)
+            if c not in state.found and _usable(ch.estimate)
             and ch.estimate is not None and ch.estimate.n_samples >= MIN_SEARCH_SAMPLES}
     ring = fence.rings_xy[0]
     box = np.array([ring[:, 0].min(), ring[:, 1].min(), ring[:, 0].max(), ring[:, 1].max()])
@@ -108,8 +110,7 @@ def choose(state: SearchState, now_ns: int) -> Decision:
             d = _search(tighter, here, box, refine, alt)
             return dataclasses.replace(d, reason=f"refining the found: {d.reason}"[:256])
     if not live:
-        if state.channels and all(c in state.found or is_found(ch.estimate, state.found_radius_m)
-                                  for c, ch in state.channels.items()):
+        if state.channels and all(c in state.found for c in state.channels):
             return Decision([], None, reason="every channel heard is found")
         return _explore(state, here, box, alt)
     return _search(state, here, box, live, alt)

@@ -202,17 +202,19 @@ def test_found_next_channel_then_hand_back_once() -> None:
     planner = Planner(config(), script)
     run = fly(planner, world, 40)
     states = {t: p.state for t, p, _c in run}
-    assert states[10.0] == "found" and states[20.0] == "found" and states[21.0] == "done" and states[39.0] == "done"
+    # found on the second qualifying estimate in a row (CONFIRM_ESTIMATES): one a second here
+    assert states[10.0] == "engaged" and states[11.0] == "found" and states[21.0] == "found"
+    assert states[22.0] == "done" and states[39.0] == "done"
     channels = {t: p.channel for t, p, _c in run}
     assert channels[5.0] == 0 and channels[15.0] == 1
-    assert run[10][1].found == (0,) and run[-1][1].found == (0, 1)
-    after = [c for t, _p, c in run if c is not None and t >= 20]
+    assert run[11][1].found == (0,) and run[-1][1].found == (0, 1)
+    after = [c for t, _p, c in run if c is not None and t >= 21]
     assert len(after) == 1  # the hand-back, and nothing more
     hold = after[0]
     est1 = estimate(T0, 1, 12.0, x=-200.0)
     assert (hold.lat, hold.lon, hold.rel_alt_m) == pytest.approx((est1.lat, est1.lon, 40.0))
     assert run[-1][1].waypoints[0].lat == pytest.approx(est1.lat)
-    assert all(s.found >= {0} for s in script.calls[10:])  # the strategy is told what is found
+    assert all(s.found >= {0} for s in script.calls[11:])  # the strategy is told what is found
 
 
 def test_time_budget_hands_back() -> None:
@@ -228,7 +230,7 @@ def test_hand_back_outside_fence_holds_at_the_aircraft() -> None:
     world = World(estimates={0: lambda t: estimate(T0 + int(t * NS), 0, 10.0, x=900.0)})  # found, outside the box
     planner = Planner(config(), Script())
     run = fly(planner, world, 5)
-    hold = [c for _t, _p, c in run if c is not None]
+    hold = [c for t, _p, c in run if c is not None and t >= 1]  # found at 1 s, on the second estimate
     here = wp(0, 0)
     assert len(hold) == 1 and (hold[0].lat, hold[0].lon) == pytest.approx((here.lat, here.lon))
 
@@ -271,13 +273,32 @@ def test_after_found_refine_flies_on_until_the_budget_then_hands_back() -> None:
     planner = Planner(config(after_found="refine", time_budget_s=30.0), script)
     run = fly(planner, world, 40)
     states = {t: p.state for t, p, _c in run}
-    assert states[10.0] == "found" and states[20.0] == "engaged" and states[29.0] == "engaged"
+    assert states[11.0] == "found" and states[20.0] == "engaged" and states[29.0] == "engaged"
     assert states[31.0] == "done" and "time budget" in (run[-1][1].reason or "")
     assert all(s.refine for s in script.calls if s.found == frozenset({0}))
     assert not any(s.refine for s in script.calls if not s.found)
-    refining = [c for t, _p, c in run if c is not None and 10 < t < 30]
+    refining = [c for t, _p, c in run if c is not None and 11 < t < 30]
     assert refining  # it went on commanding while refining
     late = [c for t, _p, c in run if c is not None and t >= 30]
     assert len(late) == 1  # the hand-back, and nothing more
     with pytest.raises(ValueError, match="after_found"):
         config(after_found="rtl")
+
+
+def test_found_takes_two_agreeing_estimates_in_a_row() -> None:
+    """One confident estimate is not enough (ml's first fits can be confidently wrong): found needs CONFIRM_ESTIMATES
+    qualifying estimates in a row, each within the found radius of the one before; the same estimate seen at two
+    steps counts once."""
+    # t < 10: r95 80; 10: a confident fix at x = 100; 11: confident but 150 m away; 12, 13: confident at x = 250
+    def est(t: float) -> Estimate:
+        r95 = 80.0 if t < 10 else 15.0
+        x = 100.0 if t < 11 else 250.0 if t >= 12 else 400.0
+        return estimate(T0 + int(t * NS), 0, r95, x=x)
+
+    planner = Planner(config(), Script())
+    states = {t: p.state for t, p, _c in fly(planner, World(estimates={0: est}), 15)}
+    assert [states[t] for t in (10.0, 11.0, 12.0, 13.0)] == ["engaged", "engaged", "engaged", "found"]
+    # an estimate published once and seen at several steps: never confirms itself
+    once = estimate(T0, 0, 15.0)
+    again = Planner(config(), Script())
+    assert {p.state for _t, p, _c in fly(again, World(estimates={0: lambda t: once}), 20)} == {"engaged"}

@@ -177,8 +177,11 @@ def test_found_channels_are_left_and_all_found_is_no_waypoint() -> None:
     assert not strategy.is_found(estimate(0.0, 0.0, (36.0, 0.0, 36.0), 15.0, ambiguous=True), 20.0)
     d = strategy.choose(state({0: small, 1: big}, position(0.0, 0.0)), 10**18)
     assert d.channel == 1
-    d = strategy.choose(state({0: small, 1: big}, position(0.0, 0.0), found=frozenset({1})), 10**18)
+    d = strategy.choose(state({0: small, 1: big}, position(0.0, 0.0), found=frozenset({0, 1})), 10**18)
     assert d.waypoints == [] and "found" in d.reason
+    # qualifying but not yet confirmed by the planner (not in state.found): still flown about, no hover meanwhile
+    d = strategy.choose(state({0: small, 1: big}, position(0.0, 0.0), found=frozenset({1})), 10**18)
+    assert d.waypoints and d.channel == 0
     d = strategy.choose(state({0: big}, position(0.0, 0.0), time_left_s=0.0), 10**18)
     assert d.waypoints == [] and "budget" in d.reason
 
@@ -280,7 +283,7 @@ def test_refine_flies_on_about_the_found_channels() -> None:
     """--after-found refine: with every channel found the strategy still plans, about the found estimates, and its
     waypoint stays near them (the region is shrunk on toward REFINE_FRACTION x the found radius)."""
     small = estimate(-100.0, 0.0, (36.0, 0.0, 36.0), 15.0, channel=0)
-    found = dataclasses.replace(state({0: small}, position(0.0, 0.0)), refine=True)
+    found = dataclasses.replace(state({0: small}, position(0.0, 0.0), found=frozenset({0})), refine=True)
     d = strategy.choose(found, 10**18)
     assert d.waypoints and d.channel == 0 and d.reason.startswith("refining the found")
     x, y = local(d.waypoints[0].lat, d.waypoints[0].lon)
