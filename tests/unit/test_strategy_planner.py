@@ -291,3 +291,26 @@ def test_refine_flies_on_about_the_found_channels() -> None:
     assert d.information_gain is not None and d.information_gain > 0.0  # a 15 m region still has something to buy
     # refine asks nothing of a channel without a usable estimate: then it is the exploration as before
     assert strategy.choose(dataclasses.replace(found, channels={}), 10**18).channel is None
+
+
+def test_fixed_wing_track_check_equals_the_segment_test() -> None:
+    """_tracks_ok tests most track points by a half-step margin instead of every segment: on 100 seeded random
+    fences and 50 random tracks each it agrees with the exact segment-by-segment test (plus the loiter circle)."""
+    rng = np.random.default_rng(1)
+    tested = 0
+    for _ in range(100):
+        ang = np.linspace(0.0, 2.0 * np.pi, 8)[:-1] + rng.uniform(0.0, 0.5, 7)
+        rad = rng.uniform(500.0, 900.0, 7)
+        ring = [ll(float(r * np.cos(a)), float(r * np.sin(a))) for a, r in zip(ang, rad, strict=True)]
+        fence = parse_fence({"type": "Polygon", "coordinates": [[[lon, lat] for lat, lon in [*ring, ring[0]]]]})
+        here = rng.uniform(-300.0, 300.0, 2)
+        paths = here + np.cumsum(rng.normal(0.0, 20.0, (50, 60, 2)), axis=1)
+        st = state({}, position(float(here[0]), float(here[1])), fence=fence, airframe=FIXED_WING)
+        got = strategy._tracks_ok(st, here, paths, paths[:, -1])
+        pts = np.concatenate((np.broadcast_to(here, (50, 1, 2)), paths), axis=1)
+        seg = fence.segments_inside_xy(pts[:, :-1].reshape(-1, 2), pts[:, 1:].reshape(-1, 2), 0.0).reshape(50, 60)
+        want = seg.all(axis=1) & fence.circles_inside_xy(paths[:, -1], FIXED_WING.loiter_radius_m,
+                                                          FIXED_WING.fence_margin_m)
+        assert np.array_equal(got, want)
+        tested += int(want.sum())
+    assert tested > 100  # both outcomes occur
