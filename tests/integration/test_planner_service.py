@@ -235,10 +235,14 @@ def test_restarted_planner_resumes_from_the_bus(bus: LocalBus, tmp_path: Path) -
     n_before = len(feed.plan_list())
     states = {}
     for t in range(20, 40):
-        states[t] = feed.second(t, planner=second).state
-    # its first step may come before its first position (stale); the first with one knows channel 0 is found
+        states[t] = feed.second(t, estimates=est(t), planner=second).state
+    # its first step may come before its first position (stale); found takes two agreeing estimates in a row
+    # (machine.CONFIRM_ESTIMATES): the cached one and the first new one (or, when its first step came before the
+    # cached one arrived, the first two new ones), so channel 0 is found again within two steps
     fresh = next(p for p in feed.plan_list()[n_before:] if p.state != "stale")
-    assert fresh.found == (0,) and fresh.t_ns <= T0 + 21 * NS, fresh
+    assert fresh.t_ns <= T0 + 21 * NS, fresh
+    again = next(p for p in feed.plan_list()[n_before:] if p.found)
+    assert again.found == (0,) and again.t_ns <= T0 + 22 * NS, again
     dones = [t for t, s in states.items() if s == "done"]
     assert dones, (states, second.log()[-3000:])
     done_at = dones[0]
