@@ -25,10 +25,12 @@ import numpy as np
 import numpy.typing as npt
 
 from rssiloc.schemas.messages import AutopilotState, VehiclePosition, Waypoint
+from rssiloc.services.planner import candidates as cand
 from rssiloc.services.planner.fence import Fence
 from rssiloc.services.planner.search_state import AirframeLimits
 
 Array = npt.NDArray[np.float64]
+MAX_TURN_CHECK_S = 120  # a fixed-wing's turn-limited track to waypoint 1 is checked this far at most (s at cruise)
 
 NS = 1_000_000_000
 POSITION_STALE_S = 3.0  # ingest forwards fixes at >= 1 Hz: three missed ones is a lost link or a lost GPS
@@ -82,6 +84,39 @@ def stopping_point_xy(here_xy: npt.ArrayLike, velocity_en: npt.ArrayLike, airfra
     return np.asarray(here + vel / speed * ahead, dtype=float)
 
 
+def tracks_inside(fence: Fence, here_xy: Array, paths_xy: Array) -> npt.NDArray[np.bool_]:
+    """(C,) each predicted track (C, K, 2) m from here_xy (2,) m stays inside the fence. A point at least half a step
+    from every edge has the whole disc of that radius inside, so both steps through it are: tracks whose every point
+    passes that (most) need no segment test; the others (near the edge, where the aircraft may fly along it) get the
+    exact test of each segment at margin 0 (5x cheaper than testing every segment against every edge)."""
+    c, k = paths_xy.shape[:2]
+    pts = np.concatenate((np.broadcast_to(here_xy, (c, 1, 2)), paths_xy), axis=1)
+    step = float(np.hypot(*np.diff(pts, axis=1).reshape(-1, 2).T).max())
+    ok = np.asarray(fence.points_inside_xy(pts.reshape(-1, 2), max(0.5 * step, 1e-6)).reshape(c, k + 1).all(axis=1),
+                    dtype=bool)
+    near = np.flatnonzero(~ok)
+    if near.size:
+        seg = fence.segments_inside_xy(pts[near, :-1].reshape(-1, 2), pts[near, 1:].reshape(-1, 2), 0.0)
+        ok[near] = seg.reshape(near.size, k).all(axis=1)
+    return ok
+
+
+def heading_rad(position: VehiclePosition) -> float:
+    """The track angle from north, clockwise, radians: the velocity's when moving (> 1 m/s), else the heading."""
+    if math.hypot(position.ve_mps, position.vn_mps) > 1.0:
+        return math.atan2(position.ve_mps, position.vn_mps)
+    return math.radians(position.heading_deg or 0.0)
+
+
+def turn_track_xy(here_xy: Array, heading: float, target_xy: Array, airframe: AirframeLimits) -> Array:
+    """(1, K, 2) m: a fixed-wing's turn-limited track (candidates.fixed_wing_paths, at cruise, 1 s steps) from here to
+    target's loiter circle, long enough to reach it (the distance plus a half turn, at most MAX_TURN_CHECK_S)."""
+    dist = float(np.hypot(*(target_xy - here_xy)))
+    k = int(min(math.ceil((dist + math.pi * airframe.min_turn_radius_m) / airframe.cruise_mps) + 1, MAX_TURN_CHECK_S))
+    return cand.fixed_wing_paths((float(here_xy[0]), float(here_xy[1])), heading, target_xy[None, :],
+                                 airframe.cruise_mps, airframe.min_turn_radius_m, airframe.loiter_radius_m, k, 1.0)
+
+
 def path_reason(position: VehiclePosition, waypoints: Sequence[Waypoint], fence: Fence, alt_min_m: float,
                 alt_max_m: float, airframe: AirframeLimits) -> str | None:
     """None when the whole path may be flown: from the aircraft's position through each waypoint in turn, every
@@ -111,6 +146,11 @@ def path_reason(position: VehiclePosition, waypoints: Sequence[Waypoint], fence:
                     "the fence: no turn now")
         if not bool(fence.segments_inside_xy(stop, wp1, 0.0)[0]):
             return "the turn to waypoint 1 from its stopping point leaves the fence"
+    if airframe.min_turn_radius_m > 0.0:  # a fixed-wing cannot fly the straight leg: its turn-limited track instead
+        here = fence.to_local(position.lat, position.lon)[0]
+        wp1 = fence.to_local(waypoints[0].lat, waypoints[0].lon)[0]
+        if not bool(tracks_inside(fence, here, turn_track_xy(here, heading_rad(position), wp1, airframe))[0]):
+            return "the turn-limited track to waypoint 1 leaves the fence"
     for i in range(1, len(points) - 1):
         if not fence.contains_path(points[i:i + 2], margin):
             return f"the path from waypoint {i} to {i + 1} leaves the fence (margin {margin:g} m)"

@@ -295,8 +295,7 @@ def _search(state: SearchState, here: Array, box: Array, live: dict[int, Channel
         paths, fly_s = cand.multirotor_paths(h, targets, speed, k, READING_INTERVAL_S)
         denom = fly_s + OVERHEAD_S
     else:
-        heading = (math.atan2(vel[0], vel[1]) if float(np.hypot(*vel)) > 1.0
-                   else math.radians(pos.heading_deg or 0.0))
+        heading = safety.heading_rad(pos)
         paths = cand.fixed_wing_paths(h, heading, targets, speed, af.min_turn_radius_m, af.loiter_radius_m, k,
                                       READING_INTERVAL_S)
         ok = _tracks_ok(state, here, paths, targets)
@@ -374,21 +373,9 @@ def _legs_ok(state: SearchState, here: Array, targets: Array) -> npt.NDArray[np.
 
 def _tracks_ok(state: SearchState, here: Array, paths: Array, targets: Array) -> npt.NDArray[np.bool_]:
     """(C,) a fixed-wing's predicted track (C, K, 2) m and its whole loiter circle about each target stay inside."""
-    c, k = paths.shape[:2]
-    fence = state.fence
-    pts = np.concatenate((np.broadcast_to(here, (c, 1, 2)), paths), axis=1)
-    # a point at least half a step from every edge has the whole disc of that radius inside, so both steps through it
-    # are: tracks whose every point passes that (most) need no segment test; the others (near the edge, where the
-    # aircraft may fly along it) get the exact test of each segment at margin 0
-    step = float(np.hypot(*np.diff(pts, axis=1).reshape(-1, 2).T).max())
-    ok = np.asarray(fence.points_inside_xy(pts.reshape(-1, 2), max(0.5 * step, 1e-6)).reshape(c, k + 1).all(axis=1),
-                    dtype=bool)
-    near = np.flatnonzero(~ok)
-    if near.size:
-        seg = fence.segments_inside_xy(pts[near, :-1].reshape(-1, 2), pts[near, 1:].reshape(-1, 2), 0.0)
-        ok[near] = seg.reshape(near.size, k).all(axis=1)
+    ok = safety.tracks_inside(state.fence, here, paths)
     r = max(state.airframe.loiter_radius_m, state.airframe.min_turn_radius_m)
-    return np.asarray(ok & fence.circles_inside_xy(targets, r, state.airframe.fence_margin_m))
+    return np.asarray(ok & state.fence.circles_inside_xy(targets, r, state.airframe.fence_margin_m))
 
 
 __all__ = ["ML_COVERAGE_INFLATION", "carrot", "choose", "explore_loop", "is_found", "linearisation", "score_paths"]

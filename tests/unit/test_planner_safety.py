@@ -105,8 +105,8 @@ def test_interval() -> None:
 
 def test_a_fast_multirotor_turns_only_where_its_swing_stays_inside() -> None:
     """A multirotor at speed swings out to its stopping point (v * response_s + v^2 / (2 brake)) before it follows a
-    new target: a turn whose swing leaves the fence is refused, the same turn slower or farther in is not, and a
-    fixed-wing (no brake modelled) is checked as before."""
+    new target: a turn whose swing leaves the fence is refused, the same turn slower or farther in is not; a
+    fixed-wing (no brake) is checked along its turn-limited track instead."""
     fence, frame = square()
     v = 12.0
     ahead = v * MULTIROTOR.response_s + v**2 / (2.0 * MULTIROTOR.brake_mps2)  # 48 m at 12 m/s
@@ -126,5 +126,11 @@ def test_a_fast_multirotor_turns_only_where_its_swing_stays_inside() -> None:
     assert safety.path_reason(moving(400, v), (at(frame, -200, 400),), fence, 30, 50, MULTIROTOR) is None
     assert safety.path_reason(moving(460, v), (at(frame, 0, 480),), fence, 30, 50, MULTIROTOR) is not None
     inner = (at(frame, -200, 380),)  # its loiter circle inside the margin
-    assert safety.path_reason(moving(460, v), inner, fence, 30, 50, FIXED_WING) is None
     assert safety.path_reason(moving(460, v), inner, fence, 30, 50, MULTIROTOR) is not None
+    # a fixed-wing has no stopping point but a turn radius (58 m at cruise): heading north 40 m from the edge it
+    # cannot turn back inside; heading west there, it can
+    why = safety.path_reason(moving(460, v), inner, fence, 30, 50, FIXED_WING)
+    assert why is not None and "turn-limited track" in why
+    p = pos(frame, 0, 460)
+    west_bound = VehiclePosition(p.t_ns, "v1", p.lat, p.lon, 100.0, 40.0, ve_mps=-20.0)
+    assert safety.path_reason(west_bound, inner, fence, 30, 50, FIXED_WING) is None
