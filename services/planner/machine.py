@@ -29,6 +29,8 @@ import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 
+import msgspec
+
 from rssiloc.schemas.messages import (
     AutopilotState,
     GuidanceAck,
@@ -51,6 +53,9 @@ MAX_WAYPOINTS = 64  # GuidancePlan.waypoints' bound
 # found takes this many qualifying estimates in a row: bench_search afar-twin, 6 of 50 flights were "found" on one
 # estimate 23-164 m off (r95 13-18 m) that the next estimate did not confirm
 CONFIRM_ESTIMATES = 2
+# a hold over the estimate that only the aircraft's momentum refuses (a fast multirotor's swing) waits this long (s of
+# source time) for the turn to pass the gate before the hand-back holds where the aircraft is instead
+HANDBACK_WAIT_S = 15.0
 
 Choose = Callable[[SearchState, int], Decision]
 
@@ -122,7 +127,9 @@ class Planner:
     _was_guided: bool = False
     _handback: Waypoint | None = None
     _handback_sent: bool = False
-    # per channel: the qualifying estimates in a row so far (t_ns, lat, lon of the newest) toward found
+    _handback_ready: bool = False  # the hand-back point passes the gate now (else it waits, HANDBACK_WAIT_S)
+    _done_ns: int = 0
+    # per channel toward found: (qualifying estimates in a row so far, t_ns, lat, lon of the newest estimate)
     _streak: dict[int, tuple[int, int, float, float]] = field(default_factory=dict)
     _search_channel: int | None = None
     _done_reason: str = ""
@@ -183,7 +190,8 @@ class Planner:
         all_found = bool(searched) and searched <= self.found
         if not self.done and (time_left_s <= 0 or (all_found and cfg.after_found == "hand-back")):
             self.done = True
-            self._handback = self._handback_point(inputs, position)
+            self._done_ns = now
+            self._handback = self._handback_point(inputs, position, now)
             why = "time budget spent" if time_left_s <= 0 else "every channel found"
             self.count("done")
             self._done_reason = why
@@ -267,23 +275,35 @@ class Planner:
         view = channels.get(channel) if channel is not None else None
         return view.estimate.radius95_m if view is not None and view.estimate is not None else None
 
-    def _handback_point(self, inputs: Inputs, position: VehiclePosition) -> Waypoint | None:
+    def _handback_point(self, inputs: Inputs, position: VehiclePosition, now: int) -> Waypoint | None:
         """Where to hold at the end: over the last found (else the searched) channel's estimate, else over the
-        aircraft itself; None when neither path passes the gate."""
+        aircraft itself; None when neither path passes the gate. An estimate refused only for the aircraft's momentum
+        (it passes at rest) is kept, not ready, for HANDBACK_WAIT_S: the aircraft flies on to its last target, inside,
+        and slows; sets _handback_ready."""
         cfg = self.config
         radius = cfg.airframe.loiter_radius_m
-        candidates = []
+        self._handback_ready = False
+
+        def gate(wp: Waypoint, at: VehiclePosition) -> bool:
+            return safety.path_reason(at, (wp,), cfg.fence, cfg.alt_min_m, cfg.alt_max_m, cfg.airframe) is None
+
         order = [self._search_channel] if self._search_channel is not None else []
         order += sorted(self.found, reverse=True)
         for ch in order:
             view = inputs.channels.get(ch) if ch is not None else None
             if view is not None and view.estimate is not None:
-                candidates.append(Waypoint(view.estimate.lat, view.estimate.lon, cfg.alt_m, radius))
+                wp = Waypoint(view.estimate.lat, view.estimate.lon, cfg.alt_m, radius)
+                if gate(wp, position):
+                    self._handback_ready = True
+                    return wp
+                at_rest = msgspec.structs.replace(position, vn_mps=0.0, ve_mps=0.0)
+                if gate(wp, at_rest) and (now - self._done_ns) < HANDBACK_WAIT_S * NS:
+                    return wp
                 break
-        candidates.append(Waypoint(position.lat, position.lon, cfg.alt_m, radius))
-        for wp in candidates:
-            if safety.path_reason(position, (wp,), cfg.fence, cfg.alt_min_m, cfg.alt_max_m, cfg.airframe) is None:
-                return wp
+        here = Waypoint(position.lat, position.lon, cfg.alt_m, radius)
+        if gate(here, position):
+            self._handback_ready = True
+            return here
         self.count("handback_refused")
         return None
 
@@ -292,10 +312,13 @@ class Planner:
         wps = (self._handback,) if self._handback is not None else ()
         reason = self._done_reason or "done"
         command = None
-        if self.config.engage and not self._handback_sent and self._handback is not None:
+        if self.config.engage and not self._handback_sent:
             if guided is not None:
                 self._handback_sent = True  # the pilot has it (not GUIDED): the planner gives nothing more
-            else:
+            elif not self._handback_ready:
+                self._handback = self._handback_point(inputs, position, now)  # waiting for the turn to pass the gate
+                wps = (self._handback,) if self._handback is not None else ()
+            if not self._handback_sent and self._handback is not None and self._handback_ready:
                 command = self._maybe_command(now, self._handback, None, None, guided_now, force=True)
                 if command is not None:
                     self._handback_sent = True

@@ -20,7 +20,7 @@ from rssiloc.schemas.messages import (
     Waypoint,
 )
 from rssiloc.services.planner.fence import Fence, parse_fence
-from rssiloc.services.planner.machine import Inputs, Planner, PlannerConfig
+from rssiloc.services.planner.machine import HANDBACK_WAIT_S, Inputs, Planner, PlannerConfig
 from rssiloc.services.planner.search_state import MULTIROTOR, ChannelView, Decision, SampleTrack, SearchState
 from rssiloc.services.runtime.geo import LocalFrame
 
@@ -76,11 +76,14 @@ class World:
     estimates: dict[int, Callable[[float], Estimate | None]] = field(
         default_factory=lambda: {0: lambda t: estimate(T0 + int(t * NS) - NS)})
     position_age_s: Callable[[float], float] = lambda t: 0.0
+    where: Callable[[float], tuple[float, float, float]] = lambda t: (0.0, 0.0, 0.0)  # x, y m, north velocity m/s
 
     def inputs(self, t_s: float) -> Inputs:
         now = T0 + int(t_s * NS)
-        here = wp(0, 0)
-        pos = VehiclePosition(now - int(self.position_age_s(t_s) * NS), "v1", here.lat, here.lon, 50.0, 40.0)
+        x, y, vn = self.where(t_s)
+        here = wp(x, y)
+        pos = VehiclePosition(now - int(self.position_age_s(t_s) * NS), "v1", here.lat, here.lon, 50.0, 40.0,
+                              vn_mps=vn)
         g = self.guided(t_s)
         ap = AutopilotState(now, "v1", 3, 2, 217, 4 if g else 5, "GUIDED" if g else "LOITER", g, True)
         chans = {ch: ChannelView(ch, f(t_s), None, SampleTrack.empty()) for ch, f in self.estimates.items()}
@@ -302,3 +305,23 @@ def test_found_takes_two_agreeing_estimates_in_a_row() -> None:
     once = estimate(T0, 0, 15.0)
     again = Planner(config(), Script())
     assert {p.state for _t, p, _c in fly(again, World(estimates={0: lambda t: once}), 20)} == {"engaged"}
+
+
+def test_hand_back_waits_for_a_fast_multirotor_to_turn_inside() -> None:
+    """At the hand-back a multirotor racing north 40 m from the fence could not turn to the estimate inside it: the
+    planner waits (the aircraft flies on to its last target and slows) and holds over the estimate once the turn
+    passes the gate; only past HANDBACK_WAIT_S would it hold where the aircraft is instead."""
+    world = World(where=lambda t: (0.0, 460.0, 12.0 if t < 8 else 0.0))
+    planner = Planner(config(time_budget_s=5.0), Script())
+    run = fly(planner, world, 12)
+    late = [(t, c) for t, _p, c in run if c is not None and t >= 5]
+    assert len(late) == 1 and late[0][0] == 8.0, late  # not while it races north; at once when it can turn
+    est = estimate(T0)
+    assert (late[0][1].lat, late[0][1].lon) == pytest.approx((est.lat, est.lon))
+    assert {p.state for t, p, _c in run if t >= 5} == {"done"}
+    assert all(p.waypoints for t, p, _c in run if t >= 5)  # the pending hold point is in the plans meanwhile
+    # never able to turn: after the wait it holds where the aircraft is
+    racing = World(where=lambda t: (0.0, 460.0, 12.0))
+    run = fly(Planner(config(time_budget_s=5.0), Script()), racing, 5 + HANDBACK_WAIT_S + 3)
+    late = [(t, c) for t, _p, c in run if c is not None and t >= 5]
+    assert len(late) <= 1 and all(t >= 5 + HANDBACK_WAIT_S for t, _c in late), late
