@@ -3,7 +3,6 @@ reused as ml's start; and the engine's estimates unchanged by the refactor (dige
 
 from __future__ import annotations
 
-import hashlib
 from collections.abc import Sequence
 from typing import Any
 
@@ -19,27 +18,41 @@ from rssiloc.services.estimator.engine import (
     Estimator,
     FixedCalibration,
 )
+from tests.support.pinned import check_pinned
 from tests.support.synthetic import flight
 
-# computed on commit 5663662 (the if/elif chain, svd computed twice): methods, fixed calibration, attitude ->
-# (digest of every estimate but its compute time, count); re-pinned by issue 14 (ml's start grid on a subset, ml's
-# own Huber LM solver): against the pins before it every estimate moved <= 0.7 m and its r95 <= 3.6% (early
-# iterations whose Huber cost is flat: the solver ends lower than scipy's trf), the ambiguity flags unchanged; and
-# again when radius_for became the exact circle_radius (brentq's xtol had left every r95 ~1e-7 off; no other field)
+# pinned on commit 5663662 (the if/elif chain, svd computed twice); re-pinned by issue 14 (ml's own Huber LM solver:
+# every estimate moved <= 0.7 m, r95 <= 3.6%) and when radius_for became the exact circle_radius. Compared within
+# tolerances (tests/support/pinned.py): exact float hashes differed across CPUs and BLAS kernels.
 PINNED = [
-    (("ml", "svd", "paper", "paper-rms"), FixedCalibration(-40.0, 1.0, 2.0), False, "0de6ddde2e679642", 28),
-    (("ml", "svd"), None, True, "d0d634cd0ef75f8f", 8),
-    (("ml", "svd", "paper"), FixedCalibration(-42.0, 1.0, 2.2), True, "a5c24121133d32ad", 21),
+    ("engine_all_methods_fixed", ("ml", "svd", "paper", "paper-rms"), FixedCalibration(-40.0, 1.0, 2.0), False, 28),
+    ("engine_ml_svd_attitude", ("ml", "svd"), None, True, 8),
+    ("engine_three_methods_attitude", ("ml", "svd", "paper"), FixedCalibration(-42.0, 1.0, 2.2), True, 21),
 ]
+# (rtol, atol) per field: positions to ~0.1 m (1e-6 deg), spreads to 0.1%; counts, times and flags exactly
+TOLERANCE = {"lat": (0.0, 1e-6), "lon": (0.0, 1e-6), "mirror_lat": (0.0, 1e-6), "mirror_lon": (0.0, 1e-6),
+             "iteration_error": (1e-3, 0.05), "radius95_m": (1e-3, 0.01), "cov_ee_m2": (1e-3, 0.01),
+             "cov_en_m2": (1e-3, 0.01), "cov_nn_m2": (1e-3, 0.01), "p0_dbm": (1e-5, 1e-4), "n": (1e-5, 1e-5),
+             "d0_m": (0.0, 1e-9), "t_s": (0.0, 0.0), "n_samples": (0.0, 0.0), "iteration": (0.0, 0.0),
+             "n_nodes": (0.0, 0.0), "ambiguous": (0.0, 0.0)}
 
 
-def digest(ests: Sequence[Estimate]) -> str:
-    h = hashlib.sha256()
-    for e in ests:
-        h.update(repr((e.t_ns, e.method, e.lat, e.lon, e.n_samples, e.iteration, e.iteration_error, e.n_nodes,
-                       e.p0_dbm, e.d0_m, e.n, e.calibration_source, e.cov_ee_m2, e.cov_en_m2, e.cov_nn_m2,
-                       e.radius95_m, e.ambiguous, e.mirror_lat, e.mirror_lon)).encode())
-    return h.hexdigest()[:16]
+def columns(ests: Sequence[Estimate]) -> dict[str, list[Any]]:
+    """Every field but the compute time, as numbers (None as NaN; t_ns as seconds after the first estimate)."""
+    def num(x: float | None) -> float:
+        return float("nan") if x is None else float(x)
+
+    t0 = min(e.t_ns for e in ests)
+    return {"t_s": [(e.t_ns - t0) / 1e9 for e in ests],
+            "lat": [e.lat for e in ests], "lon": [e.lon for e in ests],
+            "n_samples": [e.n_samples for e in ests], "iteration": [e.iteration for e in ests],
+            "iteration_error": [num(e.iteration_error) for e in ests], "n_nodes": [num(e.n_nodes) for e in ests],
+            "p0_dbm": [num(e.p0_dbm) for e in ests], "d0_m": [num(e.d0_m) for e in ests], "n": [num(e.n) for e in ests],
+            "calibration_source": [e.calibration_source for e in ests], "method": [e.method for e in ests],
+            "cov_ee_m2": [num(e.cov_ee_m2) for e in ests], "cov_en_m2": [num(e.cov_en_m2) for e in ests],
+            "cov_nn_m2": [num(e.cov_nn_m2) for e in ests], "radius95_m": [num(e.radius95_m) for e in ests],
+            "ambiguous": [float(e.ambiguous) for e in ests],
+            "mirror_lat": [num(e.mirror_lat) for e in ests], "mirror_lon": [num(e.mirror_lon) for e in ests]}
 
 
 def run(methods: tuple[str, ...], fixed: FixedCalibration | None, attitude: bool) -> list[Estimate]:
@@ -54,12 +67,12 @@ def run(methods: tuple[str, ...], fixed: FixedCalibration | None, attitude: bool
 
 
 @pytest.mark.timeout(60)
-@pytest.mark.parametrize(("methods", "fixed", "attitude", "want", "count"), PINNED)
-def test_estimates_unchanged_by_the_method_table(methods: tuple[str, ...], fixed: FixedCalibration | None,
-                                                 attitude: bool, want: str, count: int) -> None:
+@pytest.mark.parametrize(("pin", "methods", "fixed", "attitude", "count"), PINNED)
+def test_estimates_unchanged_by_the_method_table(pin: str, methods: tuple[str, ...], fixed: FixedCalibration | None,
+                                                 attitude: bool, count: int) -> None:
     ests = run(methods, fixed, attitude)
     assert len(ests) == count
-    assert digest(ests) == want
+    check_pinned(pin, columns(ests), tolerance=TOLERANCE)
 
 
 def test_the_table_is_the_method_list() -> None:
