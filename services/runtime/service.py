@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import faulthandler
+import json
 import logging
 import os
 import re
@@ -16,8 +17,11 @@ import signal
 import socket
 import sys
 import threading
+import time
 from collections.abc import Callable, Sequence
 from typing import NoReturn, Protocol
+
+import zenoh
 
 from rssiloc.schemas import keys
 from rssiloc.services.runtime.bus import Bus
@@ -89,6 +93,48 @@ def install_stop_handlers(stop: threading.Event) -> None:
     faulthandler.register(signal.SIGUSR1, all_threads=True)
 
 
+WAIT_LOG_FIRST_S, WAIT_LOG_MAX_S = 1.0, 30.0  # "waiting for ..." after 1 s, then at doubling intervals up to 30 s
+STOP_POLL_S = 0.1  # how often the main thread looks at the stop event while a session opens (signals within 1 s)
+
+
+def open_bus(config: zenoh.Config, stop: threading.Event, log: logging.Logger) -> Bus | None:
+    """The service's session, opened on a worker thread so that SIGINT/SIGTERM still stop the process while zenoh
+    waits for an unreachable router (zenoh.open blocks in native code, where Python runs no signal handler). Logs
+    what it waits for at doubling intervals; None when `stop` came first (the worker is a daemon: it ends with the
+    process). zenoh itself retries the connection with its own exponential backoff (connect/retry)."""
+    opened: list[Bus] = []
+    failed: list[BaseException] = []
+
+    def worker() -> None:
+        try:
+            opened.append(Bus.open(config, Counters(log)))
+        except BaseException as exc:  # handed to the main thread, which raises it as service_main always did
+            failed.append(exc)
+
+    thread = threading.Thread(target=worker, name="zenoh-open", daemon=True)
+    thread.start()
+    started, next_log = time.monotonic(), WAIT_LOG_FIRST_S  # the wall clock only paces a log line here
+    while thread.is_alive():
+        if stop.wait(STOP_POLL_S):
+            return None
+        waited = time.monotonic() - started
+        if waited >= next_log:
+            log.warning("waiting for %s (%.0f s so far)", ", ".join(connect_endpoints(config)) or "a router",
+                        waited)
+            next_log = min(next_log * 2, next_log + WAIT_LOG_MAX_S)
+    if failed:
+        raise failed[0]
+    return opened[0]
+
+
+def connect_endpoints(config: zenoh.Config) -> list[str]:
+    """The endpoints a session of `config` connects to (a per-mode setting flattened)."""
+    value = json.loads(config.get_json("connect/endpoints"))
+    if isinstance(value, dict):
+        value = [e for v in value.values() if v for e in v]
+    return [str(e) for e in value or []]
+
+
 def service_main(name: str, parser: argparse.ArgumentParser, run: RunFn, argv: Sequence[str] | None,
                  check: CheckFn | None = None) -> int:
     """Parse and check flags (exit 2 with one line, before any session or file), open the bus, run the service until
@@ -105,7 +151,10 @@ def service_main(name: str, parser: argparse.ArgumentParser, run: RunFn, argv: S
     stop = threading.Event()
     install_stop_handlers(stop)
     instance = args.instance or default_instance()
-    bus = Bus.open(config, Counters(log))
+    bus = open_bus(config, stop, log)
+    if bus is None:
+        log.info("stopped before the session opened")
+        return 0
     try:
         def ready() -> None:
             bus.declare_alive(name, instance)
