@@ -50,3 +50,9 @@ def test_unknown_command_is_a_clear_error() -> None:
     result = run("-m", "rssiloc", "fly-to-the-moon")
     assert result.returncode == 2
     assert "unknown command" in result.stderr
+
+
+def test_no_command_prints_usage_and_exits_2() -> None:
+    result = run("-m", "rssiloc")
+    assert result.returncode == 2
+    assert result.stderr.startswith("usage: rssiloc <command>") and result.stdout == ""
