@@ -5,7 +5,7 @@
 Power is uncalibrated (an unknown dB offset), so there is no calibration: ml fits P0 and n itself; svd and paper
 get the offline self-calibration (as `rssiloc estimate` does). The transmitter is on the ground (height 0), the
 take-off and landing minutes are in the logs. Published anchor on the real testbed: 18.2 m mean (RealAdaptRNet).
-Skips (exit 0) when the data directory is absent.
+Without the data directory it says so and exits bench.SKIPPED (3).
 """
 
 from __future__ import annotations
@@ -19,6 +19,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")  # process start, before numpy/skl
 
 import numpy as np
 
+from bench import skipped
 from rssiloc.services.estimator.engine import EngineConfig
 from rssiloc.services.estimator.paper import PaperParams
 from rssiloc.services.offline.estimate import estimate_file
@@ -41,8 +42,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--methods", default="ml,svd,paper")
     args = p.parse_args(argv)
     if not args.data.is_dir():
-        print(f"{args.data} is absent: nothing to measure")
-        return 0
+        return skipped(f"{args.data} is absent: nothing to measure")
     methods = tuple(args.methods.split(","))
     errs: dict[str, list[float]] = {m: [] for m in methods}
     print(f"| run | {' | '.join(m + ' err m' for m in methods)} | ml r95 m | ml P0 dB, n |")

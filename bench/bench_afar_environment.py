@@ -6,7 +6,7 @@ Per run (airborne rows only, alt_m > 20 m; the 30 Hz power averaged per second, 
 least-squares log-distance fit at the TRUE transmitter position (P0 at 100 m, n, on the slant range to a ground
 transmitter), the residuals' standard deviation, and an exponential variogram gamma(h) = nugget + s^2 (1 - exp(-h /
 D)) fitted to the residuals' binned semivariance over horizontal separation h (scipy curve_fit): s is the
-shadowing's standard deviation, D its correlation distance. Skips cleanly (exit 0) when the data is absent.
+shadowing's standard deviation, D its correlation distance. Exits bench.SKIPPED (3) when the data is absent.
 """
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ import numpy as np
 import numpy.typing as npt
 from scipy.optimize import curve_fit
 
+from bench import skipped
 from rssiloc.services.runtime.geo import LocalFrame
 
 Array = npt.NDArray[np.float64]
@@ -81,8 +82,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--data", type=Path, default=DATA)
     args = p.parse_args(argv)
     if not args.data.is_dir():
-        print(f"skipped: {args.data} is absent (the AERPAW AFAR runs live in ../shared/data)")
-        return 0
+        return skipped(f"{args.data} is absent (the AERPAW AFAR runs live in ../shared/data)")
     rows = {run: measure(*per_second(args.data / f"{run}.csv", tr)) for run, tr in TRUTH.items()
             if (args.data / f"{run}.csv").is_file()}
     print("| run | airborne s | closest m | P0 @100 m dB | n | residual sd dB | shadowing sigma dB | "
