@@ -31,7 +31,7 @@ import logging
 import math
 import time
 from collections import OrderedDict
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
 from typing import TypeVar
@@ -58,6 +58,7 @@ CAL_N_SD = 0.3  # ... and its n: a loiter's n is fitted on another link (the bea
 RANK_BUS, RANK_FLAGS, RANK_LOITER = 0, 1, 2
 N_PLAUSIBLE = (1.5, 6.0)  # outdoor path-loss exponents; a loiter fit outside is shadowing, not propagation
 MAX_OFFSET_M = 500_000.0  # a solution this far from the first sample is a numerical runaway, not a transmitter
+MIN_SHORT_TRACK = 10  # offline: a track shorter than one iteration gets an estimate from all its readings from here
 # (vehicle, channel) tracks kept: a fleet of 16 aircraft x 16 channels, all live at once; ~10 kB each when new, and
 # a 1 h flight at 1 Hz is ~0.3 MB, so a full table stays under ~100 MB where 3,000 made-up ids cost 243 MB unbounded
 MAX_TRACKS = 256
@@ -287,6 +288,7 @@ class Estimator:
         for ch in self.channels.values():
             last = ch.track.n // every
             if last == 0:
+                out.estimates.extend(self._short_track(ch))
                 continue
             if ch.papers or all_iterations:
                 for i in range(len(ch.dmax) + 1, last + 1):
@@ -397,13 +399,25 @@ class Estimator:
         return out
 
     # -- estimation ---------------------------------------------------------------------------------------------
-    def _iterate(self, ch: _Channel, i: int, final: bool) -> list[Estimate]:
-        """Iteration i of a channel on samples [0, i*every); an Estimate per method when `final`. Without a
-        calibration only the methods that need none (ml) run."""
-        it = Iteration(ch, i, i * self.config.every, final, self.config)
+    def _short_track(self, ch: _Channel) -> list[Estimate]:
+        """Offline, a track shorter than one iteration (a team's per-stop averages: tens of readings): one estimate
+        from all its readings, by the methods that keep no iteration history (paper's clustering is defined per
+        iteration), once it has MIN_SHORT_TRACK readings."""
+        if ch.track.n < MIN_SHORT_TRACK:
+            return []
+        methods = tuple(m for m in self.config.methods if not METHOD_TABLE[m].keeps_history)
+        if ch.active is None and not _runs_uncalibrated(self.config):
+            return []
+        return self._iterate(ch, 1, final=True, n=ch.track.n, methods=methods)
+
+    def _iterate(self, ch: _Channel, i: int, final: bool, n: int | None = None,
+                 methods: Sequence[str] | None = None) -> list[Estimate]:
+        """Iteration i of a channel on samples [0, n) (default n = i*every); an Estimate per method (default: the
+        configured ones) when `final`. Without a calibration only the methods that need none (ml) run."""
+        it = Iteration(ch, i, i * self.config.every if n is None else n, final, self.config)
         tr = ch.track
         ests: list[Estimate] = []
-        for method in self.config.methods:
+        for method in self.config.methods if methods is None else methods:
             spec = METHOD_TABLE[method]
             if spec.needs_calibration and it.cal is None:
                 continue

@@ -2,8 +2,9 @@
 
 The samples go through exactly the engine the live service runs (engine.Estimator), in file order, so a file gives
 the estimates a live run on the same samples gave. The result per (channel, method) is the last estimate, i.e. the
-one at the last complete iteration (samples beyond the last multiple of --every are not used, as live); a method
-that has no estimate there is reported as skipped, with the reason. --all-iterations gives every iteration's
+one at the last complete iteration (samples beyond the last multiple of --every are not used, as live); a channel
+with fewer readings than one iteration (but at least engine.MIN_SHORT_TRACK) gets its ml/svd estimate from all of
+them; a method that has no estimate is reported as skipped, with the reason. --all-iterations gives every iteration's
 estimate instead (one every --every samples, in order), exactly as the live estimator published them. Rows that
 cannot be readings are skipped and counted, never the whole file.
 """
@@ -32,7 +33,14 @@ from rssiloc.services.estimator.cli_args import (
     parse_channels,
     parse_methods,
 )
-from rssiloc.services.estimator.engine import DEFAULT_METHOD, EngineConfig, Estimator, Rejected
+from rssiloc.services.estimator.engine import (
+    DEFAULT_METHOD,
+    METHOD_TABLE,
+    MIN_SHORT_TRACK,
+    EngineConfig,
+    Estimator,
+    Rejected,
+)
 from rssiloc.services.estimator.paper import spread_ratio
 from rssiloc.services.estimator.selfcal import self_calibrate
 from rssiloc.services.offline.loaders import Columns, Loaded, load
@@ -213,8 +221,9 @@ def skip_reason(engine: Estimator, ch: object, method: str) -> str:
     assert isinstance(ch, _Channel)
     every = engine.config.every
     n = ch.track.n
-    if n < every:
-        return f"{n} samples: fewer than one iteration (--every {every})"
+    if n < every and (n < MIN_SHORT_TRACK or METHOD_TABLE[method].keeps_history):
+        return (f"{n} samples: fewer than {MIN_SHORT_TRACK}" if n < MIN_SHORT_TRACK
+                else f"{n} samples: fewer than one of {method}'s iterations (--every {every})")
     if method != "ml" and ch.active is None:
         return "no calibration: give --p0 --d0 --n or --beacon (a self-calibration needs 5 samples)"
     used = (n // every) * every

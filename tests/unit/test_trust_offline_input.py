@@ -12,7 +12,7 @@ import pytest
 
 from rssiloc.schemas.messages import Estimate
 from rssiloc.services.estimator import ml
-from rssiloc.services.estimator.engine import Beacon, EngineConfig, Estimator, FixedCalibration
+from rssiloc.services.estimator.engine import MIN_SHORT_TRACK, Beacon, EngineConfig, Estimator, FixedCalibration
 from rssiloc.services.offline import estimate as offline
 from rssiloc.services.offline.loaders import MAX_ROW_CHARS, Columns, Loaded, load
 from rssiloc.services.runtime.geo import geodesic_distance_m
@@ -111,12 +111,12 @@ def test_a_method_that_cannot_run_says_why(tmp_path: Path, capsys: pytest.Captur
 
 def test_no_estimate_exits_1_with_the_reason(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     p = tmp_path / "short.csv"
-    p.write_text("\n".join([HEAD, *rows()[:30]]) + "\n")
+    p.write_text("\n".join([HEAD, *rows()[:MIN_SHORT_TRACK - 1]]) + "\n")  # a shorter file uses all its readings
     code, doc, _err = run_json(capsys, str(p), "--method", "ml,svd")
     assert code == 1
     assert doc["estimates"] == []
     assert {s["method"] for s in doc["skipped"]} == {"ml", "svd"}
-    assert all("fewer than one iteration" in s["reason"] for s in doc["skipped"])
+    assert all(f"fewer than {MIN_SHORT_TRACK}" in s["reason"] for s in doc["skipped"])
     empty = tmp_path / "empty.csv"
     empty.write_text(HEAD + "\n1,2\n")
     assert offline.main([str(empty)]) == 1
