@@ -33,6 +33,7 @@ from rssiloc.services.simulator.live import AIRFRAMES, with_airframe
 from rssiloc.services.simulator.mavlink_out import SYSID, Encoders, identity, send
 from rssiloc.services.simulator.scenarios import SCENARIOS, build, fence_geojson
 from rssiloc.services.simulator.sensor_serial import SensorSerial, check_path
+from rssiloc.services.simulator.worlds import FAMILIES
 
 log = logging.getLogger("rssiloc.simulator")
 MAX_DURATION_S = 7 * 86_400.0  # a week of flight; the whole flight is computed in memory before it is sent
@@ -42,6 +43,9 @@ MAX_SPEED = 1e6  # times real time; --max sends without pacing
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="rssiloc simulate", description=__doc__.splitlines()[0])
     p.add_argument("--scenario", default="demo", choices=sorted(SCENARIOS), help="scenario name (default: demo)")
+    p.add_argument("--world", choices=FAMILIES, default=None,
+                   help="fly the scenario in a radio world drawn from this family for the seed (services/simulator/"
+                        "worlds.py; default: the scenario's own channel)")
     p.add_argument("--seed", type=seed, default=0, help="random seed: targets, gusts, GPS error, channel (default 0)")
     p.add_argument("--duration", type=positive(MAX_DURATION_S), default=None, metavar="SIM_SECONDS",
                    help="fly at most this long; a longer duration repeats the survey (default: the whole plan)")
@@ -110,7 +114,7 @@ def check(args: argparse.Namespace) -> None:
 
 def run(bus: Bus, args: argparse.Namespace, stop: threading.Event, ready: Ready) -> int:
     t0 = iso_to_ns(args.start_time) if args.start_time else None
-    scenario = with_airframe(build(args.scenario, args.seed), args.airframe)
+    scenario = with_airframe(build(args.scenario, args.seed, args.world), args.airframe)
     if args.write_fence:
         args.write_fence.write_text(json.dumps(fence_geojson(scenario), indent=1))
         log.info("wrote the %s flight box to %s", args.scenario, args.write_fence)

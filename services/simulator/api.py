@@ -18,7 +18,7 @@ import numpy.typing as npt
 
 from rssiloc.services.runtime.geo import LocalFrame
 from rssiloc.services.simulator import sensor as S
-from rssiloc.services.simulator.channel import ShadowingField, received_power_dbm
+from rssiloc.services.simulator.channel import received_power_dbm, shadowing_for
 from rssiloc.services.simulator.flight import FixedWingFlight, Trajectory, run_steps
 from rssiloc.services.simulator.gps import gps_fixes
 from rssiloc.services.simulator.multirotor import Multirotor, MultirotorFlight
@@ -164,7 +164,7 @@ def simulate(scenario: str | Scenario, seed: int = 0, duration_s: float | None =
     r = np.arange(0, traj.t.size, read_every)
     reads = np.full((r.size, N_CHANNELS), -np.inf)
     for link in sc.links:
-        shadow = ShadowingField(link.sigma_db, link.shadowing_corr_m, st.shadowing)
+        shadow = shadowing_for(link, st.shadowing)
         p = received_power_dbm(link, shadow, st.fading, traj.x[r], traj.y[r], traj.h[r], traj.roll[r],
                                traj.pitch[r], traj.yaw[r])
         reads[:, link.channel] = S.add_noise(p, model, st.fading)
@@ -173,6 +173,7 @@ def simulate(scenario: str | Scenario, seed: int = 0, duration_s: float | None =
     maxima = S.window_max(reads, per_window)
     rssi = S.quantise(maxima, model)
     rssi[:, unused] = np.nan
+    rssi[S.dropped(np.arange(1, rssi.shape[0] + 1) * model.window_s, model)] = np.nan
 
     # report k (1-based) at t = k * window with the fix of that instant
     fixes_per_report = round(sc.gps.rate_hz / model.rate_hz)
@@ -205,5 +206,6 @@ def simulate(scenario: str | Scenario, seed: int = 0, duration_s: float | None =
         sensor=model, gps=sc.gps, wind=sc.wind, airframe=sc.airframe, survey_area=sc.area,
         patterns=tuple(sc.plan.patterns), flight_plan=tuple(leg_truth(leg, frame) for leg in traj.legs),
         n_scans=int(scans.t_ns.size), duration_s=float(traj.t[-1]),
+        world=sc.world.as_dict() if sc.world is not None else None,
     )
     return SimResult(scans=scans, fixes=fixes, attitude=attitude, sim_truth=truth, trajectory=traj, scenario=sc)

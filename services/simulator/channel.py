@@ -4,6 +4,8 @@ Received power (dBm) = P0(d0) - 10 n log10(d / d0)        log-distance path loss
                        + S(x, y)                         spatially correlated log-normal shadowing (Gudmundson)
                        - L_nlos(x, y)                    excess loss inside NLOS patches (buildings, terrain)
                        + G_rx(attitude, direction) - G_rx,max   receiver antenna pattern relative to its peak
+                       [+ S2(x, y) + G_2ray + G_tx]       a world family's terms (worlds.py): a second shadowing
+                                                          scale, ground reflection, the transmitter's pattern
                        + F                               fast fading (Rician K, Rayleigh K = 0), per sensor read
 P0 comes from Friis at d0 (transmit power, gains, wavelength) plus a per-unit tolerance, so n = 2 is free space.
 
@@ -53,6 +55,12 @@ class Link:
     nlos_patches: tuple[tuple[float, float, float, float], ...] = field(default=())  # (x, y, radius m, loss dB)
     antenna_pattern: bool = False
     role: str = "target"
+    # world-family terms (services/simulator/worlds.py); the defaults leave the channel above unchanged
+    shadowing2_sigma_db: float = 0.0  # a second, larger-scale shadowing field (terrain) on top of the first
+    shadowing2_corr_m: float = 0.0
+    ground_eps_r: float | None = None  # two-ray ground reflection off flat ground of this relative permittivity
+    polarisation: str = "v"  # "v" | "h": the reflection coefficient's polarisation (both antennas alike)
+    tx_pattern: bool = False  # the transmitter's vertical dipole pattern (null overhead) as well
 
 
 class ShadowingField:
@@ -79,6 +87,57 @@ class ShadowingField:
             arg = np.outer(xa[i:i + CHUNK], self.k[:, 0]) + np.outer(ya[i:i + CHUNK], self.k[:, 1]) + self.phase
             out[i:i + CHUNK] = np.cos(arg).sum(axis=1) * self.scale
         return out
+
+
+class SummedField:
+    """Two shadowing fields added (independent scales: local clutter and terrain): (N,) x, y m -> (N,) dB."""
+
+    def __init__(self, first: ShadowingField, second: ShadowingField) -> None:
+        self.first, self.second = first, second
+        self.sigma_db = math.hypot(first.sigma_db, second.sigma_db)
+
+    def __call__(self, x: npt.ArrayLike, y: npt.ArrayLike) -> Array:
+        return np.asarray(self.first(x, y) + self.second(x, y), dtype=float)
+
+
+def shadowing_for(link: Link, rng: np.random.Generator) -> ShadowingField | SummedField:
+    """The link's shadowing realisation: its field, plus the second scale's when it has one (drawn after, so a
+    link without one draws exactly what it always did)."""
+    first = ShadowingField(link.sigma_db, link.shadowing_corr_m, rng)
+    if link.shadowing2_sigma_db <= 0.0:
+        return first
+    return SummedField(first, ShadowingField(link.shadowing2_sigma_db, link.shadowing2_corr_m, rng))
+
+
+def two_ray_gain_db(link: Link, x: Array, y: Array, h: Array) -> Array:
+    """The ground reflection's effect on received power relative to the direct path alone, dB: 20 log10 |1 + G
+    (d / d_r) exp(-j k (d_r - d))| with G the Fresnel reflection coefficient of flat ground (relative permittivity
+    ground_eps_r, lossless) at the grazing angle, for the link's polarisation. Heights above the ground (home)."""
+    assert link.ground_eps_r is not None
+    ht = max(link.height_m, 0.05)
+    hr = np.maximum(h, 0.05)
+    ground = np.hypot(x - link.x, y - link.y)
+    d = np.sqrt(ground**2 + (hr - ht) ** 2)
+    d_r = np.sqrt(ground**2 + (hr + ht) ** 2)
+    sin_psi = (hr + ht) / np.maximum(d_r, 1e-9)
+    cos2 = 1.0 - sin_psi**2
+    root = np.sqrt(link.ground_eps_r - cos2)
+    eps = link.ground_eps_r if link.polarisation == "v" else 1.0
+    gamma = (eps * sin_psi - root) / (eps * sin_psi + root)
+    k = 2.0 * math.pi * link.freq_hz / C_LIGHT
+    field_ratio = 1.0 + gamma * (d / np.maximum(d_r, 1e-9)) * np.exp(-1j * k * (d_r - d))
+    return np.asarray(20.0 * np.log10(np.maximum(np.abs(field_ratio), 1e-3)), dtype=float)
+
+
+def tx_pattern_gain_db(link: Link, x: Array, y: Array, h: Array) -> Array:
+    """A vertical half-wave dipole at the transmitter, relative to its peak (<= 0 dB): broadside at the horizon,
+    the null overhead (a UAV passing over a ground beacon sees it fade)."""
+    ground = np.hypot(x - link.x, y - link.y)
+    dz = h - link.height_m
+    cos_a = dz / np.maximum(np.hypot(ground, dz), 1e-9)  # angle from the dipole's (vertical) axis
+    sin_a = np.sqrt(np.maximum(1.0 - cos_a * cos_a, 1e-6))
+    pattern = (np.cos(0.5 * np.pi * cos_a) / sin_a) ** 2
+    return np.asarray(10.0 * np.log10(np.maximum(pattern, 1e-3)), dtype=float)
 
 
 def slant_range_m(link: Link, x: Array, y: Array, h: Array) -> Array:
@@ -141,14 +200,17 @@ def fading_of_draws(link: Link, re_n: Array, im_n: Array, in_nlos: npt.NDArray[n
     return np.asarray(10.0 * np.log10(np.maximum(re * re + im * im, 1e-12)), dtype=float)
 
 
-def received_power_dbm(link: Link, shadow: ShadowingField, rng: np.random.Generator, x: Array, y: Array, h: Array,
+Shadow = ShadowingField | SummedField
+
+
+def received_power_dbm(link: Link, shadow: Shadow, rng: np.random.Generator, x: Array, y: Array, h: Array,
                        roll: Array, pitch: Array, yaw: Array) -> Array:
     """Power at the receiver input (dBm) at each read position; all inputs shape (N,), output (N,)."""
     p, in_nlos = _slow_power_dbm(link, shadow, x, y, h, roll, pitch, yaw)
     return np.asarray(p + fading_db(link, rng, x.shape, in_nlos), dtype=float)
 
 
-def received_power_of_draws(link: Link, shadow: ShadowingField, re_n: Array, im_n: Array, x: Array, y: Array,
+def received_power_of_draws(link: Link, shadow: Shadow, re_n: Array, im_n: Array, x: Array, y: Array,
                             h: Array, roll: Array, pitch: Array, yaw: Array) -> Array:
     """`received_power_dbm` with the fading's normal draws given (re_n, im_n: shape (N,)): the same numbers for
     the same draws, read by read (the live simulator draws them up front and uses them as it flies)."""
@@ -156,7 +218,7 @@ def received_power_of_draws(link: Link, shadow: ShadowingField, re_n: Array, im_
     return np.asarray(p + fading_of_draws(link, re_n, im_n, in_nlos), dtype=float)
 
 
-def _slow_power_dbm(link: Link, shadow: ShadowingField, x: Array, y: Array, h: Array, roll: Array, pitch: Array,
+def _slow_power_dbm(link: Link, shadow: Shadow, x: Array, y: Array, h: Array, roll: Array, pitch: Array,
                     yaw: Array) -> tuple[Array, npt.NDArray[np.bool_] | None]:
     """Path loss, shadowing, NLOS loss and antenna gain (dBm), and which reads are in NLOS (None: no patches)."""
     p: Array = mean_power_dbm(link, slant_range_m(link, x, y, h)) + shadow(x, y)
@@ -167,4 +229,8 @@ def _slow_power_dbm(link: Link, shadow: ShadowingField, x: Array, y: Array, h: A
         in_nlos = loss > 0.5 * min(patch[3] for patch in link.nlos_patches)
     if link.antenna_pattern:
         p = p + antenna_gain_db(link, x, y, h, roll, pitch, yaw)
+    if link.ground_eps_r is not None:
+        p = p + two_ray_gain_db(link, x, y, h)
+    if link.tx_pattern:
+        p = p + tx_pattern_gain_db(link, x, y, h)
     return p, in_nlos

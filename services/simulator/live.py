@@ -29,7 +29,7 @@ from rssiloc.services.runtime.geo import LocalFrame
 from rssiloc.services.simulator import modes as M
 from rssiloc.services.simulator import sensor as S
 from rssiloc.services.simulator.api import DT_S, N_CHANNELS, VEHICLE_SYSID, SimResult, flight_of, iso_to_ns, leg_truth
-from rssiloc.services.simulator.channel import ShadowingField, received_power_of_draws
+from rssiloc.services.simulator.channel import received_power_of_draws, shadowing_for
 from rssiloc.services.simulator.flight import Airframe, StepRecord, Trajectory
 from rssiloc.services.simulator.gps import fix_every, gps_errors
 from rssiloc.services.simulator.guidance import (
@@ -108,7 +108,7 @@ class LiveFlight:
         n_reads = len(range(0, n, self._read_every))
         self._links = []
         for link in sc.links:
-            shadow = ShadowingField(link.sigma_db, link.shadowing_corr_m, st.shadowing)
+            shadow = shadowing_for(link, st.shadowing)
             if link.fading == "none":
                 re_n = im_n = np.zeros(n_reads)
             else:
@@ -189,7 +189,8 @@ class LiveFlight:
             sensor=sc.sensor, gps=sc.gps, wind=sc.wind, airframe=sc.airframe, survey_area=sc.area,
             patterns=tuple(sc.plan.patterns),
             flight_plan=tuple(leg_truth(leg, self.frame) for leg in flown),
-            n_scans=self._scans, duration_s=float(last_t))
+            n_scans=self._scans, duration_s=float(last_t),
+            world=sc.world.as_dict() if sc.world is not None else None)
 
     def position_xy(self) -> tuple[float, float, float]:
         """The true position now: x east, y north, h above home (m)."""
@@ -325,6 +326,8 @@ class LiveFlight:
             window[:, link.channel] = S.add_noise_of_draws(p, model, exp_n[lo:hi])
         rssi = S.quantise(S.window_max(window, w), model)[0]
         rssi[[c for c in range(N_CHANNELS) if c not in self._used]] = np.nan
+        if S.dropped(k * model.window_s, model):
+            rssi[:] = np.nan
         self.report_due, self.last_rssi = True, rssi
         self._scans += 1
         yaw_w = (yaw_up + PI) % TWO_PI - PI

@@ -25,6 +25,7 @@ same hardware: the same Pt and gains, so P0 at d0 agrees within the unit toleran
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -33,6 +34,7 @@ import numpy as np
 
 from rssiloc.services.runtime.geo import LocalFrame
 from rssiloc.services.simulator import plan as P
+from rssiloc.services.simulator import worlds as W
 from rssiloc.services.simulator.channel import Link, friis_p0_dbm
 from rssiloc.services.simulator.flight import Airframe, Wind
 from rssiloc.services.simulator.gps import GpsModel
@@ -91,6 +93,7 @@ class Scenario:
     time_budget_s: float | None = None  # the flight's length when none is asked for (None: the whole plan)
     fence: tuple[tuple[float, float], ...] = ()  # the flight box, local x, y m (counter-clockwise; () : derived)
     target_box: tuple[float, float, float, float] | None = None  # where targets may be: x0, y0, x1, y1 m
+    world: W.World | None = None  # the radio world it was put in (in_world), None: the scenario's own channel
 
     @property
     def beacon(self) -> Link:
@@ -342,8 +345,33 @@ def fence_geojson(scenario: str | Scenario, seed: int = 0) -> dict[str, object]:
             "geometry": {"type": "Polygon", "coordinates": [[list(p) for p in fence_of(scenario, seed)]]}}
 
 
-def build(name: str, seed: int = 0) -> Scenario:
+def build(name: str, seed: int = 0, world: str | None = None) -> Scenario:
+    """Scenario `name` for `seed`; with `world`, in that world family's channel (in_world)."""
     try:
-        return SCENARIOS[name](seed)
+        sc = SCENARIOS[name](seed)
     except KeyError:
         raise ValueError(f"unknown scenario {name!r}; choose from {', '.join(SCENARIOS)}") from None
+    return sc if world is None else in_world(sc, world)
+
+
+def in_world(sc: Scenario, family: str) -> Scenario:
+    """`sc` with its channel drawn from world family `family` for its seed (worlds.py): every link's propagation,
+    the targets moved outside the flight box by the world's `outside_m`, the sensor's receiver faults."""
+    w = W.draw(family, sc.seed, sc.area)
+    box_pts = fence_xy(sc)
+    box = (min(p[0] for p in box_pts), min(p[1] for p in box_pts), max(p[0] for p in box_pts),
+           max(p[1] for p in box_pts))
+    links = []
+    for link in sc.links:
+        moved = W.world_link(link, w)
+        if link.role == "target" and w.outside_m > 0.0:
+            x, y = W.pushed_outside(link.x, link.y, box, w.outside_m)
+            moved = dataclasses.replace(moved, x=x, y=y)
+        links.append(moved)
+    s = sc.sensor
+    sensor = dataclasses.replace(
+        s, ceiling_dbm=s.ceiling_dbm if w.ceiling_dbm is None else w.ceiling_dbm,
+        step_db=s.step_db if w.step_db is None else w.step_db, agc_threshold_dbm=w.agc_threshold_dbm,
+        agc_step_db=w.agc_step_db, dropout_fraction=w.dropout_fraction, dropout_burst_s=w.dropout_burst_s,
+        dropout_seed=w.dropout_seed)
+    return dataclasses.replace(sc, name=f"{sc.name}_{family}", links=links, sensor=sensor, world=w)

@@ -8,10 +8,12 @@ out of range reads as noise, which mostly stays below the floor.
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass
 
 import numpy as np
 import numpy.typing as npt
+from scipy.special import ndtri
 
 Array = npt.NDArray[np.float64]
 
@@ -25,14 +27,23 @@ class SensorModel:
     rate_hz: float = 1.0  # reports per second
     read_hz: float = 10.0  # raw reads per second inside a window
     noise_dbm: float = -127.0  # receiver noise power in the 12.5 kHz channel (kTB + noise figure)
+    # a world family's receiver faults (worlds.py); the defaults are the paper's sensor
+    agc_threshold_dbm: float | None = None  # at and above it the AGC's next gain stage reads agc_step_db off
+    agc_step_db: float = 0.0
+    dropout_fraction: float = 0.0  # share of reports lost (serial or radio dropouts), in bursts
+    dropout_burst_s: float = 5.0  # the bursts' typical length, s
+    dropout_seed: int = 0
 
     def to_dict(self) -> dict[str, float]:
         return {k: float(v) for k, v in asdict(self).items()}
 
 
 def quantise(p_dbm: npt.ArrayLike, model: SensorModel) -> Array:
-    """Round to the sensor's step, clip at the ceiling; below the floor -> NaN. Shape preserved."""
+    """Round to the sensor's step, clip at the ceiling; below the floor -> NaN; an AGC step's offset at and above
+    its threshold. Shape preserved."""
     p = np.asarray(p_dbm, dtype=float)
+    if model.agc_threshold_dbm is not None:
+        p = np.where(p >= model.agc_threshold_dbm, p + model.agc_step_db, p)
     q = np.round(p / model.step_db) * model.step_db
     q = np.minimum(q, model.ceiling_dbm)
     return np.where(q < model.floor_dbm, np.nan, q)
@@ -55,3 +66,20 @@ def window_max(reads_dbm: Array, reads_per_window: int) -> Array:
     n_win = reads_dbm.shape[0] // reads_per_window
     blocks = reads_dbm[: n_win * reads_per_window].reshape(n_win, reads_per_window, *reads_dbm.shape[1:])
     return np.asarray(blocks.max(axis=1), dtype=float)
+
+
+DROPOUT_FEATURES = 64
+
+
+def dropped(report_t_s: npt.ArrayLike, model: SensorModel) -> npt.NDArray[np.bool_]:
+    """Which reports (at times report_t_s s since the flight's start, shape any) are lost: where a stationary
+    Gaussian process of time (exponential correlation over dropout_burst_s, seeded) exceeds the quantile that
+    leaves dropout_fraction of the time lost. A pure function of the time, so every replay loses the same reports."""
+    t = np.asarray(report_t_s, dtype=float)
+    if model.dropout_fraction <= 0.0:
+        return np.zeros(t.shape, dtype=bool)
+    rng = np.random.default_rng(model.dropout_seed)
+    omega = rng.standard_cauchy(DROPOUT_FEATURES) / model.dropout_burst_s  # the spectrum of exp(-|dt| / burst)
+    phase = rng.uniform(0.0, 2.0 * np.pi, DROPOUT_FEATURES)
+    g = np.cos(np.multiply.outer(t, omega) + phase).sum(axis=-1) * math.sqrt(2.0 / DROPOUT_FEATURES)
+    return np.asarray(g > float(ndtri(1.0 - model.dropout_fraction)), dtype=bool)

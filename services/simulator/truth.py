@@ -111,6 +111,7 @@ class SimulationTruth:
     flight_plan: tuple[dict[str, Any], ...]
     n_scans: int
     duration_s: float
+    world: dict[str, Any] | None = None  # the world family's parameters (worlds.World.as_dict), None: the scenario's
 
     def as_dict(self) -> dict[str, Any]:
         """The `--truth` JSON document."""
@@ -132,6 +133,7 @@ class SimulationTruth:
             "flight_plan": [dict(leg) for leg in self.flight_plan],
             "n_scans": self.n_scans,
             "duration_s": self.duration_s,
+            **({"world": self.world} if self.world is not None else {}),
         }
 
     def message(self, vehicle: str) -> SimTruth:
