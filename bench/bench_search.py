@@ -40,12 +40,13 @@ import numpy as np
 
 from rssiloc.schemas.messages import AutopilotState, Estimate, GuidanceAck, RssiSample, VehiclePosition, Waypoint
 from rssiloc.services.estimator.engine import EngineConfig, Estimator, Rejected
-from rssiloc.services.planner import strategy
+from rssiloc.services.planner import strategies
 from rssiloc.services.planner.baselines import HillClimb
 from rssiloc.services.planner.fence import Fence, parse_fence
 from rssiloc.services.planner.machine import Inputs, Planner, PlannerConfig
 from rssiloc.services.planner.search_state import AIRFRAMES, ChannelView, Decision, SampleTrack, SearchState
 from rssiloc.services.runtime.geo import haversine_m
+from rssiloc.services.simulator.worlds import FAMILIES
 
 NS = 1_000_000_000
 BUDGET_S = 600.0  # the challenge's 10 minutes
@@ -63,8 +64,10 @@ SCENARIO_SETUP = {  # airframe, altitude above home m, the pilot's switch to GUI
 # --after-found refine (flies on shrinking the found regions until the budget)
 # oracle-circle is no strategy but a reference: circling the TRUE transmitter at ORACLE_RADIUS_M from the switch to
 # GUIDED on, it shows what ml makes of readings taken where they are most informative (not in the default set)
-STRATEGIES = ("info", "info-refine", "lawnmower", "hill-climb", "oracle-circle")
-DEFAULT_STRATEGIES = STRATEGIES[:4]
+# survey: services/planner/coverage.py (the survey's coverage coarse to fine, then new ground about the estimate),
+# with --after-found refine
+STRATEGIES = ("info", "info-refine", "lawnmower", "hill-climb", "oracle-circle", "survey")
+DEFAULT_STRATEGIES = ("info", "info-refine", "lawnmower", "hill-climb")
 ORACLE_RADIUS_M = 50.0
 
 
@@ -76,6 +79,8 @@ class Flight:
     scenario: str
     seed: int
     strategy: str
+    world: str = "none"
+    lag_s: float = 0.0
     hist: dict[int, list[tuple[float, float, float]]] = field(default_factory=dict)
     violations: int = 0
     guided_fixes: int = 0
@@ -135,20 +140,24 @@ class _Tracks:
         return SampleTrack(np.array([x[0] for x in r], dtype=np.int64), a[:, 1], a[:, 2], a[:, 3], a[:, 4], a[:, 5])
 
 
-def fly(scenario: str, seed: int, strat: str, every: int = 10) -> Flight:
-    """Fly one seed with one strategy (module docstring)."""
+def fly(scenario: str, seed: int, strat: str, every: int = 10, world: str = "none", lag_s: float = 0.0) -> Flight:
+    """Fly one seed with one strategy (module docstring) in `world` (a world family, "none": the scenario's own
+    channel), the planner seeing each estimate `lag_s` s of source time after the samples it was computed on."""
     from rssiloc.services.simulator.live import LiveFlight
+    from rssiloc.services.simulator.scenarios import build
 
     t_wall = time.perf_counter()
     af_name, alt, guided_after = SCENARIO_SETUP[scenario]
     airframe = AIRFRAMES[af_name]
-    fl = LiveFlight(scenario, seed, airframe=af_name, guided_after_s=None if strat == "lawnmower" else guided_after,
+    fl = LiveFlight(build(scenario, seed, None if world == "none" else world), seed, airframe=af_name,
+                    guided_after_s=None if strat == "lawnmower" else guided_after,
                     duration_s=BUDGET_S + 1.0)
     t0 = fl.t_ns
     targets = {t.channel: t for t in fl.truth.transmitters if t.role == "target"}
     fence = fence_for(scenario)
     engine = Estimator(EngineConfig(site="gcs", methods=("ml",), every=every, channels=frozenset(targets)))
-    choose: Callable[[SearchState, int], Decision] = strategy.choose
+    # the planner's own table (services/planner/strategies.py): info and info-refine are "info"
+    choose: Callable[[SearchState, int], Decision] = strategies.make("survey" if strat == "survey" else "info")
     if strat == "hill-climb":
         choose = HillClimb(channel=min(targets)).choose
     if strat == "oracle-circle":
@@ -160,8 +169,10 @@ def fly(scenario: str, seed: int, strat: str, every: int = 10) -> Flight:
     planner = Planner(PlannerConfig(vehicle="v1", fence=fence, airframe=airframe, alt_m=alt, alt_min_m=20.0,
                                     alt_max_m=max(100.0, alt), found_radius_m=FOUND_R_M, engage=True,
                                     time_budget_s=BUDGET_S,
-                                    after_found="refine" if strat == "info-refine" else "hand-back"), choose)
-    rec = Flight(scenario, seed, strat, {c: [] for c in targets})
+                                    after_found="refine" if strat in ("info-refine", "survey") else "hand-back"),
+                      choose)
+    rec = Flight(scenario, seed, strat, world, lag_s, {c: [] for c in targets})
+    pending: list[Estimate] = []  # estimates computed but not yet seen by the planner (lag_s)
     tracks = _Tracks()
     latest: dict[int, Estimate] = {}
     pos: VehiclePosition | None = None
@@ -181,7 +192,7 @@ def fly(scenario: str, seed: int, strat: str, every: int = 10) -> Flight:
             except Rejected:
                 continue
             for e in res.estimates:
-                latest[e.channel] = e
+                pending.append(e)
                 tx = targets[e.channel]
                 err = float(haversine_m(e.lat, e.lon, tx.lat, tx.lon))
                 r95 = e.radius95_m if e.radius95_m is not None else math.inf
@@ -195,6 +206,9 @@ def fly(scenario: str, seed: int, strat: str, every: int = 10) -> Flight:
                 rec.violations += not fence.contains_point(float(tla[0]), float(tlo[0]))
         if out.autopilot is not None:
             ap = out.autopilot
+        while pending and now - pending[0].t_ns >= lag_s * NS:  # the estimate reaches the planner lag_s later
+            e = pending.pop(0)
+            latest[e.channel] = e
         if strat == "lawnmower" or now < next_plan:
             continue
         next_plan = now + int(PLAN_EVERY_S * NS)
@@ -241,12 +255,28 @@ def _fmt(v: float) -> str:
     return "never" if math.isinf(v) else ("-" if math.isnan(v) else f"{v:.0f}")
 
 
+def paired_ratios(fs: list[Flight], lawns: list[Flight], st: str, mark_s: float = 600.0) -> list[float]:
+    """Per (seed, channel) flown by both: `st`'s error at mark_s over the lawnmower's (the paired comparison)."""
+    lawn = {(f.seed, c): at(h, mark_s)[0] for f in lawns for c, h in f.hist.items()}
+    out = []
+    for f in fs:
+        if f.strategy != st:
+            continue
+        for c, h in f.hist.items():
+            ref = lawn.get((f.seed, c))
+            if ref is not None and math.isfinite(ref) and ref > 0:
+                out.append(at(h, mark_s)[0] / ref)
+    return out
+
+
 def summarise(flights: list[Flight]) -> None:
-    scen = sorted({f.scenario for f in flights}, key=list(SCENARIO_SETUP).index)
-    for sc in scen:
-        fs = [f for f in flights if f.scenario == sc]
+    groups = sorted({(f.scenario, f.world, f.lag_s) for f in flights},
+                    key=lambda g: (list(SCENARIO_SETUP).index(g[0]), g[1], g[2]))
+    for sc, world, lag in groups:
+        fs = [f for f in flights if (f.scenario, f.world, f.lag_s) == (sc, world, lag)]
         seeds = sorted({f.seed for f in fs})
-        print(f"\n### {sc} ({SCENARIO_SETUP[sc][0]}), {len(seeds)} seeds, seeds {seeds[0]}-{seeds[-1]}\n")
+        print(f"\n### {sc} ({SCENARIO_SETUP[sc][0]}), world {world}, estimate lag {lag:.0f} s, {len(seeds)} seeds, "
+              f"seeds {seeds[0]}-{seeds[-1]}\n")
         print("| strategy | targets | median err 3 min m | p90 3 min | median err 10 min m | p90 10 min | "
               "cover 3 min | cover 10 min | verified found median s | found by 10 min | false found | "
               "time to lawnmower's final median s | fence violations (checks) | commands sent / rejected | "
@@ -280,6 +310,13 @@ def summarise(flights: list[Flight]) -> None:
                   f"{sum(f.violations for f in g)} ({sum(f.guided_fixes for f in g)}) | "
                   f"{sum(f.sent for f in g)} / {sum(f.rejected for f in g)} | {sum(f.gate_refused for f in g)} | "
                   f"{np.mean([f.wall_s for f in g]):.1f} |")
+        lawns = [f for f in flights if (f.scenario, f.world, f.strategy) == (sc, world, "lawnmower")]
+        for st, *_rest in rows:
+            ratios = paired_ratios(fs, lawns, st)
+            if st != "lawnmower" and ratios:
+                r = np.asarray(ratios)
+                print(f"\n{st} / lawnmower at 10 min, paired: median {np.median(r):.2f}, "
+                      f"p90 {np.quantile(r, 0.9):.2f}, worse by > 1.25x on {np.mean(r > 1.25):.0%} of {r.size}")
         if lawn is not None:
             print(f"\nthe lawnmower's 10-minute median error: {goal:.1f} m; median error curve (every 60 s):")
             for st, c in curves.items():
@@ -294,7 +331,7 @@ def _flight_of(d: dict[str, Any]) -> Flight:
     return f
 
 
-def _run(job: tuple[str, int, str, int]) -> Flight:
+def _run(job: tuple[str, int, str, int, str, float]) -> Flight:
     return fly(*job)
 
 
@@ -308,17 +345,25 @@ def main(argv: list[str] | None = None) -> int:
                    help=f"comma list of {', '.join(STRATEGIES)} (default: all but oracle-circle)")
     p.add_argument("--every", type=int, default=10, help="samples per ml estimate (default 10: one every 10 s)")
     p.add_argument("--jobs", type=int, default=1, help="flights in parallel processes (default 1)")
+    p.add_argument("--worlds", default="none",
+                   help="comma list of world families to fly each seed in (services/simulator/worlds.py; "
+                        "none: the scenario's own channel, the default)")
+    p.add_argument("--lags", default="0", help="comma list of estimate lags, s of source time (default 0)")
     p.add_argument("--save", type=Path, help="also write every flight's record here (JSON), for --load")
     p.add_argument("--load", type=Path, nargs="*", default=[],
                    help="summarise these saved records too (flights of other runs, e.g. the baselines)")
     args = p.parse_args(argv)
     scen = [s for s in args.scenarios.split(",") if s]
     strats = [s for s in args.strategies.split(",") if s]
-    bad = [s for s in scen if s not in SCENARIO_SETUP] + [s for s in strats if s not in STRATEGIES]
+    worlds = [w for w in args.worlds.split(",") if w]
+    lags = [float(v) for v in args.lags.split(",") if v]
+    bad = ([s for s in scen if s not in SCENARIO_SETUP] + [s for s in strats if s not in STRATEGIES]
+           + [w for w in worlds if w != "none" and w not in FAMILIES])
     if bad:
-        p.error(f"unknown scenario or strategy: {', '.join(bad)}")
-    jobs = [(sc, seed, st, args.every) for sc in scen for seed in range(args.first_seed, args.first_seed + args.seeds)
-            for st in strats]
+        p.error(f"unknown scenario, strategy or world: {', '.join(bad)}")
+    jobs = [(sc, seed, st, args.every, w, lag) for sc in scen for w in worlds for lag in lags
+            for seed in range(args.first_seed, args.first_seed + args.seeds) for st in strats
+            if not (st == "lawnmower" and lag != lags[0])]  # the lawnmower never reads an estimate: fly it once
     t0 = time.perf_counter()
     if args.jobs > 1:
         with Pool(args.jobs) as pool:

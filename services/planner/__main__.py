@@ -45,10 +45,11 @@ from rssiloc.schemas.messages import (
     ServiceStatus,
     VehiclePosition,
 )
-from rssiloc.services.planner import safety
+from rssiloc.services.planner import safety, strategies
 from rssiloc.services.planner.fence import Fence, FenceError, load_fence
 from rssiloc.services.planner.machine import AFTER_FOUND, DEFAULT_TIME_BUDGET_S, Inputs, Planner, PlannerConfig
 from rssiloc.services.planner.search_state import AIRFRAMES, ChannelView, SampleTrack
+from rssiloc.services.planner.strategies import DEFAULT_STRATEGY, STRATEGY_TABLE
 from rssiloc.services.runtime.arg_types import finite, positive
 from rssiloc.services.runtime.bus import Bus
 from rssiloc.services.runtime.service import Ready, add_common_args, default_instance, service_main
@@ -91,6 +92,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="whose ml estimates to plan on (default onboard: the estimator that survives link loss)")
     p.add_argument("--min-command-interval-s", type=finite(0.5, 3600.0), default=2.0, metavar="S",
                    help="at most one command per S seconds of source time (default 2)")
+    p.add_argument("--strategy", choices=sorted(STRATEGY_TABLE), default=DEFAULT_STRATEGY,
+                   help="how to search: " + "; ".join(f"{k}: {v[1]}" for k, v in STRATEGY_TABLE.items())
+                        + f" (default {DEFAULT_STRATEGY})")
     p.add_argument("--after-found", choices=AFTER_FOUND, default="hand-back",
                    help="once every channel heard is found: hand-back (hold over the last estimate, the default) "
                         "or refine (go on shrinking the found regions until the time budget, then hand back)")
@@ -285,10 +289,8 @@ class Store:
 
 
 def run(bus: Bus, args: argparse.Namespace, stop: threading.Event, ready: Ready) -> int:
-    from rssiloc.services.planner import strategy  # the method: imported here so --help needs no numpy warm-up
-
     config = make_config(args, args.fence_obj)
-    machine = Planner(config, strategy.choose)
+    machine = Planner(config, strategies.make(args.strategy))  # the method imports here: --help needs no warm-up
     store = Store()
     v = args.vehicle
     bus.subscribe(keys.position(v), VehiclePosition, store.on_position)
