@@ -49,7 +49,11 @@ class Relay:
                 if self.cut:
                     conn.close()
                     continue
-                upstream = socket.create_connection(self.target)
+                try:
+                    upstream = socket.create_connection(self.target)
+                except OSError:  # the router is not there (yet): refuse this one as a cut would
+                    conn.close()
+                    continue
                 self.conns += [conn, upstream]
             for a, b in ((conn, upstream), (upstream, conn)):
                 threading.Thread(target=self._pump, args=(a, b), daemon=True).start()
@@ -61,9 +65,10 @@ class Relay:
                 b.sendall(data)
         except OSError:
             pass
-        for s in (a, b):
+        for s in (a, b):  # closed here too: a socket left to the garbage collector is a ResourceWarning (an error)
             with contextlib.suppress(OSError):
                 s.shutdown(socket.SHUT_RDWR)
+            s.close()
 
     def drop(self) -> None:
         with self.lock:
