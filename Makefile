@@ -28,10 +28,14 @@ lint: setup
 
 typecheck: lint
 
+# two workers: most of the suite's time is services and flights waiting on source time, not CPU; the network
+# namespace tests run on one worker, in order (tests/conftest.py: the "netns" group)
+TEST_WORKERS ?= 2
+
 test: setup lint
 	scripts/ensure_net_tools.sh
 	scripts/ensure_chromium.sh
-	$(VENV)/bin/pytest -q
+	$(VENV)/bin/pytest -q -n $(TEST_WORKERS) --dist loadgroup --durations=15
 
 unit: setup
 	$(VENV)/bin/pytest -q tests/unit tests/contract

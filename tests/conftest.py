@@ -7,6 +7,16 @@ import pytest
 
 from tests.harness import LocalBus, local_bus
 
+E2E = Path(__file__).resolve().parent / "e2e"
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """Under pytest-xdist (`make test`), the network-namespace tests run on one worker, one after another: each
+    builds two hosts and a shaped link, and their module fixtures fly one flight for several tests."""
+    for item in items:
+        if Path(str(item.fspath)).is_relative_to(E2E):
+            item.add_marker(pytest.mark.xdist_group("netns"))
+
 
 @pytest.fixture
 def bus(tmp_path: Path) -> Iterator[LocalBus]:
