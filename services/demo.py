@@ -45,6 +45,10 @@ EVERY = 50
 
 
 MAX_SPEED = 1e6  # times real time, as `rssiloc simulate --speed`
+PIPELINE_SPEED = 40.0  # the open-loop demo: estimates need not keep pace with the flight
+# the closed loop: at 40x the estimator fell a minute of flight behind and the planner went stale (issue 26); at 10x
+# it kept up on this 2-core machine
+CLOSED_LOOP_SPEED = 10.0
 MAX_TIMEOUT_S = 86_400.0
 
 
@@ -56,8 +60,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--scenario", default="demo", choices=sorted(SCENARIOS),
                         help="simulator scenario (default: demo)")
     parser.add_argument("--seed", type=seed, default=1, help="simulation seed (default: 1)")
-    parser.add_argument("--speed", type=positive(MAX_SPEED), default=40.0,
-                        help="simulation speed, times real time (default: 40)")
+    parser.add_argument("--speed", type=positive(MAX_SPEED), default=None,
+                        help=f"simulation speed, times real time (default: {PIPELINE_SPEED:g}; --closed-loop "
+                             f"{CLOSED_LOOP_SPEED:g}, as fast as the estimator keeps up on two cores)")
     parser.add_argument("--out-dir", type=Path, default=Path("out/demo"),
                         help="where files go (default: out/demo); an existing flight.mcap is kept and the new "
                              "recording gets the next free name, flight-1.mcap, ...")
@@ -232,7 +237,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.closed_loop:
         from rssiloc.services.planner.closed_loop_demo import run_closed_loop
 
+        args.speed = CLOSED_LOOP_SPEED if args.speed is None else args.speed
         return run_closed_loop(args)
+    args.speed = PIPELINE_SPEED if args.speed is None else args.speed
     try:
         result = run_pipeline(args)
     except (RuntimeError, TimeoutError) as exc:

@@ -1,14 +1,16 @@
 """`rssiloc demo --closed-loop`: the afar search flown twice by real processes on this machine, then a comparison.
 
 Both flights: a Zenoh router on a free loopback port, the recorder, one estimator (`onboard`, ml, an estimate every
-EVERY samples) and ingest as processes, clients of the router with multicast scouting off. The closed loop adds
-`ingest --accept-commands`, `rssiloc planner --engage --after-found refine` (the flight box as its fence, multirotor,
-40 m) and the simulator with `--accept-commands --guided-after GUIDED_AFTER_S`: the simulated pilot switches to
-GUIDED and the planner flies the aircraft. The lawnmower flight is the same seed flown on the scenario's own 30 m
-survey, never GUIDED, with no planner. Printed: for each, the ml estimate's error and 95% radius 3 and 10 minutes
-after the flight's start, the time the planner declared the transmitter found (its plan's `found`), the time to
-verified found (the first estimate with radius95_m <= 20 m and a true error <= 20 m), the commands sent, and the MCAP
-files.
+EVERY samples, calibrated at the first loiter on the truth's beacon, as `rssiloc report` is) and ingest as
+processes, clients of the router with multicast scouting off. The closed loop adds `ingest --accept-commands`,
+`rssiloc planner --engage --after-found refine` (the flight box as its fence, multirotor, 40 m) and the simulator
+with `--accept-commands --guided-after GUIDED_AFTER_S`: the simulated pilot switches to GUIDED and the planner flies
+the aircraft. The lawnmower flight is the same seed flown on the scenario's own 30 m survey, never GUIDED, with no
+planner. Printed: for each, the ml estimate's error and 95% radius 3 and 10 minutes after the flight's start, the
+time the planner declared the transmitter found (its plan's `found`), the time to verified found (the first estimate
+with radius95_m <= 20 m and a true error <= 20 m), the commands sent, the MCAP files, and the `rssiloc report`
+command that recomputes the same estimates from the closed loop's recording. When the planner went stale because
+the estimator fell behind the clock, it says the figures are not valid and exits 3.
 """
 
 from __future__ import annotations
@@ -77,6 +79,8 @@ class FlightResult:
     verified_found_s: float | None
     commands: int
     mcap: Path
+    stale_plans: int = 0  # plans the planner published stale for an estimate too old: the estimator fell behind
+    stale_reason: str = ""
 
 
 def _fly(label: str, args: argparse.Namespace, out: Path, closed: bool, truth: dict[str, Any]) -> FlightResult:
@@ -95,8 +99,9 @@ def _fly(label: str, args: argparse.Namespace, out: Path, closed: bool, truth: d
         bus.session.declare_subscriber(keys.estimate_all(), got.on_estimate)
         bus.session.declare_subscriber(keys.guidance_plan(VEHICLE), got.on_plan)
         rec = bus.start("recorder", "rssiloc", "recorder", "--out", str(mcap))
+        b = truth["beacon"]  # the first loiter's beacon, as `rssiloc report` takes it from the recorded truth
         bus.start("estimator", "rssiloc", "estimator", "--site", "onboard", "--method", "ml", "--every", str(EVERY),
-                  "--instance", "onboard")
+                  "--beacon", f"{b['channel']},{b['lat']},{b['lon']},{b['height_m']}", "--instance", "onboard")
         ingest = ["--mavlink", f"udpin:127.0.0.1:{udp}"] + (["--accept-commands"] if closed else [])
         bus.start("ingest", "rssiloc", "ingest", *ingest)
         bus.wait_alive("recorder", proc=rec)
@@ -140,11 +145,15 @@ def _score(label: str, got: Collected, truth: dict[str, Any], mcap: Path) -> Fli
     verified = next((t for t, err, r in hist if r <= FOUND_R_M and err <= FOUND_R_M), None)
     declared = next(((p.t_ns - t0) / 1e9 for p in got.plans if tx["channel"] in p.found), None)
     commands = max((p.commands_sent for p in got.plans), default=0)
-    return FlightResult(label, errors, declared, verified, commands, mcap)
+    lagged = [p for p in got.plans if p.state == "stale" and "estimate" in (p.reason or "")]
+    return FlightResult(label, errors, declared, verified, commands, mcap, len(lagged),
+                        lagged[-1].reason or "" if lagged else "")
 
 
 def run_closed_loop(args: argparse.Namespace) -> int:
-    """Fly the closed loop and the lawnmower (module docstring), print the comparison; 0 when both flew."""
+    """Fly the closed loop and the lawnmower (module docstring), print the comparison; 0 when both flew and the
+    planner always had fresh estimates, 3 when the estimator fell behind the clock (the figures are then not the
+    strategy's), 1 on a failure."""
     args = argparse.Namespace(**{**vars(args), "scenario": args.scenario if args.scenario in SCENARIOS else SCENARIO})
     out = args.out_dir.resolve()
     out.mkdir(parents=True, exist_ok=True)
@@ -177,4 +186,13 @@ def run_closed_loop(args: argparse.Namespace) -> int:
         print(f"{r.label:<12} {f(e3):>11} {f(r3):>9} {f(e10):>12} {f(r10):>10} {f(r.declared_found_s):>14} "
               f"{f(r.verified_found_s):>16} {r.commands:>8}")
     print("\nMCAP: " + ", ".join(str(r.mcap) for r in results))
+    print(f"the same estimates from a recording (replay = live): rssiloc report {results[0].mcap} --method ml "
+          f"--every {EVERY}")
+    lagged = [r for r in results if r.stale_plans]
+    if lagged:
+        r = lagged[0]
+        print(f"\nrssiloc demo --closed-loop: NOT a valid comparison: the estimator fell behind the {args.speed:g}x "
+              f"flight ({r.label}: {r.stale_plans} stale plans, last: {r.stale_reason}); the planner flew blind. "
+              f"Rerun slower, e.g. --speed {max(1.0, args.speed / 4):g}")
+        return 3
     return 0
