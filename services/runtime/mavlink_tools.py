@@ -5,17 +5,23 @@ copies `rssiloc.xml` into the importable pymavlink's `dialects/v20/` and generat
 protocol 2.0, with that pymavlink's common.xml), so that `mavlogdump.py --dialect rssiloc FLIGHT.tlog` (and any
 `mavutil.mavlink_connection(..., dialect="rssiloc")`) decodes RSSI_SCAN. It writes into pymavlink, so it is run by
 whoever owns that pymavlink (root for a system install, the user for a venv); nothing else ever writes there.
+`--into PATH` installs into another environment's pymavlink instead (MAVProxy's own, say): PATH is that pymavlink's
+package directory, its dialects/v20 directory, or the Python interpreter of that environment. `--json` prints the
+paths as one JSON object.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
+import subprocess
 import sys
 from collections.abc import Sequence
 from pathlib import Path
 
 from rssiloc.services.runtime import mavlink_dialect
-from rssiloc.services.runtime.service import one_line_errors
+from rssiloc.services.runtime.service import arg_error, one_line_errors
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -26,6 +32,10 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--install-pymavlink", action="store_true",
                    help="copy rssiloc.xml into pymavlink's dialects/v20 and generate rssiloc.py there "
                         "(then: mavlogdump.py --dialect rssiloc FLIGHT.tlog)")
+    d.add_argument("--into", type=Path, default=None, metavar="PATH",
+                   help="with --install-pymavlink: another environment's pymavlink (its package directory, its "
+                        "dialects/v20, or that environment's python), e.g. MAVProxy's")
+    d.add_argument("--json", action="store_true", help="print the paths as one JSON object")
     one_line_errors(d)
     return one_line_errors(p)
 
@@ -39,15 +49,44 @@ def install_pymavlink(target: Path | None = None) -> tuple[Path, Path]:
     return xml, module
 
 
+def dialects_dir(path: Path) -> Path:
+    """pymavlink's dialects/v20 for --into PATH: that directory, a pymavlink package directory, or a Python
+    interpreter whose pymavlink it is (ValueError with one line if none of them)."""
+    if path.is_dir() and (path / "common.xml").is_file():
+        return path
+    if path.is_dir() and (path / "dialects" / "v20" / "common.xml").is_file():
+        return path / "dialects" / "v20"
+    if path.is_file() and os.access(path, os.X_OK):
+        code = "import os, pymavlink; print(os.path.dirname(pymavlink.__file__))"
+        try:
+            out = subprocess.run([str(path), "-c", code], capture_output=True, text=True, timeout=60, check=True)
+        except (OSError, subprocess.SubprocessError) as exc:
+            raise ValueError(f"--into {path}: that python has no pymavlink ({exc})") from None
+        return dialects_dir(Path(out.stdout.strip()))
+    raise ValueError(f"--into {path}: not a pymavlink package, its dialects/v20, or a python interpreter")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.into is not None and not args.install_pymavlink:
+        return arg_error("rssiloc mavlink dialect", "--into needs --install-pymavlink")
     if not args.install_pymavlink:
-        print(f"xml     {mavlink_dialect.XML}")
-        print(f"module  {mavlink_dialect.MODULE_PATH}")
-        print(f"pymavlink dialects  {mavlink_dialect.stock_dir()}  (--install-pymavlink puts rssiloc there)")
+        paths = {"xml": str(mavlink_dialect.XML), "module": str(mavlink_dialect.MODULE_PATH),
+                 "pymavlink_dialects": str(mavlink_dialect.stock_dir())}
+        if args.json:
+            print(json.dumps(paths))
+            return 0
+        print(f"xml     {paths['xml']}")
+        print(f"module  {paths['module']}")
+        print(f"pymavlink dialects  {paths['pymavlink_dialects']}  (--install-pymavlink puts rssiloc there)")
         return 0
     try:
-        xml, module = install_pymavlink()
+        target = None if args.into is None else dialects_dir(args.into)
+    except ValueError as exc:
+        return arg_error("rssiloc mavlink dialect", str(exc))
+    try:
+        xml, module = install_pymavlink(target)
     except PermissionError as exc:
         print(f"rssiloc mavlink: cannot write {exc.filename or mavlink_dialect.stock_dir()}: permission denied "
               "(run it as the owner of that pymavlink)", file=sys.stderr)
@@ -55,6 +94,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except mavlink_dialect.DialectError as exc:
         print(f"rssiloc mavlink: {exc}", file=sys.stderr)
         return 1
+    if args.json:
+        print(json.dumps({"installed": [str(xml), str(module)]}))
+        return 0
     print(f"installed {xml}\ninstalled {module}\nnow: mavlogdump.py --dialect rssiloc FLIGHT.tlog")
     return 0
 

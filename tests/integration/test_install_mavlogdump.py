@@ -5,6 +5,7 @@ the shared venv's pymavlink is never modified."""
 from __future__ import annotations
 
 import importlib.metadata
+import json
 import os
 import shutil
 import subprocess
@@ -86,3 +87,39 @@ def test_install_pymavlink_makes_stock_mavlogdump_print_rssi_scan(tmp_path: Path
     assert len(lines) == scans, after.stdout[-3000:]
     assert "time_usec : 1714554000000000" in lines[0] and "rssi : [" in lines[0] and "32767" in lines[0]
     assert stock_state() == stock_before  # the shared venv's pymavlink is untouched
+
+
+@pytest.mark.integration
+@pytest.mark.timeout(120)
+@pytest.mark.parametrize("form", ["package", "dialects", "python"])
+def test_install_into_another_environments_pymavlink(form: str, tmp_path: Path) -> None:
+    """`--into PATH` writes into another environment's pymavlink (MAVProxy's, say), named by its package directory,
+    its dialects/v20 or its python; that environment's stock mavlogdump then decodes RSSI_SCAN."""
+    stock_before = stock_state()
+    path = pymavlink_copy(tmp_path / "pm")
+    v20 = path / "pymavlink" / "dialects" / "v20"
+    if form == "python":  # that environment's interpreter: this python with the copy first on its path
+        into = tmp_path / "other-python"
+        into.write_text(f"#!/bin/sh\nPYTHONPATH={path} exec {sys.executable} \"$@\"\n")
+        into.chmod(0o755)
+    else:
+        into = path / "pymavlink" if form == "package" else v20
+    inst = subprocess.run([sys.executable, "-m", "rssiloc", "mavlink", "dialect", "--install-pymavlink", "--into",
+                           str(into), "--json"], cwd=REPO, capture_output=True, text=True, timeout=60)
+    assert inst.returncode == 0, inst.stderr[-3000:]
+    assert json.loads(inst.stdout)["installed"] == [str(v20 / "rssiloc.xml"), str(v20 / "rssiloc.py")]
+    tlog = tmp_path / "flight.tlog"
+    scans = write_scan_tlog(tlog, n=5)
+    env = {**os.environ, "PYTHONPATH": str(path), "OMP_NUM_THREADS": "1"}
+    dump = [sys.executable, str(stock_script("mavlogdump.py")), "--dialect", "rssiloc", "--types", "RSSI_SCAN",
+            str(tlog)]
+    after = subprocess.run(dump, env=env, cwd=tmp_path, capture_output=True, text=True, timeout=60)
+    assert after.returncode == 0, after.stderr[-3000:]
+    assert sum("RSSI_SCAN {" in line for line in after.stdout.splitlines()) == scans
+    assert stock_state() == stock_before
+
+
+def test_into_a_path_that_is_no_pymavlink_is_a_clear_error(tmp_path: Path) -> None:
+    out = subprocess.run([sys.executable, "-m", "rssiloc", "mavlink", "dialect", "--install-pymavlink", "--into",
+                          str(tmp_path)], cwd=REPO, capture_output=True, text=True, timeout=60)
+    assert out.returncode == 2 and "not a pymavlink package" in out.stderr
