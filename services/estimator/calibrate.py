@@ -9,11 +9,14 @@ t_ns is the time the operator entered it (this machine's clock: for a hand calib
 from __future__ import annotations
 
 import argparse
+import json
 import logging
 import math
 import threading
 import time
 from collections.abc import Sequence
+
+import msgspec
 
 from rssiloc.schemas import keys
 from rssiloc.schemas.messages import Calibration
@@ -36,6 +39,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--vehicle", default="v1", help="vehicle id (default v1, the ingest's id of MAVLink system 1)")
     p.add_argument("--linger", type=float, default=3.0, metavar="S",
                    help="seconds to wait for a subscriber before exiting anyway (default 3)")
+    p.add_argument("--json", action="store_true",
+                   help="print what was published (key, calibration, whether a subscriber matched) as JSON")
     add_common_args(p)
     return p
 
@@ -84,11 +89,14 @@ def run(bus: Bus, args: argparse.Namespace, stop: threading.Event, ready: Ready)
     probe.undeclare()
     log.info("published %s: P0=%.1f dBm at %.0f m, n=%.2f (%s)", key, cal.p0_dbm, cal.d0_m, cal.n,
              "a subscriber matched" if matched else "no subscriber matched")
+    if args.json:
+        print(json.dumps({"key": key, "calibration": msgspec.to_builtins(cal), "matched": matched}))
     return 0
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     return service_main("calibrate", build_parser(), run, argv, check)
+
 
 
 if __name__ == "__main__":

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import pytest
 
 from rssiloc.schemas import keys
@@ -35,9 +37,13 @@ def test_late_calibration_and_two_sites(bus: LocalBus) -> None:
         assert got == []
     # the calibration comes late, by hand: `rssiloc calibrate` (AdvancedPublisher with a cache)
     cal = bus.start("calibrate", "rssiloc.services.estimator.calibrate", "--channel", "0", "--p0", "-40", "--d0", "100",
-                    "--n", "2", "--vehicle", "7")
+                    "--n", "2", "--vehicle", "7", "--json")
     assert cal.popen.wait(30) == 0, cal.log()
     assert "a subscriber matched" in cal.log()
+    printed = json.loads(next(ln for ln in cal.log().splitlines() if ln.startswith("{")))  # --json: what went out
+    assert printed["key"] == keys.calibration("7", 0) and printed["matched"] is True
+    assert (printed["calibration"]["p0_dbm"], printed["calibration"]["n"], printed["calibration"]["source"]) == \
+           (-40.0, 2.0, "manual")
 
     def complete() -> bool:
         final = {(e.site, e.method) for _k, e in got if e.n_samples == N}

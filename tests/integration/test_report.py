@@ -55,3 +55,21 @@ def test_report_of_a_missing_file_is_a_clear_error(tmp_path: Path) -> None:
     run = subprocess.run([sys.executable, "-m", "rssiloc", "report", str(tmp_path / "nope.mcap")],
                          cwd=REPO, env=child_env(), capture_output=True, text=True, timeout=60)
     assert run.returncode == 2 and "no such file" in run.stderr
+
+
+def test_report_json_gives_the_final_estimates_and_their_errors(tmp_path: Path) -> None:
+    result = simulate("demo", seed=3)
+    csv_path, truth_path = tmp_path / "flight.csv", tmp_path / "truth.json"
+    result.write_csv(csv_path)
+    truth_path.write_text(json.dumps(result.truth))
+    out = tmp_path / "report.html"
+    run = subprocess.run([sys.executable, "-m", "rssiloc", "report", str(csv_path), "--truth", str(truth_path),
+                          "--out", str(out), "--method", "ml", "--json", "--log-level", "WARNING"],
+                         cwd=REPO, env=child_env(), capture_output=True, text=True, timeout=100)
+    assert run.returncode == 0, run.stderr
+    doc = json.loads(run.stdout)
+    assert doc["report"] == str(out) and out.is_file() and doc["every"] == 50
+    (ch,) = doc["channels"]
+    ml = ch["final"]["ml"]
+    assert ch["channel"] == result.truth["transmitters"][0]["channel"] and ml["n_samples"] % 50 == 0
+    assert 0.0 <= ml["error_m"] < 1000.0 and ml["radius95_m"] > 0.0

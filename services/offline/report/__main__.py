@@ -26,7 +26,7 @@ from rssiloc.services.estimator.cli_args import (
     parse_methods,
 )
 from rssiloc.services.estimator.engine import DEFAULT_METHOD
-from rssiloc.services.offline.report.analysis import analyse
+from rssiloc.services.offline.report.analysis import Analysis, analyse
 from rssiloc.services.offline.report.data import load_report_input
 from rssiloc.services.offline.report.figure import render
 from rssiloc.services.offline.report.geojson import feature_collection
@@ -45,6 +45,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, default=Path("report.html"), help="HTML page to write (default report.html)")
     p.add_argument("--png", type=Path, default=None, help="the map PNG (default: beside --out, same name)")
     p.add_argument("--geojson", type=Path, default=None, help="also export track, estimates and truth as GeoJSON")
+    p.add_argument("--json", action="store_true",
+                   help="print the files written and each channel's final estimates and errors as one JSON object")
     p.add_argument("--truth", type=Path, default=None, help="truth JSON written by `rssiloc simulate --truth`")
     p.add_argument("--method", type=parse_methods, default=DEFAULT_METHODS,
                    help=f"methods, the first drawn with its 95%% region (default {','.join(DEFAULT_METHODS)})")
@@ -105,11 +107,31 @@ def main(argv: Sequence[str] | None = None) -> int:
         basemap = f"Basemap: {tiles.attribution} (tiles: {got})."
         log.info("basemap tiles: %s", got)
     render_html(inp, analysis, svg, args.out, basemap)
-    print(f"report: {args.out} (map {png})")
     if args.geojson:
         args.geojson.write_text(json.dumps(feature_collection(analysis), ensure_ascii=False))
+    if args.json:
+        print(json.dumps(summary(analysis, args.out, png, args.geojson)))
+        return 0
+    print(f"report: {args.out} (map {png})")
+    if args.geojson:
         print(f"geojson: {args.geojson}")
     return 0
+
+
+def summary(analysis: Analysis, out: Path, png: Path, geojson: Path | None) -> dict[str, object]:
+    """The report as data: its files, and per channel every method's final estimate with its error to the truth."""
+    channels = []
+    for v in analysis.channels:
+        finals = {}
+        for method in analysis.methods:
+            est = v.final(method)
+            if est is not None:
+                finals[method] = {"lat": est.lat, "lon": est.lon, "radius95_m": est.radius95_m,
+                                  "n_samples": est.n_samples, "t_ns": est.t_ns, "error_m": v.error_m(est)}
+        channels.append({"vehicle": v.vehicle, "channel": v.channel, "samples": int(v.x.size), "final": finals,
+                         "truth": None if v.truth is None else {"lat": v.truth.lat, "lon": v.truth.lon}})
+    return {"report": str(out), "map": str(png), "geojson": None if geojson is None else str(geojson),
+            "every": analysis.every, "channels": channels}
 
 
 if __name__ == "__main__":
