@@ -64,7 +64,8 @@ def test_report_json_gives_the_final_estimates_and_their_errors(tmp_path: Path) 
     truth_path.write_text(json.dumps(result.truth))
     out = tmp_path / "report.html"
     run = subprocess.run([sys.executable, "-m", "rssiloc", "report", str(csv_path), "--truth", str(truth_path),
-                          "--out", str(out), "--method", "ml", "--json", "--log-level", "WARNING"],
+                          "--out", str(out), "--method", "ml", "--json", "--log-level", "WARNING",
+                          "--kml", str(tmp_path / "map.kmz"), "--mission", str(tmp_path / "search.plan")],
                          cwd=REPO, env=child_env(), capture_output=True, text=True, timeout=100)
     assert run.returncode == 0, run.stderr
     doc = json.loads(run.stdout)
@@ -73,3 +74,7 @@ def test_report_json_gives_the_final_estimates_and_their_errors(tmp_path: Path) 
     ml = ch["final"]["ml"]
     assert ch["channel"] == result.truth["transmitters"][0]["channel"] and ml["n_samples"] % 50 == 0
     assert 0.0 <= ml["error_m"] < 1000.0 and ml["radius95_m"] > 0.0
+    assert (tmp_path / "map.kmz").read_bytes()[:2] == b"PK"  # a zip, doc.kml inside (tests/unit/test_field_files)
+    plan = json.loads((tmp_path / "search.plan").read_text())
+    first = plan["mission"]["items"][0]["params"]
+    assert (first[4], first[5]) == pytest.approx((ml["lat"], ml["lon"]))  # the search starts at the estimate

@@ -30,7 +30,9 @@ from rssiloc.services.offline.report.analysis import Analysis, analyse
 from rssiloc.services.offline.report.data import load_report_input
 from rssiloc.services.offline.report.figure import render
 from rssiloc.services.offline.report.geojson import feature_collection
+from rssiloc.services.offline.report.ground_plan import plan_text, search_points
 from rssiloc.services.offline.report.html import render_html
+from rssiloc.services.offline.report.kml import kml_document, kmz_archive
 from rssiloc.services.offline.report.tiles import TileSource, default_cache_dir, open_tiles
 from rssiloc.services.runtime.service import add_common_args, one_line_errors, setup_logging
 
@@ -45,6 +47,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, default=Path("report.html"), help="HTML page to write (default report.html)")
     p.add_argument("--png", type=Path, default=None, help="the map PNG (default: beside --out, same name)")
     p.add_argument("--geojson", type=Path, default=None, help="also export track, estimates and truth as GeoJSON")
+    p.add_argument("--kml", type=Path, default=None, metavar="FILE.kml|FILE.kmz",
+                   help="also export the report's map (track, estimates, 95%% regions, truth, plans) as KML or KMZ "
+                        "(Google Earth, QGroundControl overlays)")
+    p.add_argument("--mission", type=Path, default=None, metavar="FILE.plan|FILE.waypoints",
+                   help="also write the ground search as a mission: each final estimate of the primary method and "
+                        "its 95%% region's boundary (QGroundControl .plan, Mission Planner .waypoints)")
     p.add_argument("--json", action="store_true",
                    help="print the files written and each channel's final estimates and errors as one JSON object")
     p.add_argument("--truth", type=Path, default=None, help="truth JSON written by `rssiloc simulate --truth`")
@@ -73,6 +81,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not args.file.is_file():
         print(f"rssiloc report: no such file: {args.file}", file=sys.stderr)
         return 2
+    for flag, path, suffixes in (("--kml", args.kml, (".kml", ".kmz")), ("--mission", args.mission,
+                                                                          (".plan", ".waypoints"))):
+        if path is not None and path.suffix.lower() not in suffixes:
+            print(f"rssiloc report: {flag} {path}: the file must end in {' or '.join(suffixes)}", file=sys.stderr)
+            return 2
     tiles: TileSource | None = None
     if args.tiles is not None:
         try:
@@ -107,14 +120,25 @@ def main(argv: Sequence[str] | None = None) -> int:
         basemap = f"Basemap: {tiles.attribution} (tiles: {got})."
         log.info("basemap tiles: %s", got)
     render_html(inp, analysis, svg, args.out, basemap)
+    fc = feature_collection(analysis)
     if args.geojson:
-        args.geojson.write_text(json.dumps(feature_collection(analysis), ensure_ascii=False))
+        args.geojson.write_text(json.dumps(fc, ensure_ascii=False))
+    if args.kml:
+        doc = kml_document(fc, f"rssiloc report: {args.file.name}")
+        args.kml.write_bytes(kmz_archive(doc) if args.kml.suffix.lower() == ".kmz" else doc)
+    if args.mission:
+        finals = [e for v in analysis.channels if (e := v.final(analysis.primary)) is not None]
+        regions = {f["properties"]["channel"]: f["geometry"]["coordinates"][0] for f in fc["features"]
+                   if f["properties"].get("kind") == "region95" and f["properties"].get("primary")
+                   and f["geometry"]["type"] == "Polygon"}
+        args.mission.write_text(plan_text(search_points(finals, regions), args.mission.suffix.lower()))
     if args.json:
         print(json.dumps(summary(analysis, args.out, png, args.geojson)))
         return 0
     print(f"report: {args.out} (map {png})")
-    if args.geojson:
-        print(f"geojson: {args.geojson}")
+    for label, path in (("geojson", args.geojson), ("kml", args.kml), ("mission", args.mission)):
+        if path:
+            print(f"{label}: {path}")
     return 0
 
 
