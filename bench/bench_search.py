@@ -42,9 +42,10 @@ from rssiloc.schemas.messages import AutopilotState, Estimate, GuidanceAck, Rssi
 from rssiloc.services.estimator.engine import EngineConfig, Estimator, Rejected
 from rssiloc.services.planner import strategy
 from rssiloc.services.planner.baselines import HillClimb
-from rssiloc.services.planner.fence import Fence, parse_fence
 from rssiloc.services.planner.machine import Inputs, Planner, PlannerConfig
-from rssiloc.services.planner.search_state import AIRFRAMES, ChannelView, Decision, SampleTrack, SearchState
+from rssiloc.services.planner.search_state import ChannelView, Decision, SampleTrack, SearchState
+from rssiloc.services.runtime.airframes import AIRFRAMES
+from rssiloc.services.runtime.fence import Fence, parse_fence
 from rssiloc.services.runtime.geo import haversine_m
 
 NS = 1_000_000_000

@@ -46,11 +46,12 @@ from rssiloc.schemas.messages import (
     VehiclePosition,
 )
 from rssiloc.services.planner import safety
-from rssiloc.services.planner.fence import Fence, FenceError, load_fence
 from rssiloc.services.planner.machine import AFTER_FOUND, DEFAULT_TIME_BUDGET_S, Inputs, Planner, PlannerConfig
-from rssiloc.services.planner.search_state import AIRFRAMES, ChannelView, SampleTrack
+from rssiloc.services.planner.search_state import ChannelView, SampleTrack
+from rssiloc.services.runtime.airframes import AIRFRAMES
 from rssiloc.services.runtime.arg_types import finite, positive
 from rssiloc.services.runtime.bus import Bus
+from rssiloc.services.runtime.fence import Fence, FenceError, load_fence
 from rssiloc.services.runtime.service import Ready, add_common_args, default_instance, service_main
 
 log = logging.getLogger("rssiloc.planner")

@@ -40,8 +40,9 @@ from rssiloc.schemas.messages import (
     Waypoint,
 )
 from rssiloc.services.planner import safety
-from rssiloc.services.planner.fence import Fence
-from rssiloc.services.planner.search_state import AirframeLimits, ChannelView, Decision, SearchState
+from rssiloc.services.planner.search_state import ChannelView, Decision, SearchState
+from rssiloc.services.runtime.airframes import AirframeLimits
+from rssiloc.services.runtime.fence import Fence
 from rssiloc.services.runtime.geo import geodesic_distance_m
 
 NS = safety.NS

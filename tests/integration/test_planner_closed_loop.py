@@ -15,8 +15,8 @@ import pytest
 
 from rssiloc.schemas import keys
 from rssiloc.schemas.messages import Estimate, GuidanceAck, GuidanceCommand, GuidancePlan, SimTruth
-from rssiloc.services.planner.fence import load_fence
 from rssiloc.services.runtime.bus import Bus
+from rssiloc.services.runtime.fence import load_fence
 from rssiloc.services.runtime.geo import geodesic_distance_m
 from rssiloc.services.simulator.scenarios import fence_geojson
 from tests.harness import LocalBus, Waiter, free_port

@@ -25,9 +25,9 @@ from rssiloc.schemas.messages import (
     ServiceStatus,
     VehiclePosition,
 )
-from rssiloc.services.planner.fence import Fence, load_fence
-from rssiloc.services.planner.search_state import FIXED_WING, MULTIROTOR
+from rssiloc.services.runtime.airframes import FIXED_WING, MULTIROTOR
 from rssiloc.services.runtime.bus import Bus
+from rssiloc.services.runtime.fence import Fence, load_fence
 from rssiloc.services.runtime.geo import LocalFrame
 from tests.harness import LocalBus, Proc, Waiter, wait_until
 

@@ -19,9 +19,10 @@ from rssiloc.schemas.messages import (
     VehiclePosition,
     Waypoint,
 )
-from rssiloc.services.planner.fence import Fence, parse_fence
 from rssiloc.services.planner.machine import HANDBACK_WAIT_S, Inputs, Planner, PlannerConfig
-from rssiloc.services.planner.search_state import MULTIROTOR, ChannelView, Decision, SampleTrack, SearchState
+from rssiloc.services.planner.search_state import ChannelView, Decision, SampleTrack, SearchState
+from rssiloc.services.runtime.airframes import MULTIROTOR
+from rssiloc.services.runtime.fence import Fence, parse_fence
 from rssiloc.services.runtime.geo import LocalFrame
 
 NS = 1_000_000_000

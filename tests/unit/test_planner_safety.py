@@ -7,8 +7,8 @@ import pytest
 
 from rssiloc.schemas.messages import AutopilotState, VehiclePosition, Waypoint
 from rssiloc.services.planner import safety
-from rssiloc.services.planner.fence import Fence, parse_fence
-from rssiloc.services.planner.search_state import FIXED_WING, MULTIROTOR
+from rssiloc.services.runtime.airframes import FIXED_WING, MULTIROTOR
+from rssiloc.services.runtime.fence import Fence, parse_fence
 from rssiloc.services.runtime.geo import LocalFrame
 
 NS = 1_000_000_000

@@ -16,15 +16,9 @@ from rssiloc.services.estimator.ml import COVERAGE_INFLATION
 from rssiloc.services.planner import candidates as cand
 from rssiloc.services.planner import posterior, safety, strategy
 from rssiloc.services.planner.baselines import STEP_M, HillClimb
-from rssiloc.services.planner.fence import Fence, parse_fence
-from rssiloc.services.planner.search_state import (
-    FIXED_WING,
-    MULTIROTOR,
-    AirframeLimits,
-    ChannelView,
-    SampleTrack,
-    SearchState,
-)
+from rssiloc.services.planner.search_state import ChannelView, SampleTrack, SearchState
+from rssiloc.services.runtime.airframes import FIXED_WING, MULTIROTOR, AirframeLimits
+from rssiloc.services.runtime.fence import Fence, parse_fence
 from rssiloc.services.runtime.geo import LocalFrame
 from rssiloc.services.runtime.information import expected_information
 

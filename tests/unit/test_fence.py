@@ -14,7 +14,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from rssiloc.services.planner.__main__ import main
-from rssiloc.services.planner.fence import Fence, FenceError, load_fence, parse_fence
+from rssiloc.services.runtime.fence import Fence, FenceError, load_fence, parse_fence
 from rssiloc.services.runtime.geo import LocalFrame
 
 LAT0, LON0 = 40.8, 29.36
