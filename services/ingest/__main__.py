@@ -12,7 +12,9 @@ systems), prefixed `link_`.
 
 With `--accept-commands` (a live link only) it also sends each GuidanceCommand of rssiloc/{vehicle}/guidance/command
 to the vehicle's autopilot on the same link and publishes the answer as a GuidanceAck on
-rssiloc/{vehicle}/guidance/ack (commander.py, commands.py, goto.py); without it, ingest never subscribes commands and
+rssiloc/{vehicle}/guidance/ack (commander.py, commands.py, goto.py), each command checked first against the
+envelope of `--fence`, `--alt-min-m`/`--alt-max-m` and the airframe (gate.py: what fails is never sent and its ack
+says why); without it, ingest never subscribes commands and
 never sends a command (the only frame it ever writes is udpout:'s GCS HEARTBEAT, which tells the remote where to send).
 
 Live inputs run until SIGINT/SIGTERM; a .tlog input is a one-shot conversion that exits 0 at the end of the file.
@@ -34,16 +36,20 @@ from typing import Any
 from rssiloc import __version__
 from rssiloc.schemas import keys
 from rssiloc.schemas.messages import ID_PATTERN, AutopilotState, ServiceStatus
-from rssiloc.services.ingest import commands, goto
+from rssiloc.services.ingest import commands, gate, goto
 from rssiloc.services.ingest.commander import Commander
 from rssiloc.services.ingest.commands import CommandBook
 from rssiloc.services.ingest.decoder import DEFAULT_POSITION_RATE_HZ, Decoder, Output
+from rssiloc.services.ingest.gate import Envelope, Gate
 from rssiloc.services.ingest.reader import MessageReader
 from rssiloc.services.ingest.signing import SignatureChecker
 from rssiloc.services.ingest.sources import check_conn, open_source
 from rssiloc.services.runtime import mavlink_dialect
+from rssiloc.services.runtime.airframes import AIRFRAMES
+from rssiloc.services.runtime.arg_types import finite, integer, positive
 from rssiloc.services.runtime.bus import Bus
 from rssiloc.services.runtime.counters import Counters
+from rssiloc.services.runtime.fence import FenceError, load_fence
 from rssiloc.services.runtime.service import Ready, add_common_args, default_instance, service_main
 from rssiloc.services.runtime.signing_key import load_key
 
@@ -112,6 +118,22 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--command-max-age-s", type=float, default=commands.MAX_AGE_S,
                    help="a command older than this (its t_ns against the vehicle's newest source time) is refused "
                         "(default: %(default)s)")
+    e = p.add_argument_group("the envelope ingest enforces on every command (--fence, --alt-min-m, --alt-max-m "
+                             "required with --accept-commands; gate.py)")
+    e.add_argument("--fence", default=None, metavar="FILE.geojson",
+                   help="the geofence the planner reads (GeoJSON; no-go zones as holes or features with properties "
+                        "{\"rssiloc\": \"no-go\"}): target, loiter circle and the path from the newest fix inside it")
+    e.add_argument("--alt-min-m", type=finite(-1000.0, 5000.0), default=None, metavar="M",
+                   help="lowest target altitude, m above home")
+    e.add_argument("--alt-max-m", type=finite(-1000.0, 5000.0), default=None, metavar="M",
+                   help="highest target altitude, m above home")
+    e.add_argument("--airframe", choices=sorted(AIRFRAMES), default=None,
+                   help="the speed and turn limits (default: by the autopilot's MAV_TYPE: fixed-wing for a plane or "
+                        "a VTOL, else multirotor)")
+    e.add_argument("--command-rate-hz", type=positive(1000.0), default=gate.DEFAULT_RATE_HZ, metavar="HZ",
+                   help="most commands per second of the vehicle's source time (default: %(default)s)")
+    e.add_argument("--command-burst", type=integer(1, 1000), default=gate.DEFAULT_BURST, metavar="N",
+                   help="commands at once above the rate (default: %(default)s)")
     add_common_args(p)
     return p
 
@@ -132,11 +154,39 @@ def check(args: argparse.Namespace) -> None:
         value = getattr(args, flag)
         if not (math.isfinite(value) and value > 0):
             raise ValueError(f"--{flag.replace('_', '-')} {value}: must be finite and > 0")
+    check_envelope(args)
     if args.signing_key is not None:
         try:
             load_key(args.signing_key)
         except (OSError, ValueError) as exc:
             raise ValueError(f"--signing-key {args.signing_key}: {getattr(exc, 'strerror', None) or exc}") from None
+
+
+ENVELOPE_FLAGS = ("fence", "alt_min_m", "alt_max_m")
+
+
+def check_envelope(args: argparse.Namespace) -> None:
+    """--accept-commands needs the envelope, and the envelope flags need --accept-commands; loads the fence into
+    args.envelope (None without --accept-commands)."""
+    args.envelope = None
+    given = [f for f in (*ENVELOPE_FLAGS, "airframe") if getattr(args, f) is not None]
+    if not args.accept_commands:
+        if given:
+            raise ValueError(f"--{given[0].replace('_', '-')}: only with --accept-commands (the envelope of the "
+                             f"commands ingest sends)")
+        return
+    for flag in ENVELOPE_FLAGS:
+        if getattr(args, flag) is None:
+            raise ValueError(f"--accept-commands needs --{flag.replace('_', '-')}: ingest checks every command "
+                             f"against the fence file and altitude band itself (give the planner's)")
+    if args.alt_min_m > args.alt_max_m:
+        raise ValueError(f"--alt-min-m {args.alt_min_m:g} is above --alt-max-m {args.alt_max_m:g}")
+    try:
+        fence = load_fence(args.fence)
+    except FenceError as exc:
+        raise ValueError(f"--fence: {exc}") from None
+    args.envelope = Envelope(fence, args.alt_min_m, args.alt_max_m,
+                             AIRFRAMES[args.airframe] if args.airframe else None)
 
 
 def _gcs_heartbeat() -> bytes:
@@ -203,15 +253,19 @@ def run(bus: Bus, args: argparse.Namespace, stop: threading.Event, ready: Ready)
     log.info("reading %s%s", args.mavlink, " (signed frames required)" if checker else "")
     commander = None
     if args.accept_commands:
-        book = CommandBook(args.goto_style, args.command_source, args.command_ack_timeout_s, args.command_max_age_s)
+        gate_ = Gate(args.envelope, args.command_rate_hz, args.command_burst, args.command_max_age_s)
+        book = CommandBook(args.goto_style, args.command_source, args.command_ack_timeout_s, args.command_max_age_s,
+                           gate=gate_, fix_of=decoder.fixes.get)
         commander = Commander(bus, source.write, decoder.clocks.get, book, args.command_source,
                               secret)
         commander.start()
         if args.vehicle:
             commander.watch([args.vehicle])
-        log.info("commands: on (%s from %d:%d, ack timeout %g s, max age %g s%s)", args.goto_style,
-                 *args.command_source, args.command_ack_timeout_s, args.command_max_age_s,
-                 ", signed" if checker else "")
+        log.info("commands: on (%s from %d:%d, ack timeout %g s, max age %g s%s); envelope: fence %s, %g-%g m above "
+                 "home, %s, at most %g/s (burst %d)", args.goto_style, *args.command_source,
+                 args.command_ack_timeout_s, args.command_max_age_s, ", signed" if checker else "", args.fence,
+                 args.alt_min_m, args.alt_max_m, args.airframe or "airframe by MAV_TYPE", args.command_rate_hz,
+                 args.command_burst)
     else:
         log.info("commands: off (no --accept-commands): no command is ever sent on the link")
     ready()

@@ -183,15 +183,23 @@ class Commander:
                 except Exception as exc:
                     self.bus.counters.reject("internal_error", f"publishing an ack: {type(exc).__name__}: {exc}")
                 continue
+            try:  # every frame packed before the first is written: a value that cannot be packed sends nothing
+                frames = [self._pack(msg) for msg in action.messages]
+            except Exception as exc:  # the gate bounds every number; this is the last line, and it acks too
+                self._failed(action, todo, f"cannot pack: {type(exc).__name__}: {exc}", "unpackable")
+                continue
             try:
-                for msg in action.messages:
-                    self._write(self._pack(msg), action.address)
+                for frame in frames:
+                    self._write(frame, action.address)
                     self.frames_sent += 1
             except OSError as exc:
-                log.warning("command %s seq %d not sent: %s", action.vehicle, action.seq, exc)
-                with self._lock:
-                    todo.extend(self.book.send_failed(action.vehicle, action.seq, str(exc), time.monotonic(),
-                                                      self._clock))
+                self._failed(action, todo, f"link: {exc}", "link_error")
+
+    def _failed(self, action: Send, todo: deque[Action], detail: str, reason: str) -> None:
+        log.warning("command %s seq %d not sent: %s", action.vehicle, action.seq, detail)
+        with self._lock:
+            todo.extend(self.book.send_failed(action.vehicle, action.seq, detail, time.monotonic(), self._clock,
+                                              reason))
 
     def _pack(self, msg: Any) -> bytes:
         mav = self._mav

@@ -12,6 +12,10 @@ A GuidanceCommand is sent to the vehicle's autopilot only when all of these hold
   planner stamps a command with the newest data it used, so an older one is a decision about where the aircraft
   no longer is (5 s at 20 m/s is 100 m), or a replay;
 - `no_home`: for `reposition`, a fix has given home's altitude above mean sea level;
+- the envelope (gate.py, when the book has a gate): on receipt the numbers, the sequence and the rate
+  (`not_finite`, `replay`, `rate`), and before sending the altitude band, the airframe's speed and turn, the target,
+  the path from the newest fix and the loiter circle inside the fence (`altitude`, `speed`, `loiter`, `no_position`,
+  `position_stale`, `outside_fence`, `path`, `loiter_circle`);
 - `superseded`: a newer command for the same vehicle came while this one waited (below).
 At most one command per vehicle is outstanding: MISSION_ACK carries no sequence number, so a second command sent
 before the first is answered could not be told from it. A command that comes while one is outstanding waits (the
@@ -38,6 +42,7 @@ from typing import Any
 from rssiloc.schemas.messages import AutopilotState, GuidanceAck, GuidanceCommand
 from rssiloc.services.ingest import goto
 from rssiloc.services.ingest.autopilot import FIXED_WING_TYPES
+from rssiloc.services.ingest.gate import Gate
 
 ACK_TIMEOUT_S = 3.0  # ArduPilot answers within a loop (ms); a 57600 baud radio's round trip is well under 1 s
 MAX_AGE_S = 5.0
@@ -50,6 +55,7 @@ COUNTED = ("commands_received", "commands_sent", "commands_acked", "commands_rej
            "commands_refused")
 
 Clock = Callable[[str], "tuple[int, float | None] | None"]  # vid -> (newest source time ns, home AMSL m)
+FixOf = Callable[[str], "tuple[int, float, float] | None"]  # vid -> its newest fix (t_ns, lat, lon degrees)
 
 
 @dataclass(frozen=True, slots=True)
@@ -100,7 +106,8 @@ class CommandBook:
     """The command state of every vehicle; every method returns the actions for the caller to carry out."""
 
     def __init__(self, style: str = goto.MISSION_ITEM, source_ids: tuple[int, int] = (255, 190),
-                 ack_timeout_s: float = ACK_TIMEOUT_S, max_age_s: float = MAX_AGE_S, mod: Any = None) -> None:
+                 ack_timeout_s: float = ACK_TIMEOUT_S, max_age_s: float = MAX_AGE_S, mod: Any = None,
+                 gate: Gate | None = None, fix_of: FixOf | None = None) -> None:
         if style not in goto.STYLES:
             raise ValueError(f"goto style {style!r}: expected one of {', '.join(goto.STYLES)}")
         self.style = style
@@ -109,6 +116,8 @@ class CommandBook:
         self.ack_timeout_s = ack_timeout_s
         self.max_age_ns = int(max_age_s * 1e9)
         self.mod = mod
+        self.gate = gate
+        self.fix_of = fix_of
         self._vehicles: OrderedDict[str, _Vehicle] = OrderedDict()
         self.shared: Counter[str] = Counter()  # what belongs to no vehicle (acks from no known autopilot)
 
@@ -153,6 +162,11 @@ class CommandBook:
     def command(self, cmd: GuidanceCommand, now: float, clock: Clock) -> list[Action]:
         v = self._vehicle(cmd.vehicle)
         v.counts["commands_received"] += 1
+        if self.gate is not None:
+            known = clock(cmd.vehicle)
+            refusal = self.gate.admit(cmd, known[0] if known is not None else None)
+            if refusal is not None:
+                return [self._refuse(v, cmd, refusal.reason, refusal.detail, clock)]
         if v.pending is not None:  # one outstanding at a time: this one waits, replacing any older waiting one
             out: list[Action] = []
             if v.waiting is not None:
@@ -212,15 +226,16 @@ class CommandBook:
                                  now, clock)
         return out
 
-    def send_failed(self, vid: str, seq: int, detail: str, now: float, clock: Clock) -> list[Action]:
-        """Writing the command's frames to the link failed: it was not sent after all."""
+    def send_failed(self, vid: str, seq: int, detail: str, now: float, clock: Clock,
+                    reason: str = "link_error") -> list[Action]:
+        """Packing or writing the command's frames failed: it was not sent after all."""
         v = self._vehicles.get(vid)
         if v is None or v.pending is None or v.pending.cmd.seq != seq:
             return []
         cmd = v.pending.cmd
         v.pending = None
         v.counts["commands_sent"] -= 1
-        return [self._refuse(v, cmd, "link_error", f"link: {detail}", clock), *self._release(vid, v, now, clock)]
+        return [self._refuse(v, cmd, reason, detail, clock), *self._release(vid, v, now, clock)]
 
     def stop(self, clock: Clock) -> list[Action]:
         """Ingest is stopping: what is outstanding ends as `timeout`, what waits as `not-sent`."""
@@ -255,6 +270,11 @@ class CommandBook:
             return "ahead", f"command {(cmd.t_ns - newest) / 1e9:.1f} s ahead of the newest data"
         if self.style == goto.REPOSITION and home is None:
             return "no_home", "home's altitude above mean sea level is not known yet (no GLOBAL_POSITION_INT)"
+        if self.gate is not None:
+            here = self.fix_of(cmd.vehicle) if self.fix_of is not None else None
+            refusal = self.gate.check(cmd, here, newest, ap.state.vehicle_type in FIXED_WING_TYPES)
+            if refusal is not None:
+                return refusal.reason, refusal.detail
         return None, home
 
     def _try(self, v: _Vehicle, cmd: GuidanceCommand, now: float, clock: Clock) -> list[Action]:

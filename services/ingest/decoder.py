@@ -122,6 +122,7 @@ class Decoder:
         self.created = 0  # vehicles made so far: a caller sees a new one without listing them
         # vid -> (newest source time ns, home AMSL m or None): plain dict reads, safe from another thread
         self.clocks: dict[str, tuple[int, float | None]] = {}
+        self.fixes: dict[str, tuple[int, float, float]] = {}  # vid -> newest accepted fix (t_ns, lat, lon degrees)
 
     @property
     def vehicle_ids(self) -> list[str]:
@@ -204,6 +205,7 @@ class Decoder:
             self._drop_pending(old, "evicted")
             self._add(None, "evicted_systems")
             self.clocks.pop(old.vid, None)
+            self.fixes.pop(old.vid, None)
         v = _Vehicle(vid, PositionTrack(self._max_gap_s))
         self._vehicles[sysid] = v
         self.created += 1
@@ -421,6 +423,7 @@ class Decoder:
             v.newest_ns = None
         v.home_amsl_m = alt_m - rel_alt_m
         self._seen(t_ns, v)
+        self.fixes[v.vid] = (t_ns, lat, lon)
         fix = Fix(t_ns, lat, lon, alt_m, rel_alt_m)
         v.track.add(fix)
         out: list[Output] = []

@@ -97,7 +97,9 @@ def _fly(label: str, args: argparse.Namespace, out: Path, closed: bool, truth: d
         rec = bus.start("recorder", "rssiloc", "recorder", "--out", str(mcap))
         bus.start("estimator", "rssiloc", "estimator", "--site", "onboard", "--method", "ml", "--every", str(EVERY),
                   "--instance", "onboard")
-        ingest = ["--mavlink", f"udpin:127.0.0.1:{udp}"] + (["--accept-commands"] if closed else [])
+        ingest = ["--mavlink", f"udpin:127.0.0.1:{udp}"]
+        if closed:  # ingest enforces the planner's own fence and band on every command
+            ingest += ["--accept-commands", "--fence", str(fence), "--alt-min-m", "40", "--alt-max-m", "40"]
         bus.start("ingest", "rssiloc", "ingest", *ingest)
         bus.wait_alive("recorder", proc=rec)
         bus.wait_alive("estimator")

@@ -15,6 +15,7 @@ import socket
 import threading
 import time
 import tty
+from collections import Counter
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from types import ModuleType
@@ -27,6 +28,7 @@ from rssiloc.schemas.messages import AutopilotState, GuidanceAck, GuidanceComman
 from rssiloc.services.runtime.bus import Bus
 from tests.harness import LocalBus, Proc, Waiter, free_port, wait_until
 from tests.stock_mavlink import build_stock_dialect
+from tests.support.fences import envelope_flags, write_box
 
 T0_US = 1_700_000_000_000_000
 BOOT0_MS = 60_000
@@ -34,6 +36,7 @@ NO = 32767
 LAT0, LON0 = 408_075_681, 293_642_849
 HOME_AMSL_MM = 412_000
 GUIDED, RTL = 15, 11  # ArduPlane custom_mode
+FENCE_HALF_M = 2000.0  # the commands' target (40.81, 29.365) is 270 m north of the start
 
 
 @pytest.fixture(scope="module")
@@ -221,6 +224,10 @@ def at_least(w: Waiter, n: int) -> Callable[[], bool]:
 
 
 def start_ingest(bus: LocalBus, peer: Peer, *flags: str) -> Proc:
+    """ingest on the peer's link; with --accept-commands, the envelope of a 4 km box about the flight (issue 24)."""
+    if "--accept-commands" in flags and "--fence" not in flags:
+        fence = write_box(bus.log_dir / "fence.geojson", LAT0 / 1e7, LON0 / 1e7, FENCE_HALF_M)
+        flags = (*flags, *envelope_flags(fence))
     proc = bus.start("ingest", "rssiloc.services.ingest", "--mavlink", peer.conn_spec, "--status-period-s", "0.2",
                      *flags)
     bus.wait_alive("ingest", proc=proc)
@@ -390,9 +397,10 @@ def test_a_flood_of_commands_costs_no_received_rssi_frame(bus: LocalBus, peer_ud
     assert set(results) <= {"accepted", "not-sent"}  # sent and answered, or superseded while one was outstanding
     assert sorted(a.seq for _, a in watch.acks.items) == list(range(n_commands))  # one ack per command, none lost
     sent = len(peer_udp.of("MISSION_ITEM_INT"))
-    odd = [(a.seq, a.detail) for _, a in watch.acks.items if a.result == "not-sent" and "superseded" not in
-           (a.detail or "")]
-    assert odd == []  # every refusal is a command superseded while the previous one was outstanding
+    why = Counter((a.detail or "").split(":")[0] for _, a in watch.acks.items if a.result == "not-sent")
+    # every refusal is a command superseded while the previous one was outstanding, or over the gate's rate: 300
+    # commands in 3 s of source time, at most the burst of 5 and 2 per source second pass (issue 24)
+    assert set(why) <= {"superseded", "rate"} and why["rate"] >= n_commands - 5 - 2 * 4, why
     assert sent == results.count("accepted") >= 2
     wait_until(lambda: watch.counters().get("commands_received") == n_commands and
                watch.counters().get("samples") == n_scans + 1, 20, lambda: str(watch.counters()), watch=[proc])
@@ -401,7 +409,7 @@ def test_a_flood_of_commands_costs_no_received_rssi_frame(bus: LocalBus, peer_ud
     assert counts["commands_sent"] == sent and counts["commands_refused"] == n_commands - sent
     assert proc.stop() == 0
     print(f"flood: {n_scans} scans all received while {n_commands} commands came ({sent} sent, "
-          f"{n_commands - sent} superseded)")
+          f"{why['superseded']} superseded, {why['rate']} over the rate)")
 
 
 @pytest.mark.integration
@@ -421,7 +429,7 @@ def test_signed_link_reposition_goes_signed_in_amsl_and_an_unsigned_heartbeat_ch
         forger = stock.MAVLink(None, srcSystem=1, srcComponent=1)  # the autopilot's ids, no key: claims RTL
         peer.send(forger, forger.heartbeat_encode(1, 3, 1 | 128, RTL, 4))
         peer.heartbeat(GUIDED)
-        watch.command(3, t_ns, speed=11.0, radius=55.0)
+        watch.command(3, t_ns, speed=18.0, radius=65.0)  # within a fixed wing's limits (the gate: issue 24)
         assert watch.acks.wait(lambda: len(watch.acks.items) == 1, 20), proc.log()
         ack = watch.acks.items[0][1]
         assert (ack.seq, ack.result, ack.command, ack.code) == (3, "accepted", "reposition", 0)
@@ -429,7 +437,7 @@ def test_signed_link_reposition_goes_signed_in_amsl_and_an_unsigned_heartbeat_ch
         assert cmd.get_signed()
         assert (cmd.target_system, cmd.target_component, cmd.frame, cmd.command) == \
             (1, 1, stock.MAV_FRAME_GLOBAL_INT, stock.MAV_CMD_DO_REPOSITION)
-        assert (cmd.param1, cmd.param2, cmd.param3, cmd.param4) == (11.0, 0.0, 55.0, 0.0)  # a fixed wing: clockwise
+        assert (cmd.param1, cmd.param2, cmd.param3, cmd.param4) == (18.0, 0.0, 65.0, 0.0)  # a fixed wing: clockwise
         assert (cmd.x, cmd.y) == (408100000, 293650000)
         assert cmd.z == pytest.approx(HOME_AMSL_MM / 1000 + 45.0)  # above mean sea level: PX4 reads z so
         assert all(s.mode != "RTL" for _, s in watch.states.items)  # the forged heartbeat was not believed

@@ -15,6 +15,7 @@ import pytest
 
 from rssiloc.schemas import keys
 from rssiloc.schemas.messages import Estimate, GuidanceAck, GuidanceCommand, GuidancePlan, SimTruth
+from rssiloc.services.ingest.gate import REASONS
 from rssiloc.services.runtime.bus import Bus
 from rssiloc.services.runtime.fence import load_fence
 from rssiloc.services.runtime.geo import geodesic_distance_m
@@ -53,7 +54,9 @@ def test_closed_loop_converges_inside_the_flight(bus: LocalBus, tmp_path: Path) 
     # the operator's channel list: the target's (afar's channel 7 is a reference beacon, not searched)
     bus.start("estimator", "rssiloc.services.estimator", "--site", "onboard", "--vehicle", V, "--every", "5",
               "--channels", "0")
-    bus.start("ingest", "rssiloc.services.ingest", "--mavlink", f"udpin:127.0.0.1:{port}", "--accept-commands")
+    # ingest checks every command against the planner's own fence and band (issue 24): it refuses none of them
+    bus.start("ingest", "rssiloc.services.ingest", "--mavlink", f"udpin:127.0.0.1:{port}", "--accept-commands",
+              "--fence", str(fence_path), "--alt-min-m", "40", "--alt-max-m", "40")
     planner = bus.start("planner", "rssiloc.services.planner", "--vehicle", V, "--fence", str(fence_path),
                         "--airframe", "multirotor", "--alt-m", "40", "--engage",
                         "--found-radius-m", str(FOUND_RADIUS_M), "--time-budget-s", str(BUDGET_S))
@@ -104,6 +107,8 @@ def test_closed_loop_converges_inside_the_flight(bus: LocalBus, tmp_path: Path) 
     with commands.cond, acks.cond:
         cmds = [c for _k, c in commands.items]
         results = [a.result for _k, a in acks.items]
+        gated = [a for _k, a in acks.items if a.result == "not-sent" and (a.detail or "").split(":")[0] in REASONS]
+    assert gated == []  # ingest's gate, on the planner's own fence and band, refused none of its commands
     assert len(cmds) >= 3 and results.count("accepted") >= 3, (len(cmds), results)
     assert "rejected" not in results, results  # the simulator refuses any go-to outside GUIDED, as ArduPilot does
     assert min(c.t_ns for c in cmds) >= sim_truth.t_ns + int(GUIDED_AFTER_S * NS)

@@ -142,3 +142,22 @@ def test_sent_frames_are_signed_with_the_key() -> None:
     assert [checker.check(f.data, f.sysid, f.compid) for f in frames] == [None, None]
     assert SignatureChecker(hashlib.sha256(b"another key").digest()).check(frames[0].data, 255, 190) == \
         "bad_signature"
+
+
+@pytest.mark.timeout(30)
+def test_a_value_that_cannot_be_packed_sends_nothing_and_is_acked() -> None:
+    """Issue 24 item 1: speed or loiter radius 1e39 overflowed float32 in the packing: no frame and no ack. Even with
+    no gate in front (ingest's gate refuses it first, `not_finite`), it ends in a not-sent ack, and nothing is sent."""
+    link = Link(block=False)
+    c, bus = make(link)
+    try:
+        c.heard_autopilot("v1", 1, 1, None, state())
+        c.on_command("k", GuidanceCommand(T0_NS, "v1", 1, 40.8, 29.36, 40.0, 60.0, 1e39, 0))
+        c.on_command("k", GuidanceCommand(T0_NS, "v1", 2, 40.8, 29.36, 40.0, 1e39, None, 0))
+        assert bus.wait(2, 5)
+    finally:
+        c.stop()
+    assert [(a.seq, a.result, (a.detail or "").split(":")[0]) for a in bus.acks] == \
+        [(1, "not-sent", "unpackable"), (2, "not-sent", "unpackable")]
+    assert link.frames == []  # not even the DO_CHANGE_SPEED that came before the go-to
+    assert c.counters("v1")["commands_refused_unpackable"] == 2 and c.counters("v1")["commands_sent"] == 0

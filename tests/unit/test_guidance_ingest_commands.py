@@ -15,8 +15,11 @@ from rssiloc.schemas.messages import AutopilotState, GuidanceAck, GuidanceComman
 from rssiloc.schemas.validation import encode
 from rssiloc.services.ingest import goto
 from rssiloc.services.ingest.commands import CommandBook, Publish, Send
+from rssiloc.services.ingest.gate import Envelope, Gate
 from rssiloc.services.runtime import mavlink_dialect
+from rssiloc.services.runtime.fence import parse_fence
 from tests.stock_mavlink import build_stock_dialect
+from tests.support.fences import box
 
 MOD = mavlink_dialect.load()
 T0_NS = 1_700_000_000_000_000_000
@@ -212,3 +215,21 @@ def test_any_answers_never_raise_and_end_a_command_at_most_once(answers: list[tu
     assert len(ended) == 1 and ended[0].seq == 1
     assert ended[0].result in ("accepted", "rejected", "timeout")
     encode(ended[0])
+
+
+def test_with_a_gate_every_refusal_of_the_envelope_is_acked_and_nothing_is_sent() -> None:
+    """Issue 24 item 1: the book asks the gate on receipt and again before sending; each refusal is a not-sent ack."""
+    lat, lon = 40.8075681, 29.3642849
+    gate = Gate(Envelope(parse_fence(box(lat, lon, 500.0)), 20.0, 100.0))
+    b = CommandBook(goto.MISSION_ITEM, (255, 190), 3.0, 5.0, MOD, gate=gate, fix_of={"v1": (T0_NS, lat, lon)}.get)
+    b.autopilot("v1", 1, 1, None, state(), now=100.0)
+    far = GuidanceCommand(T0_NS, "v1", 1, lat + 0.05, lon, 40.0, 60.0, 18.0, 0)
+    overflow = GuidanceCommand(T0_NS, "v1", 2, lat, lon, 40.0, 60.0, 1e39, 0)
+    high = GuidanceCommand(T0_NS, "v1", 3, lat, lon, 20_000.0, 60.0, 18.0, 0)
+    got = [acks(b.command(c, 100.5, Clock())) for c in (far, overflow, high)]
+    assert [(a.seq, a.result, (a.detail or "").split(":")[0]) for (a,) in got] == \
+        [(1, "not-sent", "outside_fence"), (2, "not-sent", "not_finite"), (3, "not-sent", "altitude")]
+    replay = acks(b.command(high, 100.6, Clock()))
+    assert (replay[0].detail or "").startswith("replay")
+    ok = b.command(GuidanceCommand(T0_NS, "v1", 4, lat + 0.001, lon, 40.0, 60.0, 18.0, 0), 100.7, Clock())
+    assert len(sends(ok)) == 1 and b.counters("v1")["commands_refused"] == 4

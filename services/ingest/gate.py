@@ -1,0 +1,169 @@
+"""The command gate: ingest's own check of every GuidanceCommand against the flight envelope, whatever the planner
+says (no I/O, no clock of its own: the caller passes the vehicle's source time and its newest fix).
+
+Ingest is the last process before the autopilot, so it enforces the envelope itself with the same fence and airframe
+tables the planner plans within (runtime.fence, runtime.airframes): the planner's commands pass it (the same fence,
+checked twice, the margins left to the planner), a stray or hostile publisher's do not. Two steps, each returning
+None or the Refusal (a counter suffix and one line):
+
+`admit(cmd, now_ns)`, on receipt, in this order:
+- `not_finite`: every number finite and within float32 (MAVLink's floats: 1e39 would overflow the packing);
+- `replay`: the sequence number strictly above the last admitted one of the same (vehicle, source) -- `source` is
+  the planner instance that sent it (None: one anonymous source); at most MAX_SOURCES are remembered, the least
+  recently heard forgotten first (a forgotten source's replay is still older than ingest's max age: refused `stale`);
+- `rate`: a token bucket per vehicle in the vehicle's SOURCE time (`rate_hz` commands per second, `burst` at once):
+  a replay at 10x, and a flood on the bus, is limited by how fast the aircraft's own clock runs.
+
+`check(cmd, here, fixed_wing)`, just before the frames go out (a command that waited is checked on the newest fix):
+- `altitude`: rel_alt_m inside [alt_min_m, alt_max_m] above home;
+- `speed`: speed_mps (when given) inside the airframe's [min_speed_mps, max_speed_mps];
+- `loiter`: a fixed wing's loiter radius (its own, else the airframe's) no tighter than its turn;
+- `no_position`, `position_stale`: a fix of the vehicle, at most `max_fix_age_s` older than its source clock;
+- `outside_fence`: the target inside the fence and outside every no-go zone;
+- `path`: the straight path from the newest fix to the target inside the fence, touching no boundary (the
+  aircraft's leg may start inside the planner's margin: it may be flying along the edge);
+- `loiter_circle`: the whole loiter circle inside the fence.
+The airframe is `envelope.airframe`, else the autopilot's MAV_TYPE chooses: a fixed wing (or a VTOL ArduPlane
+flies) FIXED_WING, anything else MULTIROTOR.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import OrderedDict
+from dataclasses import dataclass
+
+from rssiloc.schemas.messages import GuidanceCommand
+from rssiloc.services.runtime.airframes import FIXED_WING, MULTIROTOR, AirframeLimits
+from rssiloc.services.runtime.fence import Fence
+
+NS = 1_000_000_000
+FLOAT32_MAX = 3.4028234663852886e38
+DEFAULT_RATE_HZ = 2.0  # the planner's fastest: --min-command-interval-s 0.5
+DEFAULT_BURST = 5  # a planner re-sending after a refusal, or a restarted one, is not held back
+MAX_FIX_AGE_S = 5.0  # as the command's max age: 5 s at 20 m/s is 100 m from where the fix says
+MAX_SOURCES = 256  # (vehicle, source) sequence counters kept
+REASONS = ("not_finite", "replay", "rate", "altitude", "speed", "loiter", "no_position", "position_stale",
+           "outside_fence", "path", "loiter_circle")
+
+
+@dataclass(frozen=True, slots=True)
+class Envelope:
+    """Where commands may send the aircraft: the fence (and its no-go zones), the altitude band (m above home) and
+    the airframe's limits (None: chosen by the autopilot's MAV_TYPE)."""
+
+    fence: Fence
+    alt_min_m: float
+    alt_max_m: float
+    airframe: AirframeLimits | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class Refusal:
+    reason: str  # counted as commands_refused_<reason>, the ack's detail starts with it
+    detail: str
+
+
+@dataclass(slots=True)
+class _Bucket:
+    tokens: float
+    t_ns: int
+
+
+class Gate:
+    """The envelope check of one ingest (module docstring). `rate_hz` commands per second of source time, `burst`."""
+
+    def __init__(self, envelope: Envelope, rate_hz: float = DEFAULT_RATE_HZ, burst: int = DEFAULT_BURST,
+                 max_fix_age_s: float = MAX_FIX_AGE_S) -> None:
+        if not (math.isfinite(rate_hz) and rate_hz > 0 and burst >= 1):
+            raise ValueError(f"rate {rate_hz} Hz, burst {burst}: need a finite rate > 0 and a burst >= 1")
+        self.envelope = envelope
+        self.rate_hz = rate_hz
+        self.burst = burst
+        self.max_fix_age_ns = int(max_fix_age_s * NS)
+        self._seq: OrderedDict[tuple[str, str | None], int] = OrderedDict()
+        self._buckets: OrderedDict[str, _Bucket] = OrderedDict()
+
+    def airframe(self, fixed_wing: bool) -> AirframeLimits:
+        if self.envelope.airframe is not None:
+            return self.envelope.airframe
+        return FIXED_WING if fixed_wing else MULTIROTOR
+
+    # -- on receipt ---------------------------------------------------------------------------------------------
+    def admit(self, cmd: GuidanceCommand, now_ns: int | None, source: str | None = None) -> Refusal | None:
+        """Numbers, sequence, rate (module docstring); `now_ns` the vehicle's source time (None: not known yet, the
+        rate is not charged: the command is refused `no_clock` after this). A command admitted uses its sequence
+        number and a token, whatever happens to it later."""
+        bad = _not_finite(cmd)
+        if bad is not None:
+            return Refusal("not_finite", f"{bad} is not a finite float32")
+        key = (cmd.vehicle, source)
+        last = self._seq.get(key)
+        if last is not None and cmd.seq <= last:
+            return Refusal("replay", f"seq {cmd.seq} not above the last admitted {last} of this source")
+        if now_ns is not None and not self._take(cmd.vehicle, now_ns):
+            return Refusal("rate", f"more than {self.rate_hz:g} commands per second of source time "
+                                   f"(burst {self.burst})")
+        self._seq[key] = cmd.seq
+        self._seq.move_to_end(key)
+        if len(self._seq) > MAX_SOURCES:
+            self._seq.popitem(last=False)
+        return None
+
+    def _take(self, vid: str, now_ns: int) -> bool:
+        b = self._buckets.get(vid)
+        if b is None:
+            b = self._buckets[vid] = _Bucket(float(self.burst), now_ns)
+            if len(self._buckets) > MAX_SOURCES:
+                self._buckets.popitem(last=False)
+        self._buckets.move_to_end(vid)
+        # a source clock that went back (a new timeline) refills nothing, and the bucket refills from there on: a
+        # wild timestamp never freezes the gate
+        b.tokens = min(float(self.burst), b.tokens + max(0, now_ns - b.t_ns) / NS * self.rate_hz)
+        b.t_ns = now_ns
+        if b.tokens < 1.0:
+            return False
+        b.tokens -= 1.0
+        return True
+
+    # -- before sending -----------------------------------------------------------------------------------------
+    def check(self, cmd: GuidanceCommand, here: tuple[int, float, float] | None, now_ns: int,
+              fixed_wing: bool) -> Refusal | None:
+        """The envelope (module docstring): `here` the vehicle's newest fix (t_ns, lat, lon degrees) or None,
+        `now_ns` its source time."""
+        env = self.envelope
+        af = self.airframe(fixed_wing)
+        if not env.alt_min_m <= cmd.rel_alt_m <= env.alt_max_m:
+            return Refusal("altitude", f"{cmd.rel_alt_m:g} m above home is outside the band "
+                                       f"{env.alt_min_m:g}-{env.alt_max_m:g} m")
+        if cmd.speed_mps is not None and not af.min_speed_mps <= cmd.speed_mps <= af.max_speed_mps:
+            return Refusal("speed", f"{cmd.speed_mps:g} m/s is outside the {af.name}'s "
+                                    f"{af.min_speed_mps:g}-{af.max_speed_mps:g} m/s")
+        radius = cmd.loiter_radius_m if cmd.loiter_radius_m > 0 else af.loiter_radius_m
+        if af.min_turn_radius_m > 0 and radius < af.min_turn_radius_m:
+            return Refusal("loiter", f"loiter radius {radius:g} m is tighter than the {af.name}'s "
+                                     f"{af.min_turn_radius_m:.0f} m turn")
+        if here is None:
+            return Refusal("no_position", f"no fix of {cmd.vehicle} yet: the path cannot be checked")
+        fix_ns, lat, lon = here
+        if now_ns - fix_ns > self.max_fix_age_ns:
+            return Refusal("position_stale", f"the newest fix is {(now_ns - fix_ns) / NS:.1f} s old")
+        fence = env.fence
+        xy = fence.to_local([cmd.lat, lat], [cmd.lon, lon])  # one projection for both points: most of the cost
+        target, start = xy[:1], xy[1:]
+        if not fence.points_inside_xy(target)[0]:
+            return Refusal("outside_fence", f"target {cmd.lat:.7f}, {cmd.lon:.7f} is outside the fence or inside a "
+                                            "no-go zone")
+        if not fence.segments_inside_xy(start, target)[0]:
+            return Refusal("path", f"the straight path from {lat:.7f}, {lon:.7f} to the target leaves the fence")
+        if radius > 0 and not fence.circles_inside_xy(target, radius)[0]:
+            return Refusal("loiter_circle", f"the {radius:g} m loiter circle about the target leaves the fence")
+        return None
+
+
+def _not_finite(cmd: GuidanceCommand) -> str | None:
+    for name in ("lat", "lon", "rel_alt_m", "loiter_radius_m", "speed_mps"):
+        v = getattr(cmd, name)
+        if v is not None and not (math.isfinite(v) and abs(v) <= FLOAT32_MAX):
+            return f"{name} {v!r}"
+    return None
