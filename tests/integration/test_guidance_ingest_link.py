@@ -477,3 +477,41 @@ def test_px4_in_hold_takes_a_reposition_and_out_of_hold_nothing(bus: LocalBus, p
         ("not-sent", "not_guided")
     assert len(peer_udp.of("COMMAND_INT")) == 1
     assert proc.stop() == 0
+
+
+@pytest.mark.integration
+@pytest.mark.timeout(90)
+def test_a_hostile_publisher_gets_nothing_outside_the_envelope_sent_and_every_refusal_acked(
+        bus: LocalBus, peer_udp: Peer) -> None:
+    """Issue 24 item 1, the probe's rows: a session that is not the planner publishes, while the aircraft flies in
+    GUIDED, targets 5 km outside the 4 km box and at the antipode, 20,000 m and -1,000 m above home, 1e30 m/s, 1e39
+    (float32 overflow) speed and loiter radius, and a replay: none reaches the link, each gets its not-sent ack with
+    the rule; the one command inside the envelope is sent and accepted."""
+    watch = Watch(bus)
+    proc = start_ingest(bus, peer_udp, "--accept-commands", "--command-burst", "20")  # the rate is its own test
+    t_ns = fly_until_guided(peer_udp, watch, proc)
+    wait_until(watch.ingest_listens, 20, "ingest never subscribed the command key", watch=[proc])
+    peer_udp.heartbeat(GUIDED)
+    lat, lon = 40.81, 29.365
+    bad = [dict(lat=lat + 0.045), dict(lat=-lat, lon=lon - 180.0), dict(alt=20_000.0), dict(alt=-1000.0),
+           dict(speed=1e30), dict(speed=1e39), dict(radius=1e39)]
+    for seq, kw in enumerate(bad, start=1):
+        watch.me.publish(keys.guidance_command("v1"), GuidanceCommand(
+            t_ns, "v1", seq, kw.get("lat", lat), kw.get("lon", lon), kw.get("alt", 45.0), kw.get("radius", 70.0),
+            kw.get("speed", 18.0), 0))
+    assert watch.acks.wait(lambda: len(watch.acks.items) == len(bad), 20), proc.log()
+    good = GuidanceCommand(t_ns, "v1", 8, lat, lon, 45.0, 70.0, 18.0, 0)
+    watch.me.publish(keys.guidance_command("v1"), good)
+    assert watch.acks.wait(lambda: len(watch.acks.items) == len(bad) + 1, 20), proc.log()
+    watch.me.publish(keys.guidance_command("v1"), good)  # the same command again: a replay
+    assert watch.acks.wait(lambda: len(watch.acks.items) == len(bad) + 2, 20), proc.log()
+    got = [(a.seq, a.result, (a.detail or "").split(":")[0]) for _, a in watch.acks.items]
+    assert got == [(1, "not-sent", "outside_fence"), (2, "not-sent", "outside_fence"), (3, "not-sent", "altitude"),
+                   (4, "not-sent", "altitude"), (5, "not-sent", "speed"), (6, "not-sent", "not_finite"),
+                   (7, "not-sent", "not_finite"), (8, "accepted", ""), (8, "not-sent", "replay")], got
+    (item,) = peer_udp.of("MISSION_ITEM_INT")  # only the one inside the envelope reached the autopilot
+    assert (item.x, item.y, item.z) == (408100000, 293650000, 45.0)
+    assert len(peer_udp.of("COMMAND_LONG")) == 1  # its DO_CHANGE_SPEED; none of the refused ones'
+    wait_until(lambda: watch.counters().get("commands_refused") == 8, 20, lambda: str(watch.counters()),
+               watch=[proc])
+    assert proc.stop() == 0
