@@ -43,6 +43,7 @@ Alt = Annotated[float, Meta(ge=-1000.0, le=20000.0)]
 Dbm = Annotated[float, Meta(ge=-200.0, le=50.0)]
 NonNeg = Annotated[float, Meta(ge=0.0)]
 Text = Annotated[str, Meta(max_length=256)]  # a human-readable reason
+Hex256 = Annotated[str, Meta(pattern=r"\A[0-9a-f]{64}\Z")]  # 32 bytes in lowercase hex (an HMAC-SHA256 tag)
 
 T_NS = "source time, UNIX epoch nanoseconds (GPS/MAVLink time, not the receiver's clock)"
 
@@ -231,6 +232,11 @@ class GuidanceCommand(_Message, frozen=True):
     loiter_radius_m: Annotated[NonNeg, doc("loiter radius about the target, m (0: hover / autopilot default)")] = 0.0
     speed_mps: Annotated[NonNeg | None, doc("ground speed to fly at, m/s (null: the autopilot's own)")] = None
     channel: Annotated[Channel | None, doc("the channel the command searches for")] = None
+    source: Annotated[Id | None, doc("the planner instance that sent it: sequence numbers increase per source "
+                                     "(null: one anonymous source)")] = None
+    auth: Annotated[Hex256 | None, doc("HMAC-SHA256 of the command's canonical encoding (this message with auth "
+                                       "null) under the key shared by planner and ingest (--command-key), 64 "
+                                       "lowercase hex digits (null: unsigned)")] = None
 
 
 class GuidanceAck(_Message, frozen=True):

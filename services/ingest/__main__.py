@@ -130,6 +130,12 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--airframe", choices=sorted(AIRFRAMES), default=None,
                    help="the speed and turn limits (default: by the autopilot's MAV_TYPE: fixed-wing for a plane or "
                         "a VTOL, else multirotor)")
+    e.add_argument("--command-key", default=None, metavar="FILE",
+                   help="the key the planner signs commands with (its --command-key; 32 raw bytes, 64 hex digits, or "
+                        "a passphrase): a command without its valid HMAC-SHA256 authenticator is refused")
+    e.add_argument("--insecure-commands", action="store_true",
+                   help="take unsigned commands from anyone on the bus (tests and demos only): without "
+                        "--command-key, --accept-commands needs this")
     e.add_argument("--command-rate-hz", type=positive(1000.0), default=gate.DEFAULT_RATE_HZ, metavar="HZ",
                    help="most commands per second of the vehicle's source time (default: %(default)s)")
     e.add_argument("--command-burst", type=integer(1, 1000), default=gate.DEFAULT_BURST, metavar="N",
@@ -169,7 +175,9 @@ def check_envelope(args: argparse.Namespace) -> None:
     """--accept-commands needs the envelope, and the envelope flags need --accept-commands; loads the fence into
     args.envelope (None without --accept-commands)."""
     args.envelope = None
-    given = [f for f in (*ENVELOPE_FLAGS, "airframe") if getattr(args, f) is not None]
+    given = [f for f in (*ENVELOPE_FLAGS, "airframe", "command_key") if getattr(args, f) is not None]
+    if args.insecure_commands:
+        given.append("insecure_commands")
     if not args.accept_commands:
         if given:
             raise ValueError(f"--{given[0].replace('_', '-')}: only with --accept-commands (the envelope of the "
@@ -179,6 +187,17 @@ def check_envelope(args: argparse.Namespace) -> None:
         if getattr(args, flag) is None:
             raise ValueError(f"--accept-commands needs --{flag.replace('_', '-')}: ingest checks every command "
                              f"against the fence file and altitude band itself (give the planner's)")
+    if args.command_key is None and not args.insecure_commands:
+        raise ValueError("--accept-commands needs --command-key FILE (the planner's: only it may command), or "
+                         "--insecure-commands to take unsigned commands from anyone on the bus")
+    if args.command_key is not None and args.insecure_commands:
+        raise ValueError("--insecure-commands: not with --command-key (which refuses unsigned commands)")
+    args.command_secret = None
+    if args.command_key is not None:
+        try:
+            args.command_secret = load_key(args.command_key)
+        except (OSError, ValueError) as exc:
+            raise ValueError(f"--command-key {args.command_key}: {getattr(exc, 'strerror', None) or exc}") from None
     if args.alt_min_m > args.alt_max_m:
         raise ValueError(f"--alt-min-m {args.alt_min_m:g} is above --alt-max-m {args.alt_max_m:g}")
     try:
@@ -253,7 +272,8 @@ def run(bus: Bus, args: argparse.Namespace, stop: threading.Event, ready: Ready)
     log.info("reading %s%s", args.mavlink, " (signed frames required)" if checker else "")
     commander = None
     if args.accept_commands:
-        gate_ = Gate(args.envelope, args.command_rate_hz, args.command_burst, args.command_max_age_s)
+        gate_ = Gate(args.envelope, args.command_rate_hz, args.command_burst, args.command_max_age_s,
+                     args.command_secret)
         book = CommandBook(args.goto_style, args.command_source, args.command_ack_timeout_s, args.command_max_age_s,
                            gate=gate_, fix_of=decoder.fixes.get)
         commander = Commander(bus, source.write, decoder.clocks.get, book, args.command_source,
@@ -262,10 +282,13 @@ def run(bus: Bus, args: argparse.Namespace, stop: threading.Event, ready: Ready)
         if args.vehicle:
             commander.watch([args.vehicle])
         log.info("commands: on (%s from %d:%d, ack timeout %g s, max age %g s%s); envelope: fence %s, %g-%g m above "
-                 "home, %s, at most %g/s (burst %d)", args.goto_style, *args.command_source,
+                 "home, %s, at most %g/s (burst %d), %s", args.goto_style, *args.command_source,
                  args.command_ack_timeout_s, args.command_max_age_s, ", signed" if checker else "", args.fence,
                  args.alt_min_m, args.alt_max_m, args.airframe or "airframe by MAV_TYPE", args.command_rate_hz,
-                 args.command_burst)
+                 args.command_burst, "signed by the planner's key" if args.command_secret else
+                 "UNSIGNED commands taken (--insecure-commands)")
+        if args.command_secret is None:
+            log.warning("--insecure-commands: any session on the bus may command the aircraft (within the envelope)")
     else:
         log.info("commands: off (no --accept-commands): no command is ever sent on the link")
     ready()

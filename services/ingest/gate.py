@@ -7,6 +7,8 @@ checked twice, the margins left to the planner), a stray or hostile publisher's 
 None or the Refusal (a counter suffix and one line):
 
 `admit(cmd, now_ns)`, on receipt, in this order:
+- `unsigned`, `bad_auth` (with a command key): the command's HMAC-SHA256 tag verifies under the key the planner
+  signs with (runtime.command_auth): only the planner may command;
 - `not_finite`: every number finite and within float32 (MAVLink's floats: 1e39 would overflow the packing);
 - `replay`: the sequence number strictly above the last admitted one of the same (vehicle, source) -- `source` is
   the planner instance that sent it (None: one anonymous source); at most MAX_SOURCES are remembered, the least
@@ -34,6 +36,7 @@ from collections import OrderedDict
 from dataclasses import dataclass
 
 from rssiloc.schemas.messages import GuidanceCommand
+from rssiloc.services.runtime import command_auth
 from rssiloc.services.runtime.airframes import FIXED_WING, MULTIROTOR, AirframeLimits
 from rssiloc.services.runtime.fence import Fence
 
@@ -43,8 +46,8 @@ DEFAULT_RATE_HZ = 2.0  # the planner's fastest: --min-command-interval-s 0.5
 DEFAULT_BURST = 5  # a planner re-sending after a refusal, or a restarted one, is not held back
 MAX_FIX_AGE_S = 5.0  # as the command's max age: 5 s at 20 m/s is 100 m from where the fix says
 MAX_SOURCES = 256  # (vehicle, source) sequence counters kept
-REASONS = ("not_finite", "replay", "rate", "altitude", "speed", "loiter", "no_position", "position_stale",
-           "outside_fence", "path", "loiter_circle")
+REASONS = ("unsigned", "bad_auth", "not_finite", "replay", "rate", "altitude", "speed", "loiter", "no_position",
+           "position_stale", "outside_fence", "path", "loiter_circle")
 
 
 @dataclass(frozen=True, slots=True)
@@ -71,13 +74,15 @@ class _Bucket:
 
 
 class Gate:
-    """The envelope check of one ingest (module docstring). `rate_hz` commands per second of source time, `burst`."""
+    """The envelope check of one ingest (module docstring). `rate_hz` commands per second of source time, `burst`;
+    `key` the 32-byte command key (None: unsigned commands are taken, `--insecure-commands`)."""
 
     def __init__(self, envelope: Envelope, rate_hz: float = DEFAULT_RATE_HZ, burst: int = DEFAULT_BURST,
-                 max_fix_age_s: float = MAX_FIX_AGE_S) -> None:
+                 max_fix_age_s: float = MAX_FIX_AGE_S, key: bytes | None = None) -> None:
         if not (math.isfinite(rate_hz) and rate_hz > 0 and burst >= 1):
             raise ValueError(f"rate {rate_hz} Hz, burst {burst}: need a finite rate > 0 and a burst >= 1")
         self.envelope = envelope
+        self.key = key
         self.rate_hz = rate_hz
         self.burst = burst
         self.max_fix_age_ns = int(max_fix_age_s * NS)
@@ -90,22 +95,27 @@ class Gate:
         return FIXED_WING if fixed_wing else MULTIROTOR
 
     # -- on receipt ---------------------------------------------------------------------------------------------
-    def admit(self, cmd: GuidanceCommand, now_ns: int | None, source: str | None = None) -> Refusal | None:
-        """Numbers, sequence, rate (module docstring); `now_ns` the vehicle's source time (None: not known yet, the
-        rate is not charged: the command is refused `no_clock` after this). A command admitted uses its sequence
-        number and a token, whatever happens to it later."""
+    def admit(self, cmd: GuidanceCommand, now_ns: int | None) -> Refusal | None:
+        """Tag, numbers, sequence, rate (module docstring); `now_ns` the vehicle's source time (None: not known yet,
+        the rate is not charged: the command is refused `no_clock` after this). A command admitted uses its sequence
+        number and a token, whatever happens to it later; one refused here uses neither."""
+        if self.key is not None:
+            if cmd.auth is None:
+                return Refusal("unsigned", "no authenticator: only the planner with the command key may command")
+            if not command_auth.verify(cmd, self.key):
+                return Refusal("bad_auth", "the authenticator does not verify under ingest's command key")
         bad = _not_finite(cmd)
         if bad is not None:
             return Refusal("not_finite", f"{bad} is not a finite float32")
-        key = (cmd.vehicle, source)
-        last = self._seq.get(key)
+        who = (cmd.vehicle, cmd.source)
+        last = self._seq.get(who)
         if last is not None and cmd.seq <= last:
             return Refusal("replay", f"seq {cmd.seq} not above the last admitted {last} of this source")
         if now_ns is not None and not self._take(cmd.vehicle, now_ns):
             return Refusal("rate", f"more than {self.rate_hz:g} commands per second of source time "
                                    f"(burst {self.burst})")
-        self._seq[key] = cmd.seq
-        self._seq.move_to_end(key)
+        self._seq[who] = cmd.seq
+        self._seq.move_to_end(who)
         if len(self._seq) > MAX_SOURCES:
             self._seq.popitem(last=False)
         return None

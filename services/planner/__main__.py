@@ -8,7 +8,8 @@ Consumes  rssiloc/{vehicle}/position                 VehiclePosition (the planni
           rssiloc/{vehicle}/guidance/ack             GuidanceAck     (counted; a refused command is sent again)
           rssiloc/{vehicle}/guidance/plan            GuidancePlan    (history: a restarted planner resumes from it)
 Produces  rssiloc/{vehicle}/guidance/plan            GuidancePlan    (every planning step, 1 Hz of source time)
-          rssiloc/{vehicle}/guidance/command         GuidanceCommand (only with --engage, only in GUIDED)
+          rssiloc/{vehicle}/guidance/command         GuidanceCommand (only with --engage, only in GUIDED; its source
+                                                                      this instance, signed with --command-key)
           rssiloc/{vehicle}/status/planner           ServiceStatus   (every STATUS_PERIOD_S)
 
 Zenoh callbacks only store the newest inputs; the one that moves the source time past the next step (one per second)
@@ -31,6 +32,7 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+import msgspec
 import numpy as np
 
 from rssiloc import __version__
@@ -40,6 +42,7 @@ from rssiloc.schemas.messages import (
     Calibration,
     Estimate,
     GuidanceAck,
+    GuidanceCommand,
     GuidancePlan,
     RssiSample,
     ServiceStatus,
@@ -48,11 +51,13 @@ from rssiloc.schemas.messages import (
 from rssiloc.services.planner import safety
 from rssiloc.services.planner.machine import AFTER_FOUND, DEFAULT_TIME_BUDGET_S, Inputs, Planner, PlannerConfig
 from rssiloc.services.planner.search_state import ChannelView, SampleTrack
+from rssiloc.services.runtime import command_auth
 from rssiloc.services.runtime.airframes import AIRFRAMES
 from rssiloc.services.runtime.arg_types import finite, positive
 from rssiloc.services.runtime.bus import Bus
 from rssiloc.services.runtime.fence import Fence, FenceError, load_fence
 from rssiloc.services.runtime.service import Ready, add_common_args, default_instance, service_main
+from rssiloc.services.runtime.signing_key import load_key
 
 log = logging.getLogger("rssiloc.planner")
 NS = 1_000_000_000
@@ -98,6 +103,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--time-budget-s", type=positive(86_400.0), default=DEFAULT_TIME_BUDGET_S, metavar="S",
                    help="search time from the first sample, s of source time; then the hand-back "
                         f"(default {DEFAULT_TIME_BUDGET_S:g})")
+    p.add_argument("--command-key", default=None, metavar="FILE",
+                   help="sign every command with this key (ingest's --command-key: 32 raw bytes, 64 hex digits, or a "
+                        "passphrase; HMAC-SHA256), so ingest takes commands from this planner only")
     add_common_args(p)
     return p
 
@@ -118,6 +126,12 @@ def check(args: argparse.Namespace) -> None:
         args.fence_obj = load_fence(args.fence)
     except FenceError as exc:
         raise ValueError(str(exc)) from None
+    args.command_secret = None
+    if args.command_key is not None:
+        try:
+            args.command_secret = load_key(args.command_key)
+        except (OSError, ValueError) as exc:
+            raise ValueError(f"--command-key {args.command_key}: {getattr(exc, 'strerror', None) or exc}") from None
 
 
 def make_config(args: argparse.Namespace, fence: Fence) -> PlannerConfig:
@@ -300,6 +314,7 @@ def run(bus: Bus, args: argparse.Namespace, stop: threading.Event, ready: Ready)
     bus.subscribe(keys.guidance_ack(v), GuidanceAck, store.on_ack)
     bus.subscribe(keys.guidance_plan(v), GuidancePlan, store.on_plan)
     instance = args.instance or default_instance()
+    seal = Seal(instance, args.command_secret)
     ready()
     log.info("vehicle %s, %s, %s, alt %g m (band %g-%g), fence of %d corners and %d no-go zones, found at r95 <= %g m",
              v, config.airframe.name, "ENGAGED" if config.engage else "advisory", config.alt_m, config.alt_min_m,
@@ -316,7 +331,7 @@ def run(bus: Bus, args: argparse.Namespace, stop: threading.Event, ready: Ready)
         woke = store.wake.wait(POLL_S)
         if woke:
             store.wake.clear()
-            last_state = step(bus, machine, store, last_state)
+            last_state = step(bus, machine, store, last_state, seal)
         else:
             wall = time.monotonic()
             idle = wall - store.last_input_wall
@@ -330,7 +345,20 @@ def run(bus: Bus, args: argparse.Namespace, stop: threading.Event, ready: Ready)
     return 0
 
 
-def step(bus: Bus, machine: Planner, store: Store, last_state: str | None) -> str | None:
+@dataclass(frozen=True)
+class Seal:
+    """What the service adds to each command the machine makes: its source (this planner's instance: ingest keeps a
+    sequence per source, so a restarted planner is a new one) and, with --command-key, its HMAC-SHA256 tag."""
+
+    source: str
+    key: bytes | None = None
+
+    def __call__(self, cmd: GuidanceCommand) -> GuidanceCommand:
+        cmd = msgspec.structs.replace(cmd, source=self.source)
+        return command_auth.sign(cmd, self.key) if self.key is not None else cmd
+
+
+def step(bus: Bus, machine: Planner, store: Store, last_state: str | None, seal: Seal | None = None) -> str | None:
     """One planning step on the newest snapshot; any exception is that step's counted loss, never the service's."""
     counters = bus.counters
     try:
@@ -353,7 +381,7 @@ def step(bus: Bus, machine: Planner, store: Store, last_state: str | None) -> st
         store.published_plan = True
         counters.add("plans_published")
         if out.command is not None:
-            bus.publish(keys.guidance_command(machine.config.vehicle), out.command)
+            bus.publish(keys.guidance_command(machine.config.vehicle), seal(out.command) if seal else out.command)
             counters.add("commands_published")
             log.info("command %d: %.7f %.7f %.0f m, loiter %.0f m (channel %s)", out.command.seq, out.command.lat,
                      out.command.lon, out.command.rel_alt_m, out.command.loiter_radius_m, out.command.channel)

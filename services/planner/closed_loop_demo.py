@@ -17,6 +17,7 @@ import argparse
 import json
 import logging
 import math
+import os
 import socket
 import subprocess
 import threading
@@ -98,8 +99,11 @@ def _fly(label: str, args: argparse.Namespace, out: Path, closed: bool, truth: d
         bus.start("estimator", "rssiloc", "estimator", "--site", "onboard", "--method", "ml", "--every", str(EVERY),
                   "--instance", "onboard")
         ingest = ["--mavlink", f"udpin:127.0.0.1:{udp}"]
+        key = out / "command.key"  # the planner signs its commands, ingest takes only those (a fresh key per run)
         if closed:  # ingest enforces the planner's own fence and band on every command
-            ingest += ["--accept-commands", "--fence", str(fence), "--alt-min-m", "40", "--alt-max-m", "40"]
+            key.write_bytes(os.urandom(32))
+            ingest += ["--accept-commands", "--fence", str(fence), "--alt-min-m", "40", "--alt-max-m", "40",
+                       "--command-key", str(key)]
         bus.start("ingest", "rssiloc", "ingest", *ingest)
         bus.wait_alive("recorder", proc=rec)
         bus.wait_alive("estimator")
@@ -107,7 +111,7 @@ def _fly(label: str, args: argparse.Namespace, out: Path, closed: bool, truth: d
         if closed:
             bus.start("planner", "rssiloc", "planner", "--vehicle", VEHICLE, "--fence", str(fence), "--airframe",
                       "multirotor", "--alt-m", "40", "--engage", "--estimate-site", "onboard", "--after-found",
-                      "refine")
+                      "refine", "--command-key", str(key))
             bus.wait_alive("planner")
         sim = ["--scenario", args.scenario, "--seed", str(args.seed), "--speed", str(args.speed),
                "--mavlink", f"udpout:127.0.0.1:{udp}"]

@@ -1,4 +1,5 @@
-"""The MAVLink 2 signing key file, one convention for every service that signs or checks frames (ingest, sensor).
+"""The MAVLink 2 signing key file, one convention for every service that signs or checks frames (ingest, sensor),
+and for the command key the planner signs GuidanceCommands with and ingest checks them by (command_auth.py).
 
 A file of exactly 32 bytes is the raw secret; a file holding 64 hex digits (with optional whitespace) is that
 secret in hex; anything else is a passphrase, and the secret is the SHA-256 of its text without surrounding

@@ -16,6 +16,7 @@ from rssiloc.schemas.messages import (
     MESSAGES,
     Calibration,
     Estimate,
+    GuidanceCommand,
     RssiSample,
     ServiceStatus,
     SimTruth,
@@ -115,3 +116,21 @@ def test_decode_agrees_with_jsonschema(data: dict[str, object]) -> None:
         ours = False
     integral_float = any(isinstance(v := data.get(k), float) and v.is_integer() for k in ("t_ns", "channel"))
     assert ours == schema_ok or (schema_ok and integral_float), data
+
+
+def test_guidance_command_grew_an_optional_source_and_authenticator() -> None:
+    """Issue 24 item 2: schemas only grow. A command of the old shape (no source, no auth) still decodes, to None for
+    both; the authenticator is 64 lowercase hex digits or null, in the schema file as in the Struct."""
+    old = {"t_ns": 1, "vehicle": "v1", "seq": 3, "lat": 40.8, "lon": 29.36, "rel_alt_m": 40.0, "loiter_radius_m": 0.0,
+           "speed_mps": None, "channel": 0}
+    cmd = decode(GuidanceCommand, json.dumps(old))
+    assert (cmd.source, cmd.auth) == (None, None)
+    schema = json.loads(export.schema_path(GuidanceCommand).read_text())
+    new = {**old, "source": "planner-1", "auth": "ab" * 32}
+    jsonschema.validate(new, schema)
+    assert decode(GuidanceCommand, json.dumps(new)).auth == "ab" * 32
+    for bad in ("AB" * 32, "ab" * 31, "zz" * 32):
+        with pytest.raises(MessageError, match="auth"):
+            decode(GuidanceCommand, json.dumps({**new, "auth": bad}))
+        with pytest.raises(jsonschema.ValidationError):
+            jsonschema.validate({**new, "auth": bad}, schema)

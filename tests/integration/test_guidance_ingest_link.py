@@ -21,10 +21,12 @@ from pathlib import Path
 from types import ModuleType
 from typing import Any
 
+import msgspec
 import pytest
 
 from rssiloc.schemas import keys
 from rssiloc.schemas.messages import AutopilotState, GuidanceAck, GuidanceCommand, RssiSample, ServiceStatus
+from rssiloc.services.runtime import command_auth
 from rssiloc.services.runtime.bus import Bus
 from tests.harness import LocalBus, Proc, Waiter, free_port, wait_until
 from tests.stock_mavlink import build_stock_dialect
@@ -224,10 +226,13 @@ def at_least(w: Waiter, n: int) -> Callable[[], bool]:
 
 
 def start_ingest(bus: LocalBus, peer: Peer, *flags: str) -> Proc:
-    """ingest on the peer's link; with --accept-commands, the envelope of a 4 km box about the flight (issue 24)."""
+    """ingest on the peer's link; with --accept-commands, the envelope of a 4 km box about the flight and, unless a
+    --command-key is given, --insecure-commands (issue 24)."""
     if "--accept-commands" in flags and "--fence" not in flags:
         fence = write_box(bus.log_dir / "fence.geojson", LAT0 / 1e7, LON0 / 1e7, FENCE_HALF_M)
         flags = (*flags, *envelope_flags(fence))
+    if "--accept-commands" in flags and "--command-key" not in flags:  # the test plays the planner, unsigned
+        flags = (*flags, "--insecure-commands")
     proc = bus.start("ingest", "rssiloc.services.ingest", "--mavlink", peer.conn_spec, "--status-period-s", "0.2",
                      *flags)
     bus.wait_alive("ingest", proc=proc)
@@ -515,3 +520,52 @@ def test_a_hostile_publisher_gets_nothing_outside_the_envelope_sent_and_every_re
     wait_until(lambda: watch.counters().get("commands_refused") == 8, 20, lambda: str(watch.counters()),
                watch=[proc])
     assert proc.stop() == 0
+
+
+@pytest.mark.integration
+@pytest.mark.timeout(90)
+def test_with_a_command_key_only_signed_commands_reach_the_autopilot(bus: LocalBus, peer_udp: Peer,
+                                                                     tmp_path: Path) -> None:
+    """Issue 24 item 2: ingest with --command-key refuses a stray session's unsigned command, a second planner's
+    with another key and a tampered one, each with its ack; the planner's signed command is sent and accepted."""
+    key = hashlib.sha256(b"issue 24 command key").digest()
+    key_file = tmp_path / "command.key"
+    key_file.write_text(key.hex())  # 64 hex digits: signing_key.py's convention
+    watch = Watch(bus)
+    proc = start_ingest(bus, peer_udp, "--accept-commands", "--command-key", str(key_file))
+    t_ns = fly_until_guided(peer_udp, watch, proc)
+    wait_until(watch.ingest_listens, 20, "ingest never subscribed the command key", watch=[proc])
+    peer_udp.heartbeat(GUIDED)
+
+    def command(seq: int) -> GuidanceCommand:
+        return GuidanceCommand(t_ns, "v1", seq, 40.81, 29.365, 45.0, 70.0, None, 0, "planner-1")
+
+    stray = command(1)
+    other = command_auth.sign(command(2), hashlib.sha256(b"another key").digest())
+    tampered = msgspec.structs.replace(command_auth.sign(command(3), key), rel_alt_m=20_000.0)
+    for c in (stray, other, tampered):
+        watch.me.publish(keys.guidance_command("v1"), c)
+    assert watch.acks.wait(lambda: len(watch.acks.items) == 3, 20), proc.log()
+    watch.me.publish(keys.guidance_command("v1"), command_auth.sign(command(4), key))
+    assert watch.acks.wait(lambda: len(watch.acks.items) == 4, 20), proc.log()
+    got = [(a.seq, a.result, (a.detail or "").split(":")[0]) for _, a in watch.acks.items]
+    assert got == [(1, "not-sent", "unsigned"), (2, "not-sent", "bad_auth"), (3, "not-sent", "bad_auth"),
+                   (4, "accepted", "")], got
+    assert len(peer_udp.of("MISSION_ITEM_INT")) == 1
+    wait_until(lambda: watch.counters().get("commands_refused_bad_auth") == 2, 20, lambda: str(watch.counters()),
+               watch=[proc])
+    assert proc.stop() == 0
+
+
+@pytest.mark.integration
+@pytest.mark.timeout(60)
+def test_accept_commands_without_a_key_or_a_fence_exits_2_naming_the_flag(bus: LocalBus, peer_udp: Peer) -> None:
+    """Issue 24 items 1 and 2: the contract changed on purpose; the process exits 2 before it opens anything."""
+    for i, (flags, says) in enumerate(((["--accept-commands"], "--accept-commands needs --fence"),
+                        (["--accept-commands", *envelope_flags(write_box(bus.log_dir / "f.geojson", 40.8, 29.36,
+                                                                          500.0))],
+                         "--accept-commands needs --command-key FILE"))):
+        proc = bus.start(f"ingest-{i}", "rssiloc.services.ingest", "--mavlink", peer_udp.conn_spec, *flags)
+        assert proc.wait(30) == 2, proc.log()
+        assert says in proc.log(), proc.log()
+    assert peer_udp.datagrams == 0

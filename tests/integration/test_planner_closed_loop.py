@@ -8,6 +8,7 @@ channel found, the truth inside the found radius at that moment); then one hold 
 from __future__ import annotations
 
 import json
+import os
 import socket
 from pathlib import Path
 
@@ -16,9 +17,11 @@ import pytest
 from rssiloc.schemas import keys
 from rssiloc.schemas.messages import Estimate, GuidanceAck, GuidanceCommand, GuidancePlan, SimTruth
 from rssiloc.services.ingest.gate import REASONS
+from rssiloc.services.runtime import command_auth
 from rssiloc.services.runtime.bus import Bus
 from rssiloc.services.runtime.fence import load_fence
 from rssiloc.services.runtime.geo import geodesic_distance_m
+from rssiloc.services.runtime.signing_key import load_key
 from rssiloc.services.simulator.scenarios import fence_geojson
 from tests.harness import LocalBus, Waiter, free_port
 
@@ -54,11 +57,14 @@ def test_closed_loop_converges_inside_the_flight(bus: LocalBus, tmp_path: Path) 
     # the operator's channel list: the target's (afar's channel 7 is a reference beacon, not searched)
     bus.start("estimator", "rssiloc.services.estimator", "--site", "onboard", "--vehicle", V, "--every", "5",
               "--channels", "0")
-    # ingest checks every command against the planner's own fence and band (issue 24): it refuses none of them
+    # ingest checks every command against the planner's own fence and band, signed with the key they share (issue
+    # 24): it refuses none of them
+    key_file = tmp_path / "command.key"
+    key_file.write_bytes(os.urandom(32))
     bus.start("ingest", "rssiloc.services.ingest", "--mavlink", f"udpin:127.0.0.1:{port}", "--accept-commands",
-              "--fence", str(fence_path), "--alt-min-m", "40", "--alt-max-m", "40")
+              "--fence", str(fence_path), "--alt-min-m", "40", "--alt-max-m", "40", "--command-key", str(key_file))
     planner = bus.start("planner", "rssiloc.services.planner", "--vehicle", V, "--fence", str(fence_path),
-                        "--airframe", "multirotor", "--alt-m", "40", "--engage",
+                        "--airframe", "multirotor", "--alt-m", "40", "--engage", "--command-key", str(key_file),
                         "--found-radius-m", str(FOUND_RADIUS_M), "--time-budget-s", str(BUDGET_S))
     for name in ("estimator", "ingest", "planner"):
         bus.wait_alive(name)
@@ -109,6 +115,8 @@ def test_closed_loop_converges_inside_the_flight(bus: LocalBus, tmp_path: Path) 
         results = [a.result for _k, a in acks.items]
         gated = [a for _k, a in acks.items if a.result == "not-sent" and (a.detail or "").split(":")[0] in REASONS]
     assert gated == []  # ingest's gate, on the planner's own fence and band, refused none of its commands
+    key = load_key(key_file)
+    assert all(command_auth.verify(c, key) for c in cmds) and len({c.source for c in cmds}) == 1  # signed, one source
     assert len(cmds) >= 3 and results.count("accepted") >= 3, (len(cmds), results)
     assert "rejected" not in results, results  # the simulator refuses any go-to outside GUIDED, as ArduPilot does
     assert min(c.t_ns for c in cmds) >= sim_truth.t_ns + int(GUIDED_AFTER_S * NS)

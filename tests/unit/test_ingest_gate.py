@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import math
 
+import msgspec
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, assume, event, given, settings
@@ -108,7 +109,7 @@ def test_the_sequence_strictly_increases_per_source() -> None:
     assert reason(g, cmd(seq=5)) == "replay"  # the same command again
     assert reason(g, cmd(seq=4)) == "replay"
     assert reason(g, cmd(seq=6)) is None
-    assert g.admit(cmd(seq=1), T0, source="planner-b") is None  # another source has its own sequence
+    assert g.admit(msgspec.structs.replace(cmd(seq=1), source="planner-b"), T0) is None  # its own sequence
     assert reason(g, cmd(seq=1, vehicle="v2")) is None  # and another vehicle
 
 
