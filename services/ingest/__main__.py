@@ -27,6 +27,7 @@ import argparse
 import logging
 import math
 import re
+import socket
 import threading
 import time
 from collections import Counter
@@ -41,6 +42,7 @@ from rssiloc.services.ingest.commander import Commander
 from rssiloc.services.ingest.commands import CommandBook
 from rssiloc.services.ingest.decoder import DEFAULT_POSITION_RATE_HZ, Decoder, Output
 from rssiloc.services.ingest.gate import Envelope, Gate
+from rssiloc.services.ingest.pinning import AddressPins
 from rssiloc.services.ingest.reader import MessageReader
 from rssiloc.services.ingest.signing import SignatureChecker
 from rssiloc.services.ingest.sources import check_conn, open_source
@@ -72,6 +74,19 @@ def mavlink_ids(text: str) -> tuple[int, int]:
     if not all(1 <= i <= 255 for i in ids):
         raise argparse.ArgumentTypeError(f"invalid MAVLink ids {text!r}: expected SYSID:COMPID, each 1..255")
     return ids
+
+
+def ipv4_address(text: str) -> tuple[str, int]:
+    """IP:PORT, the way a UDP datagram's sender reads (an IPv4 address, a port 1..65535)."""
+    host, _, port = text.rpartition(":")
+    try:
+        socket.inet_aton(host)
+        ok = host.count(".") == 3 and port.isdigit() and 1 <= int(port) <= 65535
+    except OSError:
+        ok = False
+    if not ok:
+        raise argparse.ArgumentTypeError(f"invalid address {text!r}: expected IPv4:PORT, e.g. 127.0.0.1:14555")
+    return host, int(port)
 
 
 def vehicle_id(text: str) -> str:
@@ -118,6 +133,12 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--command-max-age-s", type=float, default=commands.MAX_AGE_S,
                    help="a command older than this (its t_ns against the vehicle's newest source time) is refused "
                         "(default: %(default)s)")
+    c.add_argument("--autopilot-address", type=ipv4_address, default=None, metavar="IP:PORT",
+                   help="UDP: the autopilot's address: its heartbeats and answers count only from there, and commands "
+                        "go there (default: the address its first HEARTBEAT came from; pinning.py)")
+    c.add_argument("--autopilot-may-move", action="store_true",
+                   help="UDP: a heartbeat of the autopilot from another address moves where commands go (a signed "
+                        "link, --signing-key, allows that anyway; without either, such heartbeats are dropped)")
     e = p.add_argument_group("the envelope ingest enforces on every command (--fence, --alt-min-m, --alt-max-m "
                              "required with --accept-commands; gate.py)")
     e.add_argument("--fence", default=None, metavar="FILE.geojson",
@@ -175,14 +196,18 @@ def check_envelope(args: argparse.Namespace) -> None:
     """--accept-commands needs the envelope, and the envelope flags need --accept-commands; loads the fence into
     args.envelope (None without --accept-commands)."""
     args.envelope = None
-    given = [f for f in (*ENVELOPE_FLAGS, "airframe", "command_key") if getattr(args, f) is not None]
-    if args.insecure_commands:
-        given.append("insecure_commands")
+    given = [f for f in (*ENVELOPE_FLAGS, "airframe", "command_key", "autopilot_address")
+             if getattr(args, f) is not None]
+    given += [f for f in ("insecure_commands", "autopilot_may_move") if getattr(args, f)]
     if not args.accept_commands:
         if given:
             raise ValueError(f"--{given[0].replace('_', '-')}: only with --accept-commands (the envelope of the "
                              f"commands ingest sends)")
         return
+    if (args.autopilot_address or args.autopilot_may_move) and not args.mavlink.startswith(("udp:", "udpin:",
+                                                                                               "udpout:")):
+        flag = "--autopilot-address" if args.autopilot_address else "--autopilot-may-move"
+        raise ValueError(f"{flag}: only on a UDP link (a stream has one peer, and no address to pin)")
     for flag in ENVELOPE_FLAGS:
         if getattr(args, flag) is None:
             raise ValueError(f"--accept-commands needs --{flag.replace('_', '-')}: ingest checks every command "
@@ -291,6 +316,10 @@ def run(bus: Bus, args: argparse.Namespace, stop: threading.Event, ready: Ready)
             log.warning("--insecure-commands: any session on the bus may command the aircraft (within the envelope)")
     else:
         log.info("commands: off (no --accept-commands): no command is ever sent on the link")
+    # with signing on, every frame decoded carries a verified signature (unsigned ones are dropped): a signed
+    # heartbeat may move the autopilot's address, an unsigned one never reaches here
+    pins = AddressPins(args.autopilot_address, args.autopilot_may_move or checker is not None) \
+        if args.accept_commands else None
     ready()
     generation = source.generation
     created = 0
@@ -312,10 +341,13 @@ def run(bus: Bus, args: argparse.Namespace, stop: threading.Event, ready: Ready)
                 batches = [reader.flush()]
             senders = getattr(source, "senders", None)
             for i, msgs in enumerate(batches):
+                sender = senders[i] if senders and i < len(senders) else None
                 for msg in msgs:
+                    if pins is not None and not pinned(pins, msg, sender, counters):
+                        continue
                     outs = decoder.on_message(msg)  # never raises: a bad message is a counted rejection
-                    if commander is not None:
-                        hand_over(commander, msg, outs, senders[i] if senders and i < len(senders) else None)
+                    if commander is not None and pins is not None:
+                        hand_over(commander, msg, outs, pins)
                     if outs:
                         try:
                             pub.outputs(outs)
@@ -338,7 +370,26 @@ def run(bus: Bus, args: argparse.Namespace, stop: threading.Event, ready: Ready)
     return 0
 
 
-def hand_over(commander: Commander, msg: Any, outs: list[Output], sender: Any) -> None:
+def pinned(pins: AddressPins, msg: Any, sender: Any, counters: Counters) -> bool:
+    """Whether `msg` from `sender` passes the autopilot's address pin (pinning.py); a dropped one is counted."""
+    try:
+        moves = pins.moves
+        why = pins.admit(msg, sender)
+    except Exception as exc:  # a message without the fields its type promises: not the autopilot's to steer with
+        counters.reject("internal_error", f"address pin: {type(exc).__name__}: {exc}")
+        return False
+    if why is not None:
+        counters.reject(why, f"{msg.get_type()} of {msg.get_srcSystem()}/{msg.get_srcComponent()} from {sender}, "
+                             f"not the autopilot's pinned address")
+        return False
+    if pins.moves != moves:
+        counters.add("autopilot_moves")
+        log.warning("autopilot %d/%d moved: now heard at, and commanded on, %s (a signed link or "
+                    "--autopilot-may-move)", msg.get_srcSystem(), msg.get_srcComponent(), sender)
+    return True
+
+
+def hand_over(commander: Commander, msg: Any, outs: list[Output], pins: AddressPins) -> None:
     """What the commander needs from one decoded message: the autopilot's state and address, or an answer. Only
     appends to its queue: the reader never waits on the link."""
     try:
@@ -348,7 +399,8 @@ def hand_over(commander: Commander, msg: Any, outs: list[Output], sender: Any) -
         elif kind == "HEARTBEAT":
             for _key, out in outs:
                 if isinstance(out, AutopilotState):
-                    commander.heard_autopilot(out.vehicle, msg.get_srcSystem(), msg.get_srcComponent(), sender, out)
+                    sysid, compid = msg.get_srcSystem(), msg.get_srcComponent()
+                    commander.heard_autopilot(out.vehicle, sysid, compid, pins.send_to(sysid, compid), out)
     except Exception as exc:  # never let the command path cost the reader a frame
         commander.bus.counters.reject("internal_error", f"commander hand-over: {type(exc).__name__}: {exc}")
 

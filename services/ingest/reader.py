@@ -10,7 +10,7 @@ GLOBAL_POSITION_INT, ATTITUDE, SYSTEM_TIME) or steers commanding (HEARTBEAT: the
 MISSION_ACK, COMMAND_ACK), must be signed with the key (`rejected_unsigned` otherwise); a signed frame of any kind
 whose signature is wrong is rejected (`rejected_bad_signature`, `rejected_replayed`). An unsigned position or clock
 from the vehicle's system id would otherwise move signed scans (measured: 48 of 99 placed 50 km away), and an
-unsigned HEARTBEAT could claim GUIDED or redirect commands (UDP: they go where the heartbeat came from), so a signed
+unsigned HEARTBEAT could claim GUIDED or move where commands go (UDP: pinning.py), so a signed
 link must sign the autopilot's stream too (ArduPilot: SIGNING with the same key). Frames of other kinds are not
 decoded, so they are not checked.
 

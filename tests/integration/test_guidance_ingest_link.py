@@ -569,3 +569,140 @@ def test_accept_commands_without_a_key_or_a_fence_exits_2_naming_the_flag(bus: L
         assert proc.wait(30) == 2, proc.log()
         assert says in proc.log(), proc.log()
     assert peer_udp.datagrams == 0
+
+
+class Stranger:
+    """Another UDP socket on this host that sends the autopilot's own HEARTBEAT (system 1, component 1) to ingest,
+    and keeps whatever ingest sends it."""
+
+    def __init__(self, stock: ModuleType, ingest_port: int, key: bytes | None = None) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.setblocking(False)
+        self.mav = stock.MAVLink(None, srcSystem=1, srcComponent=1)
+        if key is not None:
+            self.mav.signing.secret_key, self.mav.signing.sign_outgoing, self.mav.signing.link_id = key, True, 5
+            self.mav.signing.timestamp = int((time.time() - 1_420_070_400) * 100_000) + 10**6
+        self.to = ("127.0.0.1", ingest_port)
+
+    def heartbeat(self, custom_mode: int) -> None:
+        self.sock.sendto(bytes(self.mav.heartbeat_encode(1, 3, 1 | 128, custom_mode, 4).pack(self.mav)), self.to)
+        self.mav.seq = (self.mav.seq + 1) % 256
+
+    def received(self) -> list[bytes]:
+        out = []
+        while True:
+            try:
+                out.append(self.sock.recv(65535))
+            except BlockingIOError:
+                return out
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+LOITER = 12  # ArduPlane custom_mode
+
+
+@pytest.mark.integration
+@pytest.mark.timeout(90)
+def test_a_strangers_heartbeat_neither_takes_the_commands_nor_sets_the_mode(bus: LocalBus, stock: ModuleType,
+                                                                            peer_udp: Peer) -> None:
+    """Issue 24 item 3, the probe's rows on an unsigned link: a stranger sending the autopilot's own HEARTBEAT from
+    another UDP port got the next MISSION_ITEM_INT, and a forged GUIDED after the pilot's switch to LOITER let a
+    command through. Now the commands go to where the autopilot was first heard, and the stranger's heartbeats count
+    for nothing."""
+    stranger = Stranger(stock, peer_udp.port)
+    try:
+        watch = Watch(bus)
+        proc = start_ingest(bus, peer_udp, "--accept-commands")
+        t_ns = fly_until_guided(peer_udp, watch, proc)
+        wait_until(watch.ingest_listens, 20, "ingest never subscribed the command key", watch=[proc])
+        stranger.heartbeat(GUIDED)  # the autopilot's ids, from another port
+        peer_udp.flight(3)
+        wait_until(lambda: watch.counters().get("link_rejected_autopilot_address", 0) >= 1, 20,
+                   lambda: str(watch.counters()), watch=[proc])
+        watch.command(1, t_ns)
+        assert watch.acks.wait(lambda: len(watch.acks.items) == 1, 20), proc.log()
+        assert watch.acks.items[0][1].result == "accepted"
+        assert len(peer_udp.of("MISSION_ITEM_INT")) == 1  # to the autopilot
+        peer_udp.heartbeat(LOITER)  # the pilot takes it back
+        assert watch.states.wait(lambda: watch.states.items[-1][1].mode == "LOITER", 20), proc.log()
+        stranger.heartbeat(GUIDED)  # a forged GUIDED right after
+        peer_udp.flight(4)
+        wait_until(lambda: watch.counters().get("link_rejected_autopilot_address", 0) >= 2, 20,
+                   lambda: str(watch.counters()), watch=[proc])
+        watch.command(2, t_ns + 4 * 1_000_000_000)
+        assert watch.acks.wait(lambda: len(watch.acks.items) == 2, 20), proc.log()
+        assert (watch.acks.items[1][1].detail or "").startswith("not_guided")
+        assert watch.states.items[-1][1].mode == "LOITER"  # the forged GUIDED was never published either
+        assert stranger.received() == [] and len(peer_udp.of("MISSION_ITEM_INT")) == 1
+        assert proc.stop() == 0
+    finally:
+        stranger.close()
+
+
+@pytest.mark.integration
+@pytest.mark.timeout(90)
+def test_a_given_autopilot_address_holds_from_the_first_heartbeat(bus: LocalBus, stock: ModuleType,
+                                                                  peer_udp: Peer) -> None:
+    """--autopilot-address: a stranger heard before the autopilot does not take the pin."""
+    stranger = Stranger(stock, peer_udp.port)
+    try:
+        watch = Watch(bus)
+        host, port = peer_udp.sock.getsockname()
+        proc = start_ingest(bus, peer_udp, "--accept-commands", "--autopilot-address", f"{host}:{port}")
+        stranger.heartbeat(GUIDED)  # first
+        t_ns = fly_until_guided(peer_udp, watch, proc)
+        wait_until(watch.ingest_listens, 20, "ingest never subscribed the command key", watch=[proc])
+        peer_udp.heartbeat(GUIDED)
+        watch.command(1, t_ns)
+        assert watch.acks.wait(lambda: len(watch.acks.items) == 1, 20), proc.log()
+        assert watch.acks.items[0][1].result == "accepted" and len(peer_udp.of("MISSION_ITEM_INT")) == 1
+        assert stranger.received() == []
+        wait_until(lambda: watch.counters().get("link_rejected_autopilot_address", 0) >= 1, 20,
+                   lambda: str(watch.counters()), watch=[proc])
+        assert proc.stop() == 0
+    finally:
+        stranger.close()
+
+
+@pytest.mark.integration
+@pytest.mark.timeout(90)
+def test_on_a_signed_link_a_signed_heartbeat_moves_the_address_and_an_unsigned_one_counts_for_nothing(
+        bus: LocalBus, stock: ModuleType, tmp_path: Path) -> None:
+    """Issue 24 item 3: with MAVLink signing on, only signed heartbeats count for mode, and the autopilot that moves
+    to another port (a restarted link, a new route) takes its commands with it when its heartbeat is signed."""
+    key = hashlib.sha256(b"issue 24 pinning").digest()
+    key_file = tmp_path / "key"
+    key_file.write_bytes(key)
+    peer = Peer(stock, "udp", key=key)
+    moved = Stranger(stock, peer.port, key=key)  # the genuine autopilot, signing, from a new port
+    forger = Stranger(stock, peer.port)  # the same ids, no key
+    try:
+        watch = Watch(bus)
+        proc = start_ingest(bus, peer, "--accept-commands", "--signing-key", str(key_file))
+        t_ns = fly_until_guided(peer, watch, proc)
+        wait_until(watch.ingest_listens, 20, "ingest never subscribed the command key", watch=[proc])
+        forger.heartbeat(GUIDED)
+        wait_until(lambda: watch.counters().get("link_rejected_unsigned", 0) >= 1, 20,
+                   lambda: str(watch.counters()), watch=[proc])
+        moved.heartbeat(GUIDED)
+        wait_until(lambda: watch.counters().get("link_autopilot_moves", 0) == 1, 20,
+                   lambda: str(watch.counters()), watch=[proc])
+        watch.command(1, t_ns)
+        got: list[bytes] = []
+        parser = stock.MAVLink(None)
+        parser.signing.secret_key = key  # takes signed frames only
+
+        def arrived() -> bool:
+            got.extend(moved.received())
+            return any(m.get_type() == "MISSION_ITEM_INT" for d in got for m in (parser.parse_buffer(d) or []))
+
+        wait_until(arrived, 20, "the signed go-to never reached the moved autopilot", watch=[proc])
+        assert forger.received() == [] and peer.of("MISSION_ITEM_INT") == []  # only the new address got it
+        assert proc.stop() == 0
+    finally:
+        moved.close()
+        forger.close()
+        peer.close()

@@ -40,6 +40,12 @@ def refused(argv: list[str]) -> int:
     ([UDP, "--fence", "FENCE"], "--fence: only with --accept-commands"),
     ([UDP, "--airframe", "multirotor"], "--airframe: only with --accept-commands"),
     ([UDP, "--accept-commands", *ENV, "--command-rate-hz", "0"], "--command-rate-hz: "),
+    (["tcp:127.0.0.1:5760", "--accept-commands", *ENV, "--autopilot-address", "127.0.0.1:14555"],
+     "--autopilot-address: only on a UDP link"),  # issue 24 item 3
+    (["/dev/ttyUSB0,57600", "--accept-commands", *ENV, "--autopilot-may-move"], "--autopilot-may-move: only on a UDP"),
+    ([UDP, "--accept-commands", *ENV, "--autopilot-address", "localhost:14555"], "invalid address 'localhost:14555'"),
+    ([UDP, "--accept-commands", *ENV, "--autopilot-address", "127.0.0.1:0"], "invalid address '127.0.0.1:0'"),
+    ([UDP, "--autopilot-may-move"], "--autopilot-may-move: only with --accept-commands"),
     ([UDP, "--accept-commands", *ENV, "--command-source", "0:190"], "invalid MAVLink ids '0:190'"),
     ([UDP, "--accept-commands", *ENV, "--command-source", "255"], "invalid MAVLink ids '255'"),
     ([UDP, "--accept-commands", *ENV, "--command-ack-timeout-s", "0"],
