@@ -232,8 +232,8 @@ class GuidanceCommand(_Message, frozen=True):
     loiter_radius_m: Annotated[NonNeg, doc("loiter radius about the target, m (0: hover / autopilot default)")] = 0.0
     speed_mps: Annotated[NonNeg | None, doc("ground speed to fly at, m/s (null: the autopilot's own)")] = None
     channel: Annotated[Channel | None, doc("the channel the command searches for")] = None
-    source: Annotated[Id | None, doc("the planner instance that sent it: sequence numbers increase per source "
-                                     "(null: one anonymous source)")] = None
+    source: Annotated[Id | None, doc("the planner process that sent it (its instance and a per-process suffix): "
+                                     "sequence numbers increase per source (null: one anonymous source)")] = None
     auth: Annotated[Hex256 | None, doc("HMAC-SHA256 of the command's canonical encoding (this message with auth "
                                        "null) under the key shared by planner and ingest (--command-key), 64 "
                                        "lowercase hex digits (null: unsigned)")] = None

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import secrets
 import threading
 import time
 from collections.abc import Sequence
@@ -69,6 +70,7 @@ HISTORY_SETTLE_S = 3.0  # after start, before the first step: the late-joiner hi
 MAX_SAMPLES = 36_000  # per channel: ten hours of 1 Hz scans; older ones are dropped first
 MAX_CHANNELS = 256  # every channel id there is
 ML = "ml"  # the one method with a covariance and a 95% radius
+MAX_ID = 64  # schemas.messages.ID_PATTERN: a key chunk of 1-64 characters
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -314,7 +316,7 @@ def run(bus: Bus, args: argparse.Namespace, stop: threading.Event, ready: Ready)
     bus.subscribe(keys.guidance_ack(v), GuidanceAck, store.on_ack)
     bus.subscribe(keys.guidance_plan(v), GuidancePlan, store.on_plan)
     instance = args.instance or default_instance()
-    seal = Seal(instance, args.command_secret)
+    seal = Seal(command_source(instance), args.command_secret)
     ready()
     log.info("vehicle %s, %s, %s, alt %g m (band %g-%g), fence of %d corners and %d no-go zones, found at r95 <= %g m",
              v, config.airframe.name, "ENGAGED" if config.engage else "advisory", config.alt_m, config.alt_min_m,
@@ -343,6 +345,13 @@ def run(bus: Bus, args: argparse.Namespace, stop: threading.Event, ready: Ready)
             next_status += STATUS_PERIOD_S
             publish_status(bus, machine, store, instance)
     return 0
+
+
+def command_source(instance: str) -> str:
+    """This process's `source` on its commands: the instance and a random suffix, so a planner restarted under the
+    same --instance (and without the bus's plan history to resume its sequence from) starts a sequence of its own
+    instead of being refused as a replay of its predecessor's."""
+    return f"{instance[:MAX_ID - 7]}-{secrets.token_hex(3)}"
 
 
 @dataclass(frozen=True)

@@ -12,7 +12,7 @@ import pytest
 from rssiloc.schemas.messages import GuidanceCommand
 from rssiloc.schemas.validation import decode, encode
 from rssiloc.services.ingest.gate import Envelope, Gate
-from rssiloc.services.planner.__main__ import Seal
+from rssiloc.services.planner.__main__ import Seal, command_source
 from rssiloc.services.runtime import command_auth
 from rssiloc.services.runtime.fence import parse_fence
 from tests.support.fences import box
@@ -79,3 +79,11 @@ def test_the_planners_seal_sets_its_source_and_signs() -> None:
     assert keyed_gate().admit(sealed, T0) is None
     unsigned = Seal("host-42")(bare)
     assert (unsigned.source, unsigned.auth) == ("host-42", None)
+
+
+def test_each_planner_process_is_a_source_of_its_own() -> None:
+    a, b = command_source("onboard"), command_source("onboard")  # one --instance, restarted
+    assert a != b and a.startswith("onboard-")
+    long = command_source("x" * 64)
+    assert len(long) == 64 and msgspec.structs.replace(cmd(), source=long).source == long
+    decode(GuidanceCommand, encode(cmd(source=long)))  # a valid Id
