@@ -181,7 +181,7 @@ def check(args: argparse.Namespace) -> None:
         value = getattr(args, flag)
         if not (math.isfinite(value) and value > 0):
             raise ValueError(f"--{flag.replace('_', '-')} {value}: must be finite and > 0")
-    check_envelope(args)
+    check_commands(args)
     if args.signing_key is not None:
         try:
             load_key(args.signing_key)
@@ -192,9 +192,10 @@ def check(args: argparse.Namespace) -> None:
 ENVELOPE_FLAGS = ("fence", "alt_min_m", "alt_max_m")
 
 
-def check_envelope(args: argparse.Namespace) -> None:
-    """--accept-commands needs the envelope, and the envelope flags need --accept-commands; loads the fence into
-    args.envelope (None without --accept-commands)."""
+def check_commands(args: argparse.Namespace) -> None:
+    """--accept-commands needs the envelope and a command key (or --insecure-commands), and their flags need
+    --accept-commands; loads the fence into args.envelope (None without --accept-commands) and the key into
+    args.command_secret."""
     args.envelope = None
     given = [f for f in (*ENVELOPE_FLAGS, "airframe", "command_key", "autopilot_address")
              if getattr(args, f) is not None]
