@@ -161,10 +161,10 @@ class Gate:
         fence = env.fence
         xy = fence.to_local([cmd.lat, lat], [cmd.lon, lon])  # one projection for both points: most of the cost
         target, start = xy[:1], xy[1:]
-        if not fence.points_inside_xy(target)[0]:
-            return Refusal("outside_fence", f"target {cmd.lat:.7f}, {cmd.lon:.7f} is outside the fence or inside a "
-                                            "no-go zone")
-        if not fence.segments_inside_xy(start, target)[0]:
+        if not fence.segments_inside_xy(start, target)[0]:  # both ends inside, and nothing in between: one test
+            if not fence.points_inside_xy(target)[0]:
+                return Refusal("outside_fence", f"target {cmd.lat:.7f}, {cmd.lon:.7f} is outside the fence or "
+                                                "inside a no-go zone")
             return Refusal("path", f"the straight path from {lat:.7f}, {lon:.7f} to the target leaves the fence")
         if radius > 0 and not fence.circles_inside_xy(target, radius)[0]:
             return Refusal("loiter_circle", f"the {radius:g} m loiter circle about the target leaves the fence")

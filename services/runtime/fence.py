@@ -20,6 +20,7 @@ import json
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
@@ -53,7 +54,7 @@ class Fence:
     ignored: int = 0
 
     # -- local metric frame (vectorised) ---------------------------------------------------------------------------
-    @property
+    @cached_property  # the rings never change (frozen): one concatenation per fence, not per query
     def edges(self) -> tuple[Array, Array]:
         """Every edge of every ring: starts (E, 2), ends (E, 2), metres."""
         a = np.concatenate([r[:-1] for r in self.rings_xy])
@@ -74,7 +75,10 @@ class Fence:
         edge (touching no edge at margin 0)."""
         s, e = _points(start_xy), _points(end_xy)
         a, b = self.edges
-        ok = _even_odd(s, a, b) & _even_odd(e, a, b)
+        inside = _even_odd(np.concatenate((s, e)), a, b)  # both ends in one pass
+        ok = inside[:len(s)] & inside[len(s):]
+        if margin_m <= 0:  # touching nothing is meeting no edge: the intersection test alone, a third of the cost
+            return np.asarray(ok & ~_segments_intersect(s, e, a, b).any(axis=1))
         dist = _segment_segment_distance(s, e, a, b).min(axis=1)
         return ok & (dist >= margin_m) & (dist > 0.0)
 
