@@ -14,7 +14,14 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from rssiloc.services.planner.__main__ import main
-from rssiloc.services.runtime.fence import Fence, FenceError, load_fence, parse_fence
+from rssiloc.services.runtime.fence import (
+    Fence,
+    FenceError,
+    _even_odd,
+    _segment_segment_distance,
+    load_fence,
+    parse_fence,
+)
 from rssiloc.services.runtime.geo import LocalFrame
 
 LAT0, LON0 = 40.8, 29.36
@@ -210,3 +217,19 @@ def test_fuzz_parse_fence_raises_only_fence_error(kind: str, body: Any, coords: 
             assert "\n" not in str(exc)
         else:
             assert isinstance(f, Fence) and f.rings_xy[0].shape[1] == 2
+
+
+@settings(max_examples=200, deadline=None)
+@given(pts=st.lists(st.floats(-700.0, 700.0), min_size=4, max_size=4), snap=st.booleans())
+def test_a_segment_at_margin_0_by_intersection_equals_by_distance(pts: list[float], snap: bool) -> None:
+    """Issue 24: at margin 0 a segment is tested by intersection alone (cheaper); the second implementation is the
+    distance definition (both ends inside, least distance to every edge > 0). Snapped ends land on edges and
+    corners exactly (touching is outside)."""
+    if snap:
+        pts = [float(np.clip(round(v / 100.0) * 100.0, -HALF, HALF)) for v in pts]
+    fence = square_fence(HOLE)
+    s, e = np.array([pts[:2]]), np.array([pts[2:]])
+    a, b = fence.edges
+    by_distance = bool(_even_odd(s, a, b)[0] and _even_odd(e, a, b)[0]
+                       and _segment_segment_distance(s, e, a, b).min() > 0.0)
+    assert bool(fence.segments_inside_xy(s, e)[0]) == by_distance
