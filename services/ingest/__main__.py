@@ -12,7 +12,9 @@ systems), prefixed `link_`.
 
 With `--accept-commands` (a live link only) it also sends each GuidanceCommand of rssiloc/{vehicle}/guidance/command
 to the vehicle's autopilot on the same link and publishes the answer as a GuidanceAck on
-rssiloc/{vehicle}/guidance/ack (commander.py, commands.py, goto.py); without it, ingest never subscribes commands and
+rssiloc/{vehicle}/guidance/ack (commander.py, commands.py, goto.py), each command checked first against the
+envelope of `--fence`, `--alt-min-m`/`--alt-max-m` and the airframe (gate.py: what fails is never sent and its ack
+says why); without it, ingest never subscribes commands and
 never sends a command (the only frame it ever writes is udpout:'s GCS HEARTBEAT, which tells the remote where to send).
 
 Live inputs run until SIGINT/SIGTERM; a .tlog input is a one-shot conversion that exits 0 at the end of the file.
@@ -25,6 +27,7 @@ import argparse
 import logging
 import math
 import re
+import socket
 import threading
 import time
 from collections import Counter
@@ -34,16 +37,21 @@ from typing import Any
 from rssiloc import __version__
 from rssiloc.schemas import keys
 from rssiloc.schemas.messages import ID_PATTERN, AutopilotState, ServiceStatus
-from rssiloc.services.ingest import commands, goto
+from rssiloc.services.ingest import commands, gate, goto
 from rssiloc.services.ingest.commander import Commander
 from rssiloc.services.ingest.commands import CommandBook
 from rssiloc.services.ingest.decoder import DEFAULT_POSITION_RATE_HZ, Decoder, Output
+from rssiloc.services.ingest.gate import Envelope, Gate
+from rssiloc.services.ingest.pinning import AddressPins
 from rssiloc.services.ingest.reader import MessageReader
 from rssiloc.services.ingest.signing import SignatureChecker
 from rssiloc.services.ingest.sources import check_conn, open_source
 from rssiloc.services.runtime import mavlink_dialect
+from rssiloc.services.runtime.airframes import AIRFRAMES
+from rssiloc.services.runtime.arg_types import finite, integer, positive
 from rssiloc.services.runtime.bus import Bus
 from rssiloc.services.runtime.counters import Counters
+from rssiloc.services.runtime.fence import FenceError, load_fence
 from rssiloc.services.runtime.service import Ready, add_common_args, default_instance, service_main
 from rssiloc.services.runtime.signing_key import load_key
 
@@ -66,6 +74,19 @@ def mavlink_ids(text: str) -> tuple[int, int]:
     if not all(1 <= i <= 255 for i in ids):
         raise argparse.ArgumentTypeError(f"invalid MAVLink ids {text!r}: expected SYSID:COMPID, each 1..255")
     return ids
+
+
+def ipv4_address(text: str) -> tuple[str, int]:
+    """IP:PORT, the way a UDP datagram's sender reads (an IPv4 address, a port 1..65535)."""
+    host, _, port = text.rpartition(":")
+    try:
+        socket.inet_aton(host)
+        ok = host.count(".") == 3 and port.isdigit() and 1 <= int(port) <= 65535
+    except OSError:
+        ok = False
+    if not ok:
+        raise argparse.ArgumentTypeError(f"invalid address {text!r}: expected IPv4:PORT, e.g. 127.0.0.1:14555")
+    return host, int(port)
 
 
 def vehicle_id(text: str) -> str:
@@ -112,6 +133,34 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--command-max-age-s", type=float, default=commands.MAX_AGE_S,
                    help="a command older than this (its t_ns against the vehicle's newest source time) is refused "
                         "(default: %(default)s)")
+    c.add_argument("--autopilot-address", type=ipv4_address, default=None, metavar="IP:PORT",
+                   help="UDP: the autopilot's address: its heartbeats and answers count only from there, and commands "
+                        "go there (default: the address its first HEARTBEAT came from; pinning.py)")
+    c.add_argument("--autopilot-may-move", action="store_true",
+                   help="UDP: a heartbeat of the autopilot from another address moves where commands go (a signed "
+                        "link, --signing-key, allows that anyway; without either, such heartbeats are dropped)")
+    e = p.add_argument_group("the envelope ingest enforces on every command (--fence, --alt-min-m, --alt-max-m "
+                             "required with --accept-commands; gate.py)")
+    e.add_argument("--fence", default=None, metavar="FILE.geojson",
+                   help="the geofence the planner reads (GeoJSON; no-go zones as holes or features with properties "
+                        "{\"rssiloc\": \"no-go\"}): target, loiter circle and the path from the newest fix inside it")
+    e.add_argument("--alt-min-m", type=finite(-1000.0, 5000.0), default=None, metavar="M",
+                   help="lowest target altitude, m above home")
+    e.add_argument("--alt-max-m", type=finite(-1000.0, 5000.0), default=None, metavar="M",
+                   help="highest target altitude, m above home")
+    e.add_argument("--airframe", choices=sorted(AIRFRAMES), default=None,
+                   help="the speed and turn limits (default: by the autopilot's MAV_TYPE: fixed-wing for a plane or "
+                        "a VTOL, else multirotor)")
+    e.add_argument("--command-key", default=None, metavar="FILE",
+                   help="the key the planner signs commands with (its --command-key; 32 raw bytes, 64 hex digits, or "
+                        "a passphrase): a command without its valid HMAC-SHA256 authenticator is refused")
+    e.add_argument("--insecure-commands", action="store_true",
+                   help="take unsigned commands from anyone on the bus (tests and demos only): without "
+                        "--command-key, --accept-commands needs this")
+    e.add_argument("--command-rate-hz", type=positive(1000.0), default=gate.DEFAULT_RATE_HZ, metavar="HZ",
+                   help="most commands per second of the vehicle's source time (default: %(default)s)")
+    e.add_argument("--command-burst", type=integer(1, 1000), default=gate.DEFAULT_BURST, metavar="N",
+                   help="commands at once above the rate (default: %(default)s)")
     add_common_args(p)
     return p
 
@@ -132,11 +181,57 @@ def check(args: argparse.Namespace) -> None:
         value = getattr(args, flag)
         if not (math.isfinite(value) and value > 0):
             raise ValueError(f"--{flag.replace('_', '-')} {value}: must be finite and > 0")
+    check_commands(args)
     if args.signing_key is not None:
         try:
             load_key(args.signing_key)
         except (OSError, ValueError) as exc:
             raise ValueError(f"--signing-key {args.signing_key}: {getattr(exc, 'strerror', None) or exc}") from None
+
+
+ENVELOPE_FLAGS = ("fence", "alt_min_m", "alt_max_m")
+
+
+def check_commands(args: argparse.Namespace) -> None:
+    """--accept-commands needs the envelope and a command key (or --insecure-commands), and their flags need
+    --accept-commands; loads the fence into args.envelope (None without --accept-commands) and the key into
+    args.command_secret."""
+    args.envelope = None
+    given = [f for f in (*ENVELOPE_FLAGS, "airframe", "command_key", "autopilot_address")
+             if getattr(args, f) is not None]
+    given += [f for f in ("insecure_commands", "autopilot_may_move") if getattr(args, f)]
+    if not args.accept_commands:
+        if given:
+            raise ValueError(f"--{given[0].replace('_', '-')}: only with --accept-commands (the envelope of the "
+                             f"commands ingest sends)")
+        return
+    if (args.autopilot_address or args.autopilot_may_move) and not args.mavlink.startswith(("udp:", "udpin:",
+                                                                                               "udpout:")):
+        flag = "--autopilot-address" if args.autopilot_address else "--autopilot-may-move"
+        raise ValueError(f"{flag}: only on a UDP link (a stream has one peer, and no address to pin)")
+    for flag in ENVELOPE_FLAGS:
+        if getattr(args, flag) is None:
+            raise ValueError(f"--accept-commands needs --{flag.replace('_', '-')}: ingest checks every command "
+                             f"against the fence file and altitude band itself (give the planner's)")
+    if args.command_key is None and not args.insecure_commands:
+        raise ValueError("--accept-commands needs --command-key FILE (the planner's: only it may command), or "
+                         "--insecure-commands to take unsigned commands from anyone on the bus")
+    if args.command_key is not None and args.insecure_commands:
+        raise ValueError("--insecure-commands: not with --command-key (which refuses unsigned commands)")
+    args.command_secret = None
+    if args.command_key is not None:
+        try:
+            args.command_secret = load_key(args.command_key)
+        except (OSError, ValueError) as exc:
+            raise ValueError(f"--command-key {args.command_key}: {getattr(exc, 'strerror', None) or exc}") from None
+    if args.alt_min_m > args.alt_max_m:
+        raise ValueError(f"--alt-min-m {args.alt_min_m:g} is above --alt-max-m {args.alt_max_m:g}")
+    try:
+        fence = load_fence(args.fence)
+    except FenceError as exc:
+        raise ValueError(f"--fence: {exc}") from None
+    args.envelope = Envelope(fence, args.alt_min_m, args.alt_max_m,
+                             AIRFRAMES[args.airframe] if args.airframe else None)
 
 
 def _gcs_heartbeat() -> bytes:
@@ -203,17 +298,29 @@ def run(bus: Bus, args: argparse.Namespace, stop: threading.Event, ready: Ready)
     log.info("reading %s%s", args.mavlink, " (signed frames required)" if checker else "")
     commander = None
     if args.accept_commands:
-        book = CommandBook(args.goto_style, args.command_source, args.command_ack_timeout_s, args.command_max_age_s)
+        gate_ = Gate(args.envelope, args.command_rate_hz, args.command_burst, args.command_max_age_s,
+                     args.command_secret)
+        book = CommandBook(args.goto_style, args.command_source, args.command_ack_timeout_s, args.command_max_age_s,
+                           gate=gate_, fix_of=decoder.fixes.get)
         commander = Commander(bus, source.write, decoder.clocks.get, book, args.command_source,
                               secret)
         commander.start()
         if args.vehicle:
             commander.watch([args.vehicle])
-        log.info("commands: on (%s from %d:%d, ack timeout %g s, max age %g s%s)", args.goto_style,
-                 *args.command_source, args.command_ack_timeout_s, args.command_max_age_s,
-                 ", signed" if checker else "")
+        log.info("commands: on (%s from %d:%d, ack timeout %g s, max age %g s%s); envelope: fence %s, %g-%g m above "
+                 "home, %s, at most %g/s (burst %d), %s", args.goto_style, *args.command_source,
+                 args.command_ack_timeout_s, args.command_max_age_s, ", signed" if checker else "", args.fence,
+                 args.alt_min_m, args.alt_max_m, args.airframe or "airframe by MAV_TYPE", args.command_rate_hz,
+                 args.command_burst, "signed by the planner's key" if args.command_secret else
+                 "UNSIGNED commands taken (--insecure-commands)")
+        if args.command_secret is None:
+            log.warning("--insecure-commands: any session on the bus may command the aircraft (within the envelope)")
     else:
         log.info("commands: off (no --accept-commands): no command is ever sent on the link")
+    # with signing on, every frame decoded carries a verified signature (unsigned ones are dropped): a signed
+    # heartbeat may move the autopilot's address, an unsigned one never reaches here
+    pins = AddressPins(args.autopilot_address, args.autopilot_may_move or checker is not None) \
+        if args.accept_commands else None
     ready()
     generation = source.generation
     created = 0
@@ -235,10 +342,13 @@ def run(bus: Bus, args: argparse.Namespace, stop: threading.Event, ready: Ready)
                 batches = [reader.flush()]
             senders = getattr(source, "senders", None)
             for i, msgs in enumerate(batches):
+                sender = senders[i] if senders and i < len(senders) else None
                 for msg in msgs:
+                    if pins is not None and not pinned(pins, msg, sender, counters):
+                        continue
                     outs = decoder.on_message(msg)  # never raises: a bad message is a counted rejection
-                    if commander is not None:
-                        hand_over(commander, msg, outs, senders[i] if senders and i < len(senders) else None)
+                    if commander is not None and pins is not None:
+                        hand_over(commander, msg, outs, pins)
                     if outs:
                         try:
                             pub.outputs(outs)
@@ -261,7 +371,26 @@ def run(bus: Bus, args: argparse.Namespace, stop: threading.Event, ready: Ready)
     return 0
 
 
-def hand_over(commander: Commander, msg: Any, outs: list[Output], sender: Any) -> None:
+def pinned(pins: AddressPins, msg: Any, sender: Any, counters: Counters) -> bool:
+    """Whether `msg` from `sender` passes the autopilot's address pin (pinning.py); a dropped one is counted."""
+    try:
+        moves = pins.moves
+        why = pins.admit(msg, sender)
+    except Exception as exc:  # a message without the fields its type promises: not the autopilot's to steer with
+        counters.reject("internal_error", f"address pin: {type(exc).__name__}: {exc}")
+        return False
+    if why is not None:
+        counters.reject(why, f"{msg.get_type()} of {msg.get_srcSystem()}/{msg.get_srcComponent()} from {sender}, "
+                             f"not the autopilot's pinned address")
+        return False
+    if pins.moves != moves:
+        counters.add("autopilot_moves")
+        log.warning("autopilot %d/%d moved: now heard at, and commanded on, %s (a signed link or "
+                    "--autopilot-may-move)", msg.get_srcSystem(), msg.get_srcComponent(), sender)
+    return True
+
+
+def hand_over(commander: Commander, msg: Any, outs: list[Output], pins: AddressPins) -> None:
     """What the commander needs from one decoded message: the autopilot's state and address, or an answer. Only
     appends to its queue: the reader never waits on the link."""
     try:
@@ -271,7 +400,8 @@ def hand_over(commander: Commander, msg: Any, outs: list[Output], sender: Any) -
         elif kind == "HEARTBEAT":
             for _key, out in outs:
                 if isinstance(out, AutopilotState):
-                    commander.heard_autopilot(out.vehicle, msg.get_srcSystem(), msg.get_srcComponent(), sender, out)
+                    sysid, compid = msg.get_srcSystem(), msg.get_srcComponent()
+                    commander.heard_autopilot(out.vehicle, sysid, compid, pins.send_to(sysid, compid), out)
     except Exception as exc:  # never let the command path cost the reader a frame
         commander.bus.counters.reject("internal_error", f"commander hand-over: {type(exc).__name__}: {exc}")
 

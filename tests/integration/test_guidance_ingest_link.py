@@ -15,18 +15,22 @@ import socket
 import threading
 import time
 import tty
+from collections import Counter
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from types import ModuleType
 from typing import Any
 
+import msgspec
 import pytest
 
 from rssiloc.schemas import keys
 from rssiloc.schemas.messages import AutopilotState, GuidanceAck, GuidanceCommand, RssiSample, ServiceStatus
+from rssiloc.services.runtime import command_auth
 from rssiloc.services.runtime.bus import Bus
 from tests.harness import LocalBus, Proc, Waiter, free_port, wait_until
 from tests.stock_mavlink import build_stock_dialect
+from tests.support.fences import envelope_flags, write_box
 
 T0_US = 1_700_000_000_000_000
 BOOT0_MS = 60_000
@@ -34,6 +38,7 @@ NO = 32767
 LAT0, LON0 = 408_075_681, 293_642_849
 HOME_AMSL_MM = 412_000
 GUIDED, RTL = 15, 11  # ArduPlane custom_mode
+FENCE_HALF_M = 2000.0  # the commands' target (40.81, 29.365) is 270 m north of the start
 
 
 @pytest.fixture(scope="module")
@@ -221,6 +226,13 @@ def at_least(w: Waiter, n: int) -> Callable[[], bool]:
 
 
 def start_ingest(bus: LocalBus, peer: Peer, *flags: str) -> Proc:
+    """ingest on the peer's link; with --accept-commands, the envelope of a 4 km box about the flight and, unless a
+    --command-key is given, --insecure-commands (issue 24)."""
+    if "--accept-commands" in flags and "--fence" not in flags:
+        fence = write_box(bus.log_dir / "fence.geojson", LAT0 / 1e7, LON0 / 1e7, FENCE_HALF_M)
+        flags = (*flags, *envelope_flags(fence))
+    if "--accept-commands" in flags and "--command-key" not in flags:  # the test plays the planner, unsigned
+        flags = (*flags, "--insecure-commands")
     proc = bus.start("ingest", "rssiloc.services.ingest", "--mavlink", peer.conn_spec, "--status-period-s", "0.2",
                      *flags)
     bus.wait_alive("ingest", proc=proc)
@@ -390,9 +402,10 @@ def test_a_flood_of_commands_costs_no_received_rssi_frame(bus: LocalBus, peer_ud
     assert set(results) <= {"accepted", "not-sent"}  # sent and answered, or superseded while one was outstanding
     assert sorted(a.seq for _, a in watch.acks.items) == list(range(n_commands))  # one ack per command, none lost
     sent = len(peer_udp.of("MISSION_ITEM_INT"))
-    odd = [(a.seq, a.detail) for _, a in watch.acks.items if a.result == "not-sent" and "superseded" not in
-           (a.detail or "")]
-    assert odd == []  # every refusal is a command superseded while the previous one was outstanding
+    why = Counter((a.detail or "").split(":")[0] for _, a in watch.acks.items if a.result == "not-sent")
+    # every refusal is a command superseded while the previous one was outstanding, or over the gate's rate: 300
+    # commands in 3 s of source time, at most the burst of 5 and 2 per source second pass (issue 24)
+    assert set(why) <= {"superseded", "rate"} and why["rate"] >= n_commands - 5 - 2 * 4, why
     assert sent == results.count("accepted") >= 2
     wait_until(lambda: watch.counters().get("commands_received") == n_commands and
                watch.counters().get("samples") == n_scans + 1, 20, lambda: str(watch.counters()), watch=[proc])
@@ -401,7 +414,7 @@ def test_a_flood_of_commands_costs_no_received_rssi_frame(bus: LocalBus, peer_ud
     assert counts["commands_sent"] == sent and counts["commands_refused"] == n_commands - sent
     assert proc.stop() == 0
     print(f"flood: {n_scans} scans all received while {n_commands} commands came ({sent} sent, "
-          f"{n_commands - sent} superseded)")
+          f"{why['superseded']} superseded, {why['rate']} over the rate)")
 
 
 @pytest.mark.integration
@@ -421,7 +434,7 @@ def test_signed_link_reposition_goes_signed_in_amsl_and_an_unsigned_heartbeat_ch
         forger = stock.MAVLink(None, srcSystem=1, srcComponent=1)  # the autopilot's ids, no key: claims RTL
         peer.send(forger, forger.heartbeat_encode(1, 3, 1 | 128, RTL, 4))
         peer.heartbeat(GUIDED)
-        watch.command(3, t_ns, speed=11.0, radius=55.0)
+        watch.command(3, t_ns, speed=18.0, radius=65.0)  # within a fixed wing's limits (the gate: issue 24)
         assert watch.acks.wait(lambda: len(watch.acks.items) == 1, 20), proc.log()
         ack = watch.acks.items[0][1]
         assert (ack.seq, ack.result, ack.command, ack.code) == (3, "accepted", "reposition", 0)
@@ -429,7 +442,7 @@ def test_signed_link_reposition_goes_signed_in_amsl_and_an_unsigned_heartbeat_ch
         assert cmd.get_signed()
         assert (cmd.target_system, cmd.target_component, cmd.frame, cmd.command) == \
             (1, 1, stock.MAV_FRAME_GLOBAL_INT, stock.MAV_CMD_DO_REPOSITION)
-        assert (cmd.param1, cmd.param2, cmd.param3, cmd.param4) == (11.0, 0.0, 55.0, 0.0)  # a fixed wing: clockwise
+        assert (cmd.param1, cmd.param2, cmd.param3, cmd.param4) == (18.0, 0.0, 65.0, 0.0)  # a fixed wing: clockwise
         assert (cmd.x, cmd.y) == (408100000, 293650000)
         assert cmd.z == pytest.approx(HOME_AMSL_MM / 1000 + 45.0)  # above mean sea level: PX4 reads z so
         assert all(s.mode != "RTL" for _, s in watch.states.items)  # the forged heartbeat was not believed
@@ -469,3 +482,227 @@ def test_px4_in_hold_takes_a_reposition_and_out_of_hold_nothing(bus: LocalBus, p
         ("not-sent", "not_guided")
     assert len(peer_udp.of("COMMAND_INT")) == 1
     assert proc.stop() == 0
+
+
+@pytest.mark.integration
+@pytest.mark.timeout(90)
+def test_a_hostile_publisher_gets_nothing_outside_the_envelope_sent_and_every_refusal_acked(
+        bus: LocalBus, peer_udp: Peer) -> None:
+    """Issue 24 item 1, the probe's rows: a session that is not the planner publishes, while the aircraft flies in
+    GUIDED, targets 5 km outside the 4 km box and at the antipode, 20,000 m and -1,000 m above home, 1e30 m/s, 1e39
+    (float32 overflow) speed and loiter radius, and a replay: none reaches the link, each gets its not-sent ack with
+    the rule; the one command inside the envelope is sent and accepted."""
+    watch = Watch(bus)
+    proc = start_ingest(bus, peer_udp, "--accept-commands", "--command-burst", "20")  # the rate is its own test
+    t_ns = fly_until_guided(peer_udp, watch, proc)
+    wait_until(watch.ingest_listens, 20, "ingest never subscribed the command key", watch=[proc])
+    peer_udp.heartbeat(GUIDED)
+    lat, lon = 40.81, 29.365
+    bad = [dict(lat=lat + 0.045), dict(lat=-lat, lon=lon - 180.0), dict(alt=20_000.0), dict(alt=-1000.0),
+           dict(speed=1e30), dict(speed=1e39), dict(radius=1e39)]
+    for seq, kw in enumerate(bad, start=1):
+        watch.me.publish(keys.guidance_command("v1"), GuidanceCommand(
+            t_ns, "v1", seq, kw.get("lat", lat), kw.get("lon", lon), kw.get("alt", 45.0), kw.get("radius", 70.0),
+            kw.get("speed", 18.0), 0))
+    assert watch.acks.wait(lambda: len(watch.acks.items) == len(bad), 20), proc.log()
+    good = GuidanceCommand(t_ns, "v1", 8, lat, lon, 45.0, 70.0, 18.0, 0)
+    watch.me.publish(keys.guidance_command("v1"), good)
+    assert watch.acks.wait(lambda: len(watch.acks.items) == len(bad) + 1, 20), proc.log()
+    watch.me.publish(keys.guidance_command("v1"), good)  # the same command again: a replay
+    assert watch.acks.wait(lambda: len(watch.acks.items) == len(bad) + 2, 20), proc.log()
+    got = [(a.seq, a.result, (a.detail or "").split(":")[0]) for _, a in watch.acks.items]
+    assert got == [(1, "not-sent", "outside_fence"), (2, "not-sent", "outside_fence"), (3, "not-sent", "altitude"),
+                   (4, "not-sent", "altitude"), (5, "not-sent", "speed"), (6, "not-sent", "not_finite"),
+                   (7, "not-sent", "not_finite"), (8, "accepted", ""), (8, "not-sent", "replay")], got
+    (item,) = peer_udp.of("MISSION_ITEM_INT")  # only the one inside the envelope reached the autopilot
+    assert (item.x, item.y, item.z) == (408100000, 293650000, 45.0)
+    assert len(peer_udp.of("COMMAND_LONG")) == 1  # its DO_CHANGE_SPEED; none of the refused ones'
+    wait_until(lambda: watch.counters().get("commands_refused") == 8, 20, lambda: str(watch.counters()),
+               watch=[proc])
+    assert proc.stop() == 0
+
+
+@pytest.mark.integration
+@pytest.mark.timeout(90)
+def test_with_a_command_key_only_signed_commands_reach_the_autopilot(bus: LocalBus, peer_udp: Peer,
+                                                                     tmp_path: Path) -> None:
+    """Issue 24 item 2: ingest with --command-key refuses a stray session's unsigned command, a second planner's
+    with another key and a tampered one, each with its ack; the planner's signed command is sent and accepted."""
+    key = hashlib.sha256(b"issue 24 command key").digest()
+    key_file = tmp_path / "command.key"
+    key_file.write_text(key.hex())  # 64 hex digits: signing_key.py's convention
+    watch = Watch(bus)
+    proc = start_ingest(bus, peer_udp, "--accept-commands", "--command-key", str(key_file))
+    t_ns = fly_until_guided(peer_udp, watch, proc)
+    wait_until(watch.ingest_listens, 20, "ingest never subscribed the command key", watch=[proc])
+    peer_udp.heartbeat(GUIDED)
+
+    def command(seq: int) -> GuidanceCommand:
+        return GuidanceCommand(t_ns, "v1", seq, 40.81, 29.365, 45.0, 70.0, None, 0, "planner-1")
+
+    stray = command(1)
+    other = command_auth.sign(command(2), hashlib.sha256(b"another key").digest())
+    tampered = msgspec.structs.replace(command_auth.sign(command(3), key), rel_alt_m=20_000.0)
+    for c in (stray, other, tampered):
+        watch.me.publish(keys.guidance_command("v1"), c)
+    assert watch.acks.wait(lambda: len(watch.acks.items) == 3, 20), proc.log()
+    watch.me.publish(keys.guidance_command("v1"), command_auth.sign(command(4), key))
+    assert watch.acks.wait(lambda: len(watch.acks.items) == 4, 20), proc.log()
+    got = [(a.seq, a.result, (a.detail or "").split(":")[0]) for _, a in watch.acks.items]
+    assert got == [(1, "not-sent", "unsigned"), (2, "not-sent", "bad_auth"), (3, "not-sent", "bad_auth"),
+                   (4, "accepted", "")], got
+    assert len(peer_udp.of("MISSION_ITEM_INT")) == 1
+    wait_until(lambda: watch.counters().get("commands_refused_bad_auth") == 2, 20, lambda: str(watch.counters()),
+               watch=[proc])
+    assert proc.stop() == 0
+
+
+@pytest.mark.integration
+@pytest.mark.timeout(60)
+def test_accept_commands_without_a_key_or_a_fence_exits_2_naming_the_flag(bus: LocalBus, peer_udp: Peer) -> None:
+    """Issue 24 items 1 and 2: the contract changed on purpose; the process exits 2 before it opens anything."""
+    for i, (flags, says) in enumerate(((["--accept-commands"], "--accept-commands needs --fence"),
+                        (["--accept-commands", *envelope_flags(write_box(bus.log_dir / "f.geojson", 40.8, 29.36,
+                                                                          500.0))],
+                         "--accept-commands needs --command-key FILE"))):
+        proc = bus.start(f"ingest-{i}", "rssiloc.services.ingest", "--mavlink", peer_udp.conn_spec, *flags)
+        assert proc.wait(30) == 2, proc.log()
+        assert says in proc.log(), proc.log()
+    assert peer_udp.datagrams == 0
+
+
+class Stranger:
+    """Another UDP socket on this host that sends the autopilot's own HEARTBEAT (system 1, component 1) to ingest,
+    and keeps whatever ingest sends it."""
+
+    def __init__(self, stock: ModuleType, ingest_port: int, key: bytes | None = None) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.setblocking(False)
+        self.mav = stock.MAVLink(None, srcSystem=1, srcComponent=1)
+        if key is not None:
+            self.mav.signing.secret_key, self.mav.signing.sign_outgoing, self.mav.signing.link_id = key, True, 5
+            self.mav.signing.timestamp = int((time.time() - 1_420_070_400) * 100_000) + 10**6
+        self.to = ("127.0.0.1", ingest_port)
+
+    def heartbeat(self, custom_mode: int) -> None:
+        self.sock.sendto(bytes(self.mav.heartbeat_encode(1, 3, 1 | 128, custom_mode, 4).pack(self.mav)), self.to)
+        self.mav.seq = (self.mav.seq + 1) % 256
+
+    def received(self) -> list[bytes]:
+        out = []
+        while True:
+            try:
+                out.append(self.sock.recv(65535))
+            except BlockingIOError:
+                return out
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+LOITER = 12  # ArduPlane custom_mode
+
+
+@pytest.mark.integration
+@pytest.mark.timeout(90)
+def test_a_strangers_heartbeat_neither_takes_the_commands_nor_sets_the_mode(bus: LocalBus, stock: ModuleType,
+                                                                            peer_udp: Peer) -> None:
+    """Issue 24 item 3, the probe's rows on an unsigned link: a stranger sending the autopilot's own HEARTBEAT from
+    another UDP port got the next MISSION_ITEM_INT, and a forged GUIDED after the pilot's switch to LOITER let a
+    command through. Now the commands go to where the autopilot was first heard, and the stranger's heartbeats count
+    for nothing."""
+    stranger = Stranger(stock, peer_udp.port)
+    try:
+        watch = Watch(bus)
+        proc = start_ingest(bus, peer_udp, "--accept-commands")
+        t_ns = fly_until_guided(peer_udp, watch, proc)
+        wait_until(watch.ingest_listens, 20, "ingest never subscribed the command key", watch=[proc])
+        stranger.heartbeat(GUIDED)  # the autopilot's ids, from another port
+        peer_udp.flight(3)
+        wait_until(lambda: watch.counters().get("link_rejected_autopilot_address", 0) >= 1, 20,
+                   lambda: str(watch.counters()), watch=[proc])
+        watch.command(1, t_ns)
+        assert watch.acks.wait(lambda: len(watch.acks.items) == 1, 20), proc.log()
+        assert watch.acks.items[0][1].result == "accepted"
+        assert len(peer_udp.of("MISSION_ITEM_INT")) == 1  # to the autopilot
+        peer_udp.heartbeat(LOITER)  # the pilot takes it back
+        assert watch.states.wait(lambda: watch.states.items[-1][1].mode == "LOITER", 20), proc.log()
+        stranger.heartbeat(GUIDED)  # a forged GUIDED right after
+        peer_udp.flight(4)
+        wait_until(lambda: watch.counters().get("link_rejected_autopilot_address", 0) >= 2, 20,
+                   lambda: str(watch.counters()), watch=[proc])
+        watch.command(2, t_ns + 4 * 1_000_000_000)
+        assert watch.acks.wait(lambda: len(watch.acks.items) == 2, 20), proc.log()
+        assert (watch.acks.items[1][1].detail or "").startswith("not_guided")
+        assert watch.states.items[-1][1].mode == "LOITER"  # the forged GUIDED was never published either
+        assert stranger.received() == [] and len(peer_udp.of("MISSION_ITEM_INT")) == 1
+        assert proc.stop() == 0
+    finally:
+        stranger.close()
+
+
+@pytest.mark.integration
+@pytest.mark.timeout(90)
+def test_a_given_autopilot_address_holds_from_the_first_heartbeat(bus: LocalBus, stock: ModuleType,
+                                                                  peer_udp: Peer) -> None:
+    """--autopilot-address: a stranger heard before the autopilot does not take the pin."""
+    stranger = Stranger(stock, peer_udp.port)
+    try:
+        watch = Watch(bus)
+        host, port = peer_udp.sock.getsockname()
+        proc = start_ingest(bus, peer_udp, "--accept-commands", "--autopilot-address", f"{host}:{port}")
+        stranger.heartbeat(GUIDED)  # first
+        t_ns = fly_until_guided(peer_udp, watch, proc)
+        wait_until(watch.ingest_listens, 20, "ingest never subscribed the command key", watch=[proc])
+        peer_udp.heartbeat(GUIDED)
+        watch.command(1, t_ns)
+        assert watch.acks.wait(lambda: len(watch.acks.items) == 1, 20), proc.log()
+        assert watch.acks.items[0][1].result == "accepted" and len(peer_udp.of("MISSION_ITEM_INT")) == 1
+        assert stranger.received() == []
+        wait_until(lambda: watch.counters().get("link_rejected_autopilot_address", 0) >= 1, 20,
+                   lambda: str(watch.counters()), watch=[proc])
+        assert proc.stop() == 0
+    finally:
+        stranger.close()
+
+
+@pytest.mark.integration
+@pytest.mark.timeout(90)
+def test_on_a_signed_link_a_signed_heartbeat_moves_the_address_and_an_unsigned_one_counts_for_nothing(
+        bus: LocalBus, stock: ModuleType, tmp_path: Path) -> None:
+    """Issue 24 item 3: with MAVLink signing on, only signed heartbeats count for mode, and the autopilot that moves
+    to another port (a restarted link, a new route) takes its commands with it when its heartbeat is signed."""
+    key = hashlib.sha256(b"issue 24 pinning").digest()
+    key_file = tmp_path / "key"
+    key_file.write_bytes(key)
+    peer = Peer(stock, "udp", key=key)
+    moved = Stranger(stock, peer.port, key=key)  # the genuine autopilot, signing, from a new port
+    forger = Stranger(stock, peer.port)  # the same ids, no key
+    try:
+        watch = Watch(bus)
+        proc = start_ingest(bus, peer, "--accept-commands", "--signing-key", str(key_file))
+        t_ns = fly_until_guided(peer, watch, proc)
+        wait_until(watch.ingest_listens, 20, "ingest never subscribed the command key", watch=[proc])
+        forger.heartbeat(GUIDED)
+        wait_until(lambda: watch.counters().get("link_rejected_unsigned", 0) >= 1, 20,
+                   lambda: str(watch.counters()), watch=[proc])
+        moved.heartbeat(GUIDED)
+        wait_until(lambda: watch.counters().get("link_autopilot_moves", 0) == 1, 20,
+                   lambda: str(watch.counters()), watch=[proc])
+        watch.command(1, t_ns)
+        got: list[bytes] = []
+        parser = stock.MAVLink(None)
+        parser.signing.secret_key = key  # takes signed frames only
+
+        def arrived() -> bool:
+            got.extend(moved.received())
+            return any(m.get_type() == "MISSION_ITEM_INT" for d in got for m in (parser.parse_buffer(d) or []))
+
+        wait_until(arrived, 20, "the signed go-to never reached the moved autopilot", watch=[proc])
+        assert forger.received() == [] and peer.of("MISSION_ITEM_INT") == []  # only the new address got it
+        assert proc.stop() == 0
+    finally:
+        moved.close()
+        forger.close()
+        peer.close()

@@ -16,7 +16,7 @@ from fastkml import kml as fastkml
 from rssiloc.schemas.messages import Estimate
 from rssiloc.services.offline.report.ground_plan import mp_waypoints, qgc_plan, search_points
 from rssiloc.services.offline.report.kml import kml_document, kmz_archive
-from rssiloc.services.planner.fence import parse_fence
+from rssiloc.services.runtime.fence import parse_fence
 from rssiloc.services.runtime.fence_formats import circle_ring, fence_geojson
 
 # a 400 x 400 m box near AERPAW's Lake Wheeler field (lat, lon corners) and a no-go square inside it
