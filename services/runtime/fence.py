@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from rssiloc.services.runtime import fence_formats
 from rssiloc.services.runtime.geo import LocalFrame, circular_mean_deg
 
 Array = npt.NDArray[np.float64]
@@ -193,6 +194,16 @@ def load_fence(path: str | Path) -> Fence:
         raise FenceError(f"fence {str(p)!r}: cannot read: {exc.strerror or exc}") from None
     if len(raw) > MAX_FILE_BYTES:
         raise FenceError(f"fence {str(p)!r}: larger than {MAX_FILE_BYTES // 2**20} MiB: not a fence")
+    if p.suffix.lower() in fence_formats.SUFFIXES:  # a ground station's file: QGC .plan, MP .poly/.fen, KML/KMZ
+        try:
+            obj = fence_formats.fence_geojson(raw, p.suffix)
+        except (ValueError, KeyError, TypeError, IndexError, RecursionError) as exc:
+            raise FenceError(f"fence {str(p)!r}: {str(exc).splitlines()[0][:200] if str(exc) else type(exc).__name__}"
+                             ) from None
+        try:
+            return parse_fence(obj)
+        except FenceError as exc:
+            raise FenceError(f"fence {str(p)!r}: {exc}") from None
     try:
         obj = json.loads(raw.decode("utf-8"))
     except UnicodeDecodeError:

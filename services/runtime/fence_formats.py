@@ -18,7 +18,6 @@ import io
 import json
 import math
 import zipfile
-from pathlib import Path
 from typing import Any
 from xml.etree import ElementTree
 
@@ -163,8 +162,3 @@ def from_kml(data: bytes) -> dict[str, Any]:
     return _collection(fence, no_go)
 
 
-def read_fence_file(path: Path, max_bytes: int) -> Any:
-    """The GeoJSON object of a fence file of any supported format (ValueError with one line)."""
-    if path.stat().st_size > max_bytes:
-        raise ValueError(f"over {max_bytes // (1024 * 1024)} MiB: not a fence")
-    return fence_geojson(path.read_bytes(), path.suffix)

@@ -12,11 +12,13 @@ from typing import Any
 import pytest
 from fastkml import Document, Placemark
 from fastkml import kml as fastkml
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from rssiloc.schemas.messages import Estimate
 from rssiloc.services.offline.report.ground_plan import mp_waypoints, qgc_plan, search_points
 from rssiloc.services.offline.report.kml import kml_document, kmz_archive
-from rssiloc.services.runtime.fence import parse_fence
+from rssiloc.services.runtime.fence import FenceError, load_fence, parse_fence
 from rssiloc.services.runtime.fence_formats import circle_ring, fence_geojson
 
 # a 400 x 400 m box near AERPAW's Lake Wheeler field (lat, lon corners) and a no-go square inside it
@@ -137,3 +139,34 @@ def test_the_ground_search_as_a_qgc_plan_and_mp_waypoints() -> None:
     cols = [ln.split("\t") for ln in lines[1:]]
     assert all(len(c) == 12 for c in cols) and [int(c[0]) for c in cols] == list(range(len(pts) + 1))
     assert (float(cols[1][8]), float(cols[1][9])) == pytest.approx(CENTRE)
+
+
+@pytest.mark.parametrize("suffix", [".plan", ".poly", ".kmz"])
+def test_load_fence_reads_a_ground_stations_file(suffix: str, tmp_path: Path) -> None:
+    path = tmp_path / f"box{suffix}"
+    if suffix == ".plan":
+        path.write_text(json.dumps({"fileType": "Plan", "geoFence": {"polygons": [
+            {"inclusion": True, "polygon": [list(p) for p in BOX]}]}}))
+    elif suffix == ".poly":
+        path.write_text("".join(f"{a} {o}\n" for a, o in BOX))
+    else:
+        path.write_bytes(kmz_archive(('<kml xmlns="http://www.opengis.net/kml/2.2"><Document>' + kml_polygon(BOX)
+                                      + "</Document></kml>").encode()))
+    fence = load_fence(path)
+    assert fence.contains_point(*CENTRE) and not fence.contains_point(35.7300, -78.6960)
+
+
+@settings(max_examples=200, deadline=None)
+@given(data=st.binary(max_size=400) | st.text(max_size=400).map(str.encode),
+       suffix=st.sampled_from([".plan", ".poly", ".fen", ".kml", ".kmz"]))
+def test_any_bytes_give_a_fence_or_a_fence_error(data: bytes, suffix: str) -> None:
+    """The decoders never raise anything but the one-line FenceError through load_fence (fuzzed)."""
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as d:
+        path = Path(d) / f"f{suffix}"
+        path.write_bytes(data)
+        try:
+            load_fence(path)
+        except FenceError as exc:
+            assert "\n" not in str(exc) and str(exc).startswith("fence ")
