@@ -63,7 +63,9 @@ class MapMessage:
 
 
 @dataclass
-class _Track:
+class Track:
+    """A vehicle's flight so far, thinned as the module docstring says (lon, lat in degrees)."""
+
     lon: list[float] = field(default_factory=list)
     lat: list[float] = field(default_factory=list)
     spacing_m: float = TRACK_SPACING_M
@@ -90,15 +92,15 @@ class MapTopics:
 
     def __init__(self, fence: str | None = None) -> None:
         self.fence = fence
-        self._tracks: OrderedDict[str, _Track] = OrderedDict()
+        self._tracks: OrderedDict[str, Track] = OrderedDict()
 
     def fence_message(self, t_ns: int) -> MapMessage | None:
         return None if self.fence is None else geojson_message(topics.FENCE, self.fence, t_ns)
 
-    def _track(self, vehicle: str) -> _Track:
+    def _track(self, vehicle: str) -> Track:
         track = self._tracks.get(vehicle)
         if track is None:
-            track = self._tracks[vehicle] = _Track()
+            track = self._tracks[vehicle] = Track()
             while len(self._tracks) > MAX_VEHICLES:
                 self._tracks.popitem(last=False)
         self._tracks.move_to_end(vehicle)

@@ -64,7 +64,7 @@ def _ring_at(lon: float, lat: float, offsets: tuple[np.ndarray, np.ndarray] | No
 
 def circle_at(lon: float, lat: float, radius_m: float) -> dict[str, Any] | None:
     """The Polygon of a circle of `radius_m` about (lon, lat), or None when it is not drawable."""
-    return _ring_at(lon, lat, circle_offsets(radius_m)) if radius_m > 0 else None
+    return _ring_at(lon, lat, circle_offsets(radius_m)) if 0 < radius_m <= MAX_REGION_M else None
 
 
 def _ellipse_at(lon: float, lat: float, cov: np.ndarray) -> dict[str, Any] | None:

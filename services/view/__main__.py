@@ -3,12 +3,17 @@
 Consumes: every row of the key registry that carries a message (samples, positions, calibrations, estimates,
 statuses, the simulator's truth, the autopilot state, plans, commands, acks), for every vehicle and channel, each
 with its registry delivery (a view started mid-flight gets the publishers' caches: the latest estimate,
-calibration, truth and plan, and the samples so far). Produces: a WebSocket server on `--host:--port` (default
-127.0.0.1:8765, loopback only: `--host 0.0.0.0` exposes it) speaking the Foxglove WebSocket protocol; every
-rssiloc message on a topic named by its key (JSON, with its JSON Schema), and the map topics derived from them
-(runtime.foxglove_topics: foxglove.LocationFix for positions and estimates, foxglove.GeoJSON for the track, each
-estimate's 95% region, the first loiter, the truth, the planner's waypoints and `--fence FILE`). Open it in
-Foxglove ("Open connection", Foxglove WebSocket, ws://127.0.0.1:8765) with the layout deploy/foxglove-layout.json.
+calibration, truth and plan, and the samples so far). Produces, on `--host:--port` (default 127.0.0.1:8765,
+loopback only: `--host 0.0.0.0` exposes it):
+- the Foxglove WebSocket protocol (subprotocol foxglove.sdk.v1, or foxglove.websocket.v1 for Lichtblick and
+  @foxglove/ws-protocol clients: view.front relays to foxglove-sdk's server on a loopback port); every rssiloc
+  message on a topic named by its key (JSON, with its JSON Schema), and the map topics derived from them
+  (runtime.foxglove_topics: foxglove.LocationFix for positions and estimates, foxglove.GeoJSON for the track, each
+  estimate's 95% region, the first loiter, the truth, the planner's waypoints and `--fence FILE`). Open it in
+  Foxglove ("Open connection", Foxglove WebSocket, ws://127.0.0.1:8765) with the layout deploy/foxglove-layout.json;
+- a live map for any browser at http://127.0.0.1:8765/ (view.map_page.html: the track, each estimate and its 95%
+  region, the fence, the planner's plan and found channels; no tile server needed, `--tiles URL` for a basemap),
+  drawn from /state.json (view.map_state).
 Status: `rssiloc/all/status/view` (received, sent, sent_map, rejected_<reason>, topics, clients).
 
 Zenoh callbacks only enqueue (at most QUEUE_MAX samples: beyond, `dropped_overload`); one thread validates, derives
@@ -42,12 +47,16 @@ from rssiloc.services.runtime.bus import Bus
 from rssiloc.services.runtime.foxglove_fence import fence_geojson
 from rssiloc.services.runtime.foxglove_map import MapTopics
 from rssiloc.services.runtime.service import Ready, add_common_args, service_main
+from rssiloc.services.view.front import FrontDoor
 from rssiloc.services.view.hub import ViewHub
+from rssiloc.services.view.map_state import MapState
 
 STATUS_VEHICLE = "all"
 QUEUE_MAX = 100_000  # ~25 MB of samples: minutes of a 50-vehicle fleet if the view stalls
 _LABEL = r"[A-Za-z0-9]([A-Za-z0-9-]{0,61}[A-Za-z0-9])?"  # RFC 1123
 HOST_NAME = re.compile(rf"(?=.{{1,253}}$){_LABEL}(\.{_LABEL})*")
+TILE_URL = re.compile(r"https?://[^\s\"'<>]+")  # what the page may put in an <img> src
+BACKEND_HOST = "127.0.0.1"  # foxglove-sdk's own server: loopback only, behind view.front
 FENCE_PERIOD_S = 5.0  # the fence again this often (wall clock): it changes never, viewers come and go
 
 
@@ -55,11 +64,16 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="rssiloc view", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--host", default="127.0.0.1",
-                        help="address the WebSocket server binds (default 127.0.0.1; 0.0.0.0 exposes it)")
+                        help="address the WebSocket server and the map page bind (default 127.0.0.1; 0.0.0.0 exposes "
+                             "them)")
     parser.add_argument("--port", type=integer(0, 65535), default=8765,
-                        help="WebSocket port (default 8765, Foxglove's; 0 = any free port, logged)")
+                        help="their port (default 8765, Foxglove's; 0 = any free port, logged)")
     parser.add_argument("--fence", type=Path, default=None, metavar="FILE",
                         help="a geofence (GeoJSON Polygon, Feature or FeatureCollection) to draw on /map/fence")
+    parser.add_argument("--tiles", default=None, metavar="URL",
+                        help="a basemap for the browser map: a tile URL template with {z}, {x}, {y} (e.g. "
+                             "https://tile.openstreetmap.org/{z}/{x}/{y}.png; the browser fetches and caches them; "
+                             "default none: the map needs no network)")
     parser.add_argument("--status-period-s", type=positive(3600.0), default=1.0,
                         help=f"publish counters on {keys.status(STATUS_VEHICLE, 'view')} this often (s)")
     add_common_args(parser)
@@ -75,6 +89,9 @@ def check(args: argparse.Namespace) -> None:
         if not HOST_NAME.fullmatch(host):
             raise ValueError(f"--host {host!r} is not an IP address or host name") from None
     args.fence_geojson = fence_geojson(args.fence) if args.fence is not None else None
+    if args.tiles is not None and not (TILE_URL.fullmatch(args.tiles)
+                                       and all(f"{{{k}}}" in args.tiles for k in "zxy")):
+        raise ValueError(f"--tiles {args.tiles[:80]!r} is not an http(s) URL with {{z}}, {{x}} and {{y}}")
 
 
 def message_rows() -> list[str]:
@@ -111,19 +128,29 @@ def run(bus: Bus, args: argparse.Namespace, stop: threading.Event, ready: Ready)
     listener = _Listener(inbox)
     context = foxglove.Context()
     try:
-        server = foxglove.start_server(name=f"rssiloc view {__version__}", host=args.host, port=args.port,
+        server = foxglove.start_server(name=f"rssiloc view {__version__}", host=BACKEND_HOST, port=0,
                                        server_listener=listener, context=context)
-    except Exception as exc:  # foxglove's bind error has no stable type: an address in use, a bad host
-        log.error("cannot serve on %s:%s: %s", args.host, args.port, exc)
+    except Exception as exc:  # foxglove's bind error has no stable type
+        log.error("cannot start the Foxglove server on %s: %s", BACKEND_HOST, exc)
         return 1
+    state = MapState(args.fence_geojson, args.tiles)
+    try:
+        front = FrontDoor(args.host, args.port, server.port, state.snapshot_json)
+    except OSError as exc:  # an address in use, a host that does not resolve or is not ours
+        log.error("cannot serve on %s:%s: %s", args.host, args.port, exc)
+        server.stop()
+        return 1
+    front.start()
     try:
         exposed = not ipaddress.ip_address(args.host).is_loopback
     except ValueError:
         exposed = args.host != "localhost"
-    log.info("Foxglove WebSocket server on ws://%s:%d%s", args.host, server.port,
+    url_host = f"[{args.host}]" if ":" in args.host else args.host
+    log.info("Foxglove WebSocket server on ws://%s:%d%s", url_host, front.port,
              " (exposed beyond this host)" if exposed else "")
+    log.info("live map on http://%s:%d/", url_host, front.port)
     maps = MapTopics(args.fence_geojson)
-    hub = ViewHub(context, bus.counters, maps)
+    hub = ViewHub(context, bus.counters, maps, state)
     instance = args.instance or "view"
 
     def on_sample(sample: zenoh.Sample) -> None:
@@ -162,6 +189,7 @@ def run(bus: Bus, args: argparse.Namespace, stop: threading.Event, ready: Ready)
                             ServiceStatus(0, STATUS_VEHICLE, "view", instance, counters, __version__))
                 last_status = now
     finally:
+        front.stop()
         server.stop()
     return 0
 

@@ -10,7 +10,8 @@ with foxglove-sdk's schemas (foxglove.LocationFix, foxglove.GeoJSON: protobuf) a
 Channels are declared lazily on a foxglove.Context (a server's own, so nothing else in the process is published),
 at most MAX_TOPICS (`rejected_too_many_topics` past it). The latest message of every topic is kept and sent again
 when a client subscribes to the topic (`relog`), so a viewer that connects mid-flight sees the fence, the truth, the
-plan and each estimate at once instead of at their next update. Not thread-safe: one thread calls it.
+plan and each estimate at once instead of at their next update. The same messages feed the browser map's MapState
+when one is given. Not thread-safe: one thread calls it.
 """
 
 from __future__ import annotations
@@ -26,15 +27,18 @@ from rssiloc.schemas.validation import MessageError, decode, jsonschema_of
 from rssiloc.services.runtime.bus import key_mismatch, schema_name
 from rssiloc.services.runtime.counters import Counters
 from rssiloc.services.runtime.foxglove_map import MapMessage, MapSchema, MapTopics
+from rssiloc.services.view.map_state import MapState
 
 MAX_TOPICS = 20_000  # 50 vehicles x (8 keys + 16 channels x (rssi, calibration, 4 methods x 4 topics)) ~ 16k
 
 
 class ViewHub:
-    def __init__(self, context: foxglove.Context, counters: Counters, maps: MapTopics) -> None:
+    def __init__(self, context: foxglove.Context, counters: Counters, maps: MapTopics,
+                 state: MapState | None = None) -> None:
         self.context = context
         self.counters = counters
         self.maps = maps
+        self.state = state  # the browser map's, fed the same messages
         self._channels: dict[str, foxglove.Channel] = {}
         self._latest: dict[str, bytes] = {}
         self._schemas: dict[str, foxglove.Schema] = {}
@@ -91,6 +95,8 @@ class ViewHub:
             sent += 1
         for out in self.maps.on_message(msg):
             sent += self.send_map(out, now)
+        if self.state is not None:
+            self.state.on_message(msg)
         self.counters.add("received")
         self.counters.add("sent", sent)
         return sent

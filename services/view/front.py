@@ -1,0 +1,203 @@
+"""`rssiloc view`'s front door on `--host:--port`: the browser map (GET `/`, `/state.json`) and the Foxglove WebSocket
+protocol under both of its subprotocol names, relayed to foxglove-sdk's own server on a loopback port.
+
+Why a relay: foxglove-sdk 0.30.3's server accepts the subprotocols `foxglove.sdk.v1` and `foxglove.sdk.v1.1` only
+(an upgrade offering `foxglove.websocket.v1` alone, as Lichtblick and @foxglove/ws-protocol do, gets HTTP 400
+"Missing expected sec-websocket-protocol header"), `start_server` has no option for the list, and a plain HTTP GET
+gets no answer at all. So an upgrade is passed to the SDK with its request head as sent, except that an offer with
+no `foxglove.sdk.*` name but `foxglove.websocket.v1` is offered as `foxglove.sdk.v1`, and the SDK's answer names
+`foxglove.websocket.v1` back (Sec-WebSocket-Accept depends on the key only: it stays valid). After the 101 the
+bytes go both ways unchanged: a client written to the foxglove.websocket.v1 spec reads foxglove.sdk.v1's frames
+(tests/support/foxglove_ws.py). A slow browser stalls only its own relay; the SDK then drops that client's oldest
+messages, as it would without the relay. Every other GET is the map page or its JSON (MapState), or 404.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import selectors
+import socket
+import threading
+from collections.abc import Callable
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+from importlib import resources
+from socketserver import TCPServer
+from typing import Any
+from urllib.parse import urlsplit
+
+LEGACY = "foxglove.websocket.v1"  # ws-protocol's name: Lichtblick, @foxglove/ws-protocol, older Studio
+CURRENT = "foxglove.sdk.v1"  # foxglove-sdk 0.30's
+SDK_PREFIX = "foxglove.sdk."
+MAX_CONNECTIONS = 64  # browsers and Foxglove clients at once; a thread each (two page polls per browser at most)
+HEAD_TIMEOUT_S = 10.0  # a request head or the SDK's answer slower than this is dropped (a stalled peer)
+MAX_HEAD_BYTES = 64 * 1024  # an upgrade answer is ~200 bytes
+CHUNK_BYTES = 256 * 1024
+PAGE = "map_page.html"
+log = logging.getLogger("rssiloc.view.http")
+
+
+def offered(values: list[str]) -> list[str]:
+    """The subprotocol names of Sec-WebSocket-Protocol header values (comma-separated, in order)."""
+    return [p.strip() for v in values for p in v.split(",") if p.strip()]
+
+
+def negotiate(names: list[str]) -> tuple[list[str], str | None]:
+    """What to offer the SDK for a client's offer, and the name to answer the client with in place of the SDK's
+    (None: the SDK's answer as it is)."""
+    if any(n.startswith(SDK_PREFIX) for n in names) or LEGACY not in names:
+        return names, None
+    return [CURRENT], LEGACY
+
+
+def upgrade_head(request_line: str, headers: list[tuple[str, str]], names: list[str]) -> bytes:
+    """The request head to send the SDK: the client's, with Sec-WebSocket-Protocol set to `names`."""
+    lines = [request_line] + [f"{k}: {v}" for k, v in headers if k.lower() != "sec-websocket-protocol"]
+    if names:
+        lines.append("Sec-WebSocket-Protocol: " + ", ".join(names))
+    return ("\r\n".join(lines) + "\r\n\r\n").encode("latin-1")
+
+
+def answer_head(head: bytes, alias: str | None) -> bytes:
+    """The SDK's response head with its Sec-WebSocket-Protocol renamed `alias` (unchanged when None)."""
+    if alias is None:
+        return head
+    lines = head.split(b"\r\n")
+    for i, line in enumerate(lines):
+        if line.lower().startswith(b"sec-websocket-protocol:"):
+            lines[i] = b"Sec-WebSocket-Protocol: " + alias.encode("latin-1")
+    return b"\r\n".join(lines)
+
+
+def splice(a: socket.socket, b: socket.socket) -> None:
+    """Copy bytes both ways until either side closes or fails."""
+    with selectors.DefaultSelector() as sel:
+        sel.register(a, selectors.EVENT_READ, b)
+        sel.register(b, selectors.EVENT_READ, a)
+        try:
+            while True:
+                for key, _ in sel.select():
+                    src: socket.socket = key.fileobj  # type: ignore[assignment]
+                    data = src.recv(CHUNK_BYTES)
+                    if not data:
+                        return
+                    key.data.sendall(data)
+        except OSError:
+            return
+
+
+class _Handler(BaseHTTPRequestHandler):
+    server: FrontDoor
+    protocol_version = "HTTP/1.1"  # keep-alive: a page polling once a second holds one connection
+    rbufsize = 0  # unbuffered: after an upgrade's head, nothing the client sent may sit in a buffer
+    timeout = HEAD_TIMEOUT_S
+
+    def log_message(self, format: str, *args: Any) -> None:
+        log.debug("%s %s", self.address_string(), format % args)
+
+    def do_GET(self) -> None:
+        if self.headers.get("Upgrade", "").lower() == "websocket":
+            self._relay()
+            return
+        path = urlsplit(self.path).path
+        if path in ("/", "/index.html"):
+            self._send(200, "text/html; charset=utf-8", self.server.page)
+        elif path == "/state.json":
+            self._send(200, "application/json", self.server.state())
+        else:
+            self._send(404, "text/plain; charset=utf-8", b"not found: the map is at /, its data at /state.json\n")
+
+    def _send(self, code: int, kind: str, body: bytes) -> None:
+        self.send_response(code)
+        self.send_header("Content-Type", kind)
+        self.send_header("Content-Length", str(len(body)))
+        self.send_header("Cache-Control", "no-store")
+        self.send_header("X-Content-Type-Options", "nosniff")
+        # tiles may come from any server the operator names (--tiles); nothing else leaves the page
+        self.send_header("Content-Security-Policy", "default-src 'self'; script-src 'unsafe-inline'; "
+                         "style-src 'unsafe-inline'; img-src * data:; connect-src 'self'")
+        self.end_headers()
+        self.wfile.write(body)
+
+    def _relay(self) -> None:
+        self.close_connection = True
+        names, alias = negotiate(offered(self.headers.get_all("Sec-WebSocket-Protocol") or []))
+        head = upgrade_head(self.requestline, list(self.headers.items()), names)
+        try:
+            backend = socket.create_connection(("127.0.0.1", self.server.backend_port), timeout=HEAD_TIMEOUT_S)
+        except OSError as exc:
+            log.warning("the Foxglove server on 127.0.0.1:%d refused a relay: %s", self.server.backend_port, exc)
+            self._send(502, "text/plain; charset=utf-8", b"the Foxglove server is not answering\n")
+            return
+        with backend:
+            try:
+                backend.sendall(head)
+                got = b""
+                while b"\r\n\r\n" not in got and len(got) < MAX_HEAD_BYTES:
+                    chunk = backend.recv(CHUNK_BYTES)
+                    if not chunk:
+                        break
+                    got += chunk
+                answer, sep, rest = got.partition(b"\r\n\r\n")
+                self.connection.sendall(answer_head(answer, alias) + sep + rest)
+            except OSError as exc:
+                log.info("relay to the Foxglove server failed during the handshake: %s", exc)
+                return
+            if not answer.startswith(b"HTTP/1.1 101"):
+                return  # the SDK said no (its 400 went to the client as it was)
+            backend.settimeout(None)
+            self.connection.settimeout(None)
+            log.info("Foxglove client %s connected (%s)", self.address_string(), alias or ", ".join(names))
+            splice(self.connection, backend)
+
+
+class FrontDoor(ThreadingHTTPServer):
+    """The front door (module docstring) on (host, port); `state()` gives /state.json's bytes."""
+
+    daemon_threads = True  # a relay lives as long as its client: stop() closes them
+
+    def __init__(self, host: str, port: int, backend_port: int, state: Callable[[], bytes]) -> None:
+        self.address_family = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)[0][0]
+        self.backend_port = backend_port
+        self.state = state
+        self.page = resources.files(__package__).joinpath(PAGE).read_bytes()
+        self._live: set[Any] = set()
+        self._lock = threading.Lock()
+        super().__init__((host, port), _Handler)
+
+    def server_bind(self) -> None:
+        TCPServer.server_bind(self)  # not HTTPServer's: its getfqdn() is a reverse DNS lookup
+        self.server_name, self.server_port = str(self.server_address[0]), int(self.server_address[1])
+
+    @property
+    def port(self) -> int:
+        return int(self.server_address[1])
+
+    def verify_request(self, request: Any, client_address: Any) -> bool:
+        with self._lock:
+            if len(self._live) >= MAX_CONNECTIONS:
+                log.warning("%d connections already: refused %s", MAX_CONNECTIONS, client_address)
+                return False
+            self._live.add(request)
+            return True
+
+    def shutdown_request(self, request: Any) -> None:
+        with self._lock:
+            self._live.discard(request)
+        super().shutdown_request(request)
+
+    def start(self) -> threading.Thread:
+        thread = threading.Thread(target=self.serve_forever, kwargs={"poll_interval": 0.1}, name="view-http",
+                                  daemon=True)
+        thread.start()
+        return thread
+
+    def stop(self) -> None:
+        """Stop serving and end every connection (relays included)."""
+        self.shutdown()
+        with self._lock:
+            live = list(self._live)
+        for request in live:
+            with contextlib.suppress(OSError):
+                request.shutdown(socket.SHUT_RDWR)
+        self.server_close()
