@@ -6,19 +6,12 @@ loopback, and a GeoJSON with the region polygon. Then headless Chromium renders 
 
 from __future__ import annotations
 
-import base64
-import contextlib
 import http.server
-import io
 import json
-import os
 import re
-import select
-import shutil
 import subprocess
 import sys
 import threading
-import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, ClassVar
@@ -26,7 +19,6 @@ from typing import Any, ClassVar
 import msgspec
 import numpy as np
 import pytest
-from PIL import Image
 
 from rssiloc.schemas import keys
 from rssiloc.schemas.messages import Calibration, GuidanceAck, GuidanceCommand, GuidancePlan, Waypoint
@@ -37,6 +29,7 @@ from rssiloc.services.recorder.mcap_sink import McapSink
 from rssiloc.services.runtime.geo import offset_deg
 from rssiloc.services.simulator.api import simulate
 from tests.harness import REPO, child_env
+from tests.support.chromium import DevTools, screenshot
 from tests.unit.test_report16_tiles import make_mbtiles, png_tile
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(180)]
@@ -228,89 +221,6 @@ def test_offline_by_default_and_a_dead_tile_server_is_not_required(flight: Fligh
     assert "-basemap" not in page and "region95-ml" in page
 
 
-# --- headless Chromium, driven over the DevTools protocol on a pipe (no port, no extra package) -------------------
-
-def chromium_binary() -> str:
-    for name in (os.environ.get("RSSILOC_CHROMIUM") or "", "chromium", "chromium-browser", "google-chrome"):
-        if name and shutil.which(name):
-            return str(shutil.which(name))
-    raise AssertionError("no Chromium on PATH: run scripts/ensure_chromium.sh (make test does), or set "
-                         "RSSILOC_CHROMIUM")
-
-
-class DevTools:
-    """Chromium with --remote-debugging-pipe: commands on fd 3, answers and events on fd 4, NUL-separated JSON."""
-
-    def __init__(self, profile: Path) -> None:
-        to_child_r, self._w = os.pipe()
-        self._r, from_child_w = os.pipe()
-
-        def fds() -> None:  # in the child: the pipe ends become fds 3 and 4, as Chromium expects
-            os.dup2(to_child_r, 3)
-            os.dup2(from_child_w, 4)
-
-        self.proc = subprocess.Popen(
-            [chromium_binary(), "--headless", "--no-sandbox", "--disable-gpu", "--remote-debugging-pipe",
-             f"--user-data-dir={profile}", "--no-first-run", "--no-default-browser-check", "--disable-extensions",
-             "--hide-scrollbars", "--mute-audio", "--disable-background-networking", "--disable-dev-shm-usage",
-             "about:blank"],
-            pass_fds=(3, 4), preexec_fn=fds, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        os.close(to_child_r)
-        os.close(from_child_w)
-        self._buf = b""
-        self._id = 0
-        self.events: list[dict[str, Any]] = []
-
-    def _read(self, deadline: float) -> dict[str, Any]:
-        while b"\0" not in self._buf:
-            ready, _, _ = select.select([self._r], [], [], max(0.0, deadline - time.monotonic()))
-            if not ready:
-                raise TimeoutError("Chromium did not answer in time")
-            chunk = os.read(self._r, 1 << 20)
-            if not chunk:
-                raise EOFError("Chromium closed the pipe")
-            self._buf += chunk
-        msg, self._buf = self._buf.split(b"\0", 1)
-        data: dict[str, Any] = json.loads(msg)
-        return data
-
-    def call(self, method: str, params: dict[str, Any] | None = None, session: str | None = None,
-             timeout: float = 30.0) -> dict[str, Any]:
-        self._id += 1
-        msg: dict[str, Any] = {"id": self._id, "method": method, "params": params or {}}
-        if session:
-            msg["sessionId"] = session
-        os.write(self._w, json.dumps(msg).encode() + b"\0")
-        deadline = time.monotonic() + timeout
-        while True:
-            data = self._read(deadline)
-            if data.get("id") == self._id:
-                if "error" in data:
-                    raise AssertionError(f"{method}: {data['error']}")
-                result: dict[str, Any] = data["result"]
-                return result
-            self.events.append(data)
-
-    def wait_event(self, method: str, timeout: float = 30.0) -> dict[str, Any]:
-        deadline = time.monotonic() + timeout
-        while True:
-            for i, event in enumerate(self.events):
-                if event.get("method") == method:
-                    return self.events.pop(i)
-            self.events.append(self._read(deadline))
-
-    def close(self) -> None:
-        with contextlib.suppress(OSError, EOFError, TimeoutError, AssertionError):
-            self.call("Browser.close", timeout=10)
-        try:
-            self.proc.wait(10)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            self.proc.wait(10)
-        os.close(self._w)
-        os.close(self._r)
-
-
 MEASURE = """(() => {
   const box = (el) => { if (!el) return null; const r = el.getBoundingClientRect();
                         return [r.left + scrollX, r.top + scrollY, r.width, r.height]; };
@@ -323,13 +233,6 @@ MEASURE = """(() => {
     texts: svg ? [...svg.querySelectorAll('text')].map(t => t.textContent.trim()) : [],
   });
 })()"""
-
-
-def _shot(tools: DevTools, session: str, clip: list[float]) -> np.ndarray:
-    shot = tools.call("Page.captureScreenshot", {"format": "png", "captureBeyondViewport": True, "clip": {
-        "x": clip[0], "y": clip[1], "width": clip[2], "height": clip[3], "scale": 1}}, session)
-    with Image.open(io.BytesIO(base64.b64decode(shot["data"]))) as img:
-        return np.asarray(img.convert("RGB"), dtype=np.int16)
 
 
 def test_chromium_renders_the_map(with_mbtiles: Path, tmp_path: Path) -> None:
@@ -350,12 +253,12 @@ def test_chromium_renders_the_map(with_mbtiles: Path, tmp_path: Path) -> None:
             assert box is not None and box[2] > 2 and box[3] > 2, (part, box)
             assert got["map"][0] <= box[0] and box[0] + box[2] <= got["map"][0] + got["map"][2] + 1, (part, box)
         assert any(t.endswith("°N") for t in got["texts"]) and any(t.endswith("°E") for t in got["texts"])
-        page = _shot(tools, session, got["map"])
+        page = screenshot(tools, session, got["map"])
         white = np.all(page > 245, axis=2)
         assert white.mean() < 0.8  # the map is drawn, not a blank page
         assert len(np.unique(page.reshape(-1, 3), axis=0)) > 200  # track, basemap, markers: many colours
         r = got["region"]
-        region = _shot(tools, session, [r[0] - 2, r[1] - 2, r[2] + 4, r[3] + 4])
+        region = screenshot(tools, session, [r[0] - 2, r[1] - 2, r[2] + 4, r[3] + 4])
         green = np.abs(region - np.array([0x2C, 0xA0, 0x2C])).max(axis=2) < 40  # ml's colour, the region's edge
         assert green.sum() > 20, green.sum()
     finally:

@@ -41,10 +41,11 @@ class Received:
 
 
 class FoxgloveClient:
-    def __init__(self, url: str, open_timeout: float = 10.0) -> None:
+    def __init__(self, url: str, open_timeout: float = 10.0, subprotocols: list[str] = SUBPROTOCOLS) -> None:
+        """Connect offering `subprotocols` (default both names, the current first)."""
         self._stack = contextlib.ExitStack()  # websockets >= 17.1 wants connect() entered as a context manager
         self.ws: ClientConnection = self._stack.enter_context(connect(
-            url, subprotocols=[Subprotocol(p) for p in SUBPROTOCOLS], open_timeout=open_timeout, max_size=None,
+            url, subprotocols=[Subprotocol(p) for p in subprotocols], open_timeout=open_timeout, max_size=None,
             close_timeout=CLOSE_TIMEOUT_S))
         self.subprotocol = self.ws.subprotocol
         self.server_info: dict[str, Any] = {}

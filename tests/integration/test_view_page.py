@@ -1,0 +1,191 @@
+"""`rssiloc view`'s browser map and its two Foxglove subprotocols (issue 26 item 5), on a real process and a loopback
+router: the test publishes a track, an estimate and a plan that marks its channel found; the view's port serves
+the page (no external URL in it) and /state.json (what was published, the 95% ellipse, the found state, the fence);
+an independent client (tests/support/foxglove_ws.py) receives the LocationFix of the position and of the estimate
+offering only `foxglove.sdk.v1` and offering only `foxglove.websocket.v1` (Lichtblick's); headless Chromium draws
+the track and the region (pixels checked where the page says it drew them; the screenshot is in the test's tmp_path).
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import urllib.error
+import urllib.request
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from rssiloc.schemas import keys
+from rssiloc.schemas.messages import Estimate, GuidancePlan, ServiceStatus, VehiclePosition, Waypoint
+from rssiloc.services.runtime import foxglove_topics as topics
+from rssiloc.services.runtime.bus import Bus
+from rssiloc.services.runtime.foxglove_fix import color_hex
+from rssiloc.services.runtime.foxglove_geojson import CHI2_2_95, lonlat_offset
+from rssiloc.services.runtime.processes import Proc
+from tests.harness import Waiter, free_port, local_bus, wait_until
+from tests.support.chromium import DevTools, screenshot
+from tests.support.foxglove_ws import FoxgloveClient, Received
+
+pytestmark = [pytest.mark.integration, pytest.mark.timeout(180)]
+T0 = 1_760_000_000_000_000_000
+TRACK = [(29.300 + 0.0004 * i, 40.800 + 0.00002 * i) for i in range(30)]  # ~1 km east, 34 m apart
+ESTIMATE = Estimate(t_ns=T0 + 30_000_000_000, vehicle="v1", channel=0, site="gcs", method="ml", lat=40.8025,
+                    lon=29.3135, n_samples=150, iteration=3, cov_ee_m2=900.0, cov_en_m2=100.0, cov_nn_m2=400.0,
+                    radius95_m=70.0)
+PLAN = GuidancePlan(t_ns=T0 + 30_000_000_000, vehicle="v1", state="found", found=(0,), channel=0, radius95_m=70.0,
+                    waypoints=(Waypoint(lat=40.8030, lon=29.3100, rel_alt_m=60.0, loiter_radius_m=40.0),))
+FENCE = {"type": "Polygon", "coordinates": [[[29.298, 40.797], [29.320, 40.797], [29.320, 40.806],
+                                             [29.298, 40.806], [29.298, 40.797]]]}
+DEG = 1e-7  # what the map says is what was published, to GeoJSON's rounding
+
+
+@dataclass
+class Live:
+    port: int
+    view: Proc
+    tmp: Path
+
+    def get(self, path: str) -> tuple[int, str, bytes]:
+        try:
+            with urllib.request.urlopen(f"http://127.0.0.1:{self.port}{path}", timeout=10) as res:
+                return res.status, res.headers.get("Content-Type", ""), res.read()
+        except urllib.error.HTTPError as exc:
+            return exc.code, exc.headers.get("Content-Type", ""), exc.read()
+
+
+@pytest.fixture(scope="module")
+def live(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Live]:
+    tmp = tmp_path_factory.mktemp("view_page")
+    fence = tmp / "fence.geojson"
+    fence.write_text(json.dumps(FENCE))
+    with local_bus(tmp) as bus:
+        port = free_port()
+        view = bus.start("view", "rssiloc", "view", "--port", str(port), "--fence", str(fence),
+                         "--status-period-s", "0.2")
+        bus.wait_alive("view", proc=view)
+        me = Bus(bus.session)
+        status = Waiter()
+        me.subscribe(keys.status("all", "view"), ServiceStatus, status)
+        for i, (lon, lat) in enumerate(TRACK):
+            me.publish(keys.position("v1"), VehiclePosition(T0 + i * 1_000_000_000, "v1", lat, lon, 160.0, 60.0,
+                                                            ve_mps=34.0, heading_deg=88.0))
+        me.publish(keys.estimate("v1", 0, "gcs"), ESTIMATE)
+        me.publish(keys.guidance_plan("v1"), PLAN)
+        n = len(TRACK) + 2
+        assert status.wait(lambda: any(m.counters.get("received", 0) >= n for _k, m in status.items), 60), \
+            view.log()[-3000:]
+        yield Live(port, view, tmp)
+        assert view.stop() == 0, view.log()[-3000:]
+        assert "Traceback" not in view.log(), view.log()[-3000:]
+
+
+def test_the_page_is_served_and_needs_nothing_else(live: Live) -> None:
+    code, kind, body = live.get("/")
+    assert code == 200 and kind.startswith("text/html"), (code, kind)
+    assert b"<canvas" in body and b"state.json" in body
+    assert re.search(rb"""(src|href)\s*=\s*["']?(https?:)?//""", body) is None  # no CDN, no tile server
+    assert f"live map on http://127.0.0.1:{live.port}/" in live.view.log()
+    code, kind, body = live.get("/nothing-here")
+    assert code == 404 and b"/state.json" in body
+
+
+def test_state_json_is_what_was_published(live: Live) -> None:
+    code, kind, body = live.get("/state.json")
+    assert code == 200 and kind == "application/json"
+    doc = json.loads(body)
+    (v1,) = doc["vehicles"]
+    assert len(v1["track"]) == len(TRACK)  # 34 m apart: every fix is a track point
+    for (lon, lat), got in zip(TRACK, v1["track"], strict=True):
+        assert abs(got[0] - lon) <= DEG and abs(got[1] - lat) <= DEG
+    assert abs(v1["position"]["lon"] - TRACK[-1][0]) <= DEG and v1["position"]["heading_deg"] == 88.0
+    assert v1["plan"]["state"] == "found" and v1["plan"]["found"] == [0]
+    (est,) = doc["estimates"]
+    assert abs(est["lat"] - ESTIMATE.lat) <= DEG and abs(est["lon"] - ESTIMATE.lon) <= DEG
+    assert est["found"] and est["radius95_m"] == 70.0 and est["region"]["shape"] == "ellipse"
+    cov = np.array([[900.0, 100.0], [100.0, 400.0]])
+    for lon, lat in est["region"]["geometry"]["coordinates"][0]:
+        d = np.array(lonlat_offset(ESTIMATE.lon, ESTIMATE.lat, lon, lat))
+        assert float(d @ np.linalg.solve(cov, d)) == pytest.approx(CHI2_2_95, rel=0.02)
+    assert doc["fence"]["features"][0]["geometry"] == FENCE
+
+
+@pytest.mark.parametrize("subprotocol", ["foxglove.sdk.v1", "foxglove.websocket.v1"])
+def test_each_subprotocol_receives_location_fixes(live: Live, subprotocol: str) -> None:
+    wanted = {topics.position("v1"), topics.estimate("v1", 0, "gcs", "ml")}
+
+    def enough(got: list[Received]) -> bool:
+        return wanted <= {r.topic for r in got if r.schema_name == "foxglove.LocationFix"}
+
+    with FoxgloveClient(f"ws://127.0.0.1:{live.port}", subprotocols=[subprotocol]) as client:
+        assert client.subprotocol == subprotocol
+        assert client.server_info["name"].startswith("rssiloc view")
+        got = client.collect(enough, timeout=30, wanted=lambda ch: ch["topic"] in wanted)  # sent again on subscribe
+    fixes = {r.topic: r.decoded for r in got}
+    pos, est = fixes[topics.position("v1")], fixes[topics.estimate("v1", 0, "gcs", "ml")]
+    assert abs(pos.longitude - TRACK[-1][0]) <= DEG and abs(pos.latitude - TRACK[-1][1]) <= DEG
+    assert abs(est.latitude - ESTIMATE.lat) <= DEG and abs(est.longitude - ESTIMATE.lon) <= DEG
+    assert list(est.position_covariance)[:2] == [900.0, 100.0]
+
+
+def _near(pixels: np.ndarray, hex_colour: str, tol: int) -> np.ndarray:
+    rgb = np.array([int(hex_colour[i:i + 2], 16) for i in (1, 3, 5)])
+    return np.abs(pixels - rgb).max(axis=-1) <= tol
+
+
+def _drawn(tools: DevTools, session: str) -> dict[str, Any]:
+    expr = ("JSON.stringify({map: window.rssilocMap, panel: document.getElementById('panel').getBoundingClientRect(),"
+            " text: document.getElementById('panel').textContent})")
+    value: str = tools.call("Runtime.evaluate", {"expression": expr, "returnByValue": True}, session)["result"]["value"]
+    doc: dict[str, Any] = json.loads(value)
+    return doc
+
+
+def test_chromium_draws_the_track_and_the_region(live: Live, tmp_path: Path) -> None:
+    seq = json.loads(live.get("/state.json")[2])["seq"]
+    tools = DevTools(tmp_path / "profile")
+    try:
+        target = tools.call("Target.createTarget", {"url": "about:blank"})["targetId"]
+        session = tools.call("Target.attachToTarget", {"targetId": target, "flatten": True})["sessionId"]
+        tools.call("Page.enable", session=session)
+        tools.call("Emulation.setDeviceMetricsOverride", {"width": 1200, "height": 800, "deviceScaleFactor": 1,
+                                                          "mobile": False}, session)
+        tools.call("Page.navigate", {"url": f"http://127.0.0.1:{live.port}/"}, session)
+        tools.wait_event("Page.loadEventFired")
+        got: dict[str, Any] = {}
+
+        def drawn() -> bool:  # the page polls state.json itself: wait until it has drawn this state
+            got.update(_drawn(tools, session))
+            return got["map"]["seq"] == seq
+
+        wait_until(drawn, 30, lambda: f"the page did not draw state {seq}: {got}", watch=[live.view], poll_s=0.1)
+        png = tmp_path / "view_map.png"
+        page = screenshot(tools, session, [0, 0, 1200, 800], png)
+        print(f"screenshot: {png}")
+    finally:
+        tools.close()
+    assert got["map"]["error"] is None and "found" in got["text"] and "v1" in got["text"]
+    assert len(np.unique(page.reshape(-1, 3), axis=0)) > 50, "a blank page"
+    panel = got["panel"]
+
+    def visible(x: float, y: float) -> bool:
+        under_panel = panel["left"] <= x <= panel["right"] and panel["top"] <= y <= panel["bottom"]
+        return 6 <= x < 1194 and 6 <= y < 794 and not under_panel
+
+    track = [(x, y) for x, y in got["map"]["track"] if visible(x, y)]
+    assert len(track) >= len(TRACK) // 2, (got["map"]["track"], panel)  # most of it is in view
+    blue = [_near(page[round(y) - 3:round(y) + 4, round(x) - 3:round(x) + 4], "#1f77b4", 60).any() for x, y in track]
+    assert np.mean(blue) >= 0.9, blue  # the track's colour at the track's points (the aircraft sits on its end)
+    (region,) = got["map"]["regions"]
+    x0, y0, x1, y1 = (round(v) for v in region["box"])
+    assert x1 - x0 > 20 and y1 - y0 > 20 and visible(x0, y0) and visible(x1, y1), region
+    inside = page[y0:y1 + 1, x0:x1 + 1]
+    red = color_hex("ml")
+    assert _near(inside, red, 60).sum() > 40  # its edge
+    bg = np.array([0xF4, 0xF4, 0xF0])
+    fill = np.round(0.85 * bg + 0.15 * np.array([int(red[i:i + 2], 16) for i in (1, 3, 5)])).astype(int)
+    assert (np.abs(inside - fill).max(axis=-1) <= 12).sum() > 0.2 * inside.shape[0] * inside.shape[1]  # its inside
