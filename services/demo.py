@@ -188,8 +188,9 @@ def run_pipeline(args: argparse.Namespace) -> DemoResult:
         bus.wait_alive("ingest")
         if getattr(args, "view_port", 0):
             bus.wait_alive("view", proc=bus.start("view", "rssiloc", "view", "--port", str(args.view_port)))
-            print(f"live view: in Foxglove, Open connection -> Foxglove WebSocket -> ws://127.0.0.1:{args.view_port}"
-                  f" (layout: deploy/foxglove-layout.json)", flush=True)
+            print(f"live view: in a browser, http://127.0.0.1:{args.view_port}/ ; in Foxglove or Lichtblick, Open "
+                  f"connection -> Foxglove WebSocket -> ws://127.0.0.1:{args.view_port} (layout: "
+                  f"deploy/foxglove-layout.json)", flush=True)
         log.info("all services ready after %.1f s; flying %s at %gx", time.monotonic() - t_start,
                  args.scenario, args.speed)
         sim = bus.start("simulator", "rssiloc", "simulate", *sim_common, "--speed", str(args.speed),
@@ -246,7 +247,8 @@ def main(argv: Sequence[str] | None = None) -> int:
           + ", ".join(f"{k} {v}" for k, v in sorted(counts.items())) + ")")
     print(f"files: {args.out_dir.resolve()} (truth.json, flight.csv, logs/)")
     print(f"Foxglove: open {result.mcap_path} (Map panel: the /map/... topics; layout deploy/foxglove-layout.json); "
-          "live: rssiloc demo --view-port 8765 --speed 5, or `rssiloc view` on any bus, then ws://127.0.0.1:8765")
+          "live: rssiloc demo --view-port 8765 --speed 5, or `rssiloc view` on any bus, then ws://127.0.0.1:8765 "
+          "(a browser: http://127.0.0.1:8765/)")
     return 0 if result.rows and counts and result.complete else 1
 
 
