@@ -36,12 +36,13 @@ from typing import Any
 
 from rssiloc import __version__
 from rssiloc.schemas import keys
-from rssiloc.schemas.messages import ID_PATTERN, AutopilotState, ServiceStatus
+from rssiloc.schemas.messages import ID_PATTERN, AutopilotState, Estimate, ServiceStatus
 from rssiloc.services.ingest import commands, gate, goto
 from rssiloc.services.ingest.commander import Commander
 from rssiloc.services.ingest.commands import CommandBook
 from rssiloc.services.ingest.decoder import DEFAULT_POSITION_RATE_HZ, Decoder, Output
 from rssiloc.services.ingest.gate import Envelope, Gate
+from rssiloc.services.ingest.gcs_sender import MODES, GcsSender, LockedWriter
 from rssiloc.services.ingest.pinning import AddressPins
 from rssiloc.services.ingest.reader import MessageReader
 from rssiloc.services.ingest.signing import SignatureChecker
@@ -116,6 +117,14 @@ def build_parser() -> argparse.ArgumentParser:
                    help="most VehiclePosition messages per second per vehicle, 0 = all (default: %(default)s)")
     p.add_argument("--status-period-s", type=float, default=1.0,
                    help="wall-time period of the status message (default: %(default)s)")
+    g = p.add_argument_group("the estimate on the ground station (services/ingest/gcs_report.py)")
+    g.add_argument("--gcs-report", choices=MODES, default="statustext",
+                   help="send each estimate back on the link for stock ground stations: statustext (a console "
+                        "line, at most one per channel every 5 s of source time; the default), marker (also an "
+                        "ADSB_VEHICLE map marker per channel: an autopilot with ADS-B avoidance enabled, e.g. "
+                        "ArduPilot AVD_ENABLE=1, may avoid it), off (a live link only)")
+    g.add_argument("--gcs-report-site", default=None, metavar="SITE",
+                   help="only this estimator site's estimates (default: every site's)")
     c = p.add_argument_group("commands (only with --accept-commands)")
     c.add_argument("--accept-commands", action="store_true",
                    help="send each GuidanceCommand of rssiloc/{vehicle}/guidance/command to the vehicle's autopilot "
@@ -295,6 +304,12 @@ def run(bus: Bus, args: argparse.Namespace, stop: threading.Event, ready: Ready)
         log.error("cannot open %s: %s", args.mavlink, exc)
         return 2
     pub = Publisher(bus, args.cache, args.instance or default_instance(), args.vehicle)
+    write = LockedWriter(source.write)  # the commander and the ground-station report share the link
+    gcs = None
+    if args.gcs_report != "off" and not is_file:
+        gcs = GcsSender(write, args.gcs_report, args.gcs_report_site, args.command_source, counters)
+        bus.subscribe(keys.estimate_all(args.vehicle or "*"), Estimate, gcs.on_estimate)
+        log.info("estimates to the ground station: %s", args.gcs_report)
     log.info("reading %s%s", args.mavlink, " (signed frames required)" if checker else "")
     commander = None
     if args.accept_commands:
@@ -302,7 +317,7 @@ def run(bus: Bus, args: argparse.Namespace, stop: threading.Event, ready: Ready)
                      args.command_secret)
         book = CommandBook(args.goto_style, args.command_source, args.command_ack_timeout_s, args.command_max_age_s,
                            gate=gate_, fix_of=decoder.fixes.get)
-        commander = Commander(bus, source.write, decoder.clocks.get, book, args.command_source,
+        commander = Commander(bus, write, decoder.clocks.get, book, args.command_source,
                               secret)
         commander.start()
         if args.vehicle:
@@ -346,6 +361,8 @@ def run(bus: Bus, args: argparse.Namespace, stop: threading.Event, ready: Ready)
                 for msg in msgs:
                     if pins is not None and not pinned(pins, msg, sender, counters):
                         continue
+                    if gcs is not None:
+                        gcs.heard(msg, sender)
                     outs = decoder.on_message(msg)  # never raises: a bad message is a counted rejection
                     if commander is not None and pins is not None:
                         hand_over(commander, msg, outs, pins)
