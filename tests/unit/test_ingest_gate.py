@@ -179,27 +179,31 @@ def _polygon(frame: LocalFrame, x: np.ndarray, y: np.ndarray, props: dict[str, s
     return {"type": "Feature", "properties": props, "geometry": {"type": "Polygon", "coordinates": [ring]}}
 
 
-@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
-@given(scene=scenes(), target=st.tuples(st.floats(-2500.0, 2500.0), st.floats(-2500.0, 2500.0)),
-       here=st.tuples(st.floats(-2500.0, 2500.0), st.floats(-2500.0, 2500.0)), at_centre=st.booleans())
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
+@given(scene=scenes(), target=st.tuples(st.floats(-1500.0, 1500.0), st.floats(-1500.0, 1500.0)),
+       here=st.tuples(st.floats(-2500.0, 2500.0), st.floats(-2500.0, 2500.0)), at_centre=st.booleans(),
+       radius=st.sampled_from([0.0, 0.0, 60.0, 150.0, 400.0]), alt=st.sampled_from([40.0, 40.0, 10.0, 150.0]))
 def test_no_command_outside_a_random_fence_is_ever_accepted(scene: tuple[Fence, LocalFrame, float],
                                                             target: tuple[float, float], here: tuple[float, float],
-                                                            at_centre: bool) -> None:
+                                                            at_centre: bool, radius: float, alt: float) -> None:
     fence, frame, _ = scene
     if at_centre:
         here = (0.0, 0.0)
     (t_lat,), (t_lon,) = frame.to_geodetic([target[0]], [target[1]])
     (h_lat,), (h_lon,) = frame.to_geodetic([here[0]], [here[1]])
-    c = cmd(lat=float(t_lat), lon=float(((t_lon + 180.0) % 360.0) - 180.0), speed=None)
+    c = cmd(lat=float(t_lat), lon=float(((t_lon + 180.0) % 360.0) - 180.0), speed=None, radius=radius, alt=alt)
     accepted = reason(Gate(Envelope(fence, 20.0, 100.0)), c, here=(T0, float(h_lat), float(h_lon))) is None
     a, b = fence.to_local(h_lat, h_lon)[0], fence.to_local(c.lat, c.lon)[0]
     path = [tuple(a + (b - a) * t) for t in np.linspace(0.0, 1.0, 201)]
-    inside = all(_allowed(fence, p) for p in path)
+    turn = np.linspace(0.0, 2 * np.pi, 73)
+    circle = [(b[0] + radius * math.cos(t), b[1] + radius * math.sin(t)) for t in turn] if radius else []
+    inside = all(_allowed(fence, p) for p in path + circle) and 20.0 <= alt <= 100.0
     event("accepted" if accepted else "inside, refused" if inside else "outside, refused")
     if accepted:
         assert inside, f"accepted a command whose path leaves the fence: {c} from {h_lat}, {h_lon}"
-    # the star is seen whole from its centre: a target well inside (>= 1 m from every edge) is accepted from there
-    clear = bool(fence.points_inside_xy(b[None, :], 1.0)[0])
+    # the star is seen whole from its centre: a target well inside (>= 1 m + its loiter radius from every edge, in the
+    # band) is accepted from there
     hole_clear = len(fence.rings_xy) == 1
-    if at_centre and clear and hole_clear and _allowed(fence, tuple(a)):
+    clear = bool(fence.points_inside_xy(b[None, :], 1.0 + radius)[0])  # the circle too
+    if at_centre and clear and hole_clear and alt == 40.0 and _allowed(fence, tuple(a)):
         assert accepted, f"refused a command inside the fence, seen from its centre: {c}"
