@@ -12,8 +12,8 @@ loopback only: `--host 0.0.0.0` exposes it):
   estimate's 95% region, the first loiter, the truth, the planner's waypoints and `--fence FILE`). Open it in
   Foxglove ("Open connection", Foxglove WebSocket, ws://127.0.0.1:8765) with the layout deploy/foxglove-layout.json;
 - a live map for any browser at http://127.0.0.1:8765/ (view.map_page.html: the track, each estimate and its 95%
-  region, the fence, the planner's plan and found channels; no tile server needed, `--tiles URL` for a basemap),
-  drawn from /state.json (view.map_state).
+  region, the fence, the planner's plan and found channels; no tile server needed: `--tiles` for a basemap, served
+  from here as /tiles/{z}/{x}/{y}), drawn from /state.json (view.map_state).
 Status: `rssiloc/all/status/view` (received, sent, sent_map, rejected_<reason>, topics, clients).
 
 Zenoh callbacks only enqueue (at most QUEUE_MAX samples: beyond, `dropped_overload`); one thread validates, derives
@@ -47,6 +47,7 @@ from rssiloc.services.runtime.bus import Bus
 from rssiloc.services.runtime.foxglove_fence import fence_geojson
 from rssiloc.services.runtime.foxglove_map import MapTopics
 from rssiloc.services.runtime.service import Ready, add_common_args, service_main
+from rssiloc.services.runtime.tiles import default_cache_dir, open_tiles
 from rssiloc.services.view.front import FrontDoor
 from rssiloc.services.view.hub import ViewHub
 from rssiloc.services.view.map_state import MapState
@@ -55,7 +56,7 @@ STATUS_VEHICLE = "all"
 QUEUE_MAX = 100_000  # ~25 MB of samples: minutes of a 50-vehicle fleet if the view stalls
 _LABEL = r"[A-Za-z0-9]([A-Za-z0-9-]{0,61}[A-Za-z0-9])?"  # RFC 1123
 HOST_NAME = re.compile(rf"(?=.{{1,253}}$){_LABEL}(\.{_LABEL})*")
-TILE_URL = re.compile(r"https?://[^\s\"'<>]+")  # what the page may put in an <img> src
+TILE_RETRY_S = 60.0  # a tile server that failed FAIL_LIMIT times in a row is asked again this much later
 BACKEND_HOST = "127.0.0.1"  # foxglove-sdk's own server: loopback only, behind view.front
 FENCE_PERIOD_S = 5.0  # the fence again this often (wall clock): it changes never, viewers come and go
 
@@ -70,10 +71,14 @@ def build_parser() -> argparse.ArgumentParser:
                         help="their port (default 8765, Foxglove's; 0 = any free port, logged)")
     parser.add_argument("--fence", type=Path, default=None, metavar="FILE",
                         help="a geofence (GeoJSON Polygon, Feature or FeatureCollection) to draw on /map/fence")
-    parser.add_argument("--tiles", default=None, metavar="URL",
-                        help="a basemap for the browser map: a tile URL template with {z}, {x}, {y} (e.g. "
-                             "https://tile.openstreetmap.org/{z}/{x}/{y}.png; the browser fetches and caches them; "
-                             "default none: the map needs no network)")
+    parser.add_argument("--tiles", default=None, metavar="URL_TEMPLATE|FILE.mbtiles",
+                        help="a basemap under the browser map: a slippy-map URL template with {z}, {x}, {y} (e.g. "
+                             "https://tile.openstreetmap.org/{z}/{x}/{y}.png: fetched by the view, cached on disk) or "
+                             "a raster .mbtiles file (offline); default none: nothing is fetched")
+    parser.add_argument("--tile-cache", type=Path, default=None, metavar="DIR",
+                        help=f"where fetched tiles are kept (default {default_cache_dir()})")
+    parser.add_argument("--tiles-attribution", default=None, metavar="TEXT",
+                        help="the basemap's attribution shown on the map (default: the tile server's or the file's)")
     parser.add_argument("--status-period-s", type=positive(3600.0), default=1.0,
                         help=f"publish counters on {keys.status(STATUS_VEHICLE, 'view')} this often (s)")
     add_common_args(parser)
@@ -89,9 +94,8 @@ def check(args: argparse.Namespace) -> None:
         if not HOST_NAME.fullmatch(host):
             raise ValueError(f"--host {host!r} is not an IP address or host name") from None
     args.fence_geojson = fence_geojson(args.fence) if args.fence is not None else None
-    if args.tiles is not None and not (TILE_URL.fullmatch(args.tiles)
-                                       and all(f"{{{k}}}" in args.tiles for k in "zxy")):
-        raise ValueError(f"--tiles {args.tiles[:80]!r} is not an http(s) URL with {{z}}, {{x}} and {{y}}")
+    if args.tiles is not None:
+        open_tiles(args.tiles, args.tile_cache, args.tiles_attribution).close()  # ValueError for one unusable
 
 
 def message_rows() -> list[str]:
@@ -133,12 +137,18 @@ def run(bus: Bus, args: argparse.Namespace, stop: threading.Event, ready: Ready)
     except Exception as exc:  # foxglove's bind error has no stable type
         log.error("cannot start the Foxglove server on %s: %s", BACKEND_HOST, exc)
         return 1
-    state = MapState(args.fence_geojson, args.tiles)
+    tiles = None if args.tiles is None else open_tiles(args.tiles, args.tile_cache, args.tiles_attribution,
+                                                       TILE_RETRY_S)
+    basemap = None if tiles is None else {"url": "tiles/{z}/{x}/{y}", "attribution": tiles.attribution,
+                                          "min_zoom": tiles.min_zoom, "max_zoom": tiles.max_zoom}
+    state = MapState(args.fence_geojson, basemap)
     try:
-        front = FrontDoor(args.host, args.port, server.port, state.snapshot_json)
+        front = FrontDoor(args.host, args.port, server.port, state.snapshot_json, tiles)
     except OSError as exc:  # an address in use, a host that does not resolve or is not ours
         log.error("cannot serve on %s:%s: %s", args.host, args.port, exc)
         server.stop()
+        if tiles is not None:
+            tiles.close()
         return 1
     front.start()
     try:
@@ -191,6 +201,9 @@ def run(bus: Bus, args: argparse.Namespace, stop: threading.Event, ready: Ready)
     finally:
         front.stop()
         server.stop()
+        if tiles is not None:
+            log.info("basemap tiles: %s", ", ".join(f"{k} {v}" for k, v in sorted(tiles.counters.items())) or "none")
+            tiles.close()
     return 0
 
 

@@ -9,7 +9,8 @@ no `foxglove.sdk.*` name but `foxglove.websocket.v1` is offered as `foxglove.sdk
 `foxglove.websocket.v1` back (Sec-WebSocket-Accept depends on the key only: it stays valid). After the 101 the
 bytes go both ways unchanged: a client written to the foxglove.websocket.v1 spec reads foxglove.sdk.v1's frames
 (tests/support/foxglove_ws.py). A slow browser stalls only its own relay; the SDK then drops that client's oldest
-messages, as it would without the relay. Every other GET is the map page or its JSON (MapState), or 404.
+messages, as it would without the relay. Every other GET is the map page or its JSON (MapState), a basemap tile
+(`/tiles/{z}/{x}/{y}`: runtime.tiles, from --tiles, so the page itself never loads anything from elsewhere), or 404.
 """
 
 from __future__ import annotations
@@ -26,6 +27,8 @@ from socketserver import TCPServer
 from typing import Any
 from urllib.parse import urlsplit
 
+from rssiloc.services.runtime.tiles import TileSource
+
 LEGACY = "foxglove.websocket.v1"  # ws-protocol's name: Lichtblick, @foxglove/ws-protocol, older Studio
 CURRENT = "foxglove.sdk.v1"  # foxglove-sdk 0.30's
 SDK_PREFIX = "foxglove.sdk."
@@ -34,6 +37,8 @@ HEAD_TIMEOUT_S = 10.0  # a request head or the SDK's answer slower than this is 
 MAX_HEAD_BYTES = 64 * 1024  # an upgrade answer is ~200 bytes
 CHUNK_BYTES = 256 * 1024
 PAGE = "map_page.html"
+MAX_ZOOM = 22  # slippy-map zooms a tile source may have
+TILE_MAX_AGE_S = 24 * 3600  # the browser keeps a tile this long (the view's disk cache keeps them 7 days)
 log = logging.getLogger("rssiloc.view.http")
 
 
@@ -67,6 +72,29 @@ def answer_head(head: bytes, alias: str | None) -> bytes:
         if line.lower().startswith(b"sec-websocket-protocol:"):
             lines[i] = b"Sec-WebSocket-Protocol: " + alias.encode("latin-1")
     return b"\r\n".join(lines)
+
+
+def tile_address(path: str) -> tuple[int, int, int] | None:
+    """(z, x, y) of `/tiles/{z}/{x}/{y}[.ext]`, None when it is not a tile of the world at zoom 0..MAX_ZOOM."""
+    parts = path.split("/")
+    if len(parts) != 5 or parts[1] != "tiles":
+        return None
+    z, x, y = parts[2], parts[3], parts[4].split(".", 1)[0]
+    if not (z.isdigit() and x.isdigit() and y.isdigit()) or int(z) > MAX_ZOOM:
+        return None
+    n = 2 ** int(z)
+    return (int(z), int(x), int(y)) if int(x) < n and int(y) < n else None
+
+
+def image_type(data: bytes) -> str | None:
+    """The Content-Type of PNG, JPEG or WebP bytes; None for anything else (never served)."""
+    if data.startswith(b"\x89PNG\r\n\x1a\n"):
+        return "image/png"
+    if data.startswith(b"\xff\xd8\xff"):
+        return "image/jpeg"
+    if data[:4] == b"RIFF" and data[8:12] == b"WEBP":
+        return "image/webp"
+    return None
 
 
 def splice(a: socket.socket, b: socket.socket) -> None:
@@ -104,18 +132,29 @@ class _Handler(BaseHTTPRequestHandler):
             self._send(200, "text/html; charset=utf-8", self.server.page)
         elif path == "/state.json":
             self._send(200, "application/json", self.server.state())
+        elif path.startswith("/tiles/") and self.server.tiles is not None:
+            self._tile(path)
         else:
             self._send(404, "text/plain; charset=utf-8", b"not found: the map is at /, its data at /state.json\n")
 
-    def _send(self, code: int, kind: str, body: bytes) -> None:
+    def _tile(self, path: str) -> None:
+        zxy = tile_address(path)
+        data = self.server.tile(*zxy) if zxy is not None else None
+        kind = image_type(data) if data is not None else None
+        if data is None or kind is None:
+            self._send(404, "text/plain; charset=utf-8", b"no such tile\n")
+        else:
+            self._send(200, kind, data, cache=f"max-age={TILE_MAX_AGE_S}")
+
+    def _send(self, code: int, kind: str, body: bytes, cache: str = "no-store") -> None:
         self.send_response(code)
         self.send_header("Content-Type", kind)
         self.send_header("Content-Length", str(len(body)))
-        self.send_header("Cache-Control", "no-store")
+        self.send_header("Cache-Control", cache)
         self.send_header("X-Content-Type-Options", "nosniff")
-        # tiles may come from any server the operator names (--tiles); nothing else leaves the page
+        # nothing leaves the page: tiles come through this server too (--tiles)
         self.send_header("Content-Security-Policy", "default-src 'self'; script-src 'unsafe-inline'; "
-                         "style-src 'unsafe-inline'; img-src * data:; connect-src 'self'")
+                         "style-src 'unsafe-inline'; img-src 'self'; connect-src 'self'")
         self.end_headers()
         self.wfile.write(body)
 
@@ -143,12 +182,11 @@ class _Handler(BaseHTTPRequestHandler):
             except OSError as exc:
                 log.info("relay to the Foxglove server failed during the handshake: %s", exc)
                 return
-            if not answer.startswith(b"HTTP/1.1 101"):
-                return  # the SDK said no (its 400 went to the client as it was)
-            backend.settimeout(None)
-            self.connection.settimeout(None)
-            log.info("Foxglove client %s connected (%s)", self.address_string(), alias or ", ".join(names))
-            splice(self.connection, backend)
+            if answer.startswith(b"HTTP/1.1 101"):
+                backend.settimeout(None)
+                self.connection.settimeout(None)
+                log.info("Foxglove client %s connected (%s)", self.address_string(), alias or ", ".join(names))
+            splice(self.connection, backend)  # else the rest of the SDK's refusal (its 400), within the timeout
 
 
 class FrontDoor(ThreadingHTTPServer):
@@ -156,10 +194,13 @@ class FrontDoor(ThreadingHTTPServer):
 
     daemon_threads = True  # a relay lives as long as its client: stop() closes them
 
-    def __init__(self, host: str, port: int, backend_port: int, state: Callable[[], bytes]) -> None:
+    def __init__(self, host: str, port: int, backend_port: int, state: Callable[[], bytes],
+                 tiles: TileSource | None = None) -> None:
         self.address_family = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)[0][0]
         self.backend_port = backend_port
         self.state = state
+        self.tiles = tiles
+        self._tiles_lock = threading.Lock()  # a TileSource is not thread-safe (its counters, MBTiles' connection)
         self.page = resources.files(__package__).joinpath(PAGE).read_bytes()
         self._live: set[Any] = set()
         self._lock = threading.Lock()
@@ -168,6 +209,13 @@ class FrontDoor(ThreadingHTTPServer):
     def server_bind(self) -> None:
         TCPServer.server_bind(self)  # not HTTPServer's: its getfqdn() is a reverse DNS lookup
         self.server_name, self.server_port = str(self.server_address[0]), int(self.server_address[1])
+
+    def tile(self, z: int, x: int, y: int) -> bytes | None:
+        """A tile's bytes from --tiles (cached or fetched, or from the .mbtiles file), or None."""
+        if self.tiles is None or not self.tiles.min_zoom <= z <= self.tiles.max_zoom:
+            return None
+        with self._tiles_lock:
+            return self.tiles.raw(z, x, y)
 
     @property
     def port(self) -> int:

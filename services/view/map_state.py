@@ -5,10 +5,11 @@ one JSON document the page draws without further geometry, no I/O.
 position and its track (foxglove_map.Track: the same thinning as /map/{vehicle}/track), its latest plan (waypoints,
 state, found channels) and its truth (transmitters, first loiter); per (vehicle, channel, site, method), the latest
 estimate with its 95% region (foxglove_region.region_of: the ellipse of cov_ee/en/nn_m2, both mirror candidates, or
-the circle of radius95_m). The fence is a FeatureCollection text (foxglove_fence). `snapshot()` is the document:
-positions [lon, lat] degrees WGS84, lengths in metres, times in UNIX epoch ns (source time), every geometry
-GeoJSON. Bounded: at most MAX_VEHICLES vehicles and MAX_ESTIMATES estimates, the least recently updated dropped.
-Thread-safe: the view's worker writes, the HTTP threads read (the serialised document is cached per change).
+the circle of radius95_m). The fence is a FeatureCollection text (foxglove_fence); `basemap` says where the page
+finds tiles (`url` with {z}, {x}, {y}, `attribution`, `min_zoom`, `max_zoom`), or is None. `snapshot()` is the
+document: positions [lon, lat] degrees WGS84, lengths in metres, times in UNIX epoch ns (source time), every
+geometry GeoJSON. Bounded: at most MAX_VEHICLES vehicles and MAX_ESTIMATES estimates, the least recently updated
+dropped. Thread-safe: the view's worker writes, the HTTP threads read (the serialised document is cached per change).
 """
 
 from __future__ import annotations
@@ -39,11 +40,11 @@ def _num(x: float | None) -> float | None:
 
 
 class MapState:
-    """The state (module docstring). `fence`: a FeatureCollection text, or None."""
+    """The state (module docstring). `fence`: a FeatureCollection text, or None; `basemap`: as the docstring says."""
 
-    def __init__(self, fence: str | None = None, tiles: str | None = None) -> None:
+    def __init__(self, fence: str | None = None, basemap: dict[str, Any] | None = None) -> None:
         self._fence = json.loads(fence) if fence is not None else None
-        self._tiles = tiles
+        self._basemap = basemap
         self._lock = threading.Lock()
         self._vehicles: OrderedDict[str, dict[str, Any]] = OrderedDict()
         self._tracks: dict[str, Track] = {}
@@ -128,7 +129,7 @@ class MapState:
             vehicles.append({**entry, "track": [[_r(x), _r(y)] for x, y in zip(track.lon, track.lat, strict=True)]})
         found = {(name, ch) for name, entry in self._vehicles.items() if entry["plan"] for ch in entry["plan"]["found"]}
         estimates = [{**e, "found": (e["vehicle"], e["channel"]) in found} for e in self._estimates.values()]
-        return {"format": FORMAT, "seq": self._seq, "tiles": self._tiles, "fence": self._fence,
+        return {"format": FORMAT, "seq": self._seq, "basemap": self._basemap, "fence": self._fence,
                 "vehicles": vehicles, "estimates": estimates}
 
     def snapshot_json(self) -> bytes:

@@ -9,6 +9,7 @@ the track and the region (pixels checked where the page says it drew them; the s
 from __future__ import annotations
 
 import json
+import math
 import re
 import urllib.error
 import urllib.request
@@ -19,6 +20,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from pyproj import Geod
 
 from rssiloc.schemas import keys
 from rssiloc.schemas.messages import Estimate, GuidancePlan, ServiceStatus, VehiclePosition, Waypoint
@@ -27,9 +29,10 @@ from rssiloc.services.runtime.bus import Bus
 from rssiloc.services.runtime.foxglove_fix import color_hex
 from rssiloc.services.runtime.foxglove_geojson import CHI2_2_95, lonlat_offset
 from rssiloc.services.runtime.processes import Proc
-from tests.harness import Waiter, free_port, local_bus, wait_until
+from tests.harness import LocalBus, Waiter, free_port, local_bus, wait_until
 from tests.support.chromium import DevTools, screenshot
 from tests.support.foxglove_ws import FoxgloveClient, Received
+from tests.unit.test_report16_tiles import colour_of, make_mbtiles, png_tile
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(180)]
 T0 = 1_760_000_000_000_000_000
@@ -41,21 +44,27 @@ PLAN = GuidancePlan(t_ns=T0 + 30_000_000_000, vehicle="v1", state="found", found
                     waypoints=(Waypoint(lat=40.8030, lon=29.3100, rel_alt_m=60.0, loiter_radius_m=40.0),))
 FENCE = {"type": "Polygon", "coordinates": [[[29.298, 40.797], [29.320, 40.797], [29.320, 40.806],
                                              [29.298, 40.806], [29.298, 40.797]]]}
+GEOD = Geod(ellps="WGS84")
 DEG = 1e-7  # what the map says is what was published, to GeoJSON's rounding
+
+
+def get(port: int, path: str) -> tuple[int, str, bytes]:
+    try:
+        with urllib.request.urlopen(f"http://127.0.0.1:{port}{path}", timeout=10) as res:
+            return res.status, res.headers.get("Content-Type", ""), res.read()
+    except urllib.error.HTTPError as exc:
+        return exc.code, exc.headers.get("Content-Type", ""), exc.read()
 
 
 @dataclass
 class Live:
     port: int
     view: Proc
-    tmp: Path
+    bus: LocalBus
+    fence: Path
 
     def get(self, path: str) -> tuple[int, str, bytes]:
-        try:
-            with urllib.request.urlopen(f"http://127.0.0.1:{self.port}{path}", timeout=10) as res:
-                return res.status, res.headers.get("Content-Type", ""), res.read()
-        except urllib.error.HTTPError as exc:
-            return exc.code, exc.headers.get("Content-Type", ""), exc.read()
+        return get(self.port, path)
 
 
 @pytest.fixture(scope="module")
@@ -79,7 +88,7 @@ def live(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Live]:
         n = len(TRACK) + 2
         assert status.wait(lambda: any(m.counters.get("received", 0) >= n for _k, m in status.items), 60), \
             view.log()[-3000:]
-        yield Live(port, view, tmp)
+        yield Live(port, view, bus, fence)
         assert view.stop() == 0, view.log()[-3000:]
         assert "Traceback" not in view.log(), view.log()[-3000:]
 
@@ -145,8 +154,10 @@ def _drawn(tools: DevTools, session: str) -> dict[str, Any]:
     return doc
 
 
-def test_chromium_draws_the_track_and_the_region(live: Live, tmp_path: Path) -> None:
-    seq = json.loads(live.get("/state.json")[2])["seq"]
+def _render(port: int, view: Proc, tmp_path: Path, tiles: bool = False) -> tuple[dict[str, Any], np.ndarray]:
+    """What the page says it drew and its screenshot (1200 x 800 px, saved in tmp_path), once it has drawn the
+    view's current state (and every basemap tile in view, with `tiles`)."""
+    seq = json.loads(get(port, "/state.json")[2])["seq"]
     tools = DevTools(tmp_path / "profile")
     try:
         target = tools.call("Target.createTarget", {"url": "about:blank"})["targetId"]
@@ -154,20 +165,26 @@ def test_chromium_draws_the_track_and_the_region(live: Live, tmp_path: Path) -> 
         tools.call("Page.enable", session=session)
         tools.call("Emulation.setDeviceMetricsOverride", {"width": 1200, "height": 800, "deviceScaleFactor": 1,
                                                           "mobile": False}, session)
-        tools.call("Page.navigate", {"url": f"http://127.0.0.1:{live.port}/"}, session)
+        tools.call("Page.navigate", {"url": f"http://127.0.0.1:{port}/"}, session)
         tools.wait_event("Page.loadEventFired")
         got: dict[str, Any] = {}
 
         def drawn() -> bool:  # the page polls state.json itself: wait until it has drawn this state
             got.update(_drawn(tools, session))
-            return got["map"]["seq"] == seq
+            m = got["map"]
+            return bool(m["seq"] == seq and (not tiles or (m["tiles"] and m["tiles"]["drawn"] == m["tiles"]["wanted"])))
 
-        wait_until(drawn, 30, lambda: f"the page did not draw state {seq}: {got}", watch=[live.view], poll_s=0.1)
+        wait_until(drawn, 30, lambda: f"the page did not draw state {seq}: {got}", watch=[view], poll_s=0.1)
         png = tmp_path / "view_map.png"
         page = screenshot(tools, session, [0, 0, 1200, 800], png)
         print(f"screenshot: {png}")
     finally:
         tools.close()
+    return got, page
+
+
+def test_chromium_draws_the_track_and_the_region(live: Live, tmp_path: Path) -> None:
+    got, page = _render(live.port, live.view, tmp_path)
     assert got["map"]["error"] is None and "found" in got["text"] and "v1" in got["text"]
     assert len(np.unique(page.reshape(-1, 3), axis=0)) > 50, "a blank page"
     panel = got["panel"]
@@ -180,6 +197,10 @@ def test_chromium_draws_the_track_and_the_region(live: Live, tmp_path: Path) -> 
     assert len(track) >= len(TRACK) // 2, (got["map"]["track"], panel)  # most of it is in view
     blue = [_near(page[round(y) - 3:round(y) + 4, round(x) - 3:round(x) + 4], "#1f77b4", 60).any() for x, y in track]
     assert np.mean(blue) >= 0.9, blue  # the track's colour at the track's points (the aircraft sits on its end)
+    first, last = got["map"]["track"][0], got["map"]["track"][-1]
+    _az, _back, metres = GEOD.inv(*TRACK[0], *TRACK[-1])
+    bar = got["map"]["scaleBar"]  # its pixels per metre are the map's, to Mercator's scale change over 1 km
+    assert bar["px"] / bar["m"] == pytest.approx(math.dist(first, last) / metres, rel=0.01), bar
     (region,) = got["map"]["regions"]
     x0, y0, x1, y1 = (round(v) for v in region["box"])
     assert x1 - x0 > 20 and y1 - y0 > 20 and visible(x0, y0) and visible(x1, y1), region
@@ -189,3 +210,37 @@ def test_chromium_draws_the_track_and_the_region(live: Live, tmp_path: Path) -> 
     bg = np.array([0xF4, 0xF4, 0xF0])
     fill = np.round(0.85 * bg + 0.15 * np.array([int(red[i:i + 2], 16) for i in (1, 3, 5)])).astype(int)
     assert (np.abs(inside - fill).max(axis=-1) <= 12).sum() > 0.2 * inside.shape[0] * inside.shape[1]  # its inside
+
+
+def test_a_basemap_from_an_mbtiles_file(live: Live, tmp_path: Path) -> None:
+    z, radius = 16, 5
+    mbtiles = tmp_path / "area.mbtiles"
+    make_mbtiles(mbtiles, 40.8015, 29.309, z, radius=radius)
+    port = free_port()
+    view = live.bus.start("view-tiles", "rssiloc", "view", "--port", str(port), "--fence", str(live.fence),
+                          "--tiles", str(mbtiles), "--instance", "view-tiles")
+    live.bus.wait_alive("view", count=2, proc=view)
+    wait_until(lambda: len(json.loads(get(port, "/state.json")[2])["estimates"]) == 1, 30,
+               "the second view did not get the estimate from the publishers' caches", watch=[view])
+    doc = json.loads(get(port, "/state.json")[2])
+    assert doc["basemap"] == {"url": "tiles/{z}/{x}/{y}", "attribution": "test tiles", "min_zoom": z, "max_zoom": z}
+    n = 2**z
+    x0, y0 = int((29.309 + 180) / 360 * n), int((1 - math.asinh(math.tan(math.radians(40.8015))) / math.pi) / 2 * n)
+    assert get(port, f"/tiles/{z}/{x0}/{y0}") == (200, "image/png", png_tile(x0, y0))
+    for missing in (f"/tiles/{z}/{x0 + radius + 1}/{y0}", f"/tiles/{z - 1}/0/0", f"/tiles/{z}/{n}/0", "/tiles/x/1/2"):
+        assert get(port, missing)[0] == 404, missing
+    got, page = _render(port, view, tmp_path, tiles=True)
+    m = got["map"]
+    assert m["tiles"]["zoom"] == z and m["tiles"]["wanted"] >= 6, m["tiles"]
+    checked = 0
+    for px, py in ((1150, 300), (1150, 600), (700, 740), (500, 160), (300, 600)):  # the plain background, no feature
+        wx = m["view"]["cx"] + (px + 0.5 - 600) / m["view"]["scale"]
+        wy = m["view"]["cy"] + (py + 0.5 - 400) / m["view"]["scale"]
+        fx, fy = wx * n, wy * n
+        if min(fx % 1, 1 - fx % 1, fy % 1, 1 - fy % 1) * m["view"]["scale"] / n < 2:
+            continue  # within 2 px of a tile's edge: smoothed
+        assert np.abs(page[py, px] - np.array(colour_of(int(fx), int(fy)))).max() <= 3, (px, py, page[py, px])
+        checked += 1
+    assert checked >= 3
+    assert view.stop() == 0, view.log()[-3000:]
+    assert "basemap tiles:" in view.log() and "read" in view.log()

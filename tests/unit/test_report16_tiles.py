@@ -21,8 +21,8 @@ from hypothesis import strategies as st
 from PIL import Image
 
 from rssiloc.services.offline.report.basemap import choose_zoom, warp
-from rssiloc.services.offline.report.tiles import USER_AGENT, MBTiles, UrlTiles, decode_tile, open_tiles
 from rssiloc.services.runtime.geo import LocalFrame
+from rssiloc.services.runtime.tiles import USER_AGENT, MBTiles, UrlTiles, decode_tile, open_tiles
 
 pytestmark = pytest.mark.timeout(60)
 LAT, LON, ZOOM = 40.8075, 29.3643, 15

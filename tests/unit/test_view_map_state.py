@@ -123,13 +123,14 @@ def test_the_plan_and_the_found_state() -> None:
 def test_truth_and_fence() -> None:
     fence = collection([feature({"type": "Polygon", "coordinates": [[[25, 60], [25.01, 60], [25.01, 60.01],
                                                                       [25, 60]]]}, "fence")])
-    state = MapState(fence, tiles="https://tiles.example/{z}/{x}/{y}.png")
+    basemap = {"url": "tiles/{z}/{x}/{y}", "attribution": "tiles: x", "min_zoom": 0, "max_zoom": 19}
+    state = MapState(fence, basemap)
     tx = TransmitterTruth(channel=0, role="target", lat=60.002, lon=25.003, height_m=2.0, p0_dbm=-40.0, d0_m=100.0,
                           n=2.2, sigma_db=4.0)
     state.on_message(SimTruth(t_ns=T0, vehicle="v1", scenario="demo", seed=3, transmitters=(tx,), loiter_lat=60.0,
                               loiter_lon=25.0, loiter_radius_m=150.0))
     doc = state.snapshot()
-    assert doc["fence"] == json.loads(fence) and doc["tiles"] == "https://tiles.example/{z}/{x}/{y}.png"
+    assert doc["fence"] == json.loads(fence) and doc["basemap"] == basemap
     truth = doc["vehicles"][0]["truth"]
     assert truth["transmitters"] == [{"channel": 0, "role": "target", "lon": 25.003, "lat": 60.002}]
     assert truth["loiter"]["type"] == "Polygon"

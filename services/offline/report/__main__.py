@@ -31,8 +31,8 @@ from rssiloc.services.offline.report.data import load_report_input
 from rssiloc.services.offline.report.figure import render
 from rssiloc.services.offline.report.geojson import feature_collection
 from rssiloc.services.offline.report.html import render_html
-from rssiloc.services.offline.report.tiles import TileSource, default_cache_dir, open_tiles
 from rssiloc.services.runtime.service import add_common_args, one_line_errors, setup_logging
+from rssiloc.services.runtime.tiles import TileSource, default_cache_dir, open_tiles
 
 log = logging.getLogger("rssiloc.report")
 DEFAULT_METHODS = (DEFAULT_METHOD, "svd", "paper")

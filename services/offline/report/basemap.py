@@ -16,10 +16,9 @@ import numpy as np
 import numpy.typing as npt
 
 from rssiloc.services.runtime.geo import LocalFrame
+from rssiloc.services.runtime.tiles import RGBA, TILE_PX
 
 Array = npt.NDArray[np.float64]
-RGBA = npt.NDArray[np.uint8]
-TILE_PX = 256
 MAX_TILES = 48  # tiles one map may need (a tile server's fair use; the zoom drops until it fits)
 MAX_LAT = 85.0511287798066  # Web Mercator's edge
 EQUATOR_M_PER_PX = 2 * math.pi * 6378137.0 / TILE_PX  # ground metres per pixel at zoom 0 on the equator

@@ -1,4 +1,5 @@
-"""Where basemap tiles come from: a slippy-map URL template (fetched, cached) or a local MBTiles file (read only).
+"""Where basemap tiles come from: a slippy-map URL template (fetched, cached) or a local MBTiles file (read only);
+`rssiloc report` draws them into its map, `rssiloc view` serves them to the browser map (`/tiles/{z}/{x}/{y}`).
 
 Never required: a tile that cannot be had (no network, an HTTP error, a bad image, a missing row) is counted and
 left out, and after FAIL_LIMIT failed fetches in a row the source stops asking (an offline machine waits seconds,
@@ -22,14 +23,16 @@ import urllib.request
 from pathlib import Path
 
 import numpy as np
+import numpy.typing as npt
 from PIL import Image
 
 from rssiloc import __version__
-from rssiloc.services.offline.report.basemap import RGBA, TILE_PX
 
-log = logging.getLogger("rssiloc.report.tiles")
+log = logging.getLogger("rssiloc.tiles")
 
-USER_AGENT = f"rssiloc/{__version__} (rssiloc report basemap; Python urllib)"
+RGBA = npt.NDArray[np.uint8]
+TILE_PX = 256  # the slippy-map tile's side, px
+USER_AGENT = f"rssiloc/{__version__} (rssiloc basemap; Python urllib)"
 TIMEOUT_S = 10.0
 FAIL_LIMIT = 3
 CACHE_MAX_AGE_S = 7 * 24 * 3600
@@ -86,7 +89,10 @@ def default_cache_dir() -> Path:
 class UrlTiles(TileSource):
     """Tiles from an http(s) template with {z}, {x} and {y}, e.g. https://tile.openstreetmap.org/{z}/{x}/{y}.png."""
 
-    def __init__(self, template: str, cache_dir: Path, attribution: str | None = None) -> None:
+    def __init__(self, template: str, cache_dir: Path, attribution: str | None = None,
+                 retry_after_s: float | None = None) -> None:
+        """`retry_after_s`: after FAIL_LIMIT failures, ask again this long after the last (None: never; a live
+        view asks again, a one-shot report does not)."""
         super().__init__()
         check_template(template)
         self.template = template
@@ -95,6 +101,8 @@ class UrlTiles(TileSource):
         self.attribution = attribution or (OSM_ATTRIBUTION if host.endswith("openstreetmap.org")
                                            else f"tiles: {host}")
         self._fails_in_a_row = 0
+        self._failed_at = 0.0
+        self.retry_after_s = retry_after_s
 
     def _path(self, z: int, x: int, y: int) -> Path:
         return self.cache / str(z) / str(x) / f"{y}.tile"
@@ -107,7 +115,8 @@ class UrlTiles(TileSource):
                 return path.read_bytes()
         except OSError:
             pass
-        if self._fails_in_a_row >= FAIL_LIMIT:
+        if self._fails_in_a_row >= FAIL_LIMIT and (
+                self.retry_after_s is None or time.monotonic() - self._failed_at < self.retry_after_s):
             self._count("skipped")
             return None
         url = self.template.replace("{z}", str(z)).replace("{x}", str(x)).replace("{y}", str(y))
@@ -119,6 +128,7 @@ class UrlTiles(TileSource):
                 raise ValueError(f"tile larger than {MAX_TILE_BYTES} bytes")
         except (urllib.error.URLError, http.client.HTTPException, OSError, ValueError) as exc:
             self._fails_in_a_row += 1
+            self._failed_at = time.monotonic()
             self._count("failed")
             log.warning("basemap tile %s/%s/%s: %s (the map is drawn without it)", z, x, y, exc)
             return None
@@ -141,7 +151,8 @@ class MBTiles(TileSource):
     def __init__(self, path: Path) -> None:
         super().__init__()
         try:
-            self.db = sqlite3.connect(f"{path.resolve().as_uri()}?mode=ro", uri=True)
+            # any thread may read (the view's HTTP threads, one at a time: its caller serialises)
+            self.db = sqlite3.connect(f"{path.resolve().as_uri()}?mode=ro", uri=True, check_same_thread=False)
             meta = dict(self.db.execute("SELECT name, value FROM metadata").fetchall())
             lo, hi = self.db.execute("SELECT MIN(zoom_level), MAX(zoom_level) FROM tiles").fetchone()
         except sqlite3.Error as exc:
@@ -182,8 +193,10 @@ def check_template(template: str) -> None:
         raise ValueError(f"--tiles {template!r}: the template needs {', '.join(missing)}")
 
 
-def open_tiles(spec: str, cache_dir: Path | None = None, attribution: str | None = None) -> TileSource:
-    """--tiles SPEC: a .mbtiles file, else a URL template. ValueError for one that cannot be used."""
+def open_tiles(spec: str, cache_dir: Path | None = None, attribution: str | None = None,
+               retry_after_s: float | None = None) -> TileSource:
+    """--tiles SPEC: a .mbtiles file, else a URL template (UrlTiles' `retry_after_s`). ValueError for one that
+    cannot be used."""
     path = Path(spec)
     if spec.lower().endswith(".mbtiles") or (path.is_file() and "://" not in spec):
         if not path.is_file():
@@ -192,5 +205,5 @@ def open_tiles(spec: str, cache_dir: Path | None = None, attribution: str | None
         if attribution:
             source.attribution = attribution
         return source
-    return UrlTiles(spec, cache_dir or default_cache_dir(), attribution)
+    return UrlTiles(spec, cache_dir or default_cache_dir(), attribution, retry_after_s)
 
