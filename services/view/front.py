@@ -19,6 +19,7 @@ import contextlib
 import logging
 import selectors
 import socket
+import sys
 import threading
 from collections.abc import Callable
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
@@ -228,6 +229,14 @@ class FrontDoor(ThreadingHTTPServer):
                 return False
             self._live.add(request)
             return True
+
+    def handle_error(self, request: Any, client_address: Any) -> None:
+        """A peer that went away is routine (debug); anything else is logged with its traceback, not printed."""
+        exc = sys.exc_info()[1]
+        if isinstance(exc, ConnectionError | TimeoutError):
+            log.debug("connection from %s ended: %s", client_address, exc)
+        else:
+            log.warning("request from %s failed", client_address, exc_info=True)
 
     def shutdown_request(self, request: Any) -> None:
         with self._lock:
