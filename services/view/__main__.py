@@ -159,6 +159,7 @@ def run(bus: Bus, args: argparse.Namespace, stop: threading.Event, ready: Ready)
     log.info("Foxglove WebSocket server on ws://%s:%d%s", url_host, front.port,
              " (exposed beyond this host)" if exposed else "")
     log.info("live map on http://%s:%d/", url_host, front.port)
+    log.debug("foxglove-sdk's own server on ws://%s:%d (behind the front door)", BACKEND_HOST, server.port)
     maps = MapTopics(args.fence_geojson)
     hub = ViewHub(context, bus.counters, maps, state)
     instance = args.instance or "view"

@@ -27,8 +27,10 @@ from rssiloc.schemas.validation import decode
 from rssiloc.services.runtime import foxglove_topics as topics
 from rssiloc.services.runtime.bus import Bus
 from rssiloc.services.runtime.foxglove_geojson import CHI2_2_95, lonlat_offset
+from rssiloc.services.runtime.processes import Proc
 from tests.harness import LocalBus, free_port, local_bus
 from tests.support.foxglove_ws import FoxgloveClient, Received
+from tests.support.view_page import assert_track_and_region, get, render
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(180)]
 DEG = 1e-7  # the issue's tolerance: what the map shows is the estimate on Zenoh
@@ -44,6 +46,8 @@ class Flight:
     mcap: Path
     subprotocol: str | None
     server_info: dict[str, Any]
+    port: int
+    view: Proc
 
 
 def _enough(got: list[Received]) -> bool:
@@ -93,7 +97,7 @@ def _fly(bus: LocalBus, tmp: Path, fence: Path) -> Flight:
     assert recorder.stop() == 0, recorder.log()[-3000:]
     assert view.running(), view.log()[-3000:]
     with lock:
-        return Flight(received, list(estimates), list(positions), mcap, subprotocol, info)
+        return Flight(received, list(estimates), list(positions), mcap, subprotocol, info, port, view)
 
 
 def test_the_server_speaks_the_foxglove_protocol(flight: Flight) -> None:
@@ -219,3 +223,20 @@ def test_the_recording_has_map_channels_that_decode(flight: Flight) -> None:
         est = recorded[which]
         assert abs(fix["latitude"] - est.lat) <= DEG and abs(fix["longitude"] - est.lon) <= DEG
     assert fence is not None and fence["features"][0]["geometry"] == FENCE["geometry"]
+
+
+def test_the_browser_map_shows_the_flight(flight: Flight, tmp_path: Path) -> None:
+    """The page on the view's port, after the flight (the view runs on): its state is the flight's newest estimates
+    and its track, and headless Chromium draws the track and an ml region (screenshot in tmp_path)."""
+    doc = json.loads(get(flight.port, "/state.json")[2])
+    (v1,) = doc["vehicles"]
+    assert len(v1["track"]) >= 20 and doc["fence"]["features"][0]["geometry"] == FENCE["geometry"]
+    last = flight.positions[-1]
+    assert abs(v1["position"]["lat"] - last.lat) <= DEG and abs(v1["position"]["lon"] - last.lon) <= DEG
+    for e in doc["estimates"]:  # an estimate on Zenoh, no older than the newest of its id the test had seen
+        est = _on_zenoh(flight.estimates, e["channel"], e["method"], e["t_ns"])
+        assert abs(e["lat"] - est.lat) <= DEG and abs(e["lon"] - est.lon) <= DEG
+        assert e["t_ns"] == max(x.t_ns for x in flight.estimates if (x.channel, x.method) == (est.channel, est.method))
+    assert any(e["method"] == "ml" and e["region"] is not None for e in doc["estimates"])
+    got, page = render(flight.port, flight.view, tmp_path)
+    assert_track_and_region(got, page, min_track_points=10)

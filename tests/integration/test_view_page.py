@@ -11,12 +11,9 @@ from __future__ import annotations
 import json
 import math
 import re
-import urllib.error
-import urllib.request
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import pytest
@@ -26,12 +23,11 @@ from rssiloc.schemas import keys
 from rssiloc.schemas.messages import Estimate, GuidancePlan, ServiceStatus, VehiclePosition, Waypoint
 from rssiloc.services.runtime import foxglove_topics as topics
 from rssiloc.services.runtime.bus import Bus
-from rssiloc.services.runtime.foxglove_fix import color_hex
 from rssiloc.services.runtime.foxglove_geojson import CHI2_2_95, lonlat_offset
 from rssiloc.services.runtime.processes import Proc
 from tests.harness import LocalBus, Waiter, free_port, local_bus, wait_until
-from tests.support.chromium import DevTools, screenshot
 from tests.support.foxglove_ws import FoxgloveClient, Received
+from tests.support.view_page import assert_track_and_region, get, render
 from tests.unit.test_report16_tiles import colour_of, make_mbtiles, png_tile
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(180)]
@@ -46,14 +42,6 @@ FENCE = {"type": "Polygon", "coordinates": [[[29.298, 40.797], [29.320, 40.797],
                                              [29.298, 40.806], [29.298, 40.797]]]}
 GEOD = Geod(ellps="WGS84")
 DEG = 1e-7  # what the map says is what was published, to GeoJSON's rounding
-
-
-def get(port: int, path: str) -> tuple[int, str, bytes]:
-    try:
-        with urllib.request.urlopen(f"http://127.0.0.1:{port}{path}", timeout=10) as res:
-            return res.status, res.headers.get("Content-Type", ""), res.read()
-    except urllib.error.HTTPError as exc:
-        return exc.code, exc.headers.get("Content-Type", ""), exc.read()
 
 
 @dataclass
@@ -141,75 +129,16 @@ def test_each_subprotocol_receives_location_fixes(live: Live, subprotocol: str) 
     assert list(est.position_covariance)[:2] == [900.0, 100.0]
 
 
-def _near(pixels: np.ndarray, hex_colour: str, tol: int) -> np.ndarray:
-    rgb = np.array([int(hex_colour[i:i + 2], 16) for i in (1, 3, 5)])
-    return np.abs(pixels - rgb).max(axis=-1) <= tol
-
-
-def _drawn(tools: DevTools, session: str) -> dict[str, Any]:
-    expr = ("JSON.stringify({map: window.rssilocMap, panel: document.getElementById('panel').getBoundingClientRect(),"
-            " text: document.getElementById('panel').textContent})")
-    value: str = tools.call("Runtime.evaluate", {"expression": expr, "returnByValue": True}, session)["result"]["value"]
-    doc: dict[str, Any] = json.loads(value)
-    return doc
-
-
-def _render(port: int, view: Proc, tmp_path: Path, tiles: bool = False) -> tuple[dict[str, Any], np.ndarray]:
-    """What the page says it drew and its screenshot (1200 x 800 px, saved in tmp_path), once it has drawn the
-    view's current state (and every basemap tile in view, with `tiles`)."""
-    seq = json.loads(get(port, "/state.json")[2])["seq"]
-    tools = DevTools(tmp_path / "profile")
-    try:
-        target = tools.call("Target.createTarget", {"url": "about:blank"})["targetId"]
-        session = tools.call("Target.attachToTarget", {"targetId": target, "flatten": True})["sessionId"]
-        tools.call("Page.enable", session=session)
-        tools.call("Emulation.setDeviceMetricsOverride", {"width": 1200, "height": 800, "deviceScaleFactor": 1,
-                                                          "mobile": False}, session)
-        tools.call("Page.navigate", {"url": f"http://127.0.0.1:{port}/"}, session)
-        tools.wait_event("Page.loadEventFired")
-        got: dict[str, Any] = {}
-
-        def drawn() -> bool:  # the page polls state.json itself: wait until it has drawn this state
-            got.update(_drawn(tools, session))
-            m = got["map"]
-            return bool(m["seq"] == seq and (not tiles or (m["tiles"] and m["tiles"]["drawn"] == m["tiles"]["wanted"])))
-
-        wait_until(drawn, 30, lambda: f"the page did not draw state {seq}: {got}", watch=[view], poll_s=0.1)
-        png = tmp_path / "view_map.png"
-        page = screenshot(tools, session, [0, 0, 1200, 800], png)
-        print(f"screenshot: {png}")
-    finally:
-        tools.close()
-    return got, page
-
-
 def test_chromium_draws_the_track_and_the_region(live: Live, tmp_path: Path) -> None:
-    got, page = _render(live.port, live.view, tmp_path)
-    assert got["map"]["error"] is None and "found" in got["text"] and "v1" in got["text"]
-    assert len(np.unique(page.reshape(-1, 3), axis=0)) > 50, "a blank page"
-    panel = got["panel"]
-
-    def visible(x: float, y: float) -> bool:
-        under_panel = panel["left"] <= x <= panel["right"] and panel["top"] <= y <= panel["bottom"]
-        return 6 <= x < 1194 and 6 <= y < 794 and not under_panel
-
-    track = [(x, y) for x, y in got["map"]["track"] if visible(x, y)]
-    assert len(track) >= len(TRACK) // 2, (got["map"]["track"], panel)  # most of it is in view
-    blue = [_near(page[round(y) - 3:round(y) + 4, round(x) - 3:round(x) + 4], "#1f77b4", 60).any() for x, y in track]
-    assert np.mean(blue) >= 0.9, blue  # the track's colour at the track's points (the aircraft sits on its end)
+    got, page = render(live.port, live.view, tmp_path)
+    assert "found" in got["text"] and "v1" in got["text"]
+    assert_track_and_region(got, page, min_track_points=len(TRACK) // 2)
+    (region,) = got["map"]["regions"]
+    assert (region["channel"], region["method"]) == (0, "ml")
     first, last = got["map"]["track"][0], got["map"]["track"][-1]
     _az, _back, metres = GEOD.inv(*TRACK[0], *TRACK[-1])
     bar = got["map"]["scaleBar"]  # its pixels per metre are the map's, to Mercator's scale change over 1 km
     assert bar["px"] / bar["m"] == pytest.approx(math.dist(first, last) / metres, rel=0.01), bar
-    (region,) = got["map"]["regions"]
-    x0, y0, x1, y1 = (round(v) for v in region["box"])
-    assert x1 - x0 > 20 and y1 - y0 > 20 and visible(x0, y0) and visible(x1, y1), region
-    inside = page[y0:y1 + 1, x0:x1 + 1]
-    red = color_hex("ml")
-    assert _near(inside, red, 60).sum() > 40  # its edge
-    bg = np.array([0xF4, 0xF4, 0xF0])
-    fill = np.round(0.85 * bg + 0.15 * np.array([int(red[i:i + 2], 16) for i in (1, 3, 5)])).astype(int)
-    assert (np.abs(inside - fill).max(axis=-1) <= 12).sum() > 0.2 * inside.shape[0] * inside.shape[1]  # its inside
 
 
 def test_a_basemap_from_an_mbtiles_file(live: Live, tmp_path: Path) -> None:
@@ -229,9 +158,9 @@ def test_a_basemap_from_an_mbtiles_file(live: Live, tmp_path: Path) -> None:
     assert get(port, f"/tiles/{z}/{x0}/{y0}") == (200, "image/png", png_tile(x0, y0))
     for missing in (f"/tiles/{z}/{x0 + radius + 1}/{y0}", f"/tiles/{z - 1}/0/0", f"/tiles/{z}/{n}/0", "/tiles/x/1/2"):
         assert get(port, missing)[0] == 404, missing
-    got, page = _render(port, view, tmp_path, tiles=True)
+    got, page = render(port, view, tmp_path, tiles=True)
     m = got["map"]
-    assert m["tiles"]["zoom"] == z and m["tiles"]["wanted"] >= 6, m["tiles"]
+    assert m["tiles"]["zoom"] == z and m["tiles"]["wanted"] >= 2, m["tiles"]  # zoomed past z: its tiles enlarged
     checked = 0
     for px, py in ((1150, 300), (1150, 600), (700, 740), (500, 160), (300, 600)):  # the plain background, no feature
         wx = m["view"]["cx"] + (px + 0.5 - 600) / m["view"]["scale"]
