@@ -168,6 +168,14 @@ def test_wheel_holds_the_generated_dialect_under_rssiloc_only(installed: dict[st
 
 @pytest.mark.integration
 @pytest.mark.timeout(240)
+def test_wheel_holds_the_browser_map_page(installed: dict[str, Path]) -> None:
+    page = REPO / "services/view/map_page.html"  # `rssiloc view` serves it from its package (package-data)
+    with zipfile.ZipFile(installed["wheel"]) as z:
+        assert z.read("rssiloc/services/view/map_page.html") == page.read_bytes()
+
+
+@pytest.mark.integration
+@pytest.mark.timeout(240)
 def test_unprivileged_user_runs_estimate_and_ingest_and_writes_nothing(installed: dict[str, Path],
                                                                        bus: LocalBus) -> None:
     venv, home = installed["venv"], installed["home"]
