@@ -98,6 +98,13 @@ def image_type(data: bytes) -> str | None:
     return None
 
 
+def bind_family(host: str, port: int) -> socket.AddressFamily:
+    """The address family to bind `host` with: an IP literal's own; for a name, IPv4 when it has an IPv4 address
+    (`localhost` may list ::1 first, and a 127.0.0.1 client must still connect)."""
+    families = [info[0] for info in socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)]
+    return socket.AF_INET if socket.AF_INET in families else families[0]
+
+
 def splice(a: socket.socket, b: socket.socket) -> None:
     """Copy bytes both ways until either side closes or fails."""
     with selectors.DefaultSelector() as sel:
@@ -197,7 +204,7 @@ class FrontDoor(ThreadingHTTPServer):
 
     def __init__(self, host: str, port: int, backend_port: int, state: Callable[[], bytes],
                  tiles: TileSource | None = None) -> None:
-        self.address_family = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)[0][0]
+        self.address_family = bind_family(host, port)
         self.backend_port = backend_port
         self.state = state
         self.tiles = tiles

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import math
+import socket
 
 import numpy as np
 import pytest
@@ -212,3 +213,24 @@ def test_answer_head_renames_the_chosen_subprotocol() -> None:
     assert got == (b"HTTP/1.1 101 Switching Protocols\r\nconnection: Upgrade\r\nsec-websocket-accept: abc=\r\n"
                    b"Sec-WebSocket-Protocol: foxglove.websocket.v1")
     assert front.answer_head(head, None) is head
+
+
+def test_bind_family() -> None:
+    assert front.bind_family("127.0.0.1", 0) == socket.AF_INET and front.bind_family("::1", 0) == socket.AF_INET6
+    assert front.bind_family("localhost", 0) == socket.AF_INET  # when it has an IPv4 address, as here
+    assert front.bind_family("0.0.0.0", 0) == socket.AF_INET
+
+
+@pytest.mark.parametrize(("path", "want"), [
+    ("/tiles/0/0/0", (0, 0, 0)), ("/tiles/3/7/5.png", (3, 7, 5)), ("/tiles/3/8/5", None), ("/tiles/3/1/-1", None),
+    ("/tiles/23/0/0", None), ("/tiles/a/0/0", None), ("/tiles/1/0", None), ("/x/1/0/0", None),
+])
+def test_tile_address(path: str, want: tuple[int, int, int] | None) -> None:
+    assert front.tile_address(path) == want
+
+
+def test_image_type_serves_images_only() -> None:
+    assert front.image_type(b"\x89PNG\r\n\x1a\n....") == "image/png"
+    assert front.image_type(b"\xff\xd8\xff\xe0") == "image/jpeg"
+    assert front.image_type(b"RIFF\x00\x00\x00\x00WEBPVP8 ") == "image/webp"
+    assert front.image_type(b"<html>") is None and front.image_type(b"") is None
