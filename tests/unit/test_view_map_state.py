@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import math
+import socket
 
 import numpy as np
 import pytest
@@ -123,13 +124,14 @@ def test_the_plan_and_the_found_state() -> None:
 def test_truth_and_fence() -> None:
     fence = collection([feature({"type": "Polygon", "coordinates": [[[25, 60], [25.01, 60], [25.01, 60.01],
                                                                       [25, 60]]]}, "fence")])
-    state = MapState(fence, tiles="https://tiles.example/{z}/{x}/{y}.png")
+    basemap = {"url": "tiles/{z}/{x}/{y}", "attribution": "tiles: x", "min_zoom": 0, "max_zoom": 19}
+    state = MapState(fence, basemap)
     tx = TransmitterTruth(channel=0, role="target", lat=60.002, lon=25.003, height_m=2.0, p0_dbm=-40.0, d0_m=100.0,
                           n=2.2, sigma_db=4.0)
     state.on_message(SimTruth(t_ns=T0, vehicle="v1", scenario="demo", seed=3, transmitters=(tx,), loiter_lat=60.0,
                               loiter_lon=25.0, loiter_radius_m=150.0))
     doc = state.snapshot()
-    assert doc["fence"] == json.loads(fence) and doc["tiles"] == "https://tiles.example/{z}/{x}/{y}.png"
+    assert doc["fence"] == json.loads(fence) and doc["basemap"] == basemap
     truth = doc["vehicles"][0]["truth"]
     assert truth["transmitters"] == [{"channel": 0, "role": "target", "lon": 25.003, "lat": 60.002}]
     assert truth["loiter"]["type"] == "Polygon"
@@ -211,3 +213,24 @@ def test_answer_head_renames_the_chosen_subprotocol() -> None:
     assert got == (b"HTTP/1.1 101 Switching Protocols\r\nconnection: Upgrade\r\nsec-websocket-accept: abc=\r\n"
                    b"Sec-WebSocket-Protocol: foxglove.websocket.v1")
     assert front.answer_head(head, None) is head
+
+
+def test_bind_family() -> None:
+    assert front.bind_family("127.0.0.1", 0) == socket.AF_INET and front.bind_family("::1", 0) == socket.AF_INET6
+    assert front.bind_family("localhost", 0) == socket.AF_INET  # when it has an IPv4 address, as here
+    assert front.bind_family("0.0.0.0", 0) == socket.AF_INET
+
+
+@pytest.mark.parametrize(("path", "want"), [
+    ("/tiles/0/0/0", (0, 0, 0)), ("/tiles/3/7/5.png", (3, 7, 5)), ("/tiles/3/8/5", None), ("/tiles/3/1/-1", None),
+    ("/tiles/23/0/0", None), ("/tiles/a/0/0", None), ("/tiles/1/0", None), ("/x/1/0/0", None),
+])
+def test_tile_address(path: str, want: tuple[int, int, int] | None) -> None:
+    assert front.tile_address(path) == want
+
+
+def test_image_type_serves_images_only() -> None:
+    assert front.image_type(b"\x89PNG\r\n\x1a\n....") == "image/png"
+    assert front.image_type(b"\xff\xd8\xff\xe0") == "image/jpeg"
+    assert front.image_type(b"RIFF\x00\x00\x00\x00WEBPVP8 ") == "image/webp"
+    assert front.image_type(b"<html>") is None and front.image_type(b"") is None
