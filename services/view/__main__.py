@@ -137,8 +137,13 @@ def run(bus: Bus, args: argparse.Namespace, stop: threading.Event, ready: Ready)
     except Exception as exc:  # foxglove's bind error has no stable type
         log.error("cannot start the Foxglove server on %s: %s", BACKEND_HOST, exc)
         return 1
-    tiles = None if args.tiles is None else open_tiles(args.tiles, args.tile_cache, args.tiles_attribution,
-                                                       TILE_RETRY_S)
+    try:
+        tiles = None if args.tiles is None else open_tiles(args.tiles, args.tile_cache, args.tiles_attribution,
+                                                           TILE_RETRY_S)
+    except ValueError as exc:  # checked at start: the file went away since
+        log.error("%s", exc)
+        server.stop()
+        return 1
     basemap = None if tiles is None else {"url": "tiles/{z}/{x}/{y}", "attribution": tiles.attribution,
                                           "min_zoom": tiles.min_zoom, "max_zoom": tiles.max_zoom}
     state = MapState(args.fence_geojson, basemap)
