@@ -76,6 +76,13 @@ def live(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Live]:
         n = len(TRACK) + 2
         assert status.wait(lambda: any(m.counters.get("received", 0) >= n for _k, m in status.items), 60), \
             view.log()[-3000:]
+
+        def taken() -> bool:  # "received" counts the statuses too: the map itself says when all of it is in
+            doc = json.loads(get(port, "/state.json")[2])
+            return bool(doc["estimates"] and doc["vehicles"] and doc["vehicles"][0]["plan"]
+                        and len(doc["vehicles"][0]["track"]) == len(TRACK))
+
+        wait_until(taken, 30, "the view's map did not take the track, the estimate and the plan", watch=[view])
         yield Live(port, view, bus, fence)
         assert view.stop() == 0, view.log()[-3000:]
         assert "Traceback" not in view.log(), view.log()[-3000:]
