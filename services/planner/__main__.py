@@ -60,6 +60,7 @@ from rssiloc.services.runtime.bus import Bus
 from rssiloc.services.runtime.fence import Fence, FenceError, load_fence
 from rssiloc.services.runtime.service import Ready, add_common_args, default_instance, service_main
 from rssiloc.services.runtime.signing_key import load_key
+from rssiloc.services.runtime.source_clock import SourceClock
 
 log = logging.getLogger("rssiloc.planner")
 NS = 1_000_000_000
@@ -207,6 +208,7 @@ class Store:
         self.skipped = 0
         self.pending: Inputs | None = None
         self.settled = False  # no step before the history has had HISTORY_SETTLE_S to arrive
+        self.clock = SourceClock()  # a lone wild timestamp (a year ahead) neither moves "now" nor becomes an input
 
     def settle(self) -> None:
         """The history has had its time: the first step plans on everything now, then one per second."""
@@ -218,10 +220,10 @@ class Store:
                 self.wake.set()
 
     def _clock(self, t_ns: int) -> None:
-        """Advance the source clock (under the lock); wake the planner once it passes the next step."""
+        """Advance the source clock (under the lock; the time already admitted); wake the planner once it passes
+        the next step."""
         self.last_input_wall = time.monotonic()
-        if t_ns > self.latest.now_ns:
-            self.latest.now_ns = t_ns
+        self.latest.now_ns = self.clock.now_ns
         if self.settled and (self.next_step_ns is None or self.latest.now_ns >= self.next_step_ns):
             self.next_step_ns = (self.latest.now_ns // STEP_NS + 1) * STEP_NS
             if self.pending is not None:
@@ -233,18 +235,24 @@ class Store:
 
     def on_position(self, _key: str, m: VehiclePosition) -> None:
         with self.lock:
+            if not self.clock.admit(m.t_ns):
+                return
             if self.latest.position is None or m.t_ns >= self.latest.position.t_ns:
                 self.latest.position = m
             self._clock(m.t_ns)
 
     def on_autopilot(self, _key: str, m: AutopilotState) -> None:
         with self.lock:
+            if not self.clock.admit(m.t_ns):
+                return
             if self.latest.autopilot is None or m.t_ns >= self.latest.autopilot.t_ns:
                 self.latest.autopilot = m
             self._clock(m.t_ns)
 
     def on_sample(self, _key: str, m: RssiSample) -> None:
         with self.lock:
+            if not self.clock.admit(m.t_ns):
+                return
             buf = self.samples.get(m.channel)
             if buf is None:
                 if len(self.samples) >= MAX_CHANNELS:
@@ -259,6 +267,9 @@ class Store:
         with self.lock:
             if m.method != ML:
                 self.ignored_methods += 1
+                return
+            if m.t_ns > self.clock.now_ns + round(self.clock.jump_s * NS):  # an estimate never moves the clock
+                self.clock.refused += 1
                 return
             old = self.estimates.get(m.channel)
             if old is None or m.t_ns >= old.t_ns:
@@ -428,6 +439,7 @@ def publish_status(bus: Bus, machine: Planner, store: Store, instance: str) -> N
     snap["waypoints_refused"] = machine.refused
     snap["ignored_estimate_methods"] = store.ignored_methods
     snap["steps_skipped"] = store.skipped
+    snap["wild_timestamps"] = store.clock.refused  # refused by the source clock (runtime/source_clock.py)
     with store.lock:
         now = store.latest.now_ns
     try:

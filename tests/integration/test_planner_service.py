@@ -274,3 +274,28 @@ def test_fixed_wing_commands_loiter_circles_inside_the_fence(bus: LocalBus, tmp_
         assert c.loiter_radius_m == FIXED_WING.loiter_radius_m and 60.0 <= c.rel_alt_m <= 120.0
         assert fence.contains_circle(c.lat, c.lon, c.loiter_radius_m, FIXED_WING.fence_margin_m - 0.01)
     assert planner.stop() == 0
+
+
+@pytest.mark.integration
+@pytest.mark.timeout(120)
+def test_a_lone_wild_timestamp_freezes_nothing(bus: LocalBus, tmp_path: Path) -> None:
+    """Issue 24 item 4: one position, autopilot state and sample dated a year ahead; the planner plans on, each next
+    genuine second at once (it used to publish one stale plan, then nothing until restarted)."""
+    write_fence(tmp_path / "fence.geojson")
+    planner = start_planner(bus, tmp_path / "fence.geojson")
+    feed = Feed(bus)
+    feed.prime()
+    for t in range(4):
+        feed.second(t, estimates=(estimate(T0 + t * NS, 0, 80.0),), planner=planner)
+    wild = T0 + 365 * 86_400 * NS
+    lat, lon = geo(feed.x, feed.y)
+    feed.me.publish(keys.position(V), VehiclePosition(wild, V, lat, lon, 440.0, 40.0))
+    feed.me.publish(keys.autopilot(V), AutopilotState(wild, V, 3, 2, 217, 5, "LOITER", False, True))
+    feed.me.publish(keys.rssi(V, 0), RssiSample(wild, V, 0, lat, lon, 440.0, 40.0, -70.0))
+    for t in range(4, 8):
+        plan = feed.second(t, estimates=(estimate(T0 + t * NS, 0, 80.0),), planner=planner)
+        assert plan.t_ns < T0 + 60 * NS and plan.state == "advisory", plan  # genuine time, not the wild one's
+    status = Waiter()
+    feed.me.subscribe(keys.status(V, "planner"), ServiceStatus, status)
+    assert status.wait(lambda: any(m.counters.get("wild_timestamps", 0) >= 3 for _k, m in status.items), 15)
+    assert planner.stop() == 0
