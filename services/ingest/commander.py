@@ -17,7 +17,7 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from collections import deque
+from collections import OrderedDict, deque
 from collections.abc import Callable
 from typing import Any
 
@@ -54,7 +54,9 @@ class Commander:
         self._cond = threading.Condition()
         self._events: deque[tuple[str, Any]] = deque()
         self._lock = threading.Lock()  # the book: the thread changes it, the status reads its counters
-        self._subscribed: dict[str, Any] = {}
+        # vehicle -> its command subscriber, least recently heard first: a full table evicts the idle longest, so a
+        # vehicle heard after MAX_VEHICLES others (strangers' one-frame ids included) is still served
+        self._subscribed: OrderedDict[str, Any] = OrderedDict()
         self._stop = False
         self.dropped_events = 0
         self.frames_sent = 0
@@ -145,7 +147,7 @@ class Commander:
             vid, sysid, compid, address, state, heard = item
             with self._lock:
                 self.book.autopilot(vid, sysid, compid, address, state, heard)
-            self._subscribe(vid)
+            self._subscribe(vid, heard=True)
         elif kind == "answer":
             sysid, compid, msg = item
             with self._lock:
@@ -162,9 +164,27 @@ class Commander:
                      "refused" if actions else "waiting for the previous one's answer")
             self._do(actions)
 
-    def _subscribe(self, vid: str) -> None:
-        if vid in self._subscribed or len(self._subscribed) >= commands.MAX_VEHICLES:
+    def _subscribe(self, vid: str, heard: bool = False) -> None:
+        """Subscribe `vid`'s commands (an autopilot's heartbeat, `heard`, also marks it recently heard); when the
+        table is full the least recently heard vehicle without a command in flight is unsubscribed."""
+        if vid in self._subscribed:
+            if heard:
+                self._subscribed.move_to_end(vid)
             return
+        if len(self._subscribed) >= commands.MAX_VEHICLES:
+            with self._lock:
+                busy = set(self.book.outstanding())
+            idle = next((v for v in self._subscribed if v not in busy), None)
+            if idle is None:
+                self.bus.counters.add("command_vehicles_full")
+                return
+            try:
+                self._subscribed.pop(idle).undeclare()
+            except Exception as exc:  # a session closing under it: the entry is gone either way
+                log.debug("unsubscribing %s: %s", idle, exc)
+            self.bus.counters.add("evicted_command_vehicles")
+            log.info("commands of %s no longer accepted (idle longest; %d vehicles at most)", idle,
+                     commands.MAX_VEHICLES)
         self._subscribed[vid] = self.bus.subscribe(keys.guidance_command(vid), GuidanceCommand, self.on_command)
         with self._lock:
             self.book.track(vid)

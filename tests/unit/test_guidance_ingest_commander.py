@@ -26,6 +26,16 @@ T0_NS = 1_700_000_000_000_000_000
 KEY = hashlib.sha256(b"commander test").digest()
 
 
+class Sub:
+    """A subscription of FakeBus: undeclare removes its key."""
+
+    def __init__(self, bus: FakeBus, key: str) -> None:
+        self.bus, self.key = bus, key
+
+    def undeclare(self) -> None:
+        self.bus.subscribed.remove(self.key)
+
+
 class FakeBus:
     """What the commander uses of a Bus: publish, subscribe, counters."""
 
@@ -41,9 +51,9 @@ class FakeBus:
             self.acks.append(msg)
             self.cond.notify_all()
 
-    def subscribe(self, key: str, _cls: type, _callback: Any) -> object:
+    def subscribe(self, key: str, _cls: type, _callback: Any) -> Sub:
         self.subscribed.append(key)
-        return object()
+        return Sub(self, key)
 
     def wait(self, n: int, timeout: float) -> bool:
         with self.cond:
@@ -161,3 +171,21 @@ def test_a_value_that_cannot_be_packed_sends_nothing_and_is_acked() -> None:
         [(1, "not-sent", "unpackable"), (2, "not-sent", "unpackable")]
     assert link.frames == []  # not even the DO_CHANGE_SPEED that came before the go-to
     assert c.counters("v1")["commands_refused_unpackable"] == 2 and c.counters("v1")["commands_sent"] == 0
+
+
+@pytest.mark.timeout(30)
+def test_a_vehicle_heard_after_a_full_table_is_still_served() -> None:
+    """Issue 24 item 5: 64 strangers' ids fill the table (one frame each); the real vehicle's heartbeat then evicts
+    the one idle longest and its commands are subscribed."""
+    from rssiloc.services.ingest.commands import MAX_VEHICLES
+
+    c, bus = make(Link(block=False))
+    try:
+        c.watch([f"v{k}" for k in range(100, 100 + MAX_VEHICLES)])
+        wait_until(lambda: len(bus.subscribed) == MAX_VEHICLES, 10, "the strangers' subscriptions")
+        c.heard_autopilot("v1", 1, 1, ("127.0.0.1", 14550), state())
+        wait_until(lambda: keys.guidance_command("v1") in bus.subscribed, 10, "the real vehicle not subscribed")
+        assert len(bus.subscribed) == MAX_VEHICLES and keys.guidance_command("v100") not in bus.subscribed
+        assert bus.counters.snapshot().get("evicted_command_vehicles") == 1
+    finally:
+        c.stop()
