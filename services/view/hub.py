@@ -8,16 +8,17 @@ A rejected payload is counted (`rejected_bad_message`, `rejected_key_mismatch`) 
 with foxglove-sdk's schemas (foxglove.LocationFix, foxglove.GeoJSON: protobuf) and rssiloc.RegionStats (JSON).
 
 Channels are declared lazily on a foxglove.Context (a server's own, so nothing else in the process is published),
-at most MAX_TOPICS (`rejected_too_many_topics` past it). The latest message of every topic is kept and sent again
-when a client subscribes to the topic (`relog`), so a viewer that connects mid-flight sees the fence, the truth, the
-plan and each estimate at once instead of at their next update. The same messages feed the browser map's MapState
-when one is given. Not thread-safe: one thread calls it.
+at most MAX_TOPICS (past it the one published longest ago is closed, `evicted_topics`). The latest message of every
+topic is kept and sent again when a client subscribes to the topic (`relog`), so a viewer that connects mid-flight
+sees the fence, the truth, the plan and each estimate at once instead of at their next update. The same messages
+feed the browser map's MapState when one is given. Not thread-safe: one thread calls it.
 """
 
 from __future__ import annotations
 
 import json
 import time
+from collections import OrderedDict
 from typing import Any
 
 import foxglove
@@ -29,7 +30,9 @@ from rssiloc.services.runtime.counters import Counters
 from rssiloc.services.runtime.foxglove_map import MapMessage, MapSchema, MapTopics
 from rssiloc.services.view.map_state import MapState
 
-MAX_TOPICS = 20_000  # 50 vehicles x (8 keys + 16 channels x (rssi, calibration, 4 methods x 4 topics)) ~ 16k
+# advertised to every client, so bounded: 8 vehicles x 4 channels x 2 sites x 4 methods of map and message topics and
+# more; past it the topic published longest ago is closed (`evicted_topics`: a fleet's idle vehicles go first)
+MAX_TOPICS = 2_000
 
 
 class ViewHub:
@@ -39,16 +42,20 @@ class ViewHub:
         self.counters = counters
         self.maps = maps
         self.state = state  # the browser map's, fed the same messages
-        self._channels: dict[str, foxglove.Channel] = {}
+        self._channels: OrderedDict[str, foxglove.Channel] = OrderedDict()  # least recently published first
         self._latest: dict[str, bytes] = {}
         self._schemas: dict[str, foxglove.Schema] = {}
 
     def _channel(self, topic: str, schema: foxglove.Schema, message_encoding: str) -> foxglove.Channel | None:
         channel = self._channels.get(topic)
-        if channel is None:
+        if channel is not None:
+            self._channels.move_to_end(topic)
+        else:
             if len(self._channels) >= MAX_TOPICS:
-                self.counters.reject("too_many_topics", f"{topic}: already {MAX_TOPICS} topics")
-                return None
+                idle, old = self._channels.popitem(last=False)
+                old.close()  # unadvertised to every client
+                self._latest.pop(idle, None)
+                self.counters.add("evicted_topics")
             channel = self._channels[topic] = foxglove.Channel(
                 topic, schema=schema, message_encoding=message_encoding, context=self.context)
         return channel

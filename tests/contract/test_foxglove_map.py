@@ -226,3 +226,19 @@ def test_the_view_hub_never_raises(cls: type, data: st.DataObject) -> None:
     sent = hub.handle(key, str(encoding_for(cls)), payload)
     assert (sent > 0) != (counters.rejected_total() == 1)  # forwarded, or rejected once
     assert sent == 0 or counters["received"] == 1
+
+
+def test_the_view_advertises_a_bounded_set_of_topics(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Issue 24 item 7: 3,000 vehicle ids on the bus advertised 12,015 topics to every client; past MAX_TOPICS the
+    topic published longest ago is closed, so the newest vehicles are the ones shown."""
+    from rssiloc.services.view import hub as hub_module
+
+    monkeypatch.setattr(hub_module, "MAX_TOPICS", 40)
+    counters = Counters(logging.getLogger("test"))
+    hub = ViewHub(foxglove.Context(), counters, MapTopics())
+    for k in range(100):
+        pos = VehiclePosition(t_ns=1_750_000_000 * 10**9, vehicle=f"v{k}", lat=35.7, lon=-78.6, alt_m=140.0,
+                              rel_alt_m=40.0)
+        hub.handle(f"rssiloc/v{k}/position", str(encoding_for(VehiclePosition)), encode(pos))
+    assert hub.topics == 40 and counters["evicted_topics"] > 0
+    assert hub.handle("rssiloc/v99/position", str(encoding_for(VehiclePosition)), encode(pos)) > 0
