@@ -350,9 +350,13 @@ class Recorded:
     payload: bytes
     publish_time: int
     log_time: int
+    message_encoding: str = "json"  # the MCAP channel's declared message encoding
 
     def message(self) -> Any:
-        """The decoded, validated message; MessageError for a payload that is not a known rssiloc message."""
+        """The decoded, validated message; MessageError for a payload that is not a known rssiloc message, or whose
+        channel declares an encoding other than JSON (it is not parsed as JSON whatever its schema's name)."""
+        if self.message_encoding != "json":
+            raise MessageError(f"{self.key}: declared message encoding {self.message_encoding!r}, not json")
         cls = BY_NAME.get(self.schema or "")
         if cls is None:
             raise MessageError(f"{self.key}: no rssiloc schema ({self.schema!r})")
@@ -381,7 +385,7 @@ def read_recording(path: Path, key_filters: Sequence[str] = ()) -> Iterator[Reco
         if take:
             encoding = channel.metadata.get("zenoh_encoding", "")
             name = schema.name if schema is not None else None
-            yield Recorded(channel.topic, name, encoding, data, publish_time, log_time)
+            yield Recorded(channel.topic, name, encoding, data, publish_time, log_time, channel.message_encoding)
     rep = scan.report
     if rep.messages == 0 and not rep.damaged:
         return  # a complete recording of nothing: empty, not broken
