@@ -43,6 +43,9 @@ from rssiloc.services.runtime.service import Ready, add_common_args, service_mai
 BATCH_HOLD_S = 0.2  # a scan's samples arrive within milliseconds of each other: a batch goes this long after its first
 MAX_BATCH_SAMPLES = 256  # a recovery burst goes out in batches of at most this many samples (~2 kB)
 STALE_HEAD_S = 5.0  # the GCS asks the onboard store for its newest seq at least this often
+MAX_REPLY_BYTES = 256 * 1024  # one history reply at most (a 57.6 kbit/s radio: ~45 s of it)
+QUERY_RATE_HZ, QUERY_BURST = 10.0, 20  # history queries answered a second (the GCS paces itself to ~1/s)
+MAX_SEQ_AHEAD = 86_400  # a batch numbered further beyond the newest known than a day of 1 s batches is forged
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -97,6 +100,8 @@ class Onboard:
             self.seen.update((s.channel, s.t_ns) for s in batch.samples)
             self.seen_extras.update(e.payload for e in batch.extras)
         bus.counters.add("stored_batches", len(self.store))
+        self.seq = self.store.next_seq  # numbering is the relay's: a batch the disk could not keep still has its seq
+        self.queries = TokenBucket(QUERY_RATE_HZ, QUERY_BURST)
         self.live = bus.session.declare_publisher(keys.radio_live(self.vehicle), priority=zenoh.Priority.DATA_HIGH,
                                                   congestion_control=zenoh.CongestionControl.DROP)
 
@@ -136,9 +141,10 @@ class Onboard:
             samples, self.pending = self.pending[:MAX_BATCH_SAMPLES], self.pending[MAX_BATCH_SAMPLES:]
             extras, self.extras = self.extras, []
             self.first_arrival = time.monotonic()  # what is left over (a burst) goes in the next tick's batch
-        seq = self.store.next_seq
+        seq, self.seq = self.seq, self.seq + 1
         payload = encode_batch(seq, samples, extras)
-        self.store.append(seq, payload)
+        if not self.store.append(seq, payload):  # a full or failing disk: counted; the batch still goes out live
+            self.bus.counters.add("batches_not_stored")
         self.bus.counters.add("batches")
         self.bus.counters.add("samples", len(samples))
         self.bus.counters.add("radio_bytes", len(payload))
@@ -149,12 +155,17 @@ class Onboard:
             params = query.parameters
             first = int(params.get("from") or 0)
             last = int(params.get("to") or self.store.next_seq - 1)
-            budget = int(params.get("max_bytes") or 16384)
+            budget = min(int(params.get("max_bytes") or 16384), MAX_REPLY_BYTES)  # a radio's worth, never 256 MB
             if min(first, last, budget) < 0:
                 raise ValueError("negative")
         except (TypeError, ValueError):
             self.bus.counters.reject("bad_query", f"history query {query.selector}")
             query.reply_err(b"bad parameters: from, to, max_bytes are integers >= 0")
+            return
+        if not self.queries.take(time.monotonic()):
+            self.bus.counters.reject("query_rate", f"history query {query.selector}: over {QUERY_RATE_HZ:g}/s")
+            query.reply_err(b"too many history queries: ask again later")
+            query.drop()
             return
         try:
             n = 0
@@ -166,8 +177,7 @@ class Onboard:
             query.drop()
 
     def status_counters(self) -> dict[str, int]:
-        return {"next_seq": self.store.next_seq, "store_batches": len(self.store),
-                "store_dropped_bound": self.store.dropped_bound, "store_dropped_torn": self.store.dropped_torn}
+        return {"next_seq": self.seq, "store_batches": len(self.store), **store_counters(self.store)}
 
 
 class Ground:
@@ -207,6 +217,9 @@ class Ground:
         batch = decode_batch(self.vehicle, payload)
         if check_new:
             with self.lock:
+                if self.newest >= 0 and batch.seq > self.newest + MAX_SEQ_AHEAD:  # more than the aircraft made
+                    self.bus.counters.reject("seq_ahead", f"batch {batch.seq}: the newest is {self.newest}")
+                    return None
                 if batch.seq in self.store:
                     self.bus.counters.add("duplicate_batches")
                     return batch.seq
@@ -283,7 +296,32 @@ class Ground:
         with self.lock:
             newest = self.newest
         missing = sum(b - a + 1 for a, b in catchup.gaps(self.store.seqs(), newest))
-        return {"next_seq": newest + 1, "store_batches": len(self.store), "missing_batches": missing}
+        return {"next_seq": newest + 1, "store_batches": len(self.store), "missing_batches": missing,
+                **store_counters(self.store)}
+
+
+def store_counters(store: BatchStore) -> dict[str, int]:
+    return {"store_dropped_bound": store.dropped_bound, "store_dropped_torn": store.dropped_torn,
+            "store_dropped_corrupt": store.dropped_corrupt, "store_dropped_disk_full": store.dropped_disk_full,
+            "store_write_errors": store.write_errors}
+
+
+class TokenBucket:
+    """At most rate_hz events a second on average, bursts of `burst` (wall time: queries arrive in wall time)."""
+
+    def __init__(self, rate_hz: float, burst: int) -> None:
+        self.rate_hz, self.burst = rate_hz, float(burst)
+        self.tokens: float = float(burst)
+        self.at: float | None = None
+
+    def take(self, now: float) -> bool:
+        if self.at is not None:
+            self.tokens = min(self.burst, self.tokens + (now - self.at) * self.rate_hz)
+        self.at = now
+        if self.tokens < 1.0:
+            return False
+        self.tokens -= 1.0
+        return True
 
 
 def run(bus: Bus, args: argparse.Namespace, stop: threading.Event, ready: Ready) -> int:

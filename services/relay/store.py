@@ -1,16 +1,22 @@
 """A bounded, persistent store of radio batches by sequence number: the onboard source of truth, and the GCS's copy.
 
 Append-only segment files `seg-<first seq>.bin` in one directory, each record `<u32 length><u32 crc32><u64 seq>
-<payload>` (little-endian). Opening a store reads every segment, checks each record's CRC and drops a torn tail
-(a crash mid-write), so after any restart it holds every batch that was completely written, and numbering goes on
-after the last. When the store is over its byte bound the oldest segment is deleted (counted): the bound is the
-only way a batch is ever lost, so size it to the flight (60 bytes a scan: 256 MB is a thousand hours).
+<payload>` (little-endian). Opening a store reads every segment and checks each record's CRC: a record that fails
+(a flipped bit, a write cut short by a full disk) is skipped and the reader resyncs at the next valid record
+(`dropped_corrupt`); only a torn tail after the last valid record is cut (a crash mid-write, `dropped_torn`). So
+after any restart it holds every batch that was completely written, and numbering goes on after the last. When the
+store is over its byte bound the oldest segment is deleted (counted); a full disk deletes the oldest segment too
+and the write is tried once more (`dropped_disk_full`), and a write that still fails is counted (`write_errors`)
+and reported to the caller, which keeps its live data flowing: size the bound to the flight (60 bytes a scan:
+256 MB is a thousand hours).
 Writes are flushed to the OS at once (a crash of the process loses nothing) and fsynced every `sync_s` seconds
 (a power cut loses at most that much).
 """
 
 from __future__ import annotations
 
+import contextlib
+import errno
 import os
 import struct
 import threading
@@ -35,8 +41,11 @@ class BatchStore:
         self._lock = threading.Lock()
         self._index: dict[int, tuple[Path, int, int]] = {}  # seq -> (segment, payload offset, length)
         self._segments: list[tuple[Path, int]] = []  # (path, bytes), oldest first
-        self.dropped_torn = 0  # records dropped at open: a torn tail or a bad CRC
+        self.dropped_torn = 0  # torn tails cut at open
+        self.dropped_corrupt = 0  # corrupt stretches skipped at open (the reader resynced after each)
         self.dropped_bound = 0  # batches deleted to stay under max_bytes
+        self.dropped_disk_full = 0  # batches deleted to make room on a full disk
+        self.write_errors = 0  # batches that could not be written (live data went on without them)
         for path in sorted(self.dir.glob("seg-*.bin")):
             self._load(path)
         self._out: BinaryIO | None = None
@@ -47,15 +56,20 @@ class BatchStore:
         data = path.read_bytes()
         i = good = 0
         while i + HEADER.size <= len(data):
-            length, crc, seq = HEADER.unpack_from(data, i)
-            end = i + HEADER.size + length
-            if length > MAX_RECORD or end > len(data) or zlib.crc32(data[i + HEADER.size:end]) != crc:
-                break
-            self._index[seq] = (path, i + HEADER.size, length)
+            end = _record_end(data, i)
+            if end is None:  # not a record here: resync at the next offset where one starts
+                nxt = _next_record(data, i + 1)
+                if nxt is None:
+                    break
+                self.dropped_corrupt += 1
+                i = nxt
+                continue
+            _length, _crc, seq = HEADER.unpack_from(data, i)
+            self._index[seq] = (path, i + HEADER.size, end - i - HEADER.size)
             i = good = end
-        if good < len(data):  # a torn or corrupt tail: keep what was whole, cut the rest
+        if good < len(data):  # a torn tail after the last whole record: cut it
             self.dropped_torn += 1
-            with path.open("r+b") as f:
+            with contextlib.suppress(OSError), path.open("r+b") as f:  # a failing disk: the tail stays, skipped
                 f.truncate(good)
         self._segments.append((path, good))
 
@@ -74,31 +88,66 @@ class BatchStore:
             return len(self._index)
 
     def append(self, seq: int, payload: bytes) -> bool:
-        """Store batch `seq` (False if it is already there)."""
+        """Store batch `seq` (False if it is already there, or if it could not be written: counted)."""
         if len(payload) > MAX_RECORD:
             raise ValueError(f"batch of {len(payload)} bytes, more than {MAX_RECORD}")
         with self._lock:
             if seq in self._index:
                 return False
-            if self._out is None or self._segments[-1][1] >= SEGMENT_BYTES:
-                self._roll(seq)
-            assert self._out is not None
-            path, size = self._segments[-1]
-            record = HEADER.pack(len(payload), zlib.crc32(payload), seq) + payload
-            self._out.write(record)
-            self._out.flush()
-            self._index[seq] = (path, size + HEADER.size, len(payload))
-            self._segments[-1] = (path, size + len(record))
-            if time.monotonic() - self._last_sync >= self.sync_s:
-                os.fsync(self._out.fileno())
-                self._last_sync = time.monotonic()
-            self._bound()
-            return True
+            for attempt in range(2):
+                try:
+                    return self._write(seq, payload)
+                except OSError as exc:
+                    self._reopen_after_error()
+                    if attempt == 0 and exc.errno in (errno.ENOSPC, errno.EDQUOT) and self._drop_oldest():
+                        continue
+                    self.write_errors += 1
+                    return False
+            return False
+
+    def _drop_oldest(self) -> bool:
+        """Delete the oldest closed segment to make room (False when there is none but the one being written)."""
+        if len(self._segments) < 2:
+            return False
+        path, _size = self._segments.pop(0)
+        gone = [s for s, (p, _o, _n) in self._index.items() if p == path]
+        for s in gone:
+            del self._index[s]
+        self.dropped_disk_full += len(gone)
+        path.unlink(missing_ok=True)
+        return True
+
+    def _reopen_after_error(self) -> None:
+        """After a failed write the segment may end in a partial record: the next write starts a new segment (the
+        partial one is skipped at the next open by the resync)."""
+        if self._out is not None:
+            with contextlib.suppress(OSError):
+                self._out.close()
+            self._out = None
+
+    def _write(self, seq: int, payload: bytes) -> bool:
+        if self._out is None or self._segments[-1][1] >= SEGMENT_BYTES:
+            self._roll(seq)
+        assert self._out is not None
+        path, size = self._segments[-1]
+        record = HEADER.pack(len(payload), zlib.crc32(payload), seq) + payload
+        self._out.write(record)
+        self._out.flush()
+        self._index[seq] = (path, size + HEADER.size, len(payload))
+        self._segments[-1] = (path, size + len(record))
+        if time.monotonic() - self._last_sync >= self.sync_s:
+            os.fsync(self._out.fileno())
+            self._last_sync = time.monotonic()
+        self._bound()
+        return True
 
     def _roll(self, seq: int) -> None:
         if self._out is not None:
             self._out.close()
+            self._out = None
         path = self.dir / f"seg-{seq:016d}-{len(self._segments):06d}.bin"
+        while any(p == path for p, _s in self._segments):  # a new segment after a failed write: a fresh name
+            path = path.with_name(path.stem + "x.bin")
         self._out = path.open("ab")
         self._segments.append((path, path.stat().st_size))
 
@@ -155,3 +204,22 @@ class BatchStore:
                 return
             total += len(payload)
             yield seq, payload
+
+
+def _record_end(data: bytes, i: int) -> int | None:
+    """The end offset of a whole, CRC-valid record starting at i, else None."""
+    if i + HEADER.size > len(data):
+        return None
+    length, crc, _seq = HEADER.unpack_from(data, i)
+    end = i + HEADER.size + length
+    if length > MAX_RECORD or end > len(data) or zlib.crc32(data[i + HEADER.size:end]) != crc:
+        return None
+    return end
+
+
+def _next_record(data: bytes, start: int) -> int | None:
+    """The first offset >= start where a valid record begins (the resync after a corrupt stretch), else None."""
+    for i in range(start, len(data) - HEADER.size + 1):
+        if _record_end(data, i) is not None:
+            return i
+    return None
