@@ -28,14 +28,16 @@ lint: setup
 
 typecheck: lint
 
-# two workers: most of the suite's time is services and flights waiting on source time, not CPU; the network
-# namespace tests run on one worker, in order (tests/conftest.py: the "netns" group)
+# two workers for most of the suite (services and flights waiting on source time, not CPU); then the network
+# namespace tests alone, in order: their radio is real time and a loaded neighbour starved it (a history query
+# over the 57.6 kbit/s link timed out)
 TEST_WORKERS ?= 2
 
 test: setup lint
 	scripts/ensure_net_tools.sh
 	scripts/ensure_chromium.sh
-	$(VENV)/bin/pytest -q -n $(TEST_WORKERS) --dist loadgroup --durations=15
+	$(VENV)/bin/pytest -q -n $(TEST_WORKERS) --dist loadgroup --durations=10 --ignore=tests/e2e
+	$(VENV)/bin/pytest -q --durations=5 tests/e2e
 
 unit: setup
 	$(VENV)/bin/pytest -q tests/unit tests/contract
