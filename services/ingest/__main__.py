@@ -47,6 +47,7 @@ from rssiloc.services.ingest.pinning import AddressPins
 from rssiloc.services.ingest.reader import MessageReader
 from rssiloc.services.ingest.signing import SignatureChecker
 from rssiloc.services.ingest.sources import check_conn, open_source
+from rssiloc.services.ingest.streams import StreamRequests
 from rssiloc.services.runtime import mavlink_dialect
 from rssiloc.services.runtime.airframes import AIRFRAMES
 from rssiloc.services.runtime.arg_types import finite, integer, positive
@@ -117,6 +118,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="most VehiclePosition messages per second per vehicle, 0 = all (default: %(default)s)")
     p.add_argument("--status-period-s", type=float, default=1.0,
                    help="wall-time period of the status message (default: %(default)s)")
+    p.add_argument("--no-stream-requests", action="store_true",
+                   help="never ask the autopilot for message rates (another program owns them); by default ingest "
+                        "asks for GLOBAL_POSITION_INT, ATTITUDE and SYSTEM_TIME while they do not arrive "
+                        "(SET_MESSAGE_INTERVAL, else REQUEST_DATA_STREAM; services/ingest/streams.py)")
     g = p.add_argument_group("the estimate on the ground station (services/ingest/gcs_report.py)")
     g.add_argument("--gcs-report", choices=MODES, default="statustext",
                    help="send each estimate back on the link for stock ground stations: statustext (a console "
@@ -264,7 +269,8 @@ class Publisher:
         for key, msg in outs:
             self.bus.publish(key, msg)
 
-    def status(self, decoder: Decoder, commander: Commander | None = None) -> None:
+    def status(self, decoder: Decoder, commander: Commander | None = None,
+               extra: dict[str, int] | None = None) -> None:
         link: Counter[str] = Counter()
         shared = list(commander.shared_counters().items()) if commander is not None else []
         for name, n in list(self.bus.counters.snapshot().items()) + list(decoder.shared.items()) + shared:
@@ -274,7 +280,7 @@ class Publisher:
             vids += [vid for vid in commander.vehicle_ids if vid not in vids]
         for vid in vids or [self.fixed_vehicle or NO_VEHICLE_YET]:
             own = commander.counters(vid) if commander is not None else {}
-            counters = {**link, **decoder.vehicle_counters(vid), **own}
+            counters = {**link, **decoder.vehicle_counters(vid), **own, **(extra or {})}
             msg = ServiceStatus(decoder.newest_t_ns, vid, SERVICE, self.instance, counters, __version__)
             self.bus.publish(keys.status(vid, SERVICE), msg)
 
@@ -304,7 +310,11 @@ def run(bus: Bus, args: argparse.Namespace, stop: threading.Event, ready: Ready)
         log.error("cannot open %s: %s", args.mavlink, exc)
         return 2
     pub = Publisher(bus, args.cache, args.instance or default_instance(), args.vehicle)
-    write = LockedWriter(source.write)  # the commander and the ground-station report share the link
+    write = LockedWriter(source.write)  # the commander, the stream requests and the ground-station report share it
+    streams = StreamRequests(enabled=not (args.no_stream_requests or is_file))
+    requester = mavlink_dialect.load().MAVLink(None, srcSystem=args.command_source[0],
+                                               srcComponent=args.command_source[1])
+    autopilot_at: dict[int, Any] = {}  # sysid -> where its heartbeat came from (a UDP link's peer)
     gcs = None
     if args.gcs_report != "off" and not is_file:
         gcs = GcsSender(write, args.gcs_report, args.gcs_report_site, args.command_source, counters)
@@ -339,6 +349,7 @@ def run(bus: Bus, args: argparse.Namespace, stop: threading.Event, ready: Ready)
     ready()
     generation = source.generation
     created = 0
+    said_missing: list[str] = []
     next_status = time.monotonic() + args.status_period_s
     try:
         while not stop.is_set():
@@ -363,6 +374,9 @@ def run(bus: Bus, args: argparse.Namespace, stop: threading.Event, ready: Ready)
                         continue
                     if gcs is not None:
                         gcs.heard(msg, sender)
+                    streams.on_message(msg, time.monotonic())
+                    if sender is not None and msg.get_type() == "HEARTBEAT":
+                        autopilot_at[msg.get_srcSystem()] = sender
                     outs = decoder.on_message(msg)  # never raises: a bad message is a counted rejection
                     if commander is not None and pins is not None:
                         hand_over(commander, msg, outs, pins)
@@ -371,12 +385,17 @@ def run(bus: Bus, args: argparse.Namespace, stop: threading.Event, ready: Ready)
                             pub.outputs(outs)
                         except Exception as exc:
                             counters.reject("internal_error", f"publishing: {type(exc).__name__}: {exc}")
+            request_streams(streams, requester, write, autopilot_at, counters)
             if commander is not None and decoder.created != created:
                 created = decoder.created
                 commander.watch(decoder.vehicle_ids)
             if time.monotonic() >= next_status:
                 next_status = time.monotonic() + args.status_period_s
-                pub.status(decoder, commander)
+                missing = streams.missing(time.monotonic())
+                if missing != said_missing:
+                    log.info("autopilot streams missing: %s", ", ".join(missing) or "none")
+                    said_missing = missing
+                pub.status(decoder, commander, {f"stream_missing_{name}": 1 for name in missing})
     finally:
         if commander is not None:
             commander.stop()
@@ -386,6 +405,18 @@ def run(bus: Bus, args: argparse.Namespace, stop: threading.Event, ready: Ready)
         log.info("counters at exit: link %s, decoder %s", dict(sorted(counters.snapshot().items())),
                  dict(sorted(decoder.counters.snapshot().items())))
     return 0
+
+
+def request_streams(streams: StreamRequests, mav: Any, write: LockedWriter, at: dict[int, Any],
+                    counters: Counters) -> None:
+    """Send the stream requests that are due (streams.py); a link that cannot take them is counted, never fatal."""
+    for (sysid, _compid), name, fields in streams.due(time.monotonic()):
+        try:
+            write(bytes(getattr(mav, f"{name.lower()}_encode")(**fields).pack(mav)), at.get(sysid))
+            counters.add("stream_requests")
+        except Exception as exc:
+            counters.add("stream_request_errors")
+            log.debug("stream request: %s: %s", type(exc).__name__, exc)
 
 
 def pinned(pins: AddressPins, msg: Any, sender: Any, counters: Counters) -> bool:
