@@ -43,12 +43,13 @@ from rssiloc.services.ingest.commands import CommandBook
 from rssiloc.services.ingest.decoder import DEFAULT_POSITION_RATE_HZ, Decoder, Output
 from rssiloc.services.ingest.gate import Envelope, Gate
 from rssiloc.services.ingest.gcs_sender import MODES, GcsSender, LockedWriter
+from rssiloc.services.ingest.packer import Packer
 from rssiloc.services.ingest.pinning import AddressPins
 from rssiloc.services.ingest.reader import MessageReader
 from rssiloc.services.ingest.signing import SignatureChecker
 from rssiloc.services.ingest.sources import check_conn, open_source
 from rssiloc.services.ingest.streams import StreamRequests
-from rssiloc.services.runtime import mavlink_dialect
+from rssiloc.services.runtime import command_auth, mavlink_dialect
 from rssiloc.services.runtime.airframes import AIRFRAMES
 from rssiloc.services.runtime.arg_types import finite, integer, positive
 from rssiloc.services.runtime.bus import Bus
@@ -232,12 +233,7 @@ def check_commands(args: argparse.Namespace) -> None:
                          "--insecure-commands to take unsigned commands from anyone on the bus")
     if args.command_key is not None and args.insecure_commands:
         raise ValueError("--insecure-commands: not with --command-key (which refuses unsigned commands)")
-    args.command_secret = None
-    if args.command_key is not None:
-        try:
-            args.command_secret = load_key(args.command_key)
-        except (OSError, ValueError) as exc:
-            raise ValueError(f"--command-key {args.command_key}: {getattr(exc, 'strerror', None) or exc}") from None
+    args.command_secret = command_auth.load_command_key(args.command_key)
     if args.alt_min_m > args.alt_max_m:
         raise ValueError(f"--alt-min-m {args.alt_min_m:g} is above --alt-max-m {args.alt_max_m:g}")
     try:
@@ -312,12 +308,11 @@ def run(bus: Bus, args: argparse.Namespace, stop: threading.Event, ready: Ready)
     pub = Publisher(bus, args.cache, args.instance or default_instance(), args.vehicle)
     write = LockedWriter(source.write)  # the commander, the stream requests and the ground-station report share it
     streams = StreamRequests(enabled=not (args.no_stream_requests or is_file))
-    requester = mavlink_dialect.load().MAVLink(None, srcSystem=args.command_source[0],
-                                               srcComponent=args.command_source[1])
+    packer = Packer(args.command_source, secret)  # ingest's own frames, signed on a signed link
     autopilot_at: dict[int, Any] = {}  # sysid -> where its heartbeat came from (a UDP link's peer)
     gcs = None
     if args.gcs_report != "off" and not is_file:
-        gcs = GcsSender(write, args.gcs_report, args.gcs_report_site, args.command_source, counters)
+        gcs = GcsSender(write, args.gcs_report, args.gcs_report_site, packer, counters)
         bus.subscribe(keys.estimate_all(args.vehicle or "*"), Estimate, gcs.on_estimate)
         log.info("estimates to the ground station: %s", args.gcs_report)
     log.info("reading %s%s", args.mavlink, " (signed frames required)" if checker else "")
@@ -327,8 +322,7 @@ def run(bus: Bus, args: argparse.Namespace, stop: threading.Event, ready: Ready)
                      args.command_secret)
         book = CommandBook(args.goto_style, args.command_source, args.command_ack_timeout_s, args.command_max_age_s,
                            gate=gate_, fix_of=decoder.fixes.get)
-        commander = Commander(bus, write, decoder.clocks.get, book, args.command_source,
-                              secret)
+        commander = Commander(bus, write, decoder.clocks.get, book, args.command_source, secret, packer)
         commander.start()
         if args.vehicle:
             commander.watch([args.vehicle])
@@ -385,7 +379,7 @@ def run(bus: Bus, args: argparse.Namespace, stop: threading.Event, ready: Ready)
                             pub.outputs(outs)
                         except Exception as exc:
                             counters.reject("internal_error", f"publishing: {type(exc).__name__}: {exc}")
-            request_streams(streams, requester, write, autopilot_at, counters)
+            request_streams(streams, packer, write, autopilot_at, counters)
             if commander is not None and decoder.created != created:
                 created = decoder.created
                 commander.watch(decoder.vehicle_ids)
@@ -407,12 +401,12 @@ def run(bus: Bus, args: argparse.Namespace, stop: threading.Event, ready: Ready)
     return 0
 
 
-def request_streams(streams: StreamRequests, mav: Any, write: LockedWriter, at: dict[int, Any],
+def request_streams(streams: StreamRequests, packer: Packer, write: LockedWriter, at: dict[int, Any],
                     counters: Counters) -> None:
     """Send the stream requests that are due (streams.py); a link that cannot take them is counted, never fatal."""
     for (sysid, _compid), name, fields in streams.due(time.monotonic()):
         try:
-            write(bytes(getattr(mav, f"{name.lower()}_encode")(**fields).pack(mav)), at.get(sysid))
+            write(packer.encode(name, fields), at.get(sysid))
             counters.add("stream_requests")
         except Exception as exc:
             counters.add("stream_request_errors")

@@ -25,12 +25,11 @@ from rssiloc.schemas import keys
 from rssiloc.schemas.messages import AutopilotState, GuidanceCommand
 from rssiloc.services.ingest import commands
 from rssiloc.services.ingest.commands import Action, CommandBook, Publish, Send
-from rssiloc.services.runtime import mavlink_dialect
+from rssiloc.services.ingest.packer import Packer
 from rssiloc.services.runtime.bus import Bus
 
 log = logging.getLogger("rssiloc.ingest.commander")
 
-SIGNING_EPOCH_S = 1_420_070_400  # MAVLink signing timestamps: 10 us units since 2015-01-01 00:00 UTC
 MAX_EVENTS = 10_000  # a flood of commands waits here; past it the oldest is dropped (counted), never the reader
 
 
@@ -39,18 +38,14 @@ class Commander:
     (newest source time ns, home AMSL m) of a vehicle, or None."""
 
     def __init__(self, bus: Bus, write: Callable[[bytes, Any], None], clock: commands.Clock, book: CommandBook,
-                 source_ids: tuple[int, int], signing_key: bytes | None = None) -> None:
+                 source_ids: tuple[int, int], signing_key: bytes | None = None, packer: Packer | None = None) -> None:
         self.bus = bus
         self._write = write
         self._clock = clock
         self.book = book
-        mod = mavlink_dialect.load()
-        book.mod = mod
-        self._mav = mod.MAVLink(None, srcSystem=source_ids[0], srcComponent=source_ids[1])
-        if signing_key is not None:
-            self._mav.signing.secret_key = signing_key
-            self._mav.signing.sign_outgoing = True
-            self._mav.signing.link_id = 0
+        self._packer = packer if packer is not None else Packer(source_ids, signing_key)
+        book.mod = self._packer.mod
+        self._mav = self._packer.mav
         self._cond = threading.Condition()
         self._events: deque[tuple[str, Any]] = deque()
         self._lock = threading.Lock()  # the book: the thread changes it, the status reads its counters
@@ -222,9 +217,4 @@ class Commander:
                                               reason))
 
     def _pack(self, msg: Any) -> bytes:
-        mav = self._mav
-        if mav.signing.sign_outgoing:  # the signing timestamp follows the wall clock, and only ever grows
-            mav.signing.timestamp = max(mav.signing.timestamp + 1, int((time.time() - SIGNING_EPOCH_S) * 100_000))
-        frame = bytes(msg.pack(mav))
-        mav.seq = (mav.seq + 1) % 256
-        return frame
+        return self._packer.pack(msg)

@@ -10,7 +10,7 @@ from typing import Any
 
 from rssiloc.schemas.messages import Estimate
 from rssiloc.services.ingest.gcs_report import EstimateReport
-from rssiloc.services.runtime import mavlink_dialect
+from rssiloc.services.ingest.packer import Packer
 from rssiloc.services.runtime.counters import Counters
 
 log = logging.getLogger("rssiloc.ingest")
@@ -30,13 +30,12 @@ class LockedWriter:
 
 
 class GcsSender:
-    """Estimates in (a bus callback), frames out from `source` (system, component) ids."""
+    """Estimates in (a bus callback), frames out through `packer` (ingest's source ids, signed on a signed link)."""
 
-    def __init__(self, write: Callable[[bytes, Any], None], mode: str, site: str | None, source: tuple[int, int],
+    def __init__(self, write: Callable[[bytes, Any], None], mode: str, site: str | None, packer: Packer,
                  counters: Counters) -> None:
-        self.write, self.marker, self.counters = write, mode == "marker", counters
+        self.write, self.marker, self.counters, self.packer = write, mode == "marker", counters, packer
         self.report = EstimateReport(site=site)
-        self.mav = mavlink_dialect.load().MAVLink(None, srcSystem=source[0], srcComponent=source[1])
         self.lock = threading.Lock()
         self.address: Any = None  # where the autopilot was last heard (a UDP link's peer; None: the link's own)
 
@@ -51,8 +50,7 @@ class GcsSender:
                 for name, fields in self.report.on_estimate(est):
                     if name == "ADSB_VEHICLE" and not self.marker:
                         continue
-                    frame = bytes(getattr(self.mav, f"{name.lower()}_encode")(**fields).pack(self.mav))
-                    self.write(frame, self.address)
+                    self.write(self.packer.encode(name, fields), self.address)
                     self.counters.add(f"gcs_{name.lower()}")
         except Exception as exc:  # no autopilot heard yet (nowhere to send), a closed link: counted, never fatal
             self.counters.add("gcs_report_errors")

@@ -59,7 +59,6 @@ from rssiloc.services.runtime.arg_types import finite, positive
 from rssiloc.services.runtime.bus import Bus
 from rssiloc.services.runtime.fence import Fence, FenceError, load_fence
 from rssiloc.services.runtime.service import Ready, add_common_args, default_instance, service_main
-from rssiloc.services.runtime.signing_key import load_key
 from rssiloc.services.runtime.source_clock import SourceClock
 
 log = logging.getLogger("rssiloc.planner")
@@ -133,12 +132,7 @@ def check(args: argparse.Namespace) -> None:
         args.fence_obj = load_fence(args.fence)
     except FenceError as exc:
         raise ValueError(str(exc)) from None
-    args.command_secret = None
-    if args.command_key is not None:
-        try:
-            args.command_secret = load_key(args.command_key)
-        except (OSError, ValueError) as exc:
-            raise ValueError(f"--command-key {args.command_key}: {getattr(exc, 'strerror', None) or exc}") from None
+    args.command_secret = command_auth.load_command_key(args.command_key)
 
 
 def make_config(args: argparse.Namespace, fence: Fence) -> PlannerConfig:

@@ -109,13 +109,17 @@ class BatchStore:
         """Delete the oldest closed segment to make room (False when there is none but the one being written)."""
         if len(self._segments) < 2:
             return False
+        self.dropped_disk_full += self._delete_oldest_segment()
+        return True
+
+    def _delete_oldest_segment(self) -> int:
+        """Delete the oldest segment and its batches from the index; how many batches went."""
         path, _size = self._segments.pop(0)
         gone = [s for s, (p, _o, _n) in self._index.items() if p == path]
         for s in gone:
             del self._index[s]
-        self.dropped_disk_full += len(gone)
         path.unlink(missing_ok=True)
-        return True
+        return len(gone)
 
     def _reopen_after_error(self) -> None:
         """After a failed write the segment may end in a partial record: the next write starts a new segment (the
@@ -153,12 +157,7 @@ class BatchStore:
 
     def _bound(self) -> None:
         while sum(size for _p, size in self._segments) > self.max_bytes and len(self._segments) > 1:
-            path, _size = self._segments.pop(0)
-            gone = [s for s, (p, _o, _n) in self._index.items() if p == path]
-            for s in gone:
-                del self._index[s]
-            self.dropped_bound += len(gone)
-            path.unlink(missing_ok=True)
+            self.dropped_bound += self._delete_oldest_segment()
 
     def __enter__(self) -> BatchStore:
         return self

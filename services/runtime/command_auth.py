@@ -15,11 +15,13 @@ from __future__ import annotations
 
 import hashlib
 import hmac
+from pathlib import Path
 
 import msgspec
 
 from rssiloc.schemas.messages import GuidanceCommand
 from rssiloc.schemas.validation import encode
+from rssiloc.services.runtime.signing_key import load_key
 
 DOMAIN = b"rssiloc GuidanceCommand HMAC-SHA256 v1\n"
 
@@ -42,3 +44,14 @@ def sign(cmd: GuidanceCommand, key: bytes) -> GuidanceCommand:
 def verify(cmd: GuidanceCommand, key: bytes) -> bool:
     """Whether `cmd` carries the tag `key` makes of it (compared in constant time)."""
     return cmd.auth is not None and hmac.compare_digest(cmd.auth, tag(cmd, key))
+
+
+def load_command_key(path: Path | None) -> bytes | None:
+    """The shared command key of `--command-key FILE` (runtime/signing_key.py's file convention), None without
+    one; ValueError with one line for a file that is not a key."""
+    if path is None:
+        return None
+    try:
+        return load_key(path)
+    except (OSError, ValueError) as exc:
+        raise ValueError(f"--command-key {path}: {getattr(exc, 'strerror', None) or exc}") from None

@@ -33,10 +33,12 @@ def test_ingest_asks_arducopter_for_its_streams(requests: bool, bus: LocalBus, t
                 f"{ingest.log()[-3000:]}\n{ap.log()[-2000:]}"
             lat = positions.items[-1][1].lat
             assert abs(lat - 35.7275) < 0.01  # SITL's home, not null island
-            assert status.wait(lambda: any(m.counters.get("link_stream_requests", 0) >= 3 for _k, m in status.items), 30)
+            asked = lambda: any(m.counters.get("link_stream_requests", 0) >= 3 for _k, m in status.items)  # noqa: E731
+            assert status.wait(asked, 30)
         else:
             # never asked: the status says what is missing, and nothing is published
             assert status.wait(lambda: any(m.counters.get("stream_missing_GLOBAL_POSITION_INT") == 1
                                            for _k, m in status.items), 60), ingest.log()[-3000:]
-            assert positions.items == [] and all(m.counters.get("link_stream_requests", 0) == 0 for _k, m in status.items)
+            assert positions.items == []
+            assert all(m.counters.get("link_stream_requests", 0) == 0 for _k, m in status.items)
         assert ingest.stop() == 0
