@@ -306,7 +306,8 @@ def run(bus: Bus, args: argparse.Namespace, stop: threading.Event, ready: Ready)
         log.error("cannot open %s: %s", args.mavlink, exc)
         return 2
     pub = Publisher(bus, args.cache, args.instance or default_instance(), args.vehicle)
-    write = LockedWriter(source.write)  # the commander, the stream requests and the ground-station report share it
+    # the commander, the stream requests and the ground-station report share the link (a .tlog is read only)
+    write = LockedWriter(getattr(source, "write", None) or read_only)
     streams = StreamRequests(enabled=not (args.no_stream_requests or is_file))
     packer = Packer(args.command_source, secret)  # ingest's own frames, signed on a signed link
     autopilot_at: dict[int, Any] = {}  # sysid -> where its heartbeat came from (a UDP link's peer)
@@ -399,6 +400,10 @@ def run(bus: Bus, args: argparse.Namespace, stop: threading.Event, ready: Ready)
         log.info("counters at exit: link %s, decoder %s", dict(sorted(counters.snapshot().items())),
                  dict(sorted(decoder.counters.snapshot().items())))
     return 0
+
+
+def read_only(_data: bytes, _address: Any = None) -> None:
+    raise OSError("a .tlog file is read, never written")
 
 
 def request_streams(streams: StreamRequests, packer: Packer, write: LockedWriter, at: dict[int, Any],
