@@ -52,3 +52,11 @@ def test_a_stream_without_jumps_is_admitted_whole_and_the_clock_is_its_maximum(s
         assert c.admit(t)
         seen.append(t)
     assert c.now_ns == max(seen) and c.refused == 0
+
+
+def test_a_burst_at_one_instant_never_confirms_a_jump() -> None:
+    """Three (or thirty) forged messages of one wild time in a row: no span of time, no jump."""
+    c = SourceClock()
+    c.admit(T0)
+    assert not any(c.admit(T0 + YEAR) for _ in range(30))
+    assert c.now_ns == T0
