@@ -4,10 +4,10 @@ A message dated far ahead of the others (a year: a bad GPS week, a forged or cor
 "now" for good: every genuine message after it looks stale and nothing plans again until a restart. Rule: a time
 more than JUMP_S ahead of the clock is held as a candidate and refused; it moves the clock only once CONFIRM
 consecutive observations agree with it (within JUMP_S of each other) AND they span at least SPAN_S of their own time:
-a real jump (a replay from a later flight, a GPS time fix) goes on ticking and is followed within a few seconds,
-while a burst of forged or corrupted messages at one instant never is; any observation near the clock (the genuine
-stream, at >= 1 Hz) drops the candidate. Times behind
-the clock are admitted (the caller keeps the newest of each input) and never move it back.
+a real jump (a stream resuming after an outage, a replay from a later flight, a GPS time fix) goes on ticking and is
+followed within its first half second, while a burst of forged or corrupted messages at one instant never is; any
+observation near the clock (the genuine stream, at >= 1 Hz) drops the candidate. Times behind the clock are admitted
+(the caller keeps the newest of each input) and never move it back.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from dataclasses import dataclass
 NS = 1_000_000_000
 JUMP_S = 30.0  # ahead by more than this is a jump to confirm (inputs arrive at >= 1 Hz; a 30 s gap is an outage)
 CONFIRM = 3  # consecutive agreeing observations that confirm a jump ...
-SPAN_S = 2.0  # ... spanning at least this much of their own source time
+SPAN_S = 0.5  # ... spanning at least this much of their own source time (a 5 Hz stream: 3-4 messages)
 
 
 @dataclass
