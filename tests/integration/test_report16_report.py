@@ -238,13 +238,7 @@ MEASURE = """(() => {
 def test_chromium_renders_the_map(with_mbtiles: Path, tmp_path: Path) -> None:
     tools = DevTools(tmp_path / "profile")
     try:
-        target = tools.call("Target.createTarget", {"url": "about:blank"})["targetId"]
-        session = tools.call("Target.attachToTarget", {"targetId": target, "flatten": True})["sessionId"]
-        tools.call("Page.enable", session=session)
-        tools.call("Emulation.setDeviceMetricsOverride", {"width": 1500, "height": 1000, "deviceScaleFactor": 1,
-                                                          "mobile": False}, session)
-        tools.call("Page.navigate", {"url": with_mbtiles.resolve().as_uri()}, session)
-        tools.wait_event("Page.loadEventFired")
+        session = tools.open_page(with_mbtiles.resolve().as_uri(), 1500, 1000)
         got = json.loads(tools.call("Runtime.evaluate", {"expression": MEASURE, "returnByValue": True},
                                     session)["result"]["value"])
         assert got["map"] is not None and got["map"][2] > 800 and got["map"][3] > 400, got["map"]

@@ -90,6 +90,17 @@ class DevTools:
                     return self.events.pop(i)
             self.events.append(self._read(deadline))
 
+    def open_page(self, url: str, width: int, height: int) -> str:
+        """A new tab of width x height px (scale 1) that has loaded `url`; its DevTools session id."""
+        target = self.call("Target.createTarget", {"url": "about:blank"})["targetId"]
+        session: str = self.call("Target.attachToTarget", {"targetId": target, "flatten": True})["sessionId"]
+        self.call("Page.enable", session=session)
+        self.call("Emulation.setDeviceMetricsOverride", {"width": width, "height": height, "deviceScaleFactor": 1,
+                                                         "mobile": False}, session)
+        self.call("Page.navigate", {"url": url}, session)
+        self.wait_event("Page.loadEventFired")
+        return session
+
     def close(self) -> None:
         with contextlib.suppress(OSError, EOFError, TimeoutError, AssertionError):
             self.call("Browser.close", timeout=10)

@@ -50,13 +50,7 @@ def render(port: int, view: Proc, tmp_path: Path, tiles: bool = False) -> tuple[
     seq = json.loads(get(port, "/state.json")[2])["seq"]
     tools = DevTools(tmp_path / "profile")
     try:
-        target = tools.call("Target.createTarget", {"url": "about:blank"})["targetId"]
-        session = tools.call("Target.attachToTarget", {"targetId": target, "flatten": True})["sessionId"]
-        tools.call("Page.enable", session=session)
-        tools.call("Emulation.setDeviceMetricsOverride", {"width": 1200, "height": 800, "deviceScaleFactor": 1,
-                                                          "mobile": False}, session)
-        tools.call("Page.navigate", {"url": f"http://127.0.0.1:{port}/"}, session)
-        tools.wait_event("Page.loadEventFired")
+        session = tools.open_page(f"http://127.0.0.1:{port}/", 1200, 800)
         got: dict[str, Any] = {}
 
         def drawn() -> bool:  # the page polls state.json itself: wait until it has drawn this state
