@@ -73,20 +73,10 @@ def run(bus: Bus, args: argparse.Namespace, stop: threading.Event, ready: Ready)
     except Exception as exc:  # check() passed, so only a clock outside the schema's window gets here
         log.error("%s", exc)
         return 2
-    # the AdvancedPublisher exposes no matching status; a plain publisher on the same key does
-    probe = bus.session.declare_publisher(key)
     ready()
-    deadline = time.monotonic() + args.linger
-    matched = False
-    while not stop.is_set() and time.monotonic() < deadline:
-        status = probe.matching_status  # a MatchingStatus at runtime (the stub says bool)
-        if bool(getattr(status, "matching", status)):
-            matched = True
-            break
-        stop.wait(0.05)
+    matched = bus.wait_for_subscriber(key, args.linger, stop)
     if matched:
         stop.wait(DELIVERY_GRACE_S)
-    probe.undeclare()
     log.info("published %s: P0=%.1f dBm at %.0f m, n=%.2f (%s)", key, cal.p0_dbm, cal.d0_m, cal.n,
              "a subscriber matched" if matched else "no subscriber matched")
     if args.json:

@@ -3,8 +3,10 @@
 Consumes: an MCAP written by `rssiloc recorder`. Produces: every recorded key (or those matching `--keys`).
 Messages go out in the order the recorder received them (log_time), paced by the recorded gaps: `--speed X` is X
 times the recorded pace, `--max` publishes as fast as the bus takes them (congestion control BLOCK, so nothing is
-dropped). The payloads, and therefore every t_ns, are the recorded ones and the per-key order is the live order, so
-an estimator fed by a replay computes what it computed live. A recording also holds the live estimates: replay only
+dropped). Before a key's first message, replay waits (`--wait-s`, 5 s in all) for a subscriber to match it: a
+put made before the router has told this session of a subscriber reaches nobody. The payloads, and therefore
+every t_ns, are the recorded ones and the per-key order is the live order, so an estimator fed by a replay computes
+what it computed live. A recording also holds the live estimates: replay only
 the inputs (`--keys 'rssiloc/*/rssi/**'`, plus calibration) when a fresh estimator should publish its own.
 Every key is republished with its registry delivery (keys.REGISTRY: cache depth, answers to `get`), as live.
 The Foxglove map topics of a recording (/map/...: not Zenoh keys) are not published: `rssiloc view` and a recorder
@@ -39,6 +41,9 @@ def build_parser() -> argparse.ArgumentParser:
     pace = parser.add_mutually_exclusive_group()
     pace.add_argument("--speed", type=float, default=1.0, help="times real time (default 1)")
     pace.add_argument("--max", action="store_true", help="as fast as possible")
+    parser.add_argument("--wait-s", type=float, default=5.0, metavar="S",
+                        help="before a key's first message, wait for a subscriber to match it; S seconds in all "
+                             "for the whole replay, then publish regardless (default 5; 0 = never wait)")
     parser.add_argument("--keys", action="append", default=[], metavar="KEYEXPR",
                         help="replay only keys intersecting this key expression (repeatable)")
     add_common_args(parser)
@@ -49,6 +54,8 @@ def check(args: argparse.Namespace) -> None:
     """Flags and file that cannot work: ValueError, one line, before any session opens."""
     if not math.isfinite(args.speed) or args.speed <= 0:
         raise ValueError(f"--speed {args.speed}: must be a finite number > 0")
+    if not math.isfinite(args.wait_s) or args.wait_s < 0:
+        raise ValueError(f"--wait-s {args.wait_s}: must be a finite number >= 0")
     for expr in args.keys:
         try:
             keys_ok = bool(expr) and zenoh.KeyExpr(expr) is not None
@@ -74,6 +81,8 @@ def run(bus: Bus, args: argparse.Namespace, stop: threading.Event, ready: Ready)
     start_wall = time.monotonic()
     first_t: int | None = None
     sent = 0
+    wait_left = args.wait_s  # one budget: keys nobody subscribes to cost it once, not once each
+    seen: set[str] = set()
     try:
         for rec in read_recording(args.file, args.keys):
             if stop.is_set():
@@ -85,6 +94,15 @@ def run(bus: Bus, args: argparse.Namespace, stop: threading.Event, ready: Ready)
                 delay = (rec.log_time - first_t) / 1e9 / args.speed - (time.monotonic() - start_wall)
                 if delay > 0 and stop.wait(delay):
                     break
+            if rec.key not in seen:
+                seen.add(rec.key)
+                if wait_left > 0:
+                    began = time.monotonic()
+                    if not bus.wait_for_subscriber(rec.key, wait_left, stop):
+                        log.info("no subscriber matched %s; replaying it regardless", rec.key)
+                    wait_left -= time.monotonic() - began
+                    if stop.is_set():
+                        break
             if rec.schema is not None:
                 bus.publish_raw(rec.key, rec.schema, rec.payload)
             else:

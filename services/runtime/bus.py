@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import logging
 import threading
+import time
 from collections.abc import Callable
 from typing import Any, TypeVar
 
@@ -119,6 +120,24 @@ class Bus:
                 self._publishers[key] = pub
                 self._declare_queryable(key)
             return pub
+
+    def wait_for_subscriber(self, key: str, timeout_s: float, stop: threading.Event) -> bool:
+        """Wait up to `timeout_s` (s) until some subscriber on the bus matches `key`; False if none did (or `stop`).
+        A put before the router has told this session of a subscriber reaches nobody: a one-shot publisher
+        (calibrate, replay --max) waits here first. The AdvancedPublisher has no matching status, so a plain
+        publisher on the same key probes."""
+        probe = self.session.declare_publisher(key)
+        try:
+            deadline = time.monotonic() + max(0.0, timeout_s)
+            while True:
+                status = probe.matching_status  # a MatchingStatus at runtime (the stub says bool)
+                if bool(getattr(status, "matching", status)):
+                    return True
+                left = deadline - time.monotonic()
+                if left <= 0 or stop.wait(min(0.02, left)):
+                    return False
+        finally:
+            probe.undeclare()
 
     def publish(self, key: str, msg: Any, cache: int | None = None) -> None:
         """Validate and publish `msg` on `key` (a MessageError for an invalid message, before anything is sent),

@@ -50,3 +50,18 @@ def test_record_then_replay_reproduces_the_stream(bus: LocalBus, tmp_path: Path)
     assert got.wait(lambda: len(got.items) >= N, 30), len(got.items)
     assert [m for _k, m in got.items] == sent
     assert [encode(m) for _k, m in got.items] == [encode(s) for s in sent]
+
+    # a key nobody subscribes to costs the wait budget once, then goes out regardless, and replay ends
+    lonely = spawn("replay-lonely", ["rssiloc.services.recorder.replay", str(out), "--max", "--wait-s", "0.5",
+                                     "--keys", "rssiloc/v1/junk", *bus.client_flags()], tmp_path)
+    assert lonely.wait(60) == 0, lonely.log()
+    assert "no subscriber matched rssiloc/v1/junk" in lonely.log()
+    assert "replayed 1 messages" in lonely.log()
+
+
+@pytest.mark.parametrize("bad", ["-1", "nan", "inf"])
+def test_replay_refuses_a_bad_wait(bad: str, tmp_path: Path) -> None:
+    proc = spawn("replay-bad", ["rssiloc.services.recorder.replay", str(tmp_path / "x.mcap"), "--wait-s", bad],
+                 tmp_path)
+    assert proc.wait(30) == 2
+    assert "--wait-s" in proc.log()
