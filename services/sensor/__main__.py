@@ -29,16 +29,17 @@ from pathlib import Path
 from rssiloc import __version__
 from rssiloc.schemas import keys
 from rssiloc.schemas.messages import ID_PATTERN, T_NS_MAX, RssiSample, ServiceStatus
+from rssiloc.services.runtime import mavlink_signing as signing
 from rssiloc.services.runtime.arg_types import finite, integer, positive
 from rssiloc.services.runtime.bus import Bus
+from rssiloc.services.runtime.companion_link import MavlinkSide
+from rssiloc.services.runtime.fix_track import Fix, FixTrack, Miss
+from rssiloc.services.runtime.mavlink_clock import SourceClock
 from rssiloc.services.runtime.service import Ready, add_common_args, default_instance, service_main
-from rssiloc.services.sensor import live_sdr, signing
+from rssiloc.services.sensor import live_sdr
 from rssiloc.services.sensor.bands import Band, check_bands, parse_band, parse_hz
-from rssiloc.services.sensor.clock import SourceClock
 from rssiloc.services.sensor.iq import FORMATS, ChannelPower
 from rssiloc.services.sensor.lines import LineParser, compile_format, compile_regex
-from rssiloc.services.sensor.mavlink_io import MavlinkSide
-from rssiloc.services.sensor.positions import Fix, FixTrack, Miss
 from rssiloc.services.sensor.sources import IqSource, RtlPowerSource, SerialSource, Source
 from rssiloc.services.sensor.windows import REDUCERS, Scan, Windower
 

@@ -19,7 +19,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from rssiloc.services.runtime.companion_link import Scan
 from rssiloc.services.sensor.bands import MAX_CHANNELS
+
+__all__ = ["REDUCERS", "Scan", "Windower"]
 
 MAX_AHEAD_S = 30.0  # as ingest's time guard: further ahead is a clock jump, not the next window
 
@@ -34,15 +37,6 @@ REDUCERS: dict[str, Callable[[list[float]], float]] = {
     "median": lambda v: float(np.median(v)),
     "p90": lambda v: float(np.percentile(v, 90)),
 }
-
-
-@dataclass(frozen=True)
-class Scan:
-    """One window's result: `t_ns` (source time, UNIX ns), (8,) values in dB (None = no reading), `readings`."""
-
-    t_ns: int
-    values: tuple[float | None, ...]
-    readings: int
 
 
 @dataclass

@@ -13,10 +13,10 @@ import pytest
 from rssiloc.schemas.messages import RssiSample
 from rssiloc.services.ingest.decoder import Decoder
 from rssiloc.services.runtime import mavlink_dialect
+from rssiloc.services.runtime.companion_link import INT16_MAX, MavlinkSide, centi
 from rssiloc.services.runtime.counters import Counters
-from rssiloc.services.sensor.clock import SourceClock
-from rssiloc.services.sensor.mavlink_io import INT16_MAX, MavlinkSide, centi
-from rssiloc.services.sensor.positions import FixTrack
+from rssiloc.services.runtime.fix_track import FixTrack
+from rssiloc.services.runtime.mavlink_clock import SourceClock
 from rssiloc.services.sensor.windows import Scan
 from tests.harness import wait_until
 

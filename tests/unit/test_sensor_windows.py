@@ -6,8 +6,8 @@ import math
 
 import pytest
 
-from rssiloc.services.sensor.clock import SourceClock
-from rssiloc.services.sensor.positions import Fix, FixTrack, Miss
+from rssiloc.services.runtime.fix_track import Fix, FixTrack, Miss
+from rssiloc.services.runtime.mavlink_clock import SourceClock
 from rssiloc.services.sensor.windows import Windower
 
 S = 10**9
@@ -92,7 +92,7 @@ def test_positions_interpolate_wait_and_gap() -> None:
 
 
 def test_attitude_interpolated_yaw_the_short_way_none_in_a_gap() -> None:
-    from rssiloc.services.sensor.attitudes import AttitudeTrack
+    from rssiloc.services.runtime.attitude_track import AttitudeTrack
 
     track = AttitudeTrack()
     assert track.at(T0) is None

@@ -1,12 +1,12 @@
-"""The sensor's MAVLink side: hears the autopilot (HEARTBEAT: its system id; SYSTEM_TIME: the clock;
-GLOBAL_POSITION_INT: fixes; ATTITUDE: roll, pitch and yaw for --zenoh-publish samples) on `--mavlink CONN`, and
-sends RSSI_SCAN and its own 1 Hz HEARTBEAT as component 191 (MAV_COMP_ID_ONBOARD_COMPUTER) of the autopilot's
-system, so that ingest files the scans under that vehicle.
+"""A companion's MAVLink side (the sensor's; the simulator's radio world around a real autopilot): hears the autopilot
+(HEARTBEAT: its system id; SYSTEM_TIME: the clock; GLOBAL_POSITION_INT: fixes; ATTITUDE: roll, pitch and yaw) on
+`--mavlink CONN`, and sends RSSI_SCAN and its own 1 Hz HEARTBEAT as component 191 (MAV_COMP_ID_ONBOARD_COMPUTER) of
+the autopilot's system, so that ingest files the scans under that vehicle.
 
 RSSI_SCAN as the dialect packs it (schemas/mavlink/rssiloc.xml; services/simulator/mavlink_out.py does the same):
-time_usec UNIX us; lat/lon degE7 and alt/relative_alt mm, or lat = lon = INT32_MAX (alt 0) when the scan carries
-no position (ingest then interpolates GLOBAL_POSITION_INT); rssi[8] centi-dB, INT16_MAX for a channel without a
-reading. With `--signing-key` every frame is signed (signing.py), as ingest's `--signing-key` demands. RSSI_SCAN
+time_usec UNIX us; lat/lon degE7 and alt/relative_alt mm, or lat = lon = INT32_MAX (alt 0) when the scan carries no
+position (ingest then interpolates GLOBAL_POSITION_INT); rssi[8] centi-dB, INT16_MAX for a channel without a reading.
+With `--signing-key` every frame is signed (mavlink_signing.py), as ingest's `--signing-key` demands. RSSI_SCAN
 carries no unit: it is declared dBm; uncalibrated SDR power goes into it as dBFS + the gain offset (see README: the
 estimator's self-calibration absorbs the offset).
 """
@@ -16,22 +16,31 @@ from __future__ import annotations
 import contextlib
 import logging
 import time
+from dataclasses import dataclass
 from typing import Any
 
 from rssiloc.services.runtime import mavlink_dialect
+from rssiloc.services.runtime import mavlink_signing as signing
+from rssiloc.services.runtime.attitude_track import AttitudeTrack
 from rssiloc.services.runtime.counters import Counters
+from rssiloc.services.runtime.fix_track import Fix, FixTrack
+from rssiloc.services.runtime.mavlink_clock import SourceClock
 from rssiloc.services.runtime.mavlink_link import open_link
-from rssiloc.services.sensor import signing
-from rssiloc.services.sensor.attitudes import AttitudeTrack
-from rssiloc.services.sensor.clock import SourceClock
-from rssiloc.services.sensor.positions import Fix, FixTrack
-from rssiloc.services.sensor.windows import Scan
 
 log = logging.getLogger("rssiloc.sensor.mavlink")
 INT16_MAX, INT32_MAX = 2**15 - 1, 2**31 - 1
 DEFAULT_SYSID = 1  # ArduPilot's and PX4's SYSID_THISMAV default, until the autopilot's HEARTBEAT says otherwise
 HEARTBEAT_S = 1.0  # MAVLink's heartbeat rate for a component
 READ_BURST = 500  # messages read per poll, so one busy link never starves the receiver
+
+
+@dataclass(frozen=True)
+class Scan:
+    """One window's result: `t_ns` (source time, UNIX ns), (8,) values in dB (None = no reading), `readings`."""
+
+    t_ns: int
+    values: tuple[float | None, ...]
+    readings: int
 
 
 def centi(values: tuple[float | None, ...]) -> list[int]:
