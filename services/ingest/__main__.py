@@ -38,6 +38,7 @@ from rssiloc import __version__
 from rssiloc.schemas import keys
 from rssiloc.schemas.messages import ID_PATTERN, AutopilotState, Estimate, ServiceStatus
 from rssiloc.services.ingest import commands, gate, goto
+from rssiloc.services.ingest.autopilot import is_autopilot
 from rssiloc.services.ingest.commander import Commander
 from rssiloc.services.ingest.commands import CommandBook
 from rssiloc.services.ingest.decoder import DEFAULT_POSITION_RATE_HZ, Decoder, Output
@@ -48,7 +49,6 @@ from rssiloc.services.ingest.pinning import AddressPins
 from rssiloc.services.ingest.reader import MessageReader
 from rssiloc.services.ingest.signing import SignatureChecker
 from rssiloc.services.ingest.sources import check_conn, open_source
-from rssiloc.services.ingest.streams import StreamRequests
 from rssiloc.services.runtime import command_auth, mavlink_dialect
 from rssiloc.services.runtime.airframes import AIRFRAMES
 from rssiloc.services.runtime.arg_types import finite, integer, positive
@@ -57,6 +57,7 @@ from rssiloc.services.runtime.counters import Counters
 from rssiloc.services.runtime.fence import FenceError, load_fence
 from rssiloc.services.runtime.service import Ready, add_common_args, default_instance, service_main
 from rssiloc.services.runtime.signing_key import load_key
+from rssiloc.services.runtime.stream_requests import StreamRequests
 
 log = logging.getLogger("rssiloc.ingest")
 
@@ -122,7 +123,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-stream-requests", action="store_true",
                    help="never ask the autopilot for message rates (another program owns them); by default ingest "
                         "asks for GLOBAL_POSITION_INT, ATTITUDE and SYSTEM_TIME while they do not arrive "
-                        "(SET_MESSAGE_INTERVAL, else REQUEST_DATA_STREAM; services/ingest/streams.py)")
+                        "(SET_MESSAGE_INTERVAL, else REQUEST_DATA_STREAM; services/runtime/stream_requests.py)")
     g = p.add_argument_group("the estimate on the ground station (services/ingest/gcs_report.py)")
     g.add_argument("--gcs-report", choices=MODES, default="statustext",
                    help="send each estimate back on the link for stock ground stations: statustext (a console "
@@ -370,8 +371,9 @@ def run(bus: Bus, args: argparse.Namespace, stop: threading.Event, ready: Ready)
                     if gcs is not None:
                         gcs.heard(msg, sender)
                     streams.on_message(msg, time.monotonic())
-                    if sender is not None and msg.get_type() == "HEARTBEAT":
-                        autopilot_at[msg.get_srcSystem()] = sender
+                    if sender is not None and msg.get_type() == "HEARTBEAT" and is_autopilot(
+                            msg.get_srcComponent(), int(msg.type), int(msg.autopilot)):
+                        autopilot_at[msg.get_srcSystem()] = sender  # not a companion's (the sensor's) heartbeat
                     outs = decoder.on_message(msg)  # never raises: a bad message is a counted rejection
                     if commander is not None and pins is not None:
                         hand_over(commander, msg, outs, pins)
@@ -408,7 +410,8 @@ def read_only(_data: bytes, _address: Any = None) -> None:
 
 def request_streams(streams: StreamRequests, packer: Packer, write: LockedWriter, at: dict[int, Any],
                     counters: Counters) -> None:
-    """Send the stream requests that are due (streams.py); a link that cannot take them is counted, never fatal."""
+    """Send the stream requests that are due (runtime/stream_requests.py); a link that cannot take them is counted,
+    never fatal."""
     for (sysid, _compid), name, fields in streams.due(time.monotonic()):
         try:
             write(packer.encode(name, fields), at.get(sysid))

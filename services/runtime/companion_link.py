@@ -26,6 +26,7 @@ from rssiloc.services.runtime.counters import Counters
 from rssiloc.services.runtime.fix_track import Fix, FixTrack
 from rssiloc.services.runtime.mavlink_clock import SourceClock
 from rssiloc.services.runtime.mavlink_link import open_link
+from rssiloc.services.runtime.stream_requests import StreamRequests
 
 log = logging.getLogger("rssiloc.sensor.mavlink")
 INT16_MAX, INT32_MAX = 2**15 - 1, 2**31 - 1
@@ -55,7 +56,8 @@ class MavlinkSide:
     """One link to hear the autopilot on (`conn`), optionally another to send scans to (`out_conn`)."""
 
     def __init__(self, conn: str, out_conn: str | None, sysid: int | None, counters: Counters,
-                 clock: SourceClock, track: FixTrack, send_scans: bool, secret: bytes | None = None) -> None:
+                 clock: SourceClock, track: FixTrack, send_scans: bool, secret: bytes | None = None,
+                 request_streams: bool = True) -> None:
         self.mod = mavlink_dialect.load()
         self.secret = secret
         self.counters, self.clock, self.track = counters, clock, track
@@ -71,6 +73,8 @@ class MavlinkSide:
         self.send_scans = send_scans or self.out is not None
         self._enc = self._encoder()
         self._next_heartbeat = 0.0
+        # on a port of its own, a real autopilot streams nothing until asked (runtime/stream_requests.py)
+        self.streams = StreamRequests(enabled=request_streams)
 
     def _encoder(self) -> Any:
         enc = self.mod.MAVLink(None, self.sysid, self.comp)
@@ -95,9 +99,25 @@ class MavlinkSide:
             if msg is None:
                 return
             try:
+                self.streams.on_message(msg, time.monotonic())
                 self._on_message(msg)
             except Exception as exc:  # nothing the autopilot sends stops the sensor
                 self.counters.reject("internal_error", f"{msg.get_type()}: {type(exc).__name__}: {exc}")
+        self._request_streams()
+
+    def _request_streams(self) -> None:
+        """The stream requests that are due, to the autopilot's link (never the scans' `out`)."""
+        for _target, name, fields in self.streams.due(time.monotonic()):
+            try:
+                msg = getattr(self._enc, f"{name.lower()}_encode")(**fields)
+                signing.refresh(self._enc)
+                buf = bytes(msg.pack(self._enc))
+                self._enc.seq = (self._enc.seq + 1) % 256
+                self.link.write(buf)
+                self.counters.add("stream_requests")
+            except Exception as exc:  # a link that cannot take them: counted, never fatal
+                self.counters.add("stream_request_errors")
+                log.debug("stream request: %s: %s", type(exc).__name__, exc)
 
     def _is_autopilot(self, msg: Any) -> bool:
         return bool(msg.get_srcSystem() == self.sysid and msg.get_srcComponent() == self.mod.MAV_COMP_ID_AUTOPILOT1)

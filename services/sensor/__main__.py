@@ -105,6 +105,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--zenoh-publish", action="store_true",
                    help="publish RssiSample on Zenoh (positions from --mavlink's GLOBAL_POSITION_INT) instead of "
                         "sending RSSI_SCAN")
+    p.add_argument("--no-stream-requests", action="store_true",
+                   help="never ask the autopilot for GLOBAL_POSITION_INT, ATTITUDE and SYSTEM_TIME rates (another "
+                        "program owns them); by default they are requested while missing, as ingest does")
     p.add_argument("--vehicle", default=None, help="vehicle id in the keys (default v{system id}, as ingest)")
     p.add_argument("--status-period-s", type=positive(3600.0), default=1.0, help="status period, s (default 1)")
     add_common_args(p)
@@ -361,7 +364,8 @@ def run(bus: Bus, args: argparse.Namespace, stop: threading.Event, ready: Ready)
     try:
         side = MavlinkSide(args.mavlink, args.mavlink_out, args.system_id, bus.counters, clock, track,
                            send_scans=not args.zenoh_publish,
-                           secret=signing.load_key(args.signing_key) if args.signing_key else None)
+                           secret=signing.load_key(args.signing_key) if args.signing_key else None,
+                           request_streams=not args.no_stream_requests)
     except Exception as exc:  # pymavlink raises many kinds for a bad or busy connection
         source.close()
         log.error("cannot open --mavlink %s: %s", args.mavlink, exc)

@@ -78,6 +78,11 @@ def build_parser() -> argparse.ArgumentParser:
                         "take-off (implies --accept-commands)")
     p.add_argument("--write-fence", type=Path, metavar="FILE",
                    help="write the scenario's flight box as a GeoJSON Feature (Polygon, lon/lat) for the planner")
+    p.add_argument("--follow", default=None, metavar="CONN",
+                   help="be the radio world around a real autopilot on CONN (SITL: tcp:127.0.0.1:5762): hear its "
+                        "positions and attitude, send RSSI_SCAN from this scenario's seeded world (follow.py)")
+    p.add_argument("--follow-out", default=None, metavar="CONN",
+                   help="with --follow: send RSSI_SCAN here instead (ingest's link, e.g. udpout:127.0.0.1:14550)")
     p.add_argument("--sensor-serial", type=Path, default=None, metavar="PTY",
                    help="write the sensor's lines ({channel},{rssi_dbm}) to this terminal instead of RSSI_SCAN "
                         "(a PATH that does not exist becomes a pseudo-terminal linked there): for rssiloc sensor")
@@ -106,6 +111,16 @@ def check(args: argparse.Namespace) -> None:
             raise ValueError(f"--{flag.replace('_', '-')} {path}: no such directory {path.parent}")
     if args.sensor_serial is not None:
         check_path(args.sensor_serial)
+    if args.follow_out is not None and args.follow is None:
+        raise ValueError("--follow-out needs --follow CONN (the autopilot to follow)")
+    if args.follow is not None:
+        clash = [f"--{f.replace('_', '-')}" for f in ("accept_commands", "guided_after", "guided_until", "tlog", "csv",
+                                                     "sensor_serial", "truth_only", "airframe")
+                 if getattr(args, f) not in (None, False)]
+        if clash:
+            raise ValueError(f"--follow flies nothing itself: {', '.join(clash)} cannot go with it")
+        if args.truth is not None and args.truth.exists():
+            raise ValueError(f"--truth {args.truth} exists: choose another name (files are never overwritten)")
     if args.write_fence is not None and args.write_fence.exists():
         raise ValueError(f"--write-fence {args.write_fence} exists: choose another name (files are never overwritten)")
     if args.tlog is not None and args.tlog.exists():  # a tlog is a recording: never overwritten
@@ -118,6 +133,10 @@ def run(bus: Bus, args: argparse.Namespace, stop: threading.Event, ready: Ready)
     if args.write_fence:
         args.write_fence.write_text(json.dumps(fence_geojson(scenario), indent=1))
         log.info("wrote the %s flight box to %s", args.scenario, args.write_fence)
+    if args.follow is not None:
+        from rssiloc.services.simulator.follow import run_follow
+
+        return run_follow(bus, args, scenario, stop, ready)
     if (args.accept_commands or args.guided_after is not None or args.guided_until is not None) \
             and not args.truth_only:
         from rssiloc.services.simulator.live_run import run_live

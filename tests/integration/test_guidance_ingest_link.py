@@ -233,7 +233,7 @@ def start_ingest(bus: LocalBus, peer: Peer, *flags: str) -> Proc:
         flags = (*flags, *envelope_flags(fence))
     if "--accept-commands" in flags and "--command-key" not in flags:  # the test plays the planner, unsigned
         flags = (*flags, "--insecure-commands")
-    # the peer plays an autopilot that streams what it is given: ingest's stream requests (streams.py, tested in
+    # the peer plays an autopilot that streams what it is given: ingest's stream requests (stream_requests.py, tested in
     # test_sitl_ingest.py) would be frames on the link that these tests count as commands
     proc = bus.start("ingest", "rssiloc.services.ingest", "--mavlink", peer.conn_spec, "--status-period-s", "0.2",
                      "--no-stream-requests", *flags)

@@ -1,5 +1,6 @@
-"""Asking a real autopilot for the messages ingest needs: ArduPilot (and PX4) stream almost nothing until a ground
-station or companion requests rates (issue 25: ingest against ArduCopter SITL saw 124 heartbeats and nothing else).
+"""Asking a real autopilot for the messages ingest and a companion (sensor, radio world) need: ArduPilot (and PX4)
+stream almost nothing until a ground station or companion requests rates (issue 25: ingest against ArduCopter SITL
+saw 124 heartbeats and nothing else).
 
 Per autopilot (a HEARTBEAT from a flight controller, not a GCS), for each needed message (NEEDED: message id ->
 the rate ingest needs, Hz): while it has not been heard for STALE_S of wall time (none yet, a reboot, a link that
