@@ -95,9 +95,9 @@ class MavlinkSide:
             except Exception as exc:  # a serial link that went away: pymavlink reconnects it
                 self.counters.add("link_errors")
                 log.warning("link: %s: %s", type(exc).__name__, exc)
-                return
+                break
             if msg is None:
-                return
+                break
             try:
                 self.streams.on_message(msg, time.monotonic())
                 self._on_message(msg)

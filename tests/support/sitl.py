@@ -51,16 +51,23 @@ def free_instance() -> int:
 @dataclass
 class Sitl:
     proc: subprocess.Popen[bytes]
-    port: int  # SERIAL0's TCP port: tcp:127.0.0.1:<port>
+    port: int  # SERIAL0's TCP port: tcp:127.0.0.1:<port> (SITL runs once a client is on it)
     log_path: Path
+
+    @property
+    def serial2(self) -> int:
+        """SERIAL2's TCP port: a second client (the radio world)."""
+        return self.port + 3
 
     def log(self) -> str:
         return self.log_path.read_text(errors="replace")
 
 
 @contextlib.contextmanager
-def sitl(tmp: Path, vehicle: str = "arducopter", speedup: float = 5.0) -> Iterator[Sitl]:
-    """Run SITL in tmp (it writes eeprom.bin and logs/ there); stopped on exit."""
+def sitl(tmp: Path, vehicle: str = "arducopter", speedup: float = 5.0, home: str = HOME,
+         serial1: str | None = None) -> Iterator[Sitl]:
+    """Run SITL in tmp (it writes eeprom.bin and logs/ there); stopped on exit. `home` "lat,lon,alt MSL m,heading";
+    `serial1` e.g. "udpclient:127.0.0.1:14550" (SERIAL1 over UDP, to ingest) instead of TCP port + 2."""
     exe = binary(vehicle)
     params = sitl_dir() / ("copter.parm" if vehicle == "arducopter" else "plane.parm")
     n = free_instance()
@@ -69,8 +76,9 @@ def sitl(tmp: Path, vehicle: str = "arducopter", speedup: float = 5.0) -> Iterat
     with open(log_path, "wb") as out:
         proc = subprocess.Popen([str(exe), "--model", "+" if vehicle == "arducopter" else "plane",
                                  "--speedup", str(speedup), "--defaults", str(params), "-I", str(n), "--wipe",
-                                 "--home", HOME], cwd=tmp, stdout=out, stderr=subprocess.STDOUT,
-                                stdin=subprocess.DEVNULL, start_new_session=True)
+                                 "--home", home, *(["--serial1", serial1] if serial1 else [])],
+                                cwd=tmp, stdout=out, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                start_new_session=True)
     try:
         yield Sitl(proc, BASE_PORT + 10 * n, log_path)
     finally:
