@@ -1,4 +1,5 @@
-"""`rssiloc mavlink dialect [--install-pymavlink]`: the rssiloc dialect for stock MAVLink tools.
+"""`rssiloc mavlink dialect [--install-pymavlink]`: the rssiloc dialect for stock MAVLink tools;
+`rssiloc mavlink fence --mavlink CONN --fence FILE`: the fence as the autopilot's own geofence (fence_upload.py).
 
 Without a flag it prints where the dialect XML and this package's generated module are. With --install-pymavlink it
 copies `rssiloc.xml` into the importable pymavlink's `dialects/v20/` and generates `rssiloc.py` there (mavgen, wire
@@ -26,7 +27,7 @@ from rssiloc.services.runtime.service import arg_error, one_line_errors
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="rssiloc mavlink", description=__doc__.split("\n\n")[0], allow_abbrev=False)
-    sub = p.add_subparsers(dest="what", required=True, metavar="dialect")
+    sub = p.add_subparsers(dest="what", required=True, metavar="dialect|fence")
     d = sub.add_parser("dialect", allow_abbrev=False,  # an abbreviated flag must not write into pymavlink
                        help="where the rssiloc dialect is; --install-pymavlink for stock tools")
     d.add_argument("--install-pymavlink", action="store_true",
@@ -37,7 +38,53 @@ def build_parser() -> argparse.ArgumentParser:
                         "dialects/v20, or that environment's python), e.g. MAVProxy's")
     d.add_argument("--json", action="store_true", help="print the paths as one JSON object")
     one_line_errors(d)
+    f = sub.add_parser("fence", allow_abbrev=False,
+                       help="push a fence file to the autopilot's own geofence, read it back, enable it")
+    f.add_argument("--mavlink", required=True, metavar="CONN", help="the autopilot's link (tcp:, udpin:, DEVICE)")
+    f.add_argument("--fence", required=True, metavar="FILE", help="the fence (GeoJSON, .plan, .poly/.fen, KML/KMZ)")
+    f.add_argument("--action", type=int, default=1, choices=range(0, 8), metavar="N",
+                   help="FENCE_ACTION on a breach (ArduPilot: 1 RTL, the default; 2 land; 0 report only)")
+    f.add_argument("--no-enable", action="store_true", help="upload and read back only; leave FENCE_* as they are")
+    f.add_argument("--timeout-s", type=float, default=5.0, help="wait for each answer this long (default 5)")
+    f.add_argument("--json", action="store_true", help="print what was pushed and read back as one JSON object")
+    one_line_errors(f)
     return one_line_errors(p)
+
+
+def push_fence(args: argparse.Namespace) -> int:
+    """`rssiloc mavlink fence`: upload, read back and compare, enable; exit 1 if the autopilot refused or differs."""
+    from pymavlink import mavutil
+
+    from rssiloc.services.runtime.fence import FenceError, load_fence
+    from rssiloc.services.runtime.fence_items import fence_items
+    from rssiloc.services.runtime.fence_upload import FenceLink, FenceUploadError
+
+    try:
+        items = fence_items(load_fence(args.fence))
+    except FenceError as exc:
+        return arg_error("rssiloc mavlink fence", str(exc))
+    m = mavutil.mavlink_connection(args.mavlink, source_system=255, source_component=190)
+    try:
+        hb = m.wait_heartbeat(timeout=max(args.timeout_s, 10.0))
+        if hb is None:
+            print(f"rssiloc mavlink fence: no HEARTBEAT on {args.mavlink}", file=sys.stderr)
+            return 1
+        link = FenceLink(m, hb.get_srcSystem(), hb.get_srcComponent(), args.timeout_s)
+        link.upload(items)
+        back = link.download()
+        params = {} if args.no_enable else link.enable(args.action)
+    except FenceUploadError as exc:
+        print(f"rssiloc mavlink fence: {exc}", file=sys.stderr)
+        return 1
+    finally:
+        m.close()
+    same = back == items
+    if args.json:
+        print(json.dumps({"pushed": len(items), "read_back": len(back), "equal": same, "params": params}))
+    else:
+        print(f"pushed {len(items)} fence vertices, read back {len(back)}: {'equal' if same else 'DIFFERENT'}"
+              + "".join(f"; {k} {v:g}" for k, v in params.items()))
+    return 0 if same else 1
 
 
 def install_pymavlink(target: Path | None = None) -> tuple[Path, Path]:
@@ -69,6 +116,8 @@ def dialects_dir(path: Path) -> Path:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    if args.what == "fence":
+        return push_fence(args)
     if args.into is not None and not args.install_pymavlink:
         return arg_error("rssiloc mavlink dialect", "--into needs --install-pymavlink")
     if not args.install_pymavlink:

@@ -1,0 +1,109 @@
+"""Push a fence to the autopilot and read it back (`rssiloc mavlink fence`): the MAVLink mission protocol with
+mission_type FENCE (MISSION_COUNT, then MISSION_ITEM_INT for each MISSION_REQUEST(_INT), then MISSION_ACK; read back
+with MISSION_REQUEST_LIST), then FENCE_TYPE (polygon bit added), FENCE_ACTION and FENCE_ENABLE set by PARAM_SET and
+confirmed by PARAM_VALUE. Items are fence_items.py's. Every wait has a bound; a refusal is a FenceUploadError naming
+what the autopilot answered.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+from rssiloc.services.runtime.fence_items import FENCE_TYPE_POLYGON, MAV_FRAME_GLOBAL, MAV_MISSION_TYPE_FENCE, FenceItem
+
+MAV_MISSION_ACCEPTED = 0
+MAV_PARAM_TYPE_INT8 = 2
+RETRIES = 5  # a request or PARAM_SET sent again this many times before giving up (a lossy link)
+
+
+class FenceUploadError(RuntimeError):
+    """The autopilot refused or did not answer: one line saying which step and what it said."""
+
+
+class FenceLink:
+    """The autopilot at (`sysid`, `compid`) on a pymavlink connection `m` (its `mav` encoder is ours)."""
+
+    def __init__(self, m: Any, sysid: int, compid: int, timeout_s: float = 5.0) -> None:
+        self.m, self.target, self.timeout_s = m, (sysid, compid), timeout_s
+
+    def _recv(self, kinds: tuple[str, ...], timeout_s: float) -> Any | None:
+        end = time.monotonic() + timeout_s
+        while (left := end - time.monotonic()) > 0:
+            msg = self.m.recv_match(type=list(kinds), blocking=True, timeout=min(left, 0.5))
+            if msg is not None and msg.get_srcSystem() == self.target[0]:
+                return msg
+        return None
+
+    def upload(self, items: list[FenceItem]) -> None:
+        sysid, compid = self.target
+        self.m.mav.mission_count_send(sysid, compid, len(items), MAV_MISSION_TYPE_FENCE)
+        sent_any = False
+        while True:
+            msg = self._recv(("MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"), self.timeout_s)
+            if msg is None:
+                raise FenceUploadError(f"no answer to the fence's {'items' if sent_any else 'MISSION_COUNT'} "
+                                       f"in {self.timeout_s} s")
+            if msg.get_type() == "MISSION_ACK":
+                if getattr(msg, "mission_type", MAV_MISSION_TYPE_FENCE) != MAV_MISSION_TYPE_FENCE:
+                    continue
+                if msg.type != MAV_MISSION_ACCEPTED:
+                    raise FenceUploadError(f"the autopilot refused the fence: MISSION_ACK type {msg.type}")
+                return
+            if getattr(msg, "mission_type", MAV_MISSION_TYPE_FENCE) != MAV_MISSION_TYPE_FENCE:
+                continue
+            seq = int(msg.seq)
+            if not 0 <= seq < len(items):
+                raise FenceUploadError(f"the autopilot asked for item {seq} of {len(items)}")
+            it = items[seq]
+            self.m.mav.mission_item_int_send(sysid, compid, seq, MAV_FRAME_GLOBAL, it.command, 0, 0,
+                                             float(it.vertices), 0.0, 0.0, 0.0, it.lat_e7, it.lon_e7, 0.0,
+                                             MAV_MISSION_TYPE_FENCE)
+            sent_any = True
+
+    def download(self) -> list[FenceItem]:
+        sysid, compid = self.target
+        for _ in range(RETRIES):
+            self.m.mav.mission_request_list_send(sysid, compid, MAV_MISSION_TYPE_FENCE)
+            count = self._recv(("MISSION_COUNT",), self.timeout_s)
+            if count is not None and getattr(count, "mission_type", 1) == MAV_MISSION_TYPE_FENCE:
+                break
+        else:
+            raise FenceUploadError("no MISSION_COUNT for the fence read-back")
+        out: list[FenceItem] = []
+        for seq in range(int(count.count)):
+            for _ in range(RETRIES):
+                self.m.mav.mission_request_int_send(sysid, compid, seq, MAV_MISSION_TYPE_FENCE)
+                it = self._recv(("MISSION_ITEM_INT",), self.timeout_s)
+                if it is not None and int(it.seq) == seq:
+                    out.append(FenceItem(int(it.command), round(it.param1), int(it.x), int(it.y)))
+                    break
+            else:
+                raise FenceUploadError(f"fence item {seq} not read back")
+        self.m.mav.mission_ack_send(sysid, compid, MAV_MISSION_ACCEPTED, MAV_MISSION_TYPE_FENCE)
+        return out
+
+    def param(self, name: str) -> float:
+        for _ in range(RETRIES):
+            self.m.mav.param_request_read_send(*self.target, name.encode(), -1)
+            msg = self._recv(("PARAM_VALUE",), self.timeout_s)
+            if msg is not None and msg.param_id.rstrip("\x00") == name:
+                return float(msg.param_value)
+        raise FenceUploadError(f"parameter {name} not read")
+
+    def set_param(self, name: str, value: float) -> float:
+        """PARAM_SET, then the value the autopilot confirms in PARAM_VALUE."""
+        for _ in range(RETRIES):
+            self.m.mav.param_set_send(*self.target, name.encode(), float(value), MAV_PARAM_TYPE_INT8)
+            msg = self._recv(("PARAM_VALUE",), self.timeout_s)
+            if msg is not None and msg.param_id.rstrip("\x00") == name:
+                return float(msg.param_value)
+        raise FenceUploadError(f"parameter {name} not confirmed")
+
+    def enable(self, action: int) -> dict[str, float]:
+        """FENCE_TYPE gains the polygon bit (its other bits kept), FENCE_ACTION = action, FENCE_ENABLE = 1; the
+        values the autopilot confirms."""
+        kind = int(self.param("FENCE_TYPE")) | FENCE_TYPE_POLYGON
+        return {"FENCE_TYPE": self.set_param("FENCE_TYPE", kind),
+                "FENCE_ACTION": self.set_param("FENCE_ACTION", action),
+                "FENCE_ENABLE": self.set_param("FENCE_ENABLE", 1)}
