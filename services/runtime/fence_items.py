@@ -20,12 +20,15 @@ FENCE_TYPE_POLYGON = 4  # FENCE_TYPE bit (1 max altitude, 2 circle, 4 polygon, 8
 
 @dataclass(frozen=True)
 class FenceItem:
-    """One vertex: the command (INCLUSION/EXCLUSION), its polygon's vertex count, lat/lon in degE7."""
+    """One vertex: the command (INCLUSION/EXCLUSION), its polygon's vertex count, lat/lon in degE7. (As a mission
+    item: param1 = vertices, z = 0, frame MAV_FRAME_GLOBAL.)"""
 
     command: int
     vertices: int
     lat_e7: int
     lon_e7: int
+    z: float = 0.0
+    frame: int = MAV_FRAME_GLOBAL
 
 
 def fence_items(fence: Fence) -> list[FenceItem]:

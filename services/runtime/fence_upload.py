@@ -10,7 +10,7 @@ from __future__ import annotations
 import time
 from typing import Any
 
-from rssiloc.services.runtime.fence_items import FENCE_TYPE_POLYGON, MAV_FRAME_GLOBAL, MAV_MISSION_TYPE_FENCE, FenceItem
+from rssiloc.services.runtime.fence_items import FENCE_TYPE_POLYGON, MAV_MISSION_TYPE_FENCE, FenceItem
 
 MAV_MISSION_ACCEPTED = 0
 MAV_PARAM_TYPE_INT8 = 2
@@ -35,9 +35,11 @@ class FenceLink:
                 return msg
         return None
 
-    def upload(self, items: list[FenceItem]) -> None:
+    def upload(self, items: list[FenceItem], mission_type: int = MAV_MISSION_TYPE_FENCE) -> None:
+        """Items as MISSION_ITEM_INT (param1 = `vertices`, x/y degE7, z, frame) of `mission_type` (a fence by
+        default; 0 = a mission, whose item 0 ArduPilot takes as home)."""
         sysid, compid = self.target
-        self.m.mav.mission_count_send(sysid, compid, len(items), MAV_MISSION_TYPE_FENCE)
+        self.m.mav.mission_count_send(sysid, compid, len(items), mission_type)
         sent_any = False
         while True:
             msg = self._recv(("MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"), self.timeout_s)
@@ -45,20 +47,20 @@ class FenceLink:
                 raise FenceUploadError(f"no answer to the fence's {'items' if sent_any else 'MISSION_COUNT'} "
                                        f"in {self.timeout_s} s")
             if msg.get_type() == "MISSION_ACK":
-                if getattr(msg, "mission_type", MAV_MISSION_TYPE_FENCE) != MAV_MISSION_TYPE_FENCE:
+                if getattr(msg, "mission_type", mission_type) != mission_type:
                     continue
                 if msg.type != MAV_MISSION_ACCEPTED:
-                    raise FenceUploadError(f"the autopilot refused the fence: MISSION_ACK type {msg.type}")
+                    raise FenceUploadError(f"the autopilot refused the upload: MISSION_ACK type {msg.type}")
                 return
-            if getattr(msg, "mission_type", MAV_MISSION_TYPE_FENCE) != MAV_MISSION_TYPE_FENCE:
+            if getattr(msg, "mission_type", mission_type) != mission_type:
                 continue
             seq = int(msg.seq)
             if not 0 <= seq < len(items):
                 raise FenceUploadError(f"the autopilot asked for item {seq} of {len(items)}")
             it = items[seq]
-            self.m.mav.mission_item_int_send(sysid, compid, seq, MAV_FRAME_GLOBAL, it.command, 0, 0,
-                                             float(it.vertices), 0.0, 0.0, 0.0, it.lat_e7, it.lon_e7, 0.0,
-                                             MAV_MISSION_TYPE_FENCE)
+            self.m.mav.mission_item_int_send(sysid, compid, seq, it.frame, it.command, 0, 1,
+                                             float(it.vertices), 0.0, 0.0, 0.0, it.lat_e7, it.lon_e7, float(it.z),
+                                             mission_type)
             sent_any = True
 
     def download(self) -> list[FenceItem]:
