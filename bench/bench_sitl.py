@@ -23,6 +23,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -35,48 +36,57 @@ from tests.support.sitl_flight import NS, SitlFlight, fly_sitl
 MARKS_S = (180.0, 600.0)
 
 
-def score(f: SitlFlight) -> dict[str, object]:
-    """The flight's figures (module docstring), JSON-ready."""
+def score(f: SitlFlight) -> list[dict[str, Any]]:
+    """The flight's figures (module docstring) per target transmitter, JSON-ready."""
     assert f.truth is not None
-    tx = next(t for t in f.truth.transmitters if t.role == "target")
-    ml = [e for e in f.estimates if e.channel == tx.channel]
-    row: dict[str, object] = {"strategy": f.strategy, "seed": f.seed, "world": f.world or "none",
-                              "commands": len(f.commands), "wall_s": round(f.wall_s, 1),
-                              "not_accepted": sum(a.result != "accepted" for a in f.acks),
-                              "breaches": int(getattr(f.fence_status, "breach_count", 0) or 0)}
-    for mark in MARKS_S:
-        upto = [e for e in ml if e.t_ns <= f.airborne_ns + int(mark * NS)]
-        if not upto:
-            row[f"err_{mark:.0f}"], row[f"cov_{mark:.0f}"] = math.inf, False
-            continue
-        e = upto[-1]
-        err = float(haversine_m(e.lat, e.lon, tx.lat, tx.lon))
-        row[f"err_{mark:.0f}"] = round(err, 1)
-        row[f"cov_{mark:.0f}"] = bool(err <= (e.radius95_m if e.radius95_m is not None else math.inf))
-    return row
+    rows: list[dict[str, Any]] = []
+    for tx in (t for t in f.truth.transmitters if t.role == "target"):
+        ml = [e for e in f.estimates if e.channel == tx.channel]
+        row: dict[str, Any] = {"scenario": f.scenario, "strategy": f.strategy, "seed": f.seed,
+                                  "world": f.world or "none", "channel": tx.channel, "commands": len(f.commands),
+                                  "wall_s": round(f.wall_s, 1),
+                                  "not_accepted": sum(a.result != "accepted" for a in f.acks),
+                                  "refusals": sorted({f"{a.result}: {a.detail or ''}"[:80] for a in f.acks
+                                                      if a.result != "accepted"})[:5],
+                                  "breaches": int(getattr(f.fence_status, "breach_count", 0) or 0)}
+        for mark in MARKS_S:
+            upto = [e for e in ml if e.t_ns <= f.airborne_ns + int(mark * NS)]
+            if not upto:
+                row[f"err_{mark:.0f}"], row[f"cov_{mark:.0f}"] = math.inf, False
+                continue
+            e = upto[-1]
+            err = float(haversine_m(e.lat, e.lon, tx.lat, tx.lon))
+            row[f"err_{mark:.0f}"] = round(err, 1)
+            row[f"cov_{mark:.0f}"] = bool(err <= (e.radius95_m if e.radius95_m is not None else math.inf))
+        rows.append(row)
+    return rows
 
 
-def summarise(rows: list[dict[str, object]]) -> None:
-    print("| world | strategy | flights | median err 3 / 10 min m | p90 10 min | 95% coverage 3 / 10 min | commands "
+def per_flight(rows: list[dict[str, Any]], key: str) -> int:
+    """A flight's count (not a target's) summed over the flights the rows come from."""
+    return sum({(r["seed"], r["world"], r["strategy"]): int(r[key]) for r in rows}.values())
+
+
+def summarise(rows: list[dict[str, Any]]) -> None:
+    print("| world | strategy | targets | median err 3 / 10 min m | p90 10 min | 95% coverage 3 / 10 min | commands "
           "not accepted | fence breaches | wall s per flight |")
     print("|---|---|---|---|---|---|---|---|---|")
-    for world in sorted({str(r["world"]) for r in rows}):
-        for st in sorted({str(r["strategy"]) for r in rows}):
+    for world in sorted({r["world"] for r in rows}):
+        for st in sorted({r["strategy"] for r in rows}):
             rs = [r for r in rows if r["world"] == world and r["strategy"] == st]
             if not rs:
                 continue
-            e3 = np.array([float(r["err_180"]) for r in rs])  # type: ignore[arg-type]
-            e10 = np.array([float(r["err_600"]) for r in rs])  # type: ignore[arg-type]
+            e3, e10 = (np.array([float(r[k]) for r in rs]) for k in ("err_180", "err_600"))
             print(f"| {world} | {st} | {len(rs)} | {np.median(e3):.0f} / {np.median(e10):.0f} | "
                   f"{np.quantile(e10, 0.9):.0f} | {np.mean([r['cov_180'] for r in rs]):.2f} / "
-                  f"{np.mean([r['cov_600'] for r in rs]):.2f} | {sum(int(r['not_accepted']) for r in rs)} | "  # type: ignore[call-overload]
-                  f"{sum(int(r['breaches']) for r in rs)} | {np.mean([float(r['wall_s']) for r in rs]):.0f} |")  # type: ignore[call-overload, arg-type]
-        info = {r["seed"]: float(r["err_600"]) for r in rows if r["world"] == world and r["strategy"] == "info"}  # type: ignore[arg-type]
-        lawn = {r["seed"]: float(r["err_600"]) for r in rows if r["world"] == world and r["strategy"] == "lawnmower"}  # type: ignore[arg-type]
-        paired = [info[s] / max(lawn[s], 1e-9) for s in info if s in lawn]
+                  f"{np.mean([r['cov_600'] for r in rs]):.2f} | {per_flight(rs, 'not_accepted')} | "
+                  f"{per_flight(rs, 'breaches')} | {np.mean([float(r['wall_s']) for r in rs]):.0f} |")
+        by = {st: {(r["seed"], r.get("channel")): float(r["err_600"]) for r in rows
+                   if r["world"] == world and r["strategy"] == st} for st in ("info", "lawnmower")}
+        paired = [e / max(by["lawnmower"][k], 1e-9) for k, e in by["info"].items() if k in by["lawnmower"]]
         if paired:
             p = np.array(paired)
-            print(f"\n{world}: info / lawnmower at 10 min, paired over {len(p)} seeds: median {np.median(p):.2f}, "
+            print(f"\n{world}: info / lawnmower at 10 min, paired over {len(p)} targets: median {np.median(p):.2f}, "
                   f"worse than 1.25x on {np.mean(p > 1.25):.0%}\n")
 
 
@@ -88,12 +98,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--strategies", default="info,lawnmower")
     p.add_argument("--budget-s", type=float, default=600.0)
     p.add_argument("--speedup", type=float, default=5.0)
+    p.add_argument("--scenario", choices=("afar", "gtu-sim"), default="afar",
+                   help="afar on ArduCopter (default) or gtu-sim on ArduPlane")
     p.add_argument("--save", type=Path, default=None, help="append each flight's row to this JSON-lines file")
     args = p.parse_args(argv)
     if not os.access(sitl_dir() / "arducopter", os.X_OK):
         print(f"bench_sitl: ArduPilot SITL not found at {sitl_dir() / 'arducopter'} (RSSILOC_SITL): nothing measured")
         return SKIPPED
-    rows: list[dict[str, object]] = []
+    rows: list[dict[str, Any]] = []
     t0 = time.monotonic()
     for seed in range(args.seeds):
         for world in args.worlds.split(","):
@@ -103,22 +115,24 @@ def main(argv: list[str] | None = None) -> int:
                     try:
                         f = fly_sitl(bus, Path(tmp), st, seed, None if world == "none" else world,
                                      budget_s=args.budget_s, speedup=args.speedup,
-                                     wall_limit_s=args.budget_s / args.speedup * 3 + 60)
-                        row = score(f)
+                                     wall_limit_s=args.budget_s / args.speedup * 3 + 60, scenario=args.scenario)
+                        got = score(f)
                     except AssertionError as exc:
-                        row = {"strategy": st, "seed": seed, "world": world, "failed": str(exc)[:500]}
+                        got = [{"strategy": st, "seed": seed, "world": world, "failed": str(exc)[:500]}]
                     finally:
                         bus.close()
-                rows.append(row)
-                print(json.dumps(row), file=sys.stderr, flush=True)
-                if args.save:
-                    with open(args.save, "a") as out:
-                        out.write(json.dumps(row) + "\n")
+                rows += got
+                for row in got:
+                    print(json.dumps(row), file=sys.stderr, flush=True)
+                    if args.save:
+                        with open(args.save, "a") as out:
+                            out.write(json.dumps(row) + "\n")
     done = [r for r in rows if "failed" not in r]
-    print(f"afar on ArduCopter SITL at speedup {args.speedup:g}, {args.seeds} seeds, {args.budget_s:.0f} s after "
-          f"take-off; {len(rows) - len(done)} of {len(rows)} flights failed to fly\n")
+    autopilot = "ArduPlane" if args.scenario == "gtu-sim" else "ArduCopter"
+    print(f"{args.scenario} on {autopilot} SITL at speedup {args.speedup:g}, {args.seeds} seeds, "
+          f"{args.budget_s:.0f} s after take-off; {len(rows) - len(done)} of {len(rows)} rows failed to fly\n")
     summarise(done)
-    print(f"{len(rows)} flights in {time.monotonic() - t0:.0f} s wall")
+    print(f"{len(rows)} rows (targets x flights) in {time.monotonic() - t0:.0f} s wall")
     return 0
 
 

@@ -13,7 +13,7 @@ from typing import Any
 from rssiloc.services.runtime.fence_items import FENCE_TYPE_POLYGON, MAV_MISSION_TYPE_FENCE, FenceItem
 
 MAV_MISSION_ACCEPTED = 0
-MAV_PARAM_TYPE_INT8 = 2
+MAV_PARAM_TYPE_REAL32 = 9  # ArduPilot stores each parameter in its own type whatever is sent
 RETRIES = 5  # a request or PARAM_SET sent again this many times before giving up (a lossy link)
 
 
@@ -27,13 +27,18 @@ class FenceLink:
     def __init__(self, m: Any, sysid: int, compid: int, timeout_s: float = 5.0) -> None:
         self.m, self.target, self.timeout_s = m, (sysid, compid), timeout_s
 
-    def _recv(self, kinds: tuple[str, ...], timeout_s: float) -> Any | None:
+    def _recv(self, kinds: tuple[str, ...], timeout_s: float, match: Any = None) -> Any | None:
+        """The next message of `kinds` from the autopilot (and `match(msg)`, when given) within timeout_s."""
         end = time.monotonic() + timeout_s
         while (left := end - time.monotonic()) > 0:
             msg = self.m.recv_match(type=list(kinds), blocking=True, timeout=min(left, 0.5))
-            if msg is not None and msg.get_srcSystem() == self.target[0]:
+            if msg is not None and msg.get_srcSystem() == self.target[0] and (match is None or match(msg)):
                 return msg
         return None
+
+    def _param_value(self, name: str) -> Any | None:
+        # ArduPilot sends other PARAM_VALUEs unasked (a barometer's ground pressure at start-up): wait for ours
+        return self._recv(("PARAM_VALUE",), self.timeout_s, lambda m: m.param_id.rstrip("\x00") == name)
 
     def upload(self, items: list[FenceItem], mission_type: int = MAV_MISSION_TYPE_FENCE) -> None:
         """Items as MISSION_ITEM_INT (param1 = `vertices`, x/y degE7, z, frame) of `mission_type` (a fence by
@@ -88,17 +93,17 @@ class FenceLink:
     def param(self, name: str) -> float:
         for _ in range(RETRIES):
             self.m.mav.param_request_read_send(*self.target, name.encode(), -1)
-            msg = self._recv(("PARAM_VALUE",), self.timeout_s)
-            if msg is not None and msg.param_id.rstrip("\x00") == name:
+            msg = self._param_value(name)
+            if msg is not None:
                 return float(msg.param_value)
         raise FenceUploadError(f"parameter {name} not read")
 
     def set_param(self, name: str, value: float) -> float:
         """PARAM_SET, then the value the autopilot confirms in PARAM_VALUE."""
         for _ in range(RETRIES):
-            self.m.mav.param_set_send(*self.target, name.encode(), float(value), MAV_PARAM_TYPE_INT8)
-            msg = self._recv(("PARAM_VALUE",), self.timeout_s)
-            if msg is not None and msg.param_id.rstrip("\x00") == name:
+            self.m.mav.param_set_send(*self.target, name.encode(), float(value), MAV_PARAM_TYPE_REAL32)
+            msg = self._param_value(name)
+            if msg is not None:
                 return float(msg.param_value)
         raise FenceUploadError(f"parameter {name} not confirmed")
 

@@ -37,7 +37,7 @@ from tests.support.sitl_pilot import Pilot
 
 V = "v1"
 NS = 10**9
-ALT_M = 40.0
+SETUP = {"afar": ("arducopter", "multirotor", 40.0), "gtu-sim": ("arduplane", "fixed-wing", 100.0)}
 MAV_CMD_NAV_WAYPOINT = 16
 MAV_FRAME_GLOBAL_RELATIVE_ALT = 3
 
@@ -47,6 +47,7 @@ class SitlFlight:
     strategy: str
     seed: int
     world: str | None
+    scenario: str = "afar"
     airborne_ns: int = 0  # source time of the first sample at >= 90% of the search altitude
     loiter_ns: int | None = None  # the first AutopilotState in LOITER after the pilot's switch
     truth: SimTruth | None = None
@@ -60,9 +61,9 @@ class SitlFlight:
     wall_s: float = 0.0
 
 
-def survey_mission(scenario: Any) -> list[FenceItem]:
-    """The scenario's survey legs as an ArduCopter mission: item 0 home (ArduPilot overwrites it), then one
-    NAV_WAYPOINT per waypoint at ALT_M above home."""
+def survey_mission(scenario: Any, alt_m: float) -> list[FenceItem]:
+    """The scenario's survey legs as an ArduPilot mission: item 0 home (ArduPilot overwrites it), then one
+    NAV_WAYPOINT per waypoint at alt_m above home."""
     from rssiloc.services.runtime.geo import LocalFrame
 
     frame = LocalFrame(scenario.home[0], scenario.home[1])
@@ -70,18 +71,21 @@ def survey_mission(scenario: Any) -> list[FenceItem]:
     lat, lon = frame.to_geodetic([p[0] for p in pts], [p[1] for p in pts])
     home = FenceItem(MAV_CMD_NAV_WAYPOINT, 0, round(scenario.home[0] * 1e7), round(scenario.home[1] * 1e7), 0.0,
                      MAV_FRAME_GLOBAL_RELATIVE_ALT)
-    return [home, *(FenceItem(MAV_CMD_NAV_WAYPOINT, 0, round(a * 1e7), round(o * 1e7), ALT_M,
+    return [home, *(FenceItem(MAV_CMD_NAV_WAYPOINT, 0, round(a * 1e7), round(o * 1e7), alt_m,
                               MAV_FRAME_GLOBAL_RELATIVE_ALT) for a, o in zip(lat, lon, strict=True))]
 
 
 def fly_sitl(bus: LocalBus, tmp: Path, strategy: str = "info", seed: int = 0, world: str | None = None,
-             budget_s: float = 300.0, speedup: float = 5.0, wall_limit_s: float = 600.0) -> SitlFlight:
-    """Fly `budget_s` of source time after take-off (module docstring); AssertionError with the logs when a piece
-    does not come up."""
+             budget_s: float = 300.0, speedup: float = 5.0, wall_limit_s: float = 600.0,
+             scenario: str = "afar") -> SitlFlight:
+    """Fly `budget_s` of source time after take-off (module docstring) on `scenario`'s box (SETUP: afar on
+    ArduCopter, gtu-sim on ArduPlane); AssertionError with the logs when a piece does not come up."""
     t_wall = time.monotonic()
-    sc = build("afar", seed, world)
-    rec = SitlFlight(strategy, seed, world)
-    fence_path = tmp / "afar.geojson"
+    vehicle, airframe, alt_m = SETUP[scenario]
+    sc = build(scenario, seed, world)
+    rec = SitlFlight(strategy, seed, world, scenario)
+    channels = ",".join(str(link.channel) for link in sc.targets)
+    fence_path = tmp / "fence.geojson"
     fence_path.write_text(json.dumps(fence_geojson(sc)))
     port = free_port(socket.SOCK_DGRAM)
     me = Bus(bus.session)
@@ -98,35 +102,36 @@ def fly_sitl(bus: LocalBus, tmp: Path, strategy: str = "info", seed: int = 0, wo
     home = f"{sc.home[0]},{sc.home[1]},{sc.home[2]},0"
     planned = strategy != "lawnmower"
     procs: dict[str, Any] = {}
-    with sitl(tmp / "sitl", home=home, serial1=f"udpclient:127.0.0.1:{port}", speedup=speedup) as ap:
-        pilot = Pilot(ap.port)  # SITL runs once SERIAL0 has a client
+    with sitl(tmp / "sitl", vehicle, home=home, serial1=f"udpclient:127.0.0.1:{port}", speedup=speedup) as ap:
+        pilot = Pilot(ap.port, plane=vehicle == "arduplane")  # SITL runs once SERIAL0 has a client
         try:
-            commanding = ["--accept-commands", "--fence", str(fence_path), "--alt-min-m", str(ALT_M),
-                          "--alt-max-m", str(ALT_M), "--command-key", str(key_file)] if planned else []
+            commanding = ["--accept-commands", "--fence", str(fence_path), "--alt-min-m", str(alt_m),
+                          "--alt-max-m", str(alt_m), "--airframe", airframe, "--command-key",
+                          str(key_file)] if planned else []
             procs["ingest"] = bus.start("ingest", "rssiloc.services.ingest", "--mavlink", f"udpin:127.0.0.1:{port}",
                                         *commanding)
             procs["simulator"] = bus.start(
-                "simulator", "rssiloc.services.simulator", "--scenario", "afar", "--seed", str(seed),
+                "simulator", "rssiloc.services.simulator", "--scenario", scenario, "--seed", str(seed),
                 *(["--world", world] if world else []), "--follow", f"tcp:127.0.0.1:{ap.serial2}",
                 "--follow-out", f"udpout:127.0.0.1:{port}", "--truth", str(tmp / "truth.json"))
             procs["estimator"] = bus.start("estimator", "rssiloc.services.estimator", "--site", "onboard",
-                                           "--vehicle", V, "--every", "5", "--channels", "0")
+                                           "--vehicle", V, "--every", "5", "--channels", channels)
             if planned:
                 procs["planner"] = bus.start(
                     "planner", "rssiloc.services.planner", "--vehicle", V, "--fence", str(fence_path), "--airframe",
-                    "multirotor", "--alt-m", str(ALT_M), "--engage", "--command-key", str(key_file),
+                    airframe, "--alt-m", str(alt_m), "--engage", "--command-key", str(key_file),
                     "--time-budget-s", str(budget_s), "--strategy", strategy)
             for name in procs:
                 bus.wait_alive(name, proc=procs[name])
             if not planned:
-                FenceLink(pilot.m, *pilot.target).upload(survey_mission(sc), mission_type=0)
-            pilot.arm_and_take_off(ALT_M)
+                FenceLink(pilot.m, *pilot.target).upload(survey_mission(sc, alt_m), mission_type=0)
+            pilot.arm_and_take_off(alt_m)
             if not planned:
                 pilot.set_mode("AUTO")
 
             def airborne() -> int | None:
                 with samples.cond:
-                    return next((s.t_ns for _k, s in samples.items if s.rel_alt_m >= 0.9 * ALT_M), None)
+                    return next((s.t_ns for _k, s in samples.items if s.rel_alt_m >= 0.9 * alt_m), None)
 
             def newest_ns() -> int:
                 with samples.cond:

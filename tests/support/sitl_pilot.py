@@ -13,10 +13,13 @@ from pymavlink import mavutil
 
 GCS_SYSID, GCS_COMPID = 255, 190
 COPTER_MODES = {"STABILIZE": 0, "AUTO": 3, "GUIDED": 4, "LOITER": 5, "RTL": 6, "LAND": 9, "BRAKE": 17}
+PLANE_MODES = {"MANUAL": 0, "FBWA": 5, "AUTO": 10, "RTL": 11, "LOITER": 12, "TAKEOFF": 13, "GUIDED": 15}
 
 
 class Pilot:
-    def __init__(self, port: int, timeout_s: float = 60.0) -> None:
+    def __init__(self, port: int, timeout_s: float = 60.0, plane: bool = False) -> None:
+        self.plane = plane
+        self.modes = PLANE_MODES if plane else COPTER_MODES
         self.m = mavutil.mavlink_connection(f"tcp:127.0.0.1:{port}", source_system=GCS_SYSID,
                                             source_component=GCS_COMPID, autoreconnect=True)
         self.texts: deque[str] = deque(maxlen=50)
@@ -85,7 +88,7 @@ class Pilot:
 
     def set_mode(self, name: str, timeout_s: float = 20.0) -> None:
         """MAV_CMD_DO_SET_MODE, asked again each second until the HEARTBEAT shows the mode."""
-        number = COPTER_MODES[name]
+        number = self.modes[name]
         end = time.monotonic() + timeout_s
         while self.mode != number:
             if time.monotonic() > end:
@@ -94,6 +97,28 @@ class Pilot:
             self._pause(1.0, lambda: self.mode == number)
 
     def arm_and_take_off(self, alt_m: float, timeout_s: float = 120.0) -> None:
+        """Copter: see arm_and_take_off_copter; plane: TAKEOFF mode to alt_m (TKOFF_ALT), armed, then GUIDED."""
+        if self.plane:
+            self.plane_take_off(alt_m, timeout_s)
+        else:
+            self.copter_take_off(alt_m, timeout_s)
+
+    def plane_take_off(self, alt_m: float, timeout_s: float) -> None:
+        """ArduPlane's TAKEOFF mode climbs out to TKOFF_ALT on its own and loiters; then GUIDED."""
+        from rssiloc.services.runtime.fence_upload import FenceLink
+
+        FenceLink(self.m, *self.target).set_param("TKOFF_ALT", alt_m)
+        end = time.monotonic() + timeout_s
+        self.set_mode("TAKEOFF", timeout_s)
+        while not self.armed:
+            if time.monotonic() > end:
+                raise AssertionError(f"SITL plane would not arm in {timeout_s} s; ArduPilot said {list(self.texts)}")
+            if self.command(400, 1.0) != 0:
+                self._pause(1.0)
+        self.until(lambda: self.rel_alt_m >= 0.9 * alt_m, max(1.0, end - time.monotonic()), f"{alt_m} m")
+        self.set_mode("GUIDED", timeout_s)
+
+    def copter_take_off(self, alt_m: float, timeout_s: float = 120.0) -> None:
         """Arm (asked again while ArduPilot refuses: GPS and EKF not ready yet), GUIDED, take off to alt_m. Asked
         in that order because ArduPilot re-reads its mode switch until the EKF settles (a GUIDED set earlier was
         seen reverting to STABILIZE) and disarms a copter that has not taken off within DISARM_DELAY."""

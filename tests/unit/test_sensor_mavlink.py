@@ -66,10 +66,18 @@ def test_sensor_hears_the_autopilot_and_ingest_reads_its_scans() -> None:
 
         scan = Scan(T0_US * 1000 + 10**9, (-71.5, None, -88.0, None, None, None, None, -20.25), 4)
         side.send_scan(scan, None)
-        buf, _ = autopilot.recvfrom(1000)
-        assert buf[5:7] == bytes([SYSID, mod.MAV_COMP_ID_ONBOARD_COMPUTER])
-        decoder = Decoder(Counters(logging.getLogger("ingest")))
         parser = mod.MAVLink(None)
+        asked = []  # before the scan: the side asks the autopilot for what has not arrived (ATTITUDE here)
+        while True:
+            buf, _ = autopilot.recvfrom(1000)
+            assert buf[5:7] == bytes([SYSID, mod.MAV_COMP_ID_ONBOARD_COMPUTER])
+            msg = parser.decode(bytearray(buf))
+            if msg.get_type() == "RSSI_SCAN":
+                break
+            assert msg.get_type() == "COMMAND_LONG" and msg.command == 511, msg  # SET_MESSAGE_INTERVAL
+            asked.append(int(msg.param1))
+        assert 30 in asked  # ATTITUDE never arrived: asked for
+        decoder = Decoder(Counters(logging.getLogger("ingest")))
         outs = []
         for raw in [*stream, buf]:
             outs += decoder.on_message(parser.decode(bytearray(raw)))
