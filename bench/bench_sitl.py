@@ -7,7 +7,8 @@ the real ArduCopter, the radio world following it (tests/support/sitl_flight.py:
 The planner flies `rssiloc planner --engage` through `ingest --accept-commands`; the lawnmower is the afar survey
 uploaded as a mission and flown in AUTO (ingest never commands). Per flight: the ml estimate's error at 3 and 10
 minutes after take-off (the first sample at 90% of the search altitude), the truth inside its 95% circle at both
-marks, commands sent and answered other than accepted, FENCE_STATUS breaches, and the wall time. The same seeds on
+marks, commands refused by ArduPilot (a rejected or unanswered go-to) and those ingest's gate did not send (each
+with its reason in the saved rows), FENCE_STATUS breaches, and the wall time. The same seeds on
 the project's own simulator: `bench_search --scenarios afar --worlds ... --strategies info,lawnmower` (the gap
 between the two is our model of the autopilot against the real one). Without the SITL binary it says so and exits
 bench.SKIPPED (3).
@@ -46,6 +47,7 @@ def score(f: SitlFlight) -> list[dict[str, Any]]:
                                   "world": f.world or "none", "channel": tx.channel, "commands": len(f.commands),
                                   "wall_s": round(f.wall_s, 1),
                                   "not_accepted": sum(a.result != "accepted" for a in f.acks),
+                                  "autopilot_refused": sum(a.result in ("rejected", "timeout") for a in f.acks),
                                   "refusals": sorted({f"{a.result}: {a.detail or ''}"[:80] for a in f.acks
                                                       if a.result != "accepted"})[:5],
                                   "breaches": int(getattr(f.fence_status, "breach_count", 0) or 0)}
@@ -79,7 +81,8 @@ def summarise(rows: list[dict[str, Any]]) -> None:
             e3, e10 = (np.array([float(r[k]) for r in rs]) for k in ("err_180", "err_600"))
             print(f"| {world} | {st} | {len(rs)} | {np.median(e3):.0f} / {np.median(e10):.0f} | "
                   f"{np.quantile(e10, 0.9):.0f} | {np.mean([r['cov_180'] for r in rs]):.2f} / "
-                  f"{np.mean([r['cov_600'] for r in rs]):.2f} | {per_flight(rs, 'not_accepted')} | "
+                  f"{np.mean([r['cov_600'] for r in rs]):.2f} | {per_flight(rs, 'autopilot_refused')} / "
+                  f"{per_flight(rs, 'not_accepted') - per_flight(rs, 'autopilot_refused')} | "
                   f"{per_flight(rs, 'breaches')} | {np.mean([float(r['wall_s']) for r in rs]):.0f} |")
         by = {st: {(r["seed"], r.get("channel")): float(r["err_600"]) for r in rows
                    if r["world"] == world and r["strategy"] == st} for st in ("info", "lawnmower")}
