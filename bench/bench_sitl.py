@@ -2,7 +2,7 @@
 the real ArduCopter, the radio world following it (tests/support/sitl_flight.py: every piece a real process).
 
     .venv/bin/python -m bench.bench_sitl [--seeds 10] [--worlds none,two-scale] [--strategies info,lawnmower]
-        [--budget-s 600] [--speedup 5] [--save F]
+        [--budget-s 600] [--speedup 5] [--scenario afar|gtu-sim] [--save F] [--load F]
 
 The planner flies `rssiloc planner --engage` through `ingest --accept-commands`; the lawnmower is the afar survey
 uploaded as a mission and flown in AUTO (ingest never commands). Per flight: the ml estimate's error at 3 and 10
@@ -35,6 +35,7 @@ from tests.support.sitl import sitl_dir
 from tests.support.sitl_flight import NS, SitlFlight, fly_sitl
 
 MARKS_S = (180.0, 600.0)
+FOUND_R_M = 20.0
 
 
 def score(f: SitlFlight) -> list[dict[str, Any]]:
@@ -51,6 +52,11 @@ def score(f: SitlFlight) -> list[dict[str, Any]]:
                                   "refusals": sorted({f"{a.result}: {a.detail or ''}"[:80] for a in f.acks
                                                       if a.result != "accepted"})[:5],
                                   "breaches": int(getattr(f.fence_status, "breach_count", 0) or 0)}
+        # bench_search's "verified found": the first estimate with radius95 <= 20 m and a true error <= 20 m
+        verified = next(((e.t_ns - f.airborne_ns) / NS for e in ml if (e.radius95_m or math.inf) <= FOUND_R_M
+                         and haversine_m(e.lat, e.lon, tx.lat, tx.lon) <= FOUND_R_M), math.inf)
+        declared = next(((p.t_ns - f.airborne_ns) / NS for p in f.plans if tx.channel in p.found), math.inf)
+        row["verified_found_s"], row["declared_found_s"] = round(verified, 1), round(declared, 1)
         for mark in MARKS_S:
             upto = [e for e in ml if e.t_ns <= f.airborne_ns + int(mark * NS)]
             if not upto:
@@ -66,13 +72,23 @@ def score(f: SitlFlight) -> list[dict[str, Any]]:
 
 def per_flight(rows: list[dict[str, Any]], key: str) -> int:
     """A flight's count (not a target's) summed over the flights the rows come from."""
-    return sum({(r["seed"], r["world"], r["strategy"]): int(r[key]) for r in rows}.values())
+    return sum({(r["seed"], r["world"], r["strategy"]): int(r.get(key, 0)) for r in rows}.values())
+
+
+def found(rows: list[dict[str, Any]]) -> str:
+    """How many targets were verified found by 10 minutes, and their median time."""
+    if any("verified_found_s" not in r for r in rows):
+        return "n/a"  # rows saved before the benchmark recorded it
+    t = [float(r["verified_found_s"]) for r in rows]
+    hit = [v for v in t if v <= MARKS_S[-1]]
+    return f"{len(hit)}/{len(t)}" + (f" ({np.median(hit):.0f} s)" if hit else "")
 
 
 def summarise(rows: list[dict[str, Any]]) -> None:
     print("| world | strategy | targets | median err 3 / 10 min m | p90 10 min | 95% coverage 3 / 10 min | commands "
-          "not accepted | fence breaches | wall s per flight |")
-    print("|---|---|---|---|---|---|---|---|---|")
+          "refused by ArduPilot / not sent by ingest's gate | fence breaches | verified found by 10 min (median s) | "
+          "wall s per flight |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for world in sorted({r["world"] for r in rows}):
         for st in sorted({r["strategy"] for r in rows}):
             rs = [r for r in rows if r["world"] == world and r["strategy"] == st]
@@ -83,7 +99,7 @@ def summarise(rows: list[dict[str, Any]]) -> None:
                   f"{np.quantile(e10, 0.9):.0f} | {np.mean([r['cov_180'] for r in rs]):.2f} / "
                   f"{np.mean([r['cov_600'] for r in rs]):.2f} | {per_flight(rs, 'autopilot_refused')} / "
                   f"{per_flight(rs, 'not_accepted') - per_flight(rs, 'autopilot_refused')} | "
-                  f"{per_flight(rs, 'breaches')} | {np.mean([float(r['wall_s']) for r in rs]):.0f} |")
+                  f"{per_flight(rs, 'breaches')} | {found(rs)} | {np.mean([float(r['wall_s']) for r in rs]):.0f} |")
         by = {st: {(r["seed"], r.get("channel")): float(r["err_600"]) for r in rows
                    if r["world"] == world and r["strategy"] == st} for st in ("info", "lawnmower")}
         paired = [e / max(by["lawnmower"][k], 1e-9) for k, e in by["info"].items() if k in by["lawnmower"]]
@@ -104,7 +120,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--scenario", choices=("afar", "gtu-sim"), default="afar",
                    help="afar on ArduCopter (default) or gtu-sim on ArduPlane")
     p.add_argument("--save", type=Path, default=None, help="append each flight's row to this JSON-lines file")
+    p.add_argument("--load", type=Path, default=None, help="only summarise the rows of an earlier --save")
     args = p.parse_args(argv)
+    if args.load is not None:
+        summarise([r for r in map(json.loads, args.load.read_text().splitlines()) if "failed" not in r])
+        return 0
     if not os.access(sitl_dir() / "arducopter", os.X_OK):
         print(f"bench_sitl: ArduPilot SITL not found at {sitl_dir() / 'arducopter'} (RSSILOC_SITL): nothing measured")
         return SKIPPED
