@@ -5,7 +5,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 export OMP_NUM_THREADS ?= 1
 
-.PHONY: setup demo test lint typecheck unit integration e2e-netns bench schemas clean
+.PHONY: setup demo test check lint typecheck unit integration e2e-netns bench schemas clean
 
 setup: $(STAMP)
 
@@ -23,7 +23,7 @@ demo: setup
 	$(VENV)/bin/rssiloc demo
 
 lint: setup
-	$(VENV)/bin/ruff check --no-cache rssiloc schemas services tests bench setup.py
+	$(VENV)/bin/ruff check --no-cache rssiloc schemas services tests bench scripts setup.py
 	$(VENV)/bin/mypy
 
 typecheck: lint
@@ -41,6 +41,10 @@ test: setup lint
 
 unit: setup
 	$(VENV)/bin/pytest -q tests/unit tests/contract
+
+# the edit loop: lint, types, unit and contract tests on two workers (CONTRIBUTING.md gives its duration)
+check: setup lint
+	$(VENV)/bin/pytest -q -n $(TEST_WORKERS) --durations=5 tests/unit tests/contract
 
 integration: setup
 	$(VENV)/bin/pytest -q -m integration

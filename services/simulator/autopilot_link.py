@@ -65,7 +65,11 @@ class AutopilotLink:
 
     def receive(self, data: bytes, datagram: bool = False) -> list[Any]:
         """Feed bytes from the link; the answers (MAVLink message objects) to what they held. A `datagram` (UDP)
-        holds whole frames: what is left of it unparsed is a bad frame, not the start of the next datagram's."""
+        holds whole frames: what is left of it unparsed is a bad frame, not the start of the next datagram's, and
+        bytes left from a stream before it are not its start either."""
+        if datagram and self.parser.buf_len() > 0:
+            self.counts["bad_frames"] += 1
+            self._reset()
         try:
             msgs = self.parser.parse_buffer(data) or []
         except Exception as exc:  # pymavlink raises many kinds on garbage: count, never die
