@@ -7,8 +7,8 @@ RSSI_SCAN as the dialect packs it (schemas/mavlink/rssiloc.xml; services/simulat
 time_usec UNIX us; lat/lon degE7 and alt/relative_alt mm, or lat = lon = INT32_MAX (alt 0) when the scan carries no
 position (ingest then interpolates GLOBAL_POSITION_INT); rssi[8] centi-dB, INT16_MAX for a channel without a reading.
 With `--signing-key` every frame is signed (mavlink_signing.py), as ingest's `--signing-key` demands. RSSI_SCAN
-carries no unit: it is declared dBm; uncalibrated SDR power goes into it as dBFS + the gain offset (see README: the
-estimator's self-calibration absorbs the offset).
+carries no unit: it is declared dBm; uncalibrated SDR power goes into it as dBFS + the gain offset (docs/results.md:
+the estimator's self-calibration absorbs the offset).
 """
 
 from __future__ import annotations

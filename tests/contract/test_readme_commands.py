@@ -1,4 +1,4 @@
-"""Every `rssiloc` command in README.md and deploy/README.md parses and passes its command's own flag checks
+"""Every `rssiloc` command in README.md, docs/*.md and deploy/README.md parses and passes its command's own flag checks
 (issue 26 item 4): the shell blocks are read, continuation lines joined, shell variables set in the block expanded,
 each `rssiloc ...` segment (also after a pipe) handed to its command's parser and `check` exactly as `main` would,
 without opening a session. Placeholders a user fills in (GCS_ADDRESS, CH,LAT,LON, SOURCE, `...`) are given sample
@@ -18,7 +18,7 @@ import pytest
 from rssiloc.services.cli import COMMANDS
 
 REPO = Path(__file__).resolve().parents[2]
-DOCS = [REPO / "README.md", REPO / "deploy" / "README.md"]
+DOCS = [REPO / "README.md", REPO / "deploy" / "README.md", *sorted((REPO / "docs").glob("*.md"))]
 PLACEHOLDERS = {"GCS_ADDRESS": "127.0.0.1", "CH,LAT,LON": "0,40.8,29.3", " ... ": " ",
                 "SOURCE": "--rtl-power - --channel 0=433.92M:25k"}
 

@@ -1,9 +1,9 @@
-"""One search flown by ArduPilot SITL with rssiloc's services around it, as in the field (README: "Flying ArduPilot
-SITL"): SITL's SERIAL1 over UDP to `rssiloc ingest`, `rssiloc simulate --follow` as the radio world on SERIAL2 (its
-RSSI_SCAN to the same ingest port), the estimator (ml, onboard), and either `rssiloc planner --engage` (strategy
-"info" or "survey", ingest --accept-commands) or the scenario's own lawnmower uploaded as a mission and flown in
-AUTO ("lawnmower", ingest never commanding). The pilot (sitl_pilot.py) arms, takes off in GUIDED, then hands over;
-at the end it switches to LOITER. Shared by tests/integration/test_sitl_closed_loop.py and bench/bench_sitl.py."""
+"""One search flown by ArduPilot SITL with rssiloc's services around it, as in the field (docs/planner.md: "Flying
+ArduPilot SITL"): SITL's SERIAL1 over UDP to `rssiloc ingest`, `rssiloc simulate --follow` as the radio world on
+SERIAL2 (its RSSI_SCAN to the same ingest port), the estimator (ml, onboard), and either `rssiloc planner --engage`
+(strategy "info" or "survey", ingest --accept-commands) or the scenario's own lawnmower uploaded as a mission and
+flown in AUTO ("lawnmower", ingest never commanding). The pilot (sitl_pilot.py) arms, takes off in GUIDED, then hands
+over; at the end it switches to LOITER. Shared by tests/integration/test_sitl_closed_loop.py and bench/bench_sitl.py."""
 
 from __future__ import annotations
 

@@ -11,7 +11,7 @@ from rssiloc.services.estimator.ml.problem import N_THETA, Array, Problem
 
 BLOCK_CORR = 4.0  # cell side in correlation distances: exp(-4) leaves 2% correlation between neighbouring cells
 BLOCK_STEPS = 3.0  # ... and at least this many sample steps, so a cell holds a piece of track
-COVERAGE_INFLATION = 3.2  # variance factor: bench_accuracy, 8 seeds x 3 scenarios needed 2.3-4.7 (see README)
+COVERAGE_INFLATION = 3.2  # variance factor: bench_accuracy, 8 seeds x 3 scenarios needed 2.3-4.7 (see docs/results.md)
 
 
 def cell_size_m(pb: Problem, phi: float) -> float:
