@@ -42,9 +42,10 @@ test: setup lint
 unit: setup
 	$(VENV)/bin/pytest -q tests/unit tests/contract
 
-# the edit loop: lint, types, unit and contract tests on two workers (CONTRIBUTING.md gives its duration)
+# the edit loop: lint, types, unit and contract tests on two workers, the hypothesis fuzzers left to `make test`
+# (CONTRIBUTING.md gives its duration)
 check: setup lint
-	$(VENV)/bin/pytest -q -n $(TEST_WORKERS) --durations=5 tests/unit tests/contract
+	$(VENV)/bin/pytest -q -n $(TEST_WORKERS) --durations=5 -m "not slow" tests/unit tests/contract
 
 integration: setup
 	$(VENV)/bin/pytest -q -m integration
