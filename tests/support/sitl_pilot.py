@@ -25,6 +25,7 @@ class Pilot:
         self.texts: deque[str] = deque(maxlen=50)
         self.acks: list[tuple[int, int]] = []  # (command, result) of every COMMAND_ACK heard
         self.last: dict[str, Any] = {}
+        self.silent = False  # True: no more heartbeats (the ground station's link lost), the link still read
         self._next_hb = 0.0
         hb = self.m.wait_heartbeat(timeout=timeout_s)
         if hb is None:
@@ -37,7 +38,7 @@ class Pilot:
     def pump(self, wait_s: float = 0.05) -> None:
         """Read what arrived (up to wait_s for the first), heartbeat at 1 Hz."""
         now = time.monotonic()
-        if now >= self._next_hb:
+        if now >= self._next_hb and not self.silent:
             self._next_hb = now + 1.0
             self.m.mav.heartbeat_send(mavutil.mavlink.MAV_TYPE_GCS, mavutil.mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
         msg = self.m.recv_match(blocking=True, timeout=wait_s)
