@@ -22,6 +22,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from rssiloc.services.runtime import mavlink_dialect
+from rssiloc.services.runtime.arg_types import positive
 from rssiloc.services.runtime.service import arg_error, one_line_errors
 
 
@@ -45,7 +46,8 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--action", type=int, default=1, choices=range(0, 8), metavar="N",
                    help="FENCE_ACTION on a breach (ArduPilot: 1 RTL, the default; 2 land; 0 report only)")
     f.add_argument("--no-enable", action="store_true", help="upload and read back only; leave FENCE_* as they are")
-    f.add_argument("--timeout-s", type=float, default=5.0, help="wait for each answer this long (default 5)")
+    f.add_argument("--timeout-s", type=positive(600.0), default=5.0, metavar="S",
+                   help="wait for each answer this long (default 5)")
     f.add_argument("--json", action="store_true", help="print what was pushed and read back as one JSON object")
     one_line_errors(f)
     return one_line_errors(p)
@@ -63,7 +65,11 @@ def push_fence(args: argparse.Namespace) -> int:
         items = fence_items(load_fence(args.fence))
     except FenceError as exc:
         return arg_error("rssiloc mavlink fence", str(exc))
-    m = mavutil.mavlink_connection(args.mavlink, source_system=255, source_component=190)
+    try:
+        m = mavutil.mavlink_connection(args.mavlink, source_system=255, source_component=190)
+    except Exception as exc:  # pymavlink raises many kinds for a bad, busy or refused connection
+        print(f"rssiloc mavlink fence: cannot open --mavlink {args.mavlink}: {exc}", file=sys.stderr)
+        return 1
     try:
         hb = m.wait_heartbeat(timeout=max(args.timeout_s, 10.0))
         if hb is None:

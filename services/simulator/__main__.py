@@ -79,8 +79,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--write-fence", type=Path, metavar="FILE",
                    help="write the scenario's flight box as a GeoJSON Feature (Polygon, lon/lat) for the planner")
     p.add_argument("--follow", default=None, metavar="CONN",
-                   help="be the radio world around a real autopilot on CONN (SITL: tcp:127.0.0.1:5762): hear its "
-                        "positions and attitude, send RSSI_SCAN from this scenario's seeded world (follow.py)")
+                   help="be the radio world around a real autopilot on CONN (SITL SERIAL2: tcp:127.0.0.1:5763): hear "
+                        "its positions and attitude, send RSSI_SCAN from this scenario's seeded world (follow.py)")
     p.add_argument("--follow-out", default=None, metavar="CONN",
                    help="with --follow: send RSSI_SCAN here instead (ingest's link, e.g. udpout:127.0.0.1:14550)")
     p.add_argument("--sensor-serial", type=Path, default=None, metavar="PTY",

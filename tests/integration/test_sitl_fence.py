@@ -44,3 +44,17 @@ def test_fence_pushed_to_arducopter_reads_back_equal(tmp_path: Path) -> None:
     assert got["equal"] and got["pushed"] == got["read_back"] == len(fence_items(load_fence(fence)))
     assert got["params"]["FENCE_ENABLE"] == 1 and got["params"]["FENCE_ACTION"] == 1
     assert int(got["params"]["FENCE_TYPE"]) & 4
+
+
+@pytest.mark.parametrize(("flags", "rc", "says"), [
+    (["--mavlink", "tcp:127.0.0.1:1"], 1, "cannot open --mavlink tcp:127.0.0.1:1"),  # nothing listens there
+    (["--mavlink", "nonsense:xyz"], 1, "cannot open --mavlink nonsense:xyz"),
+    (["--mavlink", "tcp:127.0.0.1:1", "--timeout-s", "-1"], 2, "--timeout-s"),
+], ids=["refused", "garbled", "bad-timeout"])
+def test_a_link_that_cannot_be_used_is_one_line_not_a_traceback(flags: list[str], rc: int, says: str,
+                                                                 tmp_path: Path) -> None:
+    fence = tmp_path / "afar.geojson"
+    fence.write_text(json.dumps(fence_geojson("afar")))
+    out = subprocess.run([sys.executable, "-m", "rssiloc", "mavlink", "fence", "--fence", str(fence), *flags],
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == rc and says in out.stderr and "Traceback" not in out.stderr, out.stderr
