@@ -51,6 +51,7 @@ RESULT_STYLE = {  # guidance command result -> marker, face colour, edge colour
     "no-ack": ("o", "none", "#7f7f7f"),
 }
 BASEMAP_WIDTH_PX = 1100  # the warped basemap's width (the map is ~900 px wide at the PNG's 90 dpi)
+LEGEND_PT = 10.0  # 12.5 px at the PNG's 90 dpi: readable at the 1,440 px figure (7 pt was ~9 px)
 MIN_SPAN_M = 200.0
 DPI = 90
 
@@ -267,7 +268,7 @@ def draw_map(ax: Axes, view: ChannelView, analysis: Analysis, tiles: TileSource 
     ax.set_ylabel("north of the first sample (m)")
     ax.set_title(f"{view.vehicle} channel {view.channel}: {view.x.size} samples", pad=20)
     below = ax.transAxes + ScaledTranslation(0, -34 / 72, ax.figure.dpi_scale_trans)  # under the x label
-    ax.legend(loc="upper left", bbox_to_anchor=(0.0, 0.0), bbox_transform=below, ncol=3, fontsize=7,
+    ax.legend(loc="upper left", bbox_to_anchor=(0.0, 0.0), bbox_transform=below, ncol=3, fontsize=LEGEND_PT,
               framealpha=0.85)
     _scale_bar(ax, parts.xlim, parts.ylim)
     _north_arrow(ax)
@@ -293,7 +294,7 @@ def draw_iterations(ax: Axes, view: ChannelView, every: int) -> None:
     ax.set_ylabel("error to truth (m)" if view.truth is not None else "iteration error")
     ax.set_yscale("log")
     ax.grid(alpha=0.3, which="both")
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=LEGEND_PT)
     ax.set_title("estimate per iteration")
 
 
