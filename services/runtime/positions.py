@@ -77,6 +77,11 @@ class PositionTrack:
             del self._t[:k]
             del self._fix[:k]
 
+    def first_at_or_after(self, t_ns: int) -> int | None:
+        """The time (ns) of the first fix kept at or after t_ns; None: none yet."""
+        k = bisect.bisect_left(self._t, t_ns)
+        return self._t[k] if k < len(self._t) else None
+
     def at(self, t_ns: int) -> Fix | Miss:
         if not self._t:
             return Miss.PENDING

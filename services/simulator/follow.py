@@ -67,32 +67,35 @@ class Follower:
         self.world, self.side, self.track = world, side, track
         self.read_ns = round(1e9 / world.model.read_hz)
         self.next_ns: int | None = None
+        self.start_ns: int | None = None  # the first fix's time: the followed flight's t0
         self.reads = self.scans = self.reads_without_position = 0
 
-    def first_fix_ns(self) -> int | None:
+    def newest_fix_ns(self) -> int | None:
         newest = self.track.track.newest
         return None if newest is None else newest.t_ns
 
-    def step(self) -> list[Scan]:
-        """Every read whose time the fixes now cover; the windows they closed, sent."""
+    def step(self) -> None:
+        """Every read whose time the fixes now cover; the windows they close are sent."""
         if self.next_ns is None:
-            first = self.first_fix_ns()
-            if first is None:
-                return []
-            self.next_ns = first
-        out: list[Scan] = []
+            self.next_ns = self.start_ns = self.newest_fix_ns()
+            if self.next_ns is None:
+                return
         while True:
             where = self.track.at(self.next_ns)
             if where is Miss.PENDING:
-                newest = self.first_fix_ns()
+                newest = self.newest_fix_ns()
                 if newest is not None and newest < self.next_ns - RESTART_NS:
                     self.next_ns = newest
                     continue
-                return out
+                return
             t_ns = self.next_ns
             self.next_ns += self.read_ns
             if not isinstance(where, Fix):
+                # a gap in the fixes (or a fix dated far ahead): no reads there; on at the next fix, not read by read
                 self.reads_without_position += 1
+                resume = self.track.track.first_at_or_after(self.next_ns)
+                if resume is not None:
+                    self.next_ns = max(self.next_ns, resume)
                 continue
             att = self.side.attitudes.at(t_ns)
             roll, pitch, yaw = (math.radians(a) for a in att) if att is not None else (0.0, 0.0, 0.0)
@@ -101,10 +104,8 @@ class Follower:
             if report is None:
                 continue
             values = tuple(None if not math.isfinite(v) else float(v) for v in report)
-            scan = Scan(t_ns, values, self.world.per_window)
-            self.side.send_scan(scan, where)
+            self.side.send_scan(Scan(t_ns, values, self.world.per_window), where)
             self.scans += 1
-            out.append(scan)
 
 
 def run_follow(bus: Bus, args: argparse.Namespace, scenario: Scenario, stop: threading.Event, ready: Ready) -> int:
@@ -129,12 +130,12 @@ def run_follow(bus: Bus, args: argparse.Namespace, scenario: Scenario, stop: thr
             except Exception as exc:  # nothing the autopilot sends stops the world: counted, logged, on
                 bus.counters.reject("internal_error", f"{type(exc).__name__}: {exc}")
             side.heartbeat()
-            if not truth_sent and follower.next_ns is not None:
+            if not truth_sent and follower.start_ns is not None:
                 truth_sent = True
                 if args.truth:
-                    doc = truth_document(world, args.seed, follower.next_ns, args.follow)
+                    doc = truth_document(world, args.seed, follower.start_ns, args.follow)
                     args.truth.write_text(json.dumps(doc, indent=1))
-                bus.publish(keys.truth(args.vehicle), truth_message(world, args.seed, follower.next_ns, args.vehicle))
+                bus.publish(keys.truth(args.vehicle), truth_message(world, args.seed, follower.start_ns, args.vehicle))
             if time.monotonic() >= next_log:
                 next_log = time.monotonic() + STATUS_S
                 log.info("%d reads, %d scans sent, %d reads without a position; link: %s", follower.reads,

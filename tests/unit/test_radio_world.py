@@ -61,3 +61,37 @@ def test_each_place_reads_what_the_channel_has_there() -> None:
         zero = np.zeros(1)
         slow, _nlos = _slow_power_dbm(link, shadow, np.array([x]), np.array([y]), np.array([40.0]), zero, zero, zero)
         assert slow[0] - 3.0 <= np.nanmedian(got) <= slow[0] + 8.0, (dx, dy, np.nanmedian(got), slow[0])
+
+
+class _Side:
+    """The companion link's part the follower uses: attitudes and the scans sent."""
+
+    def __init__(self) -> None:
+        from rssiloc.services.runtime.attitude_track import AttitudeTrack
+
+        self.attitudes = AttitudeTrack()
+        self.sent: list[int] = []
+
+    def send_scan(self, scan: object, _fix: object) -> None:
+        self.sent.append(scan.t_ns)  # type: ignore[attr-defined]
+
+
+def test_a_fix_dated_a_year_ahead_costs_one_step_not_a_year_of_reads() -> None:
+    from rssiloc.services.runtime.fix_track import Fix, FixTrack
+    from rssiloc.services.simulator.follow import Follower
+
+    world = RadioWorld(build("afar", 0), 0)
+    track, side = FixTrack(), _Side()
+    follower = Follower(world, side, track)  # type: ignore[arg-type]
+    t0 = 1_798_000_000 * 10**9
+    for i in range(21):  # 4 s of 5 Hz fixes, stepped as they come (the service's loop)
+        track.add(Fix(t0 + i * 200_000_000, 35.7274, -78.696, 140.0, 40.0))
+        follower.step()
+    assert follower.reads == 41 and len(side.sent) == 4 and follower.start_ns == t0
+    track.add(Fix(t0 + 365 * 86_400 * 10**9, 35.7274, -78.696, 140.0, 40.0))  # one wild fix
+    follower.step()  # returns at once: the gap is skipped, not read through at 10 Hz
+    assert follower.reads_without_position <= 2
+    for i in range(21, 40):  # the genuine stream goes on: a new timeline, followed again
+        track.add(Fix(t0 + i * 200_000_000, 35.7274, -78.696, 140.0, 40.0))
+        follower.step()
+    assert follower.reads > 42 and follower.next_ns is not None and follower.next_ns < t0 + 10 * 10**9
