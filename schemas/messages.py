@@ -12,7 +12,7 @@ functions. Integer fields take JSON integer literals only (3, never 3.0); number
 
 from __future__ import annotations
 
-from typing import Annotated
+from typing import Annotated, ClassVar
 
 from msgspec import Meta, Struct
 
@@ -42,6 +42,7 @@ Lon = Annotated[float, Meta(ge=-180.0, le=180.0)]
 Alt = Annotated[float, Meta(ge=-1000.0, le=20000.0)]
 Dbm = Annotated[float, Meta(ge=-200.0, le=50.0)]
 NonNeg = Annotated[float, Meta(ge=0.0)]
+Probability = Annotated[float, Meta(ge=0.0, le=1.0)]
 Text = Annotated[str, Meta(max_length=256)]  # a human-readable reason
 Hex256 = Annotated[str, Meta(pattern=r"\A[0-9a-f]{64}\Z")]  # 32 bytes in lowercase hex (an HMAC-SHA256 tag)
 
@@ -49,7 +50,8 @@ T_NS = "source time, UNIX epoch nanoseconds (GPS/MAVLink time, not the receiver'
 
 
 class _Message(Struct, frozen=True, forbid_unknown_fields=True, omit_defaults=False):
-    """Common config: immutable (and hashable), unknown fields rejected, every field written (None as null).
+    """Common config: immutable (and hashable), unknown fields rejected, every field written (None as null) except
+    the fields a message gained after it first shipped (its ADDED_FIELDS, last), left out while all are null.
     msgspec passes it on to subclasses; mypy needs `frozen=True` repeated on each to see them as frozen."""
 
 
@@ -110,6 +112,9 @@ class Calibration(_Message, frozen=True):
 class Estimate(_Message, frozen=True):
     """A transmitter position estimate of one channel, by one method, at one site (onboard, gcs, ...)."""
 
+    ADDED_FIELDS: ClassVar[tuple[str, ...]] = ("region_area_m2", "region_pieces", "region_top_mass",
+                                               "shadowing_corr_m")
+
     t_ns: Annotated[TNs, doc("source time of the newest sample used, UNIX epoch ns")]
     vehicle: Annotated[Id, doc("vehicle id (or fused group id)")]
     channel: Annotated[Channel, doc("receiver channel index")]
@@ -137,6 +142,16 @@ class Estimate(_Message, frozen=True):
                                    "covariance hold both")] = False
     mirror_lat: Annotated[Lat | None, doc("latitude of the mirror candidate when ambiguous, degrees WGS84")] = None
     mirror_lon: Annotated[Lon | None, doc("longitude of the mirror candidate when ambiguous, degrees WGS84")] = None
+    region_area_m2: Annotated[NonNeg | None, doc("area of the posterior's 95% highest-density region, m^2 (ml: a "
+                                                 "posterior under correlated shadowing; the covariance and "
+                                                 "radius95_m are that posterior's about the estimate)")] = None
+    region_pieces: Annotated[Count | None, doc("connected parts of that region (more than one: several places fit)"
+                                               )] = None
+    region_top_mass: Annotated[Probability | None, doc("posterior probability of the region's largest part, 0-1"
+                                                       )] = None
+    shadowing_corr_m: Annotated[NonNeg | None, doc("the shadowing's correlation distance the region assumed, m "
+                                                   "(fitted, at least 30 m): readings closer than this share "
+                                                   "much of their error")] = None
 
 
 class ServiceStatus(_Message, frozen=True):

@@ -179,7 +179,27 @@ def encode(msg: Any) -> bytes:
         raise MessageError(f"{cls.__name__}: field {bad!r}: not a finite number ({getattr(msg, bad)!r})")
     if PY_COMPAT and _differs(out):
         out = json.dumps(msgspec.to_builtins(msg, enc_hook=_enc_hook), separators=(",", ":")).encode()
+    tail = _added_nulls(cls)
+    if tail and out.endswith(tail):
+        out = out[: -len(tail)] + b"}"
     return out
+
+
+_ADDED_NULLS: dict[type, bytes] = {}
+
+
+def _added_nulls(cls: type) -> bytes:
+    """The bytes the fields a message gained after it first shipped (`cls.ADDED_FIELDS`, its last fields) make when
+    all are null: `,"a":null,"b":null}`. Such a message is written without them, byte for byte as before they
+    existed, so an older reader (which rejects unknown fields) still reads every message that does not use them."""
+    if (tail := _ADDED_NULLS.get(cls)) is not None:
+        return tail
+    added: tuple[str, ...] = getattr(cls, "ADDED_FIELDS", ())
+    fields: tuple[str, ...] = getattr(cls, "__struct_fields__", ())
+    assert not added or fields[-len(added):] == added, f"{cls.__name__}: ADDED_FIELDS must be its last fields"
+    tail = b"".join(b',"' + f.encode() + b'":null' for f in added) + b"}" if added else b""
+    _ADDED_NULLS[cls] = tail
+    return tail
 
 
 # -- JSON Schema ------------------------------------------------------------------------------------------------

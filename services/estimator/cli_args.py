@@ -95,6 +95,10 @@ def add_method_args(parser: argparse.ArgumentParser) -> None:
                    help="samples per iteration (default 50)")
     g.add_argument("--fuse", type=key_chunk(), default=None, metavar="GROUP",
                    help="fuse every vehicle's samples of a channel into one estimate, published as vehicle GROUP")
+    g.add_argument("--no-posterior-region", dest="posterior_region", action="store_false",
+                   help="ml: report the fit's local (sandwich) covariance and 95%% radius instead of the posterior "
+                        "region under correlated shadowing (~40 ms less per update; overconfident where the "
+                        "shadowing is correlated: docs/results.md)")
 
 
 def fixed_calibration(parser: argparse.ArgumentParser, args: argparse.Namespace) -> FixedCalibration | None:
@@ -119,5 +123,5 @@ def engine_config(parser: argparse.ArgumentParser, args: argparse.Namespace, sit
         site=site, methods=methods, every=args.every, channels=args.channels,
         beacon=beacon if beacon is not None else args.beacon, fixed=fixed_calibration(parser, args),
         n_prior=args.n_prior, tx_height_m=args.tx_height, paper=PaperParams(m_a=args.m_a, every=args.every),
-        fuse=getattr(args, "fuse", None),
+        fuse=getattr(args, "fuse", None), posterior_region=getattr(args, "posterior_region", True),
     )

@@ -100,7 +100,9 @@ class EngineConfig:
     """site: where this runs; methods: names from METHODS; every: samples per iteration; channels: None = all;
     tx_height_m: transmitter height above home; n_prior: n when the loiter cannot fit it; paper: its parameters
     (its `every` is overridden by this one); fuse: a group id under which every vehicle's samples of a channel are
-    estimated together (None: per vehicle); max_tracks: (vehicle, channel) tracks kept, least recently fed evicted."""
+    estimated together (None: per vehicle); max_tracks: (vehicle, channel) tracks kept, least recently fed evicted;
+    posterior_region: ml reports its posterior region under correlated shadowing (ml/region.py), else the fit's
+    local covariance."""
 
     site: str = "gcs"
     methods: tuple[str, ...] = ("svd",)
@@ -114,6 +116,7 @@ class EngineConfig:
     loiter: LoiterParams = field(default_factory=LoiterParams)
     fuse: str | None = None
     max_tracks: int = MAX_TRACKS
+    posterior_region: bool = True
 
     def __post_init__(self) -> None:
         bad = [m for m in self.methods if m not in METHODS]
@@ -445,17 +448,23 @@ class Estimator:
             mla, mlo = frame.to_geodetic([sol.mirror_x], [sol.mirror_y])
             if np.isfinite(mla[0]) and np.isfinite(mlo[0]):
                 mirror = float(np.clip(mla[0], -90.0, 90.0)), float(mlo[0])
+        reg = None if sol is None else sol.region
+        cov_xy = None if sol is None else (sol.cov_xy if reg is None else reg.cov_xy)
         return Estimate(
             t_ns=int(ch.track.t_ns[n - 1]), vehicle=ch.vehicle, channel=ch.channel, site=self.config.site,
             method=method, lat=float(np.clip(lat[0], -90.0, 90.0)), lon=float(lon[0]), n_samples=n,
             iteration=int(res.iteration), iteration_error=float(res.error), n_nodes=int(res.n_nodes),
             p0_dbm=res.p0_dbm, d0_m=res.d0_m, n=res.n, compute_ms=compute_ms, calibration_source=res.source,
-            cov_ee_m2=None if sol is None else float(sol.cov_xy[0, 0]),
-            cov_en_m2=None if sol is None else float(sol.cov_xy[0, 1]),
-            cov_nn_m2=None if sol is None else float(sol.cov_xy[1, 1]),
-            radius95_m=None if sol is None else sol.radius95_m,
+            cov_ee_m2=None if cov_xy is None else float(cov_xy[0, 0]),
+            cov_en_m2=None if cov_xy is None else float(cov_xy[0, 1]),
+            cov_nn_m2=None if cov_xy is None else float(cov_xy[1, 1]),
+            radius95_m=None if sol is None else (sol.radius95_m if reg is None else reg.radius95_m),
             ambiguous=sol is not None and sol.ambiguous,
             mirror_lat=None if mirror is None else mirror[0], mirror_lon=None if mirror is None else mirror[1],
+            region_area_m2=None if reg is None else reg.area95_m2,
+            region_pieces=None if reg is None else reg.pieces,
+            region_top_mass=None if reg is None else float(np.clip(reg.top_mass, 0.0, 1.0)),
+            shadowing_corr_m=None if reg is None else reg.corr_m,
         )
 
 
@@ -515,7 +524,7 @@ def _method_ml(it: Iteration, method: str) -> MethodResult | None:
         starts = [(svd.x, svd.y)] if svd is not None and np.isfinite(svd.x) and np.isfinite(svd.y) else []
         sol = ml_estimate(it.x, it.y, it.dz, it.rssi, _ml_prior(cal, it.config.n_prior),
                           cal.d0_m if cal is not None else D0_M, starts=starts, sample_interval_s=interval,
-                          attitude_rad=tr.attitude_rad[:n])
+                          attitude_rad=tr.attitude_rad[:n], region=it.config.posterior_region)
     except ValueError as exc:
         log.debug("%s channel %d ml: %s", ch.vehicle, ch.channel, exc)
         return None

@@ -40,6 +40,7 @@ from rssiloc.schemas.messages import (
     Waypoint,
 )
 from rssiloc.services.planner import safety
+from rssiloc.services.planner.found import is_found
 from rssiloc.services.planner.search_state import ChannelView, Decision, SearchState
 from rssiloc.services.runtime.airframes import AirframeLimits
 from rssiloc.services.runtime.fence import Fence
@@ -253,7 +254,7 @@ class Planner:
             prev = self._streak.get(ch)
             if prev is not None and prev[1] == est.t_ns:
                 continue  # the estimate already counted at an earlier step
-            ok = est.radius95_m is not None and est.radius95_m <= r and not est.ambiguous
+            ok = is_found(est, r)
             if not ok:
                 self._streak[ch] = (0, est.t_ns, est.lat, est.lon)
                 continue

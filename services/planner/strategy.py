@@ -10,27 +10,27 @@ fence's box, and short moves about the aircraft. Each candidate's readings over 
 60 s fixed-wing, at most the time left) are predicted under the airframe's limits (candidates.py: a multirotor flies
 straight and hovers, a fixed-wing turns no tighter than its minimum radius and loiters about the point). Per unfound
 channel the expected posterior after them is ml's linearised model (runtime.information: P0, n and the elevation
-pattern's tilt marginalised, the shadowing AR(1)-correlated along the path, CORR_M), each reading weighted by the
-share of it that is new (1 - rho^2 against the nearest reading already taken): readings where the aircraft has been
-or hovers share that place's shadowing and add nothing, so no hover or creep is planned for information an honest
-estimator would not gain (the hover trap). The expected log det gain is averaged over hypotheses: ml's estimate (and
-its +-1 sd sigma points while its 95% radius is over twice the found radius), its mirror when ambiguous, and the
-places of a tempered grid posterior of the channel's own samples (posterior.py) away from the estimate, which get
-OTHERS_WEIGHT of it: ml on this model can sit confidently in a wrong basin (NLOS, antenna nulls), and a plan about
-it alone confirms it. A channel's gain is capped at what takes its 95% radius to FOUND_MARGIN x the found radius
-(past found, information is worth nothing and the plan moves to the next channel). Score = summed gain / (flying
-time + OVERHEAD_S); a candidate along the current velocity gets up to KEEP_BONUS more (no dithering without a
-memory). A candidate whose straight leg (multirotor) or turn-limited track and whole loiter circle (fixed-wing) leaves
-the fence is dropped before scoring, as the safety gate would refuse it.
-Until a channel's estimate has MIN_SEARCH_SAMPLES samples the aircraft chases a carrot EXPLORE_LOOKAHEAD_M ahead on a
-loop at EXPLORE_FRACTION of the fence's box: readings at a spread of ranges from every side, which ml's
-self-calibration of P0 and n needs.
-The channels the planner has found (state.found) are left; one whose estimate qualifies (is_found) but is not yet
-confirmed by the planner is still searched (its gain is capped near nothing, so it yields to any unfound channel, and
-the aircraft flies on to new readings rather than hovering while the next estimate confirms it); with no channel left
-the decision has no waypoints (the service decides what "done" flies), unless the state asks to refine
-(--after-found refine): then the found channels are searched on, as if the found radius were REFINE_FRACTION of it
-(the time left buys a tighter fix, and flying on keeps the readings new where a hover would not).
+pattern's tilt marginalised, the shadowing AR(1)-correlated along the path over the estimate's shadowing_corr_m,
+else CORR_M), each reading weighted by the share of it that is new (1 - rho^2 against the nearest reading already
+taken): readings where the aircraft has been or hovers share that place's shadowing and add nothing, so no hover or
+creep is planned for information an honest estimator would not gain (the hover trap). The expected log det gain is
+averaged over hypotheses: ml's estimate (and its +-1 sd sigma points while its 95% radius is over twice the found
+radius), its mirror when ambiguous, and the places of a tempered grid posterior of the channel's own samples
+(posterior.py) away from the estimate, which get OTHERS_WEIGHT of it: ml on this model can sit confidently in a
+wrong basin (NLOS, antenna nulls), and a plan about it alone confirms it. A channel's gain is capped at what takes
+its 95% radius to FOUND_MARGIN x the found radius (past found, information is worth nothing and the plan moves to
+the next channel). Score = summed gain / (flying time + OVERHEAD_S); a candidate along the current velocity gets up
+to KEEP_BONUS more (no dithering without a memory). A candidate whose straight leg (multirotor) or turn-limited
+track and whole loiter circle (fixed-wing) leaves the fence is dropped before scoring, as the safety gate would
+refuse it. Until a channel's estimate has MIN_SEARCH_SAMPLES samples the aircraft chases a carrot
+EXPLORE_LOOKAHEAD_M ahead on a loop at EXPLORE_FRACTION of the fence's box: readings at a spread of ranges from
+every side, which ml's self-calibration of P0 and n needs. The channels the planner has found (state.found) are
+left; one whose estimate qualifies (is_found) but is not yet confirmed by the planner is still searched (its gain is
+capped near nothing, so it yields to any unfound channel, and the aircraft flies on to new readings rather than
+hovering while the next estimate confirms it); with no channel left the decision has no waypoints (the service
+decides what "done" flies), unless the state asks to refine (--after-found refine): then the found channels are
+searched on, as if the found radius were REFINE_FRACTION of it (the time left buys a tighter fix, and flying on
+keeps the readings new where a hover would not).
 """
 
 from __future__ import annotations
@@ -46,6 +46,7 @@ from scipy.spatial import cKDTree
 from rssiloc.schemas.messages import Estimate, Waypoint
 from rssiloc.services.planner import candidates as cand
 from rssiloc.services.planner import safety
+from rssiloc.services.planner.found import is_found
 from rssiloc.services.planner.posterior import grid_posterior, modes
 from rssiloc.services.planner.search_state import ChannelView, Decision, SearchState
 from rssiloc.services.runtime.geo import LocalFrame
@@ -65,7 +66,7 @@ P0_SD_DB = 2.0  # what the samples so far leave unknown of P0 and n (an Estimate
 N_SD = 0.2
 TILT_SD = 0.5  # the elevation pattern's coefficient, marginalised: readings near overhead (antenna nulls, the tilt
 # ml fits) locate less than the bare path-loss model says, so a plan does not hang above the estimate
-CORR_M = 30.0  # shadowing correlation distance assumed along a path, m (ml fits it; the Estimate does not carry it)
+CORR_M = 30.0  # shadowing correlation distance along a path, m, where the Estimate carries none (shadowing_corr_m)
 TX_HEIGHT_M = 1.5  # transmitters' antenna height above home assumed, m
 READING_INTERVAL_S = 1.0  # the sensor reports once a second
 HORIZON_S = {"multirotor": 30.0, "fixed-wing": 60.0}  # readings predicted per candidate (a fixed-wing turns slowly)
@@ -83,12 +84,6 @@ MIN_SEARCH_SAMPLES = 60  # the exploration loop goes on until an estimate has th
 MAX_SCALE_M = 400.0  # the candidate rings' scale is the 95% radius clamped to [MIN_SCALE_M, MAX_SCALE_M]
 MIN_SCALE_M = 40.0
 REFINE_FRACTION = 0.5  # --after-found refine: the found channels' regions are shrunk on toward this x found radius
-
-
-def is_found(est: Estimate | None, found_radius_m: float) -> bool:
-    """An estimate is found when its 95% radius is within found_radius_m and it is not ambiguous."""
-    return (est is not None and est.radius95_m is not None and est.radius95_m <= found_radius_m
-            and not est.ambiguous)
 
 
 def choose(state: SearchState, now_ns: int) -> Decision:
@@ -181,7 +176,7 @@ def linearisation(ch: ChannelView, frame: LocalFrame, found_radius_m: float, box
         cal.sigma_db if cal is not None and cal.sigma_db > 0 else DEFAULT_SIGMA_DB)
     base = Solution(float(x[0]), float(y[0]), float(est.p0_dbm if est.p0_dbm is not None else -40.0),
                     float(est.n if est.n is not None else 2.0), float(max(sigma, 0.5)),
-                    float(est.d0_m or DEFAULT_D0_M), CORR_M)
+                    float(est.d0_m or DEFAULT_D0_M), float(est.shadowing_corr_m or CORR_M))
     pts: list[tuple[float, float]] = [(base.x_m, base.y_m)]
     wts = [1.0]
     hyp = [pts[0]]
@@ -257,7 +252,9 @@ def score_paths(paths_xy: Array, dz_m: float, lins: dict[int, _Lin], past_xy: Ar
     """Each path's (C, K, 2) m summed capped gain (C,) nats over the channels, and per channel its capped gain and
     expected 95% radius (both (C,)) at its estimate; past_xy (N, 2) m the readings already taken (revisit_weights)."""
     c3 = np.concatenate((paths_xy, np.full((*paths_xy.shape[:2], 1), dz_m)), axis=-1)
-    weights = revisit_weights(paths_xy, past_xy)
+    # the longest correlation any channel's region found: readings closer than it add little to any of them
+    corr = max((lin.sols[0].corr_m for lin in lins.values() if lin.sols), default=CORR_M)
+    weights = revisit_weights(paths_xy, past_xy, corr)
     total = np.zeros(paths_xy.shape[0])
     per: dict[int, tuple[Array, Array]] = {}
     for c, lin in lins.items():

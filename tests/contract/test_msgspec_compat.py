@@ -40,8 +40,13 @@ PROPS = settings(max_examples=EXAMPLES, deadline=None, suppress_health_check=lis
 
 
 def old_encoder(msg: Any) -> bytes:
-    """The encoder before msgspec, for a valid message (rssiloc.schemas.validation.encode at commit 5663662)."""
-    return json.dumps(msgspec.to_builtins(msg), allow_nan=False, separators=(",", ":")).encode()
+    """The encoder before msgspec, for a valid message (rssiloc.schemas.validation.encode at commit 5663662); a
+    message whose later fields (ADDED_FIELDS) are all null is the message of before they existed."""
+    d = msgspec.to_builtins(msg)
+    added = getattr(type(msg), "ADDED_FIELDS", ())
+    if all(d[f] is None for f in added):
+        d = {k: v for k, v in d.items() if k not in added}
+    return json.dumps(d, allow_nan=False, separators=(",", ":")).encode()
 
 
 # -- recorded data ----------------------------------------------------------------------------------------------

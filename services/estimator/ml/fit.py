@@ -26,6 +26,7 @@ from rssiloc.services.estimator.ml.mirror import AMBIGUITY_CHI2, mirror_fit
 from rssiloc.services.estimator.ml.prepare import prepare
 from rssiloc.services.estimator.ml.prior import Prior
 from rssiloc.services.estimator.ml.problem import Array, Problem
+from rssiloc.services.estimator.ml.region import Region, posterior_region
 from rssiloc.services.estimator.ml.robust import lag1, robust_sigma
 from rssiloc.services.estimator.ml.solver import huber_lm
 from rssiloc.services.estimator.ml.uncertainty import CHI2_2_95, radius_for
@@ -69,6 +70,7 @@ class MLSolution:
     mirror_x: float | None = None
     mirror_y: float | None = None
     mirror_chi2: float | None = None  # the mirror's deflated -2 log likelihood ratio to the solution (None: none)
+    region: Region | None = None  # the posterior region under correlated shadowing (region.py), when asked for
 
 
 def place_gap_samples(sample_interval_s: float | None) -> int:
@@ -91,7 +93,7 @@ def ml_estimate(x_m: Array, y_m: Array, dz_m: Array, rssi_dbm: Array, prior: Pri
                 sample_interval_s: float | None = None, attitude_rad: Array | None = None, *,
                 max_samples: int = ML_MAX_SAMPLES, grid_max_samples: int = GRID_MAX_SAMPLES,
                 start_grid_samples: int = START_GRID_MAX_SAMPLES, pass1_max_samples: int = PASS1_MAX_SAMPLES,
-                place_m: float | None = None) -> MLSolution:
+                place_m: float | None = None, region: bool = False) -> MLSolution:
     """Fit (x, y, P0, n, tilt). x, y (N,) local m; dz (N,) receiver height above the transmitter, m; rssi (N,)
     dB(m); prior on P0/n; starts: extra (x, y) starting points (e.g. the svd solution); estimate_lag: self-calibrate
     the power stream's latency (latency.py; the arrays must then be in time order) up to MAX_LAG_S, given the median
@@ -171,7 +173,7 @@ def ml_estimate(x_m: Array, y_m: Array, dz_m: Array, rssi_dbm: Array, prior: Pri
     f_scale = HUBER_K * pb.scale
     cov = sandwich_cov(pb, th, f_scale, cell) * COVERAGE_INFLATION
     cov_xy = 0.5 * (cov[:2, :2] + cov[:2, :2].T)
-    r95 = radius_for(cov_xy)
+    r95 = r95_local = radius_for(cov_xy)
     ambiguous, mirror_x, mirror_y, mirror_chi2 = False, None, None, None
     if mirror is not None:
         th_m, cost_m = mirror
@@ -187,7 +189,8 @@ def ml_estimate(x_m: Array, y_m: Array, dz_m: Array, rssi_dbm: Array, prior: Pri
             # the circle about the solution that holds the mirror's own 95% circle (and, being larger, its own)
             r95 = max(r95, float(np.hypot(*dd)) + radius_for(cov_m))
             ambiguous, mirror_x, mirror_y = True, float(th_m[0]), float(th_m[1])
+    reg = posterior_region(pb0, th, r95_local) if region else None
     return MLSolution(float(th[0]), float(th[1]), float(th[2]), d0_m, float(th[3]), cov, cov_xy,
                       r95, float(robust_sigma(e)), float(phi), int(mg.x.size),
                       int(grp_hi.sum() + grp_lo.sum()), cost, float(th[4]), int(lag), pb.axis is not None,
-                      ambiguous, mirror_x, mirror_y, mirror_chi2)
+                      ambiguous, mirror_x, mirror_y, mirror_chi2, reg)

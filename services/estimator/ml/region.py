@@ -1,0 +1,300 @@
+"""ml's 95% region from a posterior over the transmitter's position under correlated shadowing (issue 23).
+
+The sandwich covariance is a local, one-mode answer, and it treats the shadowing left after whitening as nearly
+independent: where the shadowing is correlated over tens of metres, or the closed loop has sampled where it believes
+the transmitter is, the truth falls outside it far more often than 5%. Here the readings are binned into cells
+(mean dB at the mean position), the bins' errors are a Gaussian process, C = v (f exp(-d / L) + (1 - f) / k_i)
+(k_i readings in bin i: the correlated part does not average down inside a bin, the independent part does), and for
+each candidate position P0, n and the pattern term are integrated out in closed form under ml's prior (the model
+is linear in them). The posterior over a coarse grid over the survey (and beyond it) and a fine grid about ml's
+point gives the circle about the point that holds 95%, the second moment about it, the 95% highest-density area and
+its pieces.
+
+The hyperparameters come from ml's residuals by evidence, with L and f clipped from below (CORR_MIN_M, SHARE_MIN):
+a fit absorbs part of the shadowing into the position, P0 and n, so residuals understate it, most of all on the
+short, adaptive tracks where honesty matters. The position has a weak prior about the survey (PRIOR_SPANS).
+Cost: two Cholesky-sized solves per candidate grid and ~20 per hyperparameter search on at most BIN_MAX bins.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg
+import scipy.ndimage
+
+from rssiloc.services.estimator.ml.antenna import dipole_gain_db
+from rssiloc.services.estimator.ml.problem import COS2_MIN, MIN_RANGE_M, Array, Problem
+
+CORR_MIN_M = 30.0  # the shortest correlation distance the region assumes (urban shadowing: 20-50 m, Gudmundson)
+CORR_FACTORS = (1.0, 1.6, 2.5, 4.0, 6.4)  # L candidates, x max(CORR_MIN_M, bin size)
+SHARE_MIN = 0.5  # the least share of the residual variance taken as correlated
+SHARES = (SHARE_MIN, 0.7, 0.85, 0.95)
+BIN_MAX = 200  # bins in the Gaussian process: B^3 / 3 flops per Cholesky, B^2 per grid point
+COARSE = 33  # per side of the coarse grid over the survey and COARSE_MARGIN beyond
+COARSE_MARGIN = 1.5  # the coarse grid extends the survey's box by this fraction of its span on each side: early in a
+# flight the transmitter is often outside what has been flown
+FINE = 25  # per side of the fine grid about ml's point
+FINE_HINTS = 2.5  # its half-width in ml's own (local) 95% radii ...
+FINE_MIN_CELLS = 1.5  # ... and at least this many coarse cells
+EXTRA_MODES = 2  # fine grids about other places the coarse grid gives ...
+EXTRA_MIN_MASS = 0.02  # ... at least this probability
+PROB = 0.95
+# The position's prior: Gaussian about the survey's centre, sd PRIOR_SPANS x its span. The operator flies where the
+# transmitter is believed to be; without it the posterior's far tail (a distant transmitter fits nearly flat readings
+# with a lower n) holds ~5% of the mass over a huge area and the 95% circle doubled (afar campus, 10 min: median
+# radius 511 m for a 41 m median error, every truth inside; with it 302 m, bench in docs/results.md)
+PRIOR_SPANS = 1.0
+
+
+@dataclass(frozen=True)
+class Region:
+    """radius95_m: the circle about the reported point holding PROB of the posterior; cov_xy (2, 2) m^2: the
+    posterior's second moment about the point; area95_m2: the highest-density set holding PROB; pieces: its
+    connected parts on the coarse grid; top_mass: the posterior probability of the largest part; corr_m and
+    share: the Gaussian process's L (m) and correlated share used; bins: readings' bins fitted."""
+
+    radius95_m: float
+    cov_xy: Array
+    area95_m2: float
+    pieces: int
+    top_mass: float
+    corr_m: float
+    share: float
+    bins: int
+
+
+@dataclass(frozen=True)
+class _Bins:
+    x: Array
+    y: Array
+    dz: Array
+    r: Array
+    k: Array  # readings per bin
+    axis: tuple[Array, Array, Array] | None
+    cell_m: float
+
+
+def _bin(pb: Problem, cell_m: float) -> _Bins:
+    """The exact readings averaged over square cells of side cell_m (the receive dipole's axis: the mean, as a
+    direction)."""
+    ex = pb.ex
+    x, y = pb.x[ex], pb.y[ex]
+    kx = np.floor((x - x.min()) / cell_m).astype(np.int64)
+    ky = np.floor((y - y.min()) / cell_m).astype(np.int64)
+    ids = np.unique(kx * (int(ky.max()) + 1) + ky, return_inverse=True)[1].reshape(-1)
+    nb = int(ids.max()) + 1
+    k = np.bincount(ids, minlength=nb).astype(float)
+
+    def mean(v: Array) -> Array:
+        return np.bincount(ids, weights=v, minlength=nb) / k
+
+    axis = None
+    if pb.axis is not None:
+        a = [mean(v[ex]) for v in pb.axis]
+        norm = np.maximum(np.sqrt(a[0] ** 2 + a[1] ** 2 + a[2] ** 2), 1e-9)
+        axis = (a[0] / norm, a[1] / norm, a[2] / norm)
+    return _Bins(mean(x), mean(y), mean(pb.dz[ex]), mean(pb.r[ex]), k, axis, cell_m)
+
+
+def bins_for(pb: Problem) -> _Bins:
+    """Bins of CORR_MIN_M / 3 (a third of the shortest correlation assumed: readings inside share ~90% of their
+    shadowing), widened until at most BIN_MAX."""
+    cell = CORR_MIN_M / 3.0
+    b = _bin(pb, cell)
+    while b.x.size > BIN_MAX:
+        cell *= 1.1 * np.sqrt(b.x.size / BIN_MAX)
+        b = _bin(pb, cell)
+    return b
+
+
+def _features(b: _Bins, d0: float, gx: Array, gy: Array) -> tuple[Array, Array]:
+    """-10 log10(d / d0) and the pattern term, (B, G), for candidate positions gx, gy (G,)."""
+    ddx, ddy = gx[None, :] - b.x[:, None], gy[None, :] - b.y[:, None]
+    h2 = ddx * ddx + ddy * ddy
+    d2 = np.maximum(h2 + b.dz[:, None] ** 2, MIN_RANGE_M**2)
+    g = -5.0 * np.log10(d2) + 10.0 * np.log10(d0)
+    if b.axis is None:
+        q = 10.0 * np.log10(np.maximum(h2 / d2, COS2_MIN))
+    else:
+        q = dipole_gain_db(b.axis[0][:, None], b.axis[1][:, None], b.axis[2][:, None], ddx, ddy, b.dz[:, None],
+                           dtype=np.float32)[0]
+    return g, q
+
+
+def _shape(b: _Bins, kernel: Array, share: float) -> Array:
+    """C / v for bins b given kernel = exp(-d / L) (B, B): share kernel + (1 - share) / k on the diagonal."""
+    c = share * kernel
+    c[np.diag_indices_from(c)] += (1.0 - share) / b.k
+    return c
+
+
+def fit_hyper(b: _Bins, resid: Array, dist: Array) -> tuple[float, float, float]:
+    """(v, L, share) maximising the Gaussian evidence of the bins' mean residuals `resid` (B,) dB at ml's fit, L and
+    share on their grids (clipped from below), v in closed form: v = e' R^-1 e / B."""
+    best: tuple[float, float, float, float] | None = None
+    base = max(CORR_MIN_M, b.cell_m)
+    for fac in CORR_FACTORS:
+        kernel = np.exp(-dist / (base * fac))
+        for share in SHARES:
+            try:
+                c = scipy.linalg.cho_factor(_shape(b, kernel, share), lower=True)
+            except np.linalg.LinAlgError:
+                continue
+            v = float(resid @ scipy.linalg.cho_solve(c, resid)) / resid.size
+            ll = -0.5 * resid.size * np.log(max(v, 1e-12)) - float(np.sum(np.log(np.diag(c[0]))))
+            if best is None or ll > best[0]:
+                best = (ll, v, base * fac, share)
+    if best is None:
+        return float(np.mean(resid**2)), base, SHARE_MIN
+    return best[1], best[2], best[3]
+
+
+def log_posterior(b: _Bins, pb: Problem, chol: Array, v: float, gx: Array, gy: Array) -> Array:
+    """log p(position | readings) + const at gx, gy (G,): P0, n and the pattern term integrated out under the
+    prior (a Gaussian integral: the generalised least-squares fit with the prior's rows, and half the log det of
+    its normal matrix)."""
+    p = pb.prior
+    sd = np.array([p.p0_sd_db, p.n_sd, p.tilt_sd])
+    mu = np.array([p.p0_dbm, p.n, p.tilt])
+    g, q = _features(b, pb.d0, gx, gy)
+    solve = scipy.linalg.solve_triangular
+    w = solve(chol, b.r, lower=True)
+    z1 = solve(chol, np.ones_like(b.r), lower=True)
+    zg = solve(chol, g, lower=True)
+    zq = solve(chol, q, lower=True)
+    n_g = gx.size
+    a = np.empty((n_g, 3, 3))
+    rhs = np.empty((n_g, 3))
+    a[:, 0, 0] = z1 @ z1
+    a[:, 0, 1] = a[:, 1, 0] = z1 @ zg
+    a[:, 0, 2] = a[:, 2, 0] = z1 @ zq
+    a[:, 1, 1] = np.einsum("bg,bg->g", zg, zg)
+    a[:, 1, 2] = a[:, 2, 1] = np.einsum("bg,bg->g", zg, zq)
+    a[:, 2, 2] = np.einsum("bg,bg->g", zq, zq)
+    rhs[:, 0], rhs[:, 1], rhs[:, 2] = z1 @ w, w @ zg, w @ zq
+    a /= v
+    rhs /= v
+    a[:, [0, 1, 2], [0, 1, 2]] += 1.0 / sd**2
+    rhs += mu / sd**2
+    beta = np.linalg.solve(a, rhs[:, :, None])[:, :, 0]
+    # (w - Z beta)'(w - Z beta) / v + |(beta - mu) / sd|^2 = w'w / v + mu' P mu - rhs' beta (the normal equations)
+    quad = float(w @ w) / v + float(np.sum((mu / sd) ** 2)) - np.einsum("gi,gi->g", rhs, beta)
+    logdet = np.linalg.slogdet(a)[1]
+    return np.asarray(-0.5 * quad - 0.5 * logdet, dtype=float)
+
+
+def _grid(cx: float, cy: float, half: float, size: int) -> tuple[Array, Array, float]:
+    ax = np.linspace(cx - half, cx + half, size)
+    gx, gy = np.meshgrid(ax, ax + (cy - cx))
+    return gx.ravel(), gy.ravel(), float(ax[1] - ax[0])
+
+
+@dataclass(frozen=True)
+class Posterior:
+    """The posterior over candidate positions: px, py (P,) local m, mass (P,) summing to 1, area (P,) m^2 of each
+    cell; the coarse grid's shape and the fine cells' place on it (for the pieces); L and share used; bins."""
+
+    px: Array
+    py: Array
+    mass: Array
+    area: Array
+    coarse_mass: Array
+    corr_m: float
+    share: float
+    bins: int
+
+    def level_at(self, x: float, y: float) -> float:
+        """The credible level of the highest-density set whose edge passes through (x, y): the mass of the cells
+        denser than the cell nearest (x, y). The truth is inside the 95% set when this is <= 0.95."""
+        i = int(np.argmin(np.hypot(self.px - x, self.py - y) / np.sqrt(self.area)))
+        dens = self.mass / self.area
+        return float(self.mass[dens > dens[i]].sum())
+
+
+def posterior(pb: Problem, th: Array, radius_hint_m: float) -> Posterior | None:
+    """The posterior about ml's solution th (5,) (x, y, P0, n, tilt) on Problem pb: a coarse grid over the survey
+    and COARSE_MARGIN beyond, a fine one about th of half-width FINE_HINTS x radius_hint_m (ml's own local 95%
+    radius, at least FINE_MIN_CELLS coarse cells), and fine ones about up to EXTRA_MODES other places the coarse
+    grid gives EXTRA_MIN_MASS or more (a sharp mode's mass is not measured by a cell centre that misses its peak).
+    None when too few bins to fit a Gaussian process (< 8)."""
+    b = bins_for(pb)
+    if b.x.size < 8:
+        return None
+    dist = np.hypot(b.x[:, None] - b.x[None, :], b.y[:, None] - b.y[None, :])
+    g0, q0 = _features(b, pb.d0, np.array([th[0]]), np.array([th[1]]))
+    resid = b.r - (th[2] + th[3] * g0[:, 0] + th[4] * q0[:, 0])
+    v, corr, share = fit_hyper(b, resid - np.mean(resid), dist)
+    chol = np.asarray(np.linalg.cholesky(_shape(b, np.exp(-dist / corr), share)), dtype=float)
+
+    x0, x1, y0, y1 = pb.x.min(), pb.x.max(), pb.y.min(), pb.y.max()
+    span = max(x1 - x0, y1 - y0, 50.0)
+    cx, cy = (x0 + x1) / 2, (y0 + y1) / 2
+    prior_sd = PRIOR_SPANS * span
+
+    def log_post(gx: Array, gy: Array) -> Array:
+        lp = log_posterior(b, pb, chol, v, gx, gy) - 0.5 * ((gx - cx) ** 2 + (gy - cy) ** 2) / prior_sd**2
+        return np.where(np.isfinite(lp), lp, -np.inf)
+
+    cgx, cgy, c_step = _grid(cx, cy, span * (0.5 + COARSE_MARGIN), COARSE)
+    lp_c = log_post(cgx, cgy)
+    boxes = [(float(th[0]), float(th[1]), min(max(FINE_HINTS * radius_hint_m, FINE_MIN_CELLS * c_step), span))]
+    extra_half = FINE_MIN_CELLS * c_step
+    w_c = np.exp(lp_c - lp_c.max()) if np.isfinite(lp_c.max()) else np.zeros_like(lp_c)
+    w_c /= max(float(w_c.sum()), 1e-300)
+    for k in np.argsort(-w_c):
+        if len(boxes) > EXTRA_MODES or w_c[k] < EXTRA_MIN_MASS:
+            break
+        if all(max(abs(cgx[k] - bx), abs(cgy[k] - by)) > bh + extra_half for bx, by, bh in boxes):
+            boxes.append((float(cgx[k]), float(cgy[k]), extra_half))
+    fine = [(*_grid(bx, by, bh, FINE), bx, by, bh) for bx, by, bh in boxes]
+    lp_f = [log_post(gx, gy) for gx, gy, _st, _bx, _by, _bh in fine]
+    # the coarse cells a fine grid covers are replaced by it (cell centres inside its box)
+    inside = np.zeros(cgx.size, dtype=bool)
+    for _gx, _gy, st, bx, by, bh in fine:
+        inside |= (np.abs(cgx - bx) <= bh + 0.5 * st) & (np.abs(cgy - by) <= bh + 0.5 * st)
+    top = max(float(lp_c.max()), *(float(lp.max()) for lp in lp_f))
+    if not np.isfinite(top):
+        return None
+    m_c = np.where(inside, 0.0, np.exp(lp_c - top) * c_step**2)
+    m_f = [np.exp(lp - top) * f[2] ** 2 for lp, f in zip(lp_f, fine, strict=True)]
+    total = float(m_c.sum() + sum(float(m.sum()) for m in m_f))
+    # the fine cells' mass folded into the coarse cells that hold them, for the pieces
+    coarse_mass = (m_c / total).reshape(COARSE, COARSE).copy()
+    for m, (gx, gy, _st, _bx, _by, _bh) in zip(m_f, fine, strict=True):
+        ic = np.clip(np.rint((gx - cgx.min()) / c_step).astype(int), 0, COARSE - 1)
+        jc = np.clip(np.rint((gy - cgy.min()) / c_step).astype(int), 0, COARSE - 1)
+        np.add.at(coarse_mass, (jc, ic), m / total)
+    return Posterior(np.concatenate((cgx, *(f[0] for f in fine))), np.concatenate((cgy, *(f[1] for f in fine))),
+                     np.concatenate((m_c, *m_f)) / total,
+                     np.concatenate((np.full(cgx.size, c_step**2), *(np.full(f[0].size, f[2] ** 2) for f in fine))),
+                     coarse_mass, float(corr), float(share), int(b.x.size))
+
+
+def summarise(post: Posterior, x: float, y: float, prob: float = PROB) -> Region:
+    """The Region of a posterior about the reported point (x, y)."""
+    dx, dy = post.px - x, post.py - y
+    mass = post.mass
+    dist_pt = np.hypot(dx, dy)
+    order = np.argsort(dist_pt)
+    k = min(int(np.searchsorted(np.cumsum(mass[order]), prob)), order.size - 1)
+    radius = float(dist_pt[order[k]]) + 0.5 * float(np.sqrt(post.area[order[k]]))
+    # the spread inside each cell (uniform: side^2 / 12) counts too, or a posterior sharper than a cell has none
+    within = float(mass @ post.area) / 12.0
+    cov = np.array([[mass @ (dx * dx) + within, mass @ (dx * dy)], [mass @ (dx * dy), mass @ (dy * dy) + within]])
+    by_dens = np.argsort(-(mass / post.area))
+    kd = int(np.searchsorted(np.cumsum(mass[by_dens]), prob)) + 1
+    area95 = float(post.area[by_dens[:kd]].sum())
+    cm = post.coarse_mass
+    flat = np.sort(cm.ravel())[::-1]
+    level = flat[min(int(np.searchsorted(np.cumsum(flat), prob)), flat.size - 1)]
+    labels, n_pieces = scipy.ndimage.label(cm >= level, structure=np.ones((3, 3)))
+    piece_mass = scipy.ndimage.sum(cm, labels, index=np.arange(1, n_pieces + 1)) if n_pieces else [1.0]
+    return Region(radius, cov, area95, int(n_pieces), float(np.max(piece_mass)), post.corr_m, post.share, post.bins)
+
+
+def posterior_region(pb: Problem, th: Array, radius_hint_m: float) -> Region | None:
+    """The Region about ml's solution th (5,) on Problem pb (see posterior); None when posterior is None."""
+    post = posterior(pb, th, radius_hint_m)
+    return None if post is None else summarise(post, float(th[0]), float(th[1]))
