@@ -78,14 +78,14 @@ def test_the_95_percent_set_holds_the_truth_95_percent_of_the_time_on_its_own_mo
 
 
 def test_a_straight_track_gives_two_pieces_one_each_side() -> None:
-    """Readings on one line read alike from a point and its mirror: the posterior has a piece each side, neither
-    near all of the probability, and the circle about either point holds both."""
+    """Readings on one line read alike from a point and its mirror (ml's mirror fit gives the region its place):
+    the posterior has a piece each side, neither near all of the probability, and the circle holds both."""
     rng = np.random.default_rng(5)
     x = np.arange(-300.0, 301.0, 5.0)
     pts = np.column_stack((x, np.zeros(x.size)))
     tx = np.array([40.0, 120.0])
     pb = problem(pts, tx, rng.normal(0.0, 1.0, x.size), weak_prior(N_EXP))
-    reg = R.posterior_region(pb, np.array([tx[0], tx[1], P0, N_EXP, 0.0]), 20.0)
+    reg = R.posterior_region(pb, np.array([tx[0], tx[1], P0, N_EXP, 0.0]), 20.0, [(tx[0], -tx[1])])
     assert reg is not None
     assert reg.pieces >= 2 and 0.3 < reg.top_mass < 0.8
     assert reg.radius95_m > 2 * tx[1] - 40.0  # reaches the mirror at (40, -120)

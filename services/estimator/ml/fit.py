@@ -189,7 +189,9 @@ def ml_estimate(x_m: Array, y_m: Array, dz_m: Array, rssi_dbm: Array, prior: Pri
             # the circle about the solution that holds the mirror's own 95% circle (and, being larger, its own)
             r95 = max(r95, float(np.hypot(*dd)) + radius_for(cov_m))
             ambiguous, mirror_x, mirror_y = True, float(th_m[0]), float(th_m[1])
-    reg = posterior_region(pb0, th, r95_local) if region else None
+    # the mirror's basin (when the fit found one) is a place the region's coarse grid can miss
+    reg = posterior_region(pb0, th, r95_local, [] if mirror is None else [(float(mirror[0][0]),
+                                                                         float(mirror[0][1]))]) if region else None
     return MLSolution(float(th[0]), float(th[1]), float(th[2]), d0_m, float(th[3]), cov, cov_xy,
                       r95, float(robust_sigma(e)), float(phi), int(mg.x.size),
                       int(grp_hi.sum() + grp_lo.sum()), cost, float(th[4]), int(lag), pb.axis is not None,

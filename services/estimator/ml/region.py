@@ -13,29 +13,35 @@ its pieces.
 The hyperparameters come from ml's residuals by evidence, with L and f clipped from below (CORR_MIN_M, SHARE_MIN):
 a fit absorbs part of the shadowing into the position, P0 and n, so residuals understate it, most of all on the
 short, adaptive tracks where honesty matters. The position has a weak prior about the survey (PRIOR_SPANS).
-Cost: two Cholesky-sized solves per candidate grid and ~20 per hyperparameter search on at most BIN_MAX bins.
+Cost (BIN_MAX bins B, G grid points): B^2 G for the triangular solves of the features, len(CORR_FACTORS) x
+len(SHARES) Cholesky factorisations for the hyperparameters; ~11 ms at N = 3,600 (bench_estimator's flight).
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 import scipy.linalg
-import scipy.ndimage
+import scipy.sparse
+import scipy.sparse.csgraph
+from scipy.spatial import cKDTree
 
 from rssiloc.services.estimator.ml.antenna import dipole_gain_db
 from rssiloc.services.estimator.ml.problem import COS2_MIN, MIN_RANGE_M, Array, Problem
 
 CORR_MIN_M = 30.0  # the shortest correlation distance the region assumes (urban shadowing: 20-50 m, Gudmundson)
-CORR_FACTORS = (1.0, 1.6, 2.5, 4.0, 6.4)  # L candidates, x max(CORR_MIN_M, bin size)
+CORR_FACTORS = (1.0, 2.0, 4.0)  # L candidates, x max(CORR_MIN_M, bin size)
 SHARE_MIN = 0.5  # the least share of the residual variance taken as correlated
-SHARES = (SHARE_MIN, 0.7, 0.85, 0.95)
-BIN_MAX = 200  # bins in the Gaussian process: B^3 / 3 flops per Cholesky, B^2 per grid point
-COARSE = 33  # per side of the coarse grid over the survey and COARSE_MARGIN beyond
+SHARES = (SHARE_MIN, 0.75, 0.95)
+BIN_MAX = 150  # bins in the Gaussian process: B^3 / 3 flops per Cholesky, B^2 per grid point (200 bins, 33 / 25
+# grids and 20 hyperparameter pairs cost 53 ms there for the same coverage, bench_worlds within a seed or two)
+COARSE = 25  # per side of the coarse grid over the survey and COARSE_MARGIN beyond
 COARSE_MARGIN = 1.5  # the coarse grid extends the survey's box by this fraction of its span on each side: early in a
 # flight the transmitter is often outside what has been flown
-FINE = 25  # per side of the fine grid about ml's point
+FINE = 21  # per side of the fine grid about ml's point
 FINE_HINTS = 2.5  # its half-width in ml's own (local) 95% radii ...
 FINE_MIN_CELLS = 1.5  # ... and at least this many coarse cells
 EXTRA_MODES = 2  # fine grids about other places the coarse grid gives ...
@@ -52,7 +58,7 @@ PRIOR_SPANS = 1.0
 class Region:
     """radius95_m: the circle about the reported point holding PROB of the posterior; cov_xy (2, 2) m^2: the
     posterior's second moment about the point; area95_m2: the highest-density set holding PROB; pieces: its
-    connected parts on the coarse grid; top_mass: the posterior probability of the largest part; corr_m and
+    connected parts (cells that touch); top_mass: the posterior probability of the largest part; corr_m and
     share: the Gaussian process's L (m) and correlated share used; bins: readings' bins fitted."""
 
     radius95_m: float
@@ -63,6 +69,8 @@ class Region:
     corr_m: float
     share: float
     bins: int
+    mean_x: float = float("nan")  # the posterior mean, local m
+    mean_y: float = float("nan")
 
 
 @dataclass(frozen=True)
@@ -194,13 +202,12 @@ def _grid(cx: float, cy: float, half: float, size: int) -> tuple[Array, Array, f
 @dataclass(frozen=True)
 class Posterior:
     """The posterior over candidate positions: px, py (P,) local m, mass (P,) summing to 1, area (P,) m^2 of each
-    cell; the coarse grid's shape and the fine cells' place on it (for the pieces); L and share used; bins."""
+    cell (coarse and fine cells together, none overlapping); L and share used; bins."""
 
     px: Array
     py: Array
     mass: Array
     area: Array
-    coarse_mass: Array
     corr_m: float
     share: float
     bins: int
@@ -213,12 +220,14 @@ class Posterior:
         return float(self.mass[dens > dens[i]].sum())
 
 
-def posterior(pb: Problem, th: Array, radius_hint_m: float) -> Posterior | None:
+def posterior(pb: Problem, th: Array, radius_hint_m: float,
+              centres: Sequence[tuple[float, float]] = ()) -> Posterior | None:
     """The posterior about ml's solution th (5,) (x, y, P0, n, tilt) on Problem pb: a coarse grid over the survey
     and COARSE_MARGIN beyond, a fine one about th of half-width FINE_HINTS x radius_hint_m (ml's own local 95%
     radius, at least FINE_MIN_CELLS coarse cells), and fine ones about up to EXTRA_MODES other places the coarse
-    grid gives EXTRA_MIN_MASS or more (a sharp mode's mass is not measured by a cell centre that misses its peak).
-    None when too few bins to fit a Gaussian process (< 8)."""
+    grid gives EXTRA_MIN_MASS or more (a sharp mode's mass is not measured by a cell centre that misses its peak),
+    the caller's `centres` (x, y) first (ml's mirror: a mode the coarse grid can miss entirely). None when too few
+    bins to fit a Gaussian process (< 8)."""
     b = bins_for(pb)
     if b.x.size < 8:
         return None
@@ -243,11 +252,15 @@ def posterior(pb: Problem, th: Array, radius_hint_m: float) -> Posterior | None:
     extra_half = FINE_MIN_CELLS * c_step
     w_c = np.exp(lp_c - lp_c.max()) if np.isfinite(lp_c.max()) else np.zeros_like(lp_c)
     w_c /= max(float(w_c.sum()), 1e-300)
-    for k in np.argsort(-w_c):
-        if len(boxes) > EXTRA_MODES or w_c[k] < EXTRA_MIN_MASS:
+    places = [(float(x), float(y)) for x, y in centres if np.isfinite(x) and np.isfinite(y)]
+    places += [(float(cgx[k]), float(cgy[k])) for k in np.argsort(-w_c)[:4 * EXTRA_MODES] if w_c[k] >= EXTRA_MIN_MASS]
+    for px, py in places:
+        if len(boxes) > EXTRA_MODES:
             break
-        if all(max(abs(cgx[k] - bx), abs(cgy[k] - by)) > bh + extra_half for bx, by, bh in boxes):
-            boxes.append((float(cgx[k]), float(cgy[k]), extra_half))
+        # as wide as FINE_MIN_CELLS coarse cells, or narrower where that would overlap a box already placed
+        room = min(max(abs(px - bx), abs(py - by)) - bh for bx, by, bh in boxes)
+        if room >= 0.25 * extra_half:
+            boxes.append((px, py, min(extra_half, room)))
     fine = [(*_grid(bx, by, bh, FINE), bx, by, bh) for bx, by, bh in boxes]
     lp_f = [log_post(gx, gy) for gx, gy, _st, _bx, _by, _bh in fine]
     # the coarse cells a fine grid covers are replaced by it (cell centres inside its box)
@@ -260,16 +273,10 @@ def posterior(pb: Problem, th: Array, radius_hint_m: float) -> Posterior | None:
     m_c = np.where(inside, 0.0, np.exp(lp_c - top) * c_step**2)
     m_f = [np.exp(lp - top) * f[2] ** 2 for lp, f in zip(lp_f, fine, strict=True)]
     total = float(m_c.sum() + sum(float(m.sum()) for m in m_f))
-    # the fine cells' mass folded into the coarse cells that hold them, for the pieces
-    coarse_mass = (m_c / total).reshape(COARSE, COARSE).copy()
-    for m, (gx, gy, _st, _bx, _by, _bh) in zip(m_f, fine, strict=True):
-        ic = np.clip(np.rint((gx - cgx.min()) / c_step).astype(int), 0, COARSE - 1)
-        jc = np.clip(np.rint((gy - cgy.min()) / c_step).astype(int), 0, COARSE - 1)
-        np.add.at(coarse_mass, (jc, ic), m / total)
     return Posterior(np.concatenate((cgx, *(f[0] for f in fine))), np.concatenate((cgy, *(f[1] for f in fine))),
                      np.concatenate((m_c, *m_f)) / total,
                      np.concatenate((np.full(cgx.size, c_step**2), *(np.full(f[0].size, f[2] ** 2) for f in fine))),
-                     coarse_mass, float(corr), float(share), int(b.x.size))
+                     float(corr), float(share), int(b.x.size))
 
 
 def summarise(post: Posterior, x: float, y: float, prob: float = PROB) -> Region:
@@ -285,16 +292,32 @@ def summarise(post: Posterior, x: float, y: float, prob: float = PROB) -> Region
     cov = np.array([[mass @ (dx * dx) + within, mass @ (dx * dy)], [mass @ (dx * dy), mass @ (dy * dy) + within]])
     by_dens = np.argsort(-(mass / post.area))
     kd = int(np.searchsorted(np.cumsum(mass[by_dens]), prob)) + 1
-    area95 = float(post.area[by_dens[:kd]].sum())
-    cm = post.coarse_mass
-    flat = np.sort(cm.ravel())[::-1]
-    level = flat[min(int(np.searchsorted(np.cumsum(flat), prob)), flat.size - 1)]
-    labels, n_pieces = scipy.ndimage.label(cm >= level, structure=np.ones((3, 3)))
-    piece_mass = scipy.ndimage.sum(cm, labels, index=np.arange(1, n_pieces + 1)) if n_pieces else [1.0]
-    return Region(radius, cov, area95, int(n_pieces), float(np.max(piece_mass)), post.corr_m, post.share, post.bins)
+    hpd = by_dens[:kd]
+    area95 = float(post.area[hpd].sum())
+    n_pieces, labels = _pieces(post.px[hpd], post.py[hpd], 0.5 * np.sqrt(post.area[hpd]))
+    piece_mass = np.bincount(labels, weights=mass[hpd], minlength=n_pieces)
+    return Region(radius, cov, area95, n_pieces, float(piece_mass.max()), post.corr_m, post.share, post.bins,
+                  float(mass @ post.px), float(mass @ post.py))
 
 
-def posterior_region(pb: Problem, th: Array, radius_hint_m: float) -> Region | None:
+def _pieces(x: Array, y: Array, half: Array) -> tuple[int, npt.NDArray[np.intp]]:
+    """Connected parts of a set of square cells (centres x, y (C,) m, half-sides (C,) m): cells that touch or
+    overlap are one part (the coarse and fine grids' cells mixed). (count, label of each cell)."""
+    pts = np.column_stack((x, y))
+    pairs = cKDTree(pts).query_pairs(2.0 * float(half.max()) * 1.001, p=np.inf, output_type="ndarray")
+    if pairs.size:
+        i, j = pairs[:, 0], pairs[:, 1]
+        touch = np.maximum(np.abs(x[i] - x[j]), np.abs(y[i] - y[j])) <= (half[i] + half[j]) * 1.001
+        i, j = i[touch], j[touch]
+    else:
+        i = j = np.zeros(0, dtype=np.intp)
+    graph = scipy.sparse.coo_matrix((np.ones(i.size), (i, j)), shape=(x.size, x.size))
+    n, labels = scipy.sparse.csgraph.connected_components(graph, directed=False)
+    return int(n), np.asarray(labels, dtype=np.intp)
+
+
+def posterior_region(pb: Problem, th: Array, radius_hint_m: float,
+                     centres: Sequence[tuple[float, float]] = ()) -> Region | None:
     """The Region about ml's solution th (5,) on Problem pb (see posterior); None when posterior is None."""
-    post = posterior(pb, th, radius_hint_m)
+    post = posterior(pb, th, radius_hint_m, centres)
     return None if post is None else summarise(post, float(th[0]), float(th[1]))
