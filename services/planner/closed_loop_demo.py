@@ -99,7 +99,7 @@ def _fly(label: str, args: argparse.Namespace, out: Path, closed: bool, truth: d
     try:
         bus.session.declare_subscriber(keys.estimate_all(), got.on_estimate)
         bus.session.declare_subscriber(keys.guidance_plan(VEHICLE), got.on_plan)
-        rec = bus.start("recorder", "rssiloc", "recorder", "--out", str(mcap))
+        rec = bus.start("recorder", "rssiloc", "recorder", "--out", str(mcap), "--fence", str(fence))
         b = truth["beacon"]  # the first loiter's beacon, as `rssiloc report` takes it from the recorded truth
         bus.start("estimator", "rssiloc", "estimator", "--site", "onboard", "--method", "ml", "--every", str(EVERY),
                   "--beacon", f"{b['channel']},{b['lat']},{b['lon']},{b['height_m']}", "--instance", "onboard")

@@ -33,6 +33,7 @@ from rssiloc.services.offline.report.geojson import feature_collection
 from rssiloc.services.offline.report.ground_plan import plan_text, search_points
 from rssiloc.services.offline.report.html import render_html
 from rssiloc.services.offline.report.kml import kml_document, kmz_archive
+from rssiloc.services.runtime.fence import load_fence
 from rssiloc.services.runtime.service import add_common_args, one_line_errors, setup_logging
 from rssiloc.services.runtime.tiles import TileSource, default_cache_dir, open_tiles
 
@@ -56,6 +57,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true",
                    help="print the files written and each channel's final estimates and errors as one JSON object")
     p.add_argument("--truth", type=Path, default=None, help="truth JSON written by `rssiloc simulate --truth`")
+    p.add_argument("--fence", type=Path, default=None, metavar="FILE",
+                   help="a geofence to draw on the map (GeoJSON, QGC .plan, Mission Planner .fen/.poly, KML/KMZ); "
+                        "default: the one the recording carries on /map/fence (`rssiloc recorder --fence`)")
     p.add_argument("--method", type=parse_methods, default=DEFAULT_METHODS,
                    help=f"methods, the first drawn with its 95%% region (default {','.join(DEFAULT_METHODS)})")
     p.add_argument("--tiles", default=None, metavar="URL_TEMPLATE|FILE.mbtiles",
@@ -100,6 +104,14 @@ def main(argv: Sequence[str] | None = None) -> int:
             tiles.close()
         print(f"rssiloc report: {exc}", file=sys.stderr)
         return 2
+    if args.fence is not None:
+        try:
+            inp.fence = load_fence(args.fence)
+        except (OSError, ValueError) as exc:
+            if tiles is not None:
+                tiles.close()
+            print(f"rssiloc report: --fence {args.fence}: {exc}", file=sys.stderr)
+            return 2
     beacon = args.beacon
     if beacon is None and inp.truth is not None:
         known = [t for t in inp.truth.transmitters if t.role == "beacon"]

@@ -14,6 +14,7 @@ from rssiloc.services.estimator.paper import Iteration, cluster_labels
 from rssiloc.services.offline.estimate import self_calibrations
 from rssiloc.services.offline.report.data import ReportInput
 from rssiloc.services.offline.report.guidance import Guidance, guidance_by_vehicle
+from rssiloc.services.runtime.fence import Fence
 from rssiloc.services.runtime.geo import LocalFrame, haversine_m
 
 Array = npt.NDArray[np.float64]
@@ -73,6 +74,7 @@ class Analysis:
     methods: tuple[str, ...]  # the first is the primary method: drawn with its 95% region
     every: int  # samples per iteration
     guidance: dict[str, Guidance] = field(default_factory=dict)  # vehicle -> plans and commands, when recorded
+    fence: Fence | None = None  # the planner's geofence: --fence FILE, else the recording's /map/fence
 
     @property
     def primary(self) -> str:
@@ -145,4 +147,4 @@ def analyse(inp: ReportInput, config: EngineConfig) -> Analysis:
                                                paper.params.n_init)
         views.append(view)
     return Analysis(views, calibration_rows(recorded, computed), _loiter(inp), config.methods, config.every,
-                    guidance_by_vehicle(inp.plans, inp.commands, inp.acks))
+                    guidance_by_vehicle(inp.plans, inp.commands, inp.acks), inp.fence)

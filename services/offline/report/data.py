@@ -19,7 +19,10 @@ from rssiloc.schemas.messages import (
 )
 from rssiloc.schemas.validation import MessageError
 from rssiloc.services.offline.loaders import load
-from rssiloc.services.runtime.recording import read_recording
+from rssiloc.services.runtime import foxglove_topics as topics
+from rssiloc.services.runtime.fence import Fence, parse_fence
+from rssiloc.services.runtime.foxglove_geojson_wire import geojson_text
+from rssiloc.services.runtime.recording import RecordingScan, read_recording
 
 
 @dataclass
@@ -35,6 +38,7 @@ class ReportInput:
     plans: list[GuidancePlan] = field(default_factory=list)  # the planner's, from a recording (issue 15)
     commands: list[GuidanceCommand] = field(default_factory=list)
     acks: list[GuidanceAck] = field(default_factory=list)
+    fence: Fence | None = None  # the geofence the recorder drew on /map/fence (`rssiloc recorder --fence`)
 
 
 def truth_from_json(data: dict[str, Any], vehicle: str = "file") -> SimTruth:
@@ -74,6 +78,21 @@ def load_report_input(path: Path, truth_path: Path | None = None) -> ReportInput
                 result.commands.append(msg)
             elif isinstance(msg, GuidanceAck):
                 result.acks.append(msg)
+        result.fence = recorded_fence(path, result.rejected)
     if truth_path is not None:
         result.truth = truth_from_json(json.loads(truth_path.read_text()))
     return result
+
+
+def recorded_fence(path: Path, rejected: dict[str, int]) -> Fence | None:
+    """The last geofence recorded on the map topic /map/fence (a foxglove.GeoJSON protobuf message), or None; one
+    that does not parse as a fence is counted in `rejected` ("bad_fence") and left out."""
+    fence = None
+    for _schema, channel, _log, _pub, _seq, data in RecordingScan(path).messages():
+        if channel.topic != topics.FENCE:
+            continue
+        try:
+            fence = parse_fence(json.loads(geojson_text(data)))
+        except (ValueError, TypeError, KeyError):  # the wire, the JSON or the fence (FenceError is a ValueError)
+            rejected["bad_fence"] = rejected.get("bad_fence", 0) + 1
+    return fence

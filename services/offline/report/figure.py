@@ -15,7 +15,7 @@ from __future__ import annotations
 import io
 import logging
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import matplotlib
@@ -75,6 +75,7 @@ class MapParts:
     guidance: Guidance | None
     xlim: tuple[float, float]
     ylim: tuple[float, float]
+    fence: list[tuple[Array, Array]] = field(default_factory=list)  # the fence ring first, then its no-go zones
 
 
 def _local_xy(view: ChannelView, lat: Array, lon: Array) -> tuple[Array, Array]:
@@ -121,6 +122,11 @@ def map_parts(view: ChannelView, analysis: Analysis) -> MapParts:
             gx, gy = _local_xy(view, np.array(lat), np.array(lon))
             xs.append(gx)
             ys.append(gy)
+    fence = [] if analysis.fence is None else [_local_xy(view, ring[:, 1], ring[:, 0])
+                                               for ring in analysis.fence.rings_lonlat]
+    for fx, fy in fence:
+        xs.append(fx)
+        ys.append(fy)
     ax_ = np.concatenate(xs)
     ay_ = np.concatenate(ys)
     ok = np.isfinite(ax_) & np.isfinite(ay_)
@@ -128,7 +134,7 @@ def map_parts(view: ChannelView, analysis: Analysis) -> MapParts:
     cx, cy = 0.5 * (x0 + x1), 0.5 * (y0 + y1)
     half_x = max(0.5 * (x1 - x0) * 1.08, MIN_SPAN_M / 2)
     half_y = max(0.5 * (y1 - y0) * 1.08, MIN_SPAN_M / 2)
-    return MapParts(regions, kinds, guidance, (cx - half_x, cx + half_x), (cy - half_y, cy + half_y))
+    return MapParts(regions, kinds, guidance, (cx - half_x, cx + half_x), (cy - half_y, cy + half_y), fence)
 
 
 def _scale_bar(ax: Axes, xlim: tuple[float, float], ylim: tuple[float, float]) -> None:
@@ -219,6 +225,9 @@ def draw_map(ax: Axes, view: ChannelView, analysis: Analysis, tiles: TileSource 
     beside = ax.transAxes + ScaledTranslation(80 / 72, 0, ax.figure.dpi_scale_trans)
     cax = ax.inset_axes((1.0, 0.1, 0.025, 0.8), transform=beside)
     ax.figure.colorbar(track, cax=cax, label=f"RSSI ch {view.channel} (dBm)")
+    for i, (fx, fy) in enumerate(parts.fence):
+        ax.plot(fx, fy, "-" if i == 0 else "--", color="#d62728" if i else "#222222", lw=1.6, zorder=3,
+                label=("fence" if i == 0 else "no-go zone") if i <= 1 else None, gid=f"{prefix}-fence-{i}")
     if analysis.loiter is not None:
         lat, lon, radius = analysis.loiter
         cx, cy = view.local(lat, lon)
