@@ -3,6 +3,8 @@ parser of the schema foxglove-sdk publishes, on payloads the sdk wrote and on ar
 
 from __future__ import annotations
 
+from typing import Any
+
 import pytest
 from foxglove.messages import GeoJson
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
@@ -14,7 +16,7 @@ from rssiloc.services.runtime import foxglove_map
 from rssiloc.services.runtime.foxglove_geojson_wire import geojson_text
 
 
-def _geojson_class() -> type:
+def _geojson_class() -> Any:
     pool = descriptor_pool.DescriptorPool()
     for fd in descriptor_pb2.FileDescriptorSet.FromString(foxglove_map.GEOJSON.data).file:
         pool.Add(fd)
