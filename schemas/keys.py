@@ -113,6 +113,14 @@ def estimate_all(vehicle: str = "*", site: str = "*") -> str:
     return f"{ROOT}/{vehicle}/estimate/*/{site}"
 
 
+def status_all(vehicle: str = "*") -> str:
+    return f"{ROOT}/{vehicle}/status/*"
+
+
+def alive_all() -> str:
+    return f"{ALIVE_PREFIX}/**"
+
+
 PLAIN = "plain"  # a zenoh Publisher: live only
 ADVANCED = "advanced"  # a zenoh.ext AdvancedPublisher: a cache for late joiners, sequence numbers for miss detection
 LIVELINESS = "liveliness"  # a liveliness token, not a publication

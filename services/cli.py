@@ -30,6 +30,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("rssiloc.services.demo", "simulator -> ingest -> estimator -> recorder as processes, then a result table"),
     "mavlink": ("rssiloc.services.runtime.mavlink_tools", "the MAVLink dialect: where it is; --install-pymavlink"),
     "planner": ("rssiloc.services.planner.__main__", "closed-loop search: estimates -> waypoints (advisory, --engage)"),
+    "status": ("rssiloc.services.status.__main__", "which services are alive on the bus, and their counters (--json)"),
 }
 
 
