@@ -66,8 +66,9 @@ SCENARIO_SETUP = {  # airframe, altitude above home m, the pilot's switch to GUI
 # oracle-circle is no strategy but a reference: circling the TRUE transmitter at ORACLE_RADIUS_M from the switch to
 # GUIDED on, it shows what ml makes of readings taken where they are most informative (not in the default set)
 # survey: services/planner/coverage.py (the survey's coverage coarse to fine, then new ground about the estimate),
+# with --after-found refine; explore-first: survey while a region is several places, then info (explore_first.py),
 # with --after-found refine
-STRATEGIES = ("info", "info-refine", "lawnmower", "hill-climb", "oracle-circle", "survey")
+STRATEGIES = ("info", "info-refine", "lawnmower", "hill-climb", "oracle-circle", "survey", "explore-first")
 DEFAULT_STRATEGIES = ("info", "info-refine", "lawnmower", "hill-climb")
 ORACLE_RADIUS_M = 50.0
 
@@ -158,7 +159,8 @@ def fly(scenario: str, seed: int, strat: str, every: int = 10, world: str = "non
     fence = fence_for(scenario)
     engine = Estimator(EngineConfig(site="gcs", methods=("ml",), every=every, channels=frozenset(targets)))
     # the planner's own table (services/planner/strategies.py): info and info-refine are "info"
-    choose: Callable[[SearchState, int], Decision] = strategies.make("survey" if strat == "survey" else "info")
+    choose: Callable[[SearchState, int], Decision] = strategies.make(
+        strat if strat in ("survey", "explore-first") else "info")
     if strat == "hill-climb":
         choose = HillClimb(channel=min(targets)).choose
     if strat == "oracle-circle":
@@ -170,7 +172,8 @@ def fly(scenario: str, seed: int, strat: str, every: int = 10, world: str = "non
     planner = Planner(PlannerConfig(vehicle="v1", fence=fence, airframe=airframe, alt_m=alt, alt_min_m=20.0,
                                     alt_max_m=max(100.0, alt), found_radius_m=FOUND_R_M, engage=True,
                                     time_budget_s=BUDGET_S,
-                                    after_found="refine" if strat in ("info-refine", "survey") else "hand-back"),
+                                    after_found="refine" if strat in ("info-refine", "survey", "explore-first")
+                                    else "hand-back"),
                       choose)
     rec = Flight(scenario, seed, strat, world, lag_s, {c: [] for c in targets})
     pending: list[Estimate] = []  # estimates computed but not yet seen by the planner (lag_s)

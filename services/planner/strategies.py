@@ -25,6 +25,12 @@ def _survey() -> Choose:
     return coverage.choose
 
 
+def _explore_first() -> Choose:
+    from rssiloc.services.planner import explore_first
+
+    return explore_first.choose
+
+
 def _hill_climb() -> Choose:
     from rssiloc.services.planner.baselines import HillClimb
 
@@ -35,6 +41,8 @@ def _hill_climb() -> Choose:
 STRATEGY_TABLE: dict[str, tuple[Callable[[], Choose], str]] = {
     "info": (_info, "the information planner: where the next readings tell most (strategy.py)"),
     "survey": (_survey, "the survey's coverage coarse to fine, then new ground about the estimate (coverage.py)"),
+    "explore-first": (_explore_first, "survey while an estimate's region is several places, info once it is one "
+                                      "(explore_first.py)"),
     "hill-climb": (_hill_climb, "AERPAW's sample hill-climb, a baseline (baselines.py)"),
 }
 DEFAULT_STRATEGY = "info"
