@@ -142,7 +142,8 @@ class _Tracks:
         return SampleTrack(np.array([x[0] for x in r], dtype=np.int64), a[:, 1], a[:, 2], a[:, 3], a[:, 4], a[:, 5])
 
 
-def fly(scenario: str, seed: int, strat: str, every: int = 10, world: str = "none", lag_s: float = 0.0) -> Flight:
+def fly(scenario: str, seed: int, strat: str, every: int = 10, world: str = "none", lag_s: float = 0.0,
+        posterior_region: bool = True) -> Flight:
     """Fly one seed with one strategy (module docstring) in `world` (a world family, "none": the scenario's own
     channel), the planner seeing each estimate `lag_s` s of source time after the samples it was computed on."""
     from rssiloc.services.simulator.live import LiveFlight
@@ -157,7 +158,8 @@ def fly(scenario: str, seed: int, strat: str, every: int = 10, world: str = "non
     t0 = fl.t_ns
     targets = {t.channel: t for t in fl.truth.transmitters if t.role == "target"}
     fence = fence_for(scenario)
-    engine = Estimator(EngineConfig(site="gcs", methods=("ml",), every=every, channels=frozenset(targets)))
+    engine = Estimator(EngineConfig(site="gcs", methods=("ml",), every=every, channels=frozenset(targets),
+                                    posterior_region=posterior_region))
     # the planner's own table (services/planner/strategies.py): info and info-refine are "info"
     choose: Callable[[SearchState, int], Decision] = strategies.make(
         strat if strat in ("survey", "explore-first") else "info")
@@ -175,7 +177,9 @@ def fly(scenario: str, seed: int, strat: str, every: int = 10, world: str = "non
                                     after_found="refine" if strat in ("info-refine", "survey", "explore-first")
                                     else "hand-back"),
                       choose)
-    rec = Flight(scenario, seed, strat, world, lag_s, {c: [] for c in targets})
+    # a flight whose estimates carry the fit's local region is its own row (--no-posterior-region)
+    label = strat if posterior_region else f"{strat}/local"
+    rec = Flight(scenario, seed, label, world, lag_s, {c: [] for c in targets})
     pending: list[Estimate] = []  # estimates computed but not yet seen by the planner (lag_s)
     tracks = _Tracks()
     latest: dict[int, Estimate] = {}
@@ -335,7 +339,7 @@ def _flight_of(d: dict[str, Any]) -> Flight:
     return f
 
 
-def _run(job: tuple[str, int, str, int, str, float]) -> Flight:
+def _run(job: tuple[str, int, str, int, str, float, bool]) -> Flight:
     return fly(*job)
 
 
@@ -353,6 +357,9 @@ def main(argv: list[str] | None = None) -> int:
                    help="comma list of world families to fly each seed in (services/simulator/worlds.py; "
                         "none: the scenario's own channel, the default)")
     p.add_argument("--lags", default="0", help="comma list of estimate lags, s of source time (default 0)")
+    p.add_argument("--no-posterior-region", dest="posterior_region", action="store_false",
+                   help="the estimates carry ml's local (sandwich) region, not its posterior region "
+                        "(rows STRATEGY/local)")
     p.add_argument("--save", type=Path, help="also write every flight's record here (JSON), for --load")
     p.add_argument("--load", type=Path, nargs="*", default=[],
                    help="summarise these saved records too (flights of other runs, e.g. the baselines)")
@@ -365,7 +372,7 @@ def main(argv: list[str] | None = None) -> int:
            + [w for w in worlds if w != "none" and w not in FAMILIES])
     if bad:
         p.error(f"unknown scenario, strategy or world: {', '.join(bad)}")
-    jobs = [(sc, seed, st, args.every, w, lag) for sc in scen for w in worlds for lag in lags
+    jobs = [(sc, seed, st, args.every, w, lag, args.posterior_region) for sc in scen for w in worlds for lag in lags
             for seed in range(args.first_seed, args.first_seed + args.seeds) for st in strats
             if not (st == "lawnmower" and lag != lags[0])]  # the lawnmower never reads an estimate: fly it once
     t0 = time.perf_counter()
