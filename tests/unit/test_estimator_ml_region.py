@@ -114,3 +114,19 @@ def test_the_estimate_carries_the_region_and_the_flag_turns_it_off() -> None:
     assert with_region.radius95_m is not None and with_region.radius95_m > 0
     assert without.region_pieces is None and without.shadowing_corr_m is None
     assert (with_region.lat, with_region.lon) == (without.lat, without.lon)  # the point is ml's either way
+
+
+@pytest.mark.parametrize("case", ["one place", "constant power", "spread over 500 km", "40 dB noise"])
+def test_degenerate_readings_give_no_region_or_a_finite_one(case: str) -> None:
+    n = 50
+    rng = np.random.default_rng(0)
+    x, y, r = {"one place": (np.zeros(n), np.zeros(n), np.full(n, -60.0)),
+               "constant power": (np.arange(n) * 10.0, np.zeros(n), np.full(n, -60.0)),
+               "spread over 500 km": (np.arange(n) * 1e4, np.zeros(n), rng.normal(-60.0, 3.0, n)),
+               "40 dB noise": (np.arange(n) * 1e-3, np.arange(n) * 1e-3, rng.normal(-60.0, 40.0, n))}[case]
+    flags = np.zeros(n, dtype=bool)
+    pb = make_problem(np.asarray(x, dtype=float), np.asarray(y, dtype=float), np.full(n, ALT),
+                      np.asarray(r, dtype=float), flags, flags, None, None, 1.0, weak_prior())
+    reg = R.posterior_region(pb, np.array([0.0, 0.0, P0, 2.0, 0.0]), 10.0)
+    if reg is not None:
+        assert np.isfinite(reg.radius95_m) and np.all(np.isfinite(reg.cov_xy)) and 0.0 < reg.top_mass <= 1.0 + 1e-9

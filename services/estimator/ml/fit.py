@@ -87,6 +87,17 @@ def refine(pb: Problem, start: Array) -> tuple[Array, float]:
     return th, cost
 
 
+def _region(pb: Problem, th: Array, r95_local: float, mirror: tuple[Array, float] | None) -> Region | None:
+    """The posterior region (region.py) about th, or None where it cannot be computed (too few bins, a factorisation
+    that fails on degenerate readings): the estimate then keeps the fit's local region, it is never lost."""
+    # the mirror's basin (when the fit found one) is a place the region's coarse grid can miss
+    centres = [] if mirror is None else [(float(mirror[0][0]), float(mirror[0][1]))]
+    try:
+        return posterior_region(pb, th, r95_local, centres)
+    except (ValueError, FloatingPointError):  # LinAlgError is a ValueError
+        return None
+
+
 def ml_estimate(x_m: Array, y_m: Array, dz_m: Array, rssi_dbm: Array, prior: Prior, d0_m: float = D0_M,
                 starts: list[tuple[float, float]] | None = None, ceiling_dbm: float | None = None,
                 floor_dbm: float | None = None, estimate_lag: bool = True,
@@ -189,9 +200,7 @@ def ml_estimate(x_m: Array, y_m: Array, dz_m: Array, rssi_dbm: Array, prior: Pri
             # the circle about the solution that holds the mirror's own 95% circle (and, being larger, its own)
             r95 = max(r95, float(np.hypot(*dd)) + radius_for(cov_m))
             ambiguous, mirror_x, mirror_y = True, float(th_m[0]), float(th_m[1])
-    # the mirror's basin (when the fit found one) is a place the region's coarse grid can miss
-    reg = posterior_region(pb0, th, r95_local, [] if mirror is None else [(float(mirror[0][0]),
-                                                                         float(mirror[0][1]))]) if region else None
+    reg = _region(pb0, th, r95_local, mirror) if region else None
     return MLSolution(float(th[0]), float(th[1]), float(th[2]), d0_m, float(th[3]), cov, cov_xy,
                       r95, float(robust_sigma(e)), float(phi), int(mg.x.size),
                       int(grp_hi.sum() + grp_lo.sum()), cost, float(th[4]), int(lag), pb.axis is not None,
