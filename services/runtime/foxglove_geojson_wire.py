@@ -11,6 +11,7 @@ from __future__ import annotations
 
 GEOJSON_FIELD = 1
 MAX_VARINT_BYTES = 10  # a 64-bit varint
+MAX_FIELD_NUMBER = 2**29 - 1  # protobuf's largest field number: a key beyond it is not a message
 
 
 def _varint(data: bytes, pos: int) -> tuple[int, int]:
@@ -33,8 +34,8 @@ def geojson_text(data: bytes) -> str:
     while pos < len(data):
         key, pos = _varint(data, pos)
         field, wire = key >> 3, key & 7
-        if field == 0:
-            raise ValueError("field number 0")
+        if not 0 < field <= MAX_FIELD_NUMBER:
+            raise ValueError(f"field number {field} outside 1..{MAX_FIELD_NUMBER}")
         if wire == 0:
             _v, pos = _varint(data, pos)
         elif wire == 1 or wire == 5:

@@ -66,7 +66,7 @@ def run(bus: Bus, args: argparse.Namespace, stop: threading.Event, ready: Ready)
         with lock:
             heard.append(msg)
 
-    bus.subscribe(keys.status_all(args.vehicle or "*"), ServiceStatus, on_status, history=True)
+    bus.subscribe(keys.status_all(args.vehicle or "*"), ServiceStatus, on_status)  # the row's history: cached ones
     ready()
     me = (NAME, args.instance or default_instance())  # service_main's own token: not listed
     alive = _alive(bus, args.wait_s) - {me}

@@ -54,3 +54,8 @@ def test_unknown_fields_are_skipped_and_the_last_geojson_wins() -> None:
     varint_field, fixed64_field = b"\x10\x96\x01", b"\x19" + bytes(8)  # field 2 varint 150, field 3 fixed64
     assert geojson_text(varint_field + first + fixed64_field + second) == "bc"
     assert geojson_text(b"") == ""
+
+
+def test_a_field_number_beyond_protobufs_limit_is_an_error() -> None:
+    with pytest.raises(ValueError, match="field number"):  # hypothesis found it: protobuf refuses this key
+        geojson_text(b"\xa5\x80\x80\x80\x10\x00\x00\x00\x00")

@@ -73,7 +73,7 @@ def test_after_both_passes_it_flies_local_lanes_about_the_estimate_inside_the_fe
 
 
 def test_the_strategy_table() -> None:
-    assert set(strategies.STRATEGY_TABLE) == {"info", "survey", "hill-climb"}
+    assert set(strategies.STRATEGY_TABLE) == {"info", "survey", "explore-first", "hill-climb"}
     assert strategies.make("survey") is coverage.choose
     with pytest.raises(ValueError, match="unknown strategy 'spiral'"):
         strategies.make("spiral")
