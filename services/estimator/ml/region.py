@@ -49,8 +49,8 @@ EXTRA_MIN_MASS = 0.02  # ... at least this probability
 PROB = 0.95
 # The position's prior: Gaussian about the survey's centre, sd PRIOR_SPANS x its span. The operator flies where the
 # transmitter is believed to be; without it the posterior's far tail (a distant transmitter fits nearly flat readings
-# with a lower n) holds ~5% of the mass over a huge area and the 95% circle doubled (afar campus, 16 seeds of its
-# lawnmower, 10 min: median radius 511 m for a 46 m median error, every truth inside; with it 302 m)
+# with a lower n) holds ~5% of the mass over a huge area and the 95% circle doubled (afar's lawnmower at 10 min:
+# median radius 511 m over 30 seeds without it, 302 m over 16 with it, for a 41-46 m median error; every truth inside)
 PRIOR_SPANS = 1.0
 
 
