@@ -3,27 +3,14 @@ parser of the schema foxglove-sdk publishes, on payloads the sdk wrote and on ar
 
 from __future__ import annotations
 
-from typing import Any
-
 import pytest
 from foxglove.messages import GeoJson
-from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 from google.protobuf.message import DecodeError
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from rssiloc.services.runtime import foxglove_map
 from rssiloc.services.runtime.foxglove_geojson_wire import geojson_text
-
-
-def _geojson_class() -> Any:
-    pool = descriptor_pool.DescriptorPool()
-    for fd in descriptor_pb2.FileDescriptorSet.FromString(foxglove_map.GEOJSON.data).file:
-        pool.Add(fd)
-    return message_factory.GetMessageClass(pool.FindMessageTypeByName("foxglove.GeoJSON"))
-
-
-GEOJSON = _geojson_class()
+from tests.contract.test_foxglove_map import GEOJSON_CLASS as GEOJSON  # the sdk schema's protobuf class
 
 
 @settings(max_examples=300, deadline=None)
