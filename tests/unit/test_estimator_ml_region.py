@@ -46,13 +46,13 @@ def test_the_grid_likelihood_is_the_dense_gaussian_marginal_up_to_a_constant() -
     v, corr, share = 9.0, 45.0, 0.7
     shape = R._shape(b, np.exp(-dist / corr), share)
     gx, gy = np.array([30.0, -100.0, 150.0, 0.0]), np.array([-50.0, 80.0, 10.0, 0.0])
-    ours = R.log_posterior(b, pb, np.asarray(np.linalg.cholesky(shape), dtype=float), v, gx, gy)
+    ours = R.log_posterior(b, pb, R.whiten(b, np.asarray(np.linalg.cholesky(shape), dtype=float), v), gx, gy)
     g, q = R._features(b, pb.d0, gx, gy)
     mu = np.array([prior.p0_dbm, prior.n, prior.tilt])
     var = np.diag([prior.p0_sd_db, prior.n_sd, prior.tilt_sd]) ** 2
     dense = []
     for k in range(gx.size):
-        x = np.column_stack((np.ones(b.x.size), g[:, k], q[:, k]))
+        x = np.column_stack((np.ones(b.x.size), g[k], q[k]))
         dense.append(scipy.stats.multivariate_normal(x @ mu, v * shape + x @ var @ x.T).logpdf(b.r))
     diff = np.asarray(dense) - ours
     assert np.ptp(diff) < 1e-6 * max(1.0, float(np.abs(diff).max()))

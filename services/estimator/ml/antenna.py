@@ -18,9 +18,11 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
+from rssiloc.services.estimator.ml.decibel import LN10, ten_log10
+
 Array = npt.NDArray[np.float64]
-LN10 = float(np.log(10.0))
 FLOOR_DB = -15.0  # below this the airframe, not the dipole, sets the gain
+FLOOR = 10.0 ** (FLOOR_DB / 10.0)  # the same, as a power ratio
 
 
 def body_z_ned(roll: Array, pitch: Array, yaw: Array) -> tuple[Array, Array, Array]:
@@ -39,8 +41,8 @@ def dipole_gain_db(zn: npt.ArrayLike, ze: npt.ArrayLike, zd: npt.ArrayLike, dx: 
 
     dx, dy: transmitter minus receiver, east and north, m; dz: receiver height above the transmitter, m. Any shapes
     that broadcast (the grid search passes (G, 1) offsets against (1, M) samples). dtype: the working precision;
-    float32 is ~3x faster (the cosine and logarithm dominate) and good to 1e-4 dB, which the grid search of the
-    starting points uses; the fit and the gradient work in float64."""
+    float32 is ~5x faster on a grid (the cosine and logarithm dominate) and good to 1e-4 dB, which the grids of the
+    starts and of the region use; the fit and the gradient work in float64."""
     if with_gradient and dtype is not np.float64:
         raise ValueError("the gradient is computed in float64 only")
     zn, ze, zd = (np.asarray(v, dtype=dtype) for v in (zn, ze, zd))
@@ -48,20 +50,34 @@ def dipole_gain_db(zn: npt.ArrayLike, ze: npt.ArrayLike, zd: npt.ArrayLike, dx: 
     dn: npt.NDArray[np.floating] = np.asarray(dy, dtype=dtype)
     de: npt.NDArray[np.floating] = np.asarray(dx, dtype=dtype)
     dd: npt.NDArray[np.floating] = np.asarray(dz, dtype=dtype)
-    norm = np.sqrt(dn * dn + de * de + dd * dd)
-    inv = 1.0 / np.maximum(norm, 1e-9)
+    # written in place into arrays of the broadcast shape: a grid's (B, G) temporaries cost more than their maths
+    shape = np.broadcast_shapes(zn.shape, ze.shape, zd.shape, dn.shape, de.shape, dd.shape)
+    norm = np.multiply(dn, dn, out=np.empty(shape, dtype=dtype))
+    norm += de * de
+    norm += dd * dd
+    np.sqrt(norm, out=norm)
+    inv = np.maximum(norm, 1e-9)
+    np.reciprocal(inv, out=inv)
+    ca = np.multiply(zn, dn, out=np.empty(shape, dtype=dtype))
+    ca += ze * de
+    ca += zd * dd
+    ca *= inv
     # 1e-6 off the axis: within it the pattern is ~1e-12, floored anyway (and 1 - 1e-9 is 1 in float32)
-    ca = np.clip((zn * dn + ze * de + zd * dd) * inv, -1.0 + 1e-6, 1.0 - 1e-6)
-    s2 = 1.0 - ca * ca
-    half = 0.5 * np.pi * ca
-    pattern = np.cos(half) ** 2 / s2
-    gain = 10.0 * np.log10(np.maximum(pattern, 10.0 ** (FLOOR_DB / 10.0)))
+    np.clip(ca, -1.0 + 1e-6, 1.0 - 1e-6, out=ca)
+    s2 = np.multiply(ca, ca)
+    np.subtract(1.0, s2, out=s2)
+    half = ca * (0.5 * np.pi)
+    pattern = np.cos(half)
+    pattern *= pattern
+    pattern /= s2
+    live = pattern > FLOOR  # above the floor: the gain moves with the direction
+    np.maximum(pattern, FLOOR, out=pattern)
+    gain = ten_log10(pattern)
     if not with_gradient:
         return np.asarray(gain, dtype=float), None, None
-    live = gain > FLOOR_DB
     # d gain / d ca = 10/ln10 * d/d ca [2 ln cos(pi/2 ca) - ln(1 - ca^2)]
     dg_dca = np.where(live, 10.0 / LN10 * (-np.pi * np.tan(half) + 2.0 * ca / s2), 0.0)
     # ca = z . u, u = v / |v|: d ca / d v_k = (z_k - ca u_k) / |v|; moving the transmitter east adds to v_east
     dca_de = (ze - ca * de * inv) * inv
     dca_dn = (zn - ca * dn * inv) * inv
-    return gain, dg_dca * dca_de, dg_dca * dca_dn
+    return np.asarray(gain, dtype=float), dg_dca * dca_de, dg_dca * dca_dn

@@ -28,7 +28,7 @@ from rssiloc.services.estimator.ml.prior import Prior
 from rssiloc.services.estimator.ml.problem import Array, Problem
 from rssiloc.services.estimator.ml.region import Region, posterior_region
 from rssiloc.services.estimator.ml.robust import lag1, robust_sigma
-from rssiloc.services.estimator.ml.solver import huber_lm
+from rssiloc.services.estimator.ml.solver import FTOL, huber_lm
 from rssiloc.services.estimator.ml.uncertainty import CHI2_2_95, radius_for
 
 HUBER_K = 1.5  # robust sigmas: the classic 95%-efficient Huber point, outliers (NLOS, pattern nulls) down-weighted
@@ -41,6 +41,8 @@ ML_MAX_SAMPLES = 200_000
 # Pass 1 refines each of its ~5 starts on a strided subset this large, each scored on every sample: pass 1 only ranks
 # the starts and gives pass 2 its start and serial correlation; pass 2 refines on every sample
 PASS1_MAX_SAMPLES = 1_000
+# ... and to this relative cost change: a ranking needs no more, and the winner is refined again to solver.FTOL
+PASS1_FTOL = 1e-6
 
 
 @dataclass(frozen=True)
@@ -80,10 +82,10 @@ def place_gap_samples(sample_interval_s: float | None) -> int:
     return max(1, round(PLACE_GAP_S / dt))
 
 
-def refine(pb: Problem, start: Array) -> tuple[Array, float]:
-    """The Huber fit (solver.huber_lm at HUBER_K x pb.scale, analytic Jacobian) from theta `start` (5,): (theta, its
-    robust cost)."""
-    th, cost, _nfev = huber_lm(pb.residuals, start, HUBER_K * pb.scale)
+def refine(pb: Problem, start: Array, ftol: float = FTOL) -> tuple[Array, float]:
+    """The Huber fit (solver.huber_lm at HUBER_K x pb.scale, analytic Jacobian) from theta `start` (5,), to a
+    relative cost change of ftol: (theta, its robust cost)."""
+    th, cost, _nfev = huber_lm(pb.residuals, start, HUBER_K * pb.scale, ftol=ftol)
     return th, cost
 
 
@@ -160,7 +162,7 @@ def ml_estimate(x_m: Array, y_m: Array, dz_m: Array, rssi_dbm: Array, prior: Pri
     for c in cands:
         e0 = pb0.predicted(c)[pb0.ex] - pb0.r[pb0.ex]
         s0 = robust_sigma(e0)
-        th, _cost = refine(pb1.with_scale(s0), c)
+        th, _cost = refine(pb1.with_scale(s0), c, PASS1_FTOL)
         e = pb0.predicted(th)[pb0.ex] - pb0.r[pb0.ex]
         # compare candidates on one yardstick: the robust scale of their residuals on every sample
         score = robust_sigma(e)

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from rssiloc.services.estimator.ml.antenna import dipole_gain_db
-from rssiloc.services.estimator.ml.problem import COS2_MIN, MIN_RANGE_M, Array, Problem
+from rssiloc.services.estimator.ml.problem import Array, Problem, elevation_db, range_db
 from rssiloc.services.estimator.ml.robust import robust_sigma
 
 GRID = 33  # per side: with the closed-form (P0, n) it costs GRID^2 * N flops, ~1 M for N = 1000
@@ -33,6 +33,9 @@ def closed_form_grid(pb: Problem, gx: Array, gy: Array, max_samples: int = GRID_
     ex = pb.ex if pb.ex.size <= max_samples else pb.ex[:: -(-pb.ex.size // max_samples)]
     x, y, dz, r = pb.x[ex], pb.y[ex], pb.dz[ex], pb.r[ex]
     axis = None if pb.axis is None else tuple(v[ex][None, :] for v in pb.axis)
+    # the features in float32 (good to 1e-4 dB: the grid only ranks), their sums in float64
+    x32, y32, gx32, gy32 = (v.astype(np.float32) for v in (x, y, gx, gy))
+    dz2 = (dz * dz).astype(np.float32)[None, :]
     m = float(x.size)
     s, p = pb.scale, pb.prior
     w = np.array([(s / p.p0_sd_db) ** 2, (s / p.n_sd) ** 2, (s / p.tilt_sd) ** 2])
@@ -41,15 +44,16 @@ def closed_form_grid(pb: Problem, gx: Array, gy: Array, max_samples: int = GRID_
     b = np.empty((gx.size, 3))
     for lo in range(0, gx.size, GRID_CHUNK):  # blocks of grid points: memory GRID_CHUNK x M, not G x M
         sl = slice(lo, lo + GRID_CHUNK)
-        ddx, ddy = gx[sl, None] - x[None, :], gy[sl, None] - y[None, :]
-        h2 = ddx * ddx + ddy * ddy
-        d2 = np.maximum(h2 + dz[None, :] ** 2, MIN_RANGE_M**2)
-        g = -5.0 * np.log10(d2) + 10.0 * np.log10(pb.d0)  # (B, M)
+        ddx, ddy = gx32[sl, None] - x32[None, :], gy32[sl, None] - y32[None, :]
+        h2 = ddx * ddx
+        h2 += ddy * ddy
+        d2, g32 = range_db(h2, dz2, pb.d0)  # (B, M)
+        g = g32.astype(float)
         if axis is None:
-            q = 10.0 * np.log10(np.maximum(h2 / d2, COS2_MIN))  # (B, M)
+            q = elevation_db(h2, d2).astype(float)  # (B, M)
         else:
             q = dipole_gain_db(axis[0], axis[1], axis[2], ddx, ddy, dz[None, :], dtype=np.float32)[0]
-        del ddx, ddy, h2, d2
+        del ddx, ddy, h2, d2, g32
         a[sl, 0, 0] = m + w[0]
         a[sl, 0, 1] = a[sl, 1, 0] = g.sum(1)
         a[sl, 0, 2] = a[sl, 2, 0] = q.sum(1)

@@ -15,11 +15,11 @@ import numpy as np
 import numpy.typing as npt
 
 from rssiloc.services.estimator.ml.antenna import dipole_gain_db
+from rssiloc.services.estimator.ml.decibel import LN10, ten_log10
 from rssiloc.services.estimator.ml.prior import Prior
 
 Array = npt.NDArray[np.float64]
 Axis = tuple[Array, Array, Array]
-LN10 = float(np.log(10.0))
 MIN_RANGE_M = 1.0  # the far-field model is meaningless closer than this
 PHI_MAX = 0.95  # a stronger serial correlation than this is a fit failure, not shadowing
 # Elevation pattern: gain tilt * 10 log10(cos^2 el), cos el = horizontal / slant range. A vertical dipole (on the
@@ -28,6 +28,23 @@ PHI_MAX = 0.95  # a stronger serial correlation than this is a fit failure, not 
 # where the data do not ask for it (the simulator has an isotropic antenna).
 COS2_MIN = 0.03  # cos^2 el floor (el ~ 80 deg): a real null is filled by the pattern's ripple and reflections
 N_THETA = 5  # x, y, P0, n, tilt
+FArray = npt.NDArray[np.floating]  # float64, or float32 where a grid works in it
+
+
+def range_db(h2: FArray, dz2: FArray, d0: float) -> tuple[FArray, FArray]:
+    """The slant range squared d2 (m^2, at least MIN_RANGE_M^2) from the horizontal range squared h2 and the height
+    difference squared dz2 (shapes that broadcast), and the log-distance feature -10 log10(d / d0) (dB), in h2's
+    dtype."""
+    d2 = np.maximum(h2 + dz2, MIN_RANGE_M**2).astype(h2.dtype, copy=False)
+    g = ten_log10(d2)
+    g *= -0.5
+    g += 10.0 * np.log10(d0)
+    return d2, g
+
+
+def elevation_db(h2: FArray, d2: FArray) -> FArray:
+    """The elevation pattern's feature 10 log10(cos^2 el) (dB), cos^2 el = h2 / d2 floored at COS2_MIN."""
+    return ten_log10(np.maximum(h2 / d2, COS2_MIN))
 
 
 @dataclass(frozen=True, eq=False)
@@ -79,13 +96,11 @@ class Problem:
         elevation term's position derivative from the Jacobian (see covariance.sandwich_cov)."""
         dx, dy = self.x - th[0], self.y - th[1]
         h2 = dx * dx + dy * dy
-        d2 = np.maximum(h2 + self.dz2, MIN_RANGE_M**2)
-        g = -5.0 * np.log10(d2) + 10.0 * np.log10(self.d0)  # -10 log10(d / d0)
+        d2, g = range_db(h2, self.dz2, self.d0)
         k = 10.0 * th[3] / LN10 / d2
         if self.axis is None:
-            c2 = h2 / d2
-            live = c2 > COS2_MIN
-            q = 10.0 * np.log10(np.maximum(c2, COS2_MIN))  # 10 log10(cos^2 el)
+            live = h2 / d2 > COS2_MIN
+            q = elevation_db(h2, d2)
             # d q / d x_t = 10/ln10 * (-2 dx / h2 + 2 dx / d2), zero on the floor
             kq = np.where(live & pattern_locates, th[4] * 20.0 / LN10 * (1.0 / d2 - 1.0 / np.maximum(h2, 1e-9)), 0.0)
             jx, jy = (k + kq) * dx, (k + kq) * dy
@@ -103,12 +118,8 @@ class Problem:
         (the fit's scoring of candidates needs no derivatives)."""
         dx, dy = self.x - th[0], self.y - th[1]
         h2 = dx * dx + dy * dy
-        d2 = np.maximum(h2 + self.dz2, MIN_RANGE_M**2)
-        g = -5.0 * np.log10(d2) + 10.0 * np.log10(self.d0)
-        if self.axis is None:
-            q = 10.0 * np.log10(np.maximum(h2 / d2, COS2_MIN))
-        else:
-            q = dipole_gain_db(*self.axis, -dx, -dy, self.dz)[0]
+        d2, g = range_db(h2, self.dz2, self.d0)
+        q = elevation_db(h2, d2) if self.axis is None else dipole_gain_db(*self.axis, -dx, -dy, self.dz)[0]
         return np.asarray(th[2] + th[3] * g + th[4] * q, dtype=float)
 
     @cached_property

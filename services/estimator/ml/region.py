@@ -14,7 +14,7 @@ The hyperparameters come from ml's residuals by evidence, with L and f clipped f
 a fit absorbs part of the shadowing into the position, P0 and n, so residuals understate it, most of all on the
 short, adaptive tracks where honesty matters. The position has a weak prior about the survey (PRIOR_SPANS).
 Cost (BIN_MAX bins B, G grid points): B^2 G for the triangular solves of the features, len(CORR_FACTORS) x
-len(SHARES) Cholesky factorisations for the hyperparameters; ~11 ms at N = 3,600 (bench_estimator's flight).
+len(SHARES) Cholesky factorisations for the hyperparameters; ~10 ms at N = 3,600 (bench_estimator's flight).
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ import scipy.sparse.csgraph
 from scipy.spatial import cKDTree
 
 from rssiloc.services.estimator.ml.antenna import dipole_gain_db
-from rssiloc.services.estimator.ml.problem import COS2_MIN, MIN_RANGE_M, Array, Problem
+from rssiloc.services.estimator.ml.problem import Array, Problem, elevation_db, range_db
 
 CORR_MIN_M = 30.0  # the shortest correlation distance the region assumes (urban shadowing: 20-50 m, Gudmundson)
 CORR_FACTORS = (1.0, 2.0, 4.0)  # L candidates, x max(CORR_MIN_M, bin size)
@@ -47,6 +47,7 @@ FINE_MIN_CELLS = 1.5  # ... and at least this many coarse cells
 EXTRA_MODES = 2  # fine grids about other places the coarse grid gives ...
 EXTRA_MIN_MASS = 0.02  # ... at least this probability
 PROB = 0.95
+FEATURE_BLOCK = 16_384  # (bin, candidate) pairs per block of _features: ~64 kB per float32 temporary, in the cache
 # The position's prior: Gaussian about the survey's centre, sd PRIOR_SPANS x its span. The operator flies where the
 # transmitter is believed to be; without it the posterior's far tail (a distant transmitter fits nearly flat readings
 # with a lower n) holds ~5% of the mass over a huge area and the 95% circle doubled (afar's lawnmower at 10 min:
@@ -84,14 +85,17 @@ class _Bins:
     cell_m: float
 
 
-def _bin(pb: Problem, cell_m: float) -> _Bins:
-    """The exact readings averaged over square cells of side cell_m (the receive dipole's axis: the mean, as a
-    direction)."""
-    ex = pb.ex
-    x, y = pb.x[ex], pb.y[ex]
+def _cells(x: Array, y: Array, cell_m: float) -> npt.NDArray[np.intp]:
+    """The square cell of side cell_m of each point (N,), numbered 0.. in order of first sorted key."""
     kx = np.floor((x - x.min()) / cell_m).astype(np.int64)
     ky = np.floor((y - y.min()) / cell_m).astype(np.int64)
-    ids = np.unique(kx * (int(ky.max()) + 1) + ky, return_inverse=True)[1].reshape(-1)
+    return np.asarray(np.unique(kx * (int(ky.max()) + 1) + ky, return_inverse=True)[1].reshape(-1), dtype=np.intp)
+
+
+def _bin(pb: Problem, ids: npt.NDArray[np.intp], cell_m: float) -> _Bins:
+    """The exact readings averaged over their cells `ids` (_cells) of side cell_m (the receive dipole's axis: the
+    mean, as a direction)."""
+    ex = pb.ex
     nb = int(ids.max()) + 1
     k = np.bincount(ids, minlength=nb).astype(float)
 
@@ -103,32 +107,41 @@ def _bin(pb: Problem, cell_m: float) -> _Bins:
         a = [mean(v[ex]) for v in pb.axis]
         norm = np.maximum(np.sqrt(a[0] ** 2 + a[1] ** 2 + a[2] ** 2), 1e-9)
         axis = (a[0] / norm, a[1] / norm, a[2] / norm)
-    return _Bins(mean(x), mean(y), mean(pb.dz[ex]), mean(pb.r[ex]), k, axis, cell_m)
+    return _Bins(mean(pb.x[ex]), mean(pb.y[ex]), mean(pb.dz[ex]), mean(pb.r[ex]), k, axis, cell_m)
 
 
 def bins_for(pb: Problem) -> _Bins:
     """Bins of CORR_MIN_M / 3 (a third of the shortest correlation assumed: readings inside share ~90% of their
     shadowing), widened until at most BIN_MAX."""
+    x, y = pb.x[pb.ex], pb.y[pb.ex]
     cell = CORR_MIN_M / 3.0
-    b = _bin(pb, cell)
-    while b.x.size > BIN_MAX:
-        cell *= 1.1 * np.sqrt(b.x.size / BIN_MAX)
-        b = _bin(pb, cell)
-    return b
+    ids = _cells(x, y, cell)
+    while (count := int(ids.max()) + 1) > BIN_MAX:
+        cell *= 1.1 * np.sqrt(count / BIN_MAX)
+        ids = _cells(x, y, cell)
+    return _bin(pb, ids, cell)
 
 
-def _features(b: _Bins, d0: float, gx: Array, gy: Array) -> tuple[Array, Array]:
-    """-10 log10(d / d0) and the pattern term, (B, G), for candidate positions gx, gy (G,)."""
-    ddx, ddy = gx[None, :] - b.x[:, None], gy[None, :] - b.y[:, None]
-    h2 = ddx * ddx + ddy * ddy
-    d2 = np.maximum(h2 + b.dz[:, None] ** 2, MIN_RANGE_M**2)
-    g = -5.0 * np.log10(d2) + 10.0 * np.log10(d0)
-    if b.axis is None:
-        q = 10.0 * np.log10(np.maximum(h2 / d2, COS2_MIN))
-    else:
-        q = dipole_gain_db(b.axis[0][:, None], b.axis[1][:, None], b.axis[2][:, None], ddx, ddy, b.dz[:, None],
-                           dtype=np.float32)[0]
-    return g, q
+def _features(b: _Bins, d0: float, gx: Array, gy: Array) -> Array:
+    """-10 log10(d / d0) and the pattern term for candidate positions gx, gy (G,): (2, G, B) dB, [0] the first,
+    [1] the second (so each [k].T is a Fortran-ordered (B, G) that LAPACK takes without a copy)."""
+    out = np.empty((2, gx.size, b.x.size))
+    # in float32 (good to 1e-4 dB, far inside the shadowing), handed back in float64 for the solves
+    x, y, dz2 = (v.astype(np.float32)[None, :] for v in (b.x, b.y, b.dz * b.dz))
+    axis = None if b.axis is None else (b.axis[0][None, :], b.axis[1][None, :], b.axis[2][None, :])
+    step = max(1, FEATURE_BLOCK // b.x.size)
+    for lo in range(0, gx.size, step):  # blocks of candidates whose temporaries stay in the cache
+        sl = slice(lo, lo + step)
+        ddx = gx[sl].astype(np.float32)[:, None] - x
+        ddy = gy[sl].astype(np.float32)[:, None] - y
+        h2 = ddx * ddx
+        h2 += ddy * ddy
+        d2, out[0, sl] = range_db(h2, dz2, d0)
+        if axis is None:
+            out[1, sl] = elevation_db(h2, d2)
+        else:
+            out[1, sl] = dipole_gain_db(*axis, ddx, ddy, b.dz[None, :], dtype=np.float32)[0]
+    return out
 
 
 def _shape(b: _Bins, kernel: Array, share: float) -> Array:
@@ -147,10 +160,10 @@ def fit_hyper(b: _Bins, resid: Array, dist: Array) -> tuple[float, float, float]
         kernel = np.exp(-dist / (base * fac))
         for share in SHARES:
             try:
-                c = scipy.linalg.cho_factor(_shape(b, kernel, share), lower=True)
+                c = scipy.linalg.cho_factor(_shape(b, kernel, share), lower=True, check_finite=False)
             except np.linalg.LinAlgError:
                 continue
-            v = float(resid @ scipy.linalg.cho_solve(c, resid)) / resid.size
+            v = float(resid @ scipy.linalg.cho_solve(c, resid, check_finite=False)) / resid.size
             ll = -0.5 * resid.size * np.log(max(v, 1e-12)) - float(np.sum(np.log(np.diag(c[0]))))
             if best is None or ll > best[0]:
                 best = (ll, v, base * fac, share)
@@ -159,20 +172,36 @@ def fit_hyper(b: _Bins, resid: Array, dist: Array) -> tuple[float, float, float]
     return best[1], best[2], best[3]
 
 
-def log_posterior(b: _Bins, pb: Problem, chol: Array, v: float, gx: Array, gy: Array) -> Array:
+@dataclass(frozen=True)
+class _Whitened:
+    """The bins' Gaussian process once factorised: chol (B, B) lower, v its variance (dB^2), and the readings w and
+    the constant's column z1 (B,) whitened by it."""
+
+    chol: Array
+    v: float
+    w: Array
+    z1: Array
+
+
+def whiten(b: _Bins, chol: Array, v: float) -> _Whitened:
+    """The readings and the constant column of bins b whitened by the factor chol (B, B) of C / v."""
+    z = scipy.linalg.solve_triangular(chol, np.column_stack((b.r, np.ones_like(b.r))), lower=True, check_finite=False)
+    return _Whitened(chol, v, np.ascontiguousarray(z[:, 0]), np.ascontiguousarray(z[:, 1]))
+
+
+def log_posterior(b: _Bins, pb: Problem, wh: _Whitened, gx: Array, gy: Array) -> Array:
     """log p(position | readings) + const at gx, gy (G,): P0, n and the pattern term integrated out under the
     prior (a Gaussian integral: the generalised least-squares fit with the prior's rows, and half the log det of
     its normal matrix)."""
     p = pb.prior
     sd = np.array([p.p0_sd_db, p.n_sd, p.tilt_sd])
     mu = np.array([p.p0_dbm, p.n, p.tilt])
-    g, q = _features(b, pb.d0, gx, gy)
-    solve = scipy.linalg.solve_triangular
-    w = solve(chol, b.r, lower=True)
-    z1 = solve(chol, np.ones_like(b.r), lower=True)
-    zg = solve(chol, g, lower=True)
-    zq = solve(chol, q, lower=True)
     n_g = gx.size
+    # both features whitened in one solve, in place: (B, 2G) in Fortran order is the (2, G, B) block as it lies
+    z = scipy.linalg.solve_triangular(wh.chol, _features(b, pb.d0, gx, gy).reshape(2 * n_g, -1).T, lower=True,
+                                      overwrite_b=True, check_finite=False)
+    zg, zq = z[:, :n_g], z[:, n_g:]
+    w, z1, v = wh.w, wh.z1, wh.v
     a = np.empty((n_g, 3, 3))
     rhs = np.empty((n_g, 3))
     a[:, 0, 0] = z1 @ z1
@@ -232,10 +261,10 @@ def posterior(pb: Problem, th: Array, radius_hint_m: float,
     if b.x.size < 8:
         return None
     dist = np.hypot(b.x[:, None] - b.x[None, :], b.y[:, None] - b.y[None, :])
-    g0, q0 = _features(b, pb.d0, np.array([th[0]]), np.array([th[1]]))
-    resid = b.r - (th[2] + th[3] * g0[:, 0] + th[4] * q0[:, 0])
+    g0, q0 = _features(b, pb.d0, np.array([th[0]]), np.array([th[1]]))[:, 0]
+    resid = b.r - (th[2] + th[3] * g0 + th[4] * q0)
     v, corr, share = fit_hyper(b, resid - np.mean(resid), dist)
-    chol = np.asarray(np.linalg.cholesky(_shape(b, np.exp(-dist / corr), share)), dtype=float)
+    wh = whiten(b, np.asarray(np.linalg.cholesky(_shape(b, np.exp(-dist / corr), share)), dtype=float), v)
 
     x0, x1, y0, y1 = pb.x.min(), pb.x.max(), pb.y.min(), pb.y.max()
     span = max(x1 - x0, y1 - y0, 50.0)
@@ -243,7 +272,7 @@ def posterior(pb: Problem, th: Array, radius_hint_m: float,
     prior_sd = PRIOR_SPANS * span
 
     def log_post(gx: Array, gy: Array) -> Array:
-        lp = log_posterior(b, pb, chol, v, gx, gy) - 0.5 * ((gx - cx) ** 2 + (gy - cy) ** 2) / prior_sd**2
+        lp = log_posterior(b, pb, wh, gx, gy) - 0.5 * ((gx - cx) ** 2 + (gy - cy) ** 2) / prior_sd**2
         return np.where(np.isfinite(lp), lp, -np.inf)
 
     cgx, cgy, c_step = _grid(cx, cy, span * (0.5 + COARSE_MARGIN), COARSE)

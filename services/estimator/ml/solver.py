@@ -28,8 +28,9 @@ def huber_cost(e: Array, f_scale: float) -> float:
 
 
 def huber_lm(fun: Callable[[Array], tuple[Array, Array]], x0: Array, f_scale: float,
-             max_nfev: int = 200) -> tuple[Array, float, int]:
-    """Minimise huber_cost(fun(x)[0]) from x0; fun gives residuals (R,) and Jacobian (R, P). (x, cost, evaluations)."""
+             max_nfev: int = 200, ftol: float = FTOL) -> tuple[Array, float, int]:
+    """Minimise huber_cost(fun(x)[0]) from x0; fun gives residuals (R,) and Jacobian (R, P); ftol: the relative
+    cost change that ends it. (x, cost, evaluations)."""
     x = np.asarray(x0, dtype=float).copy()
     e, j = fun(x)
     cost = huber_cost(e, f_scale)
@@ -53,7 +54,7 @@ def huber_lm(fun: Callable[[Array], tuple[Array, Array]], x0: Array, f_scale: fl
             nfev += 1
             cn = huber_cost(en, f_scale)
             if np.isfinite(cn) and cn <= cost:
-                small_f = cost - cn <= FTOL * cost
+                small_f = cost - cn <= ftol * cost
                 small_x = float(np.linalg.norm(step)) <= XTOL * (XTOL + float(np.linalg.norm(x)))
                 x, e, j, cost = xn, en, jn, cn
                 lam = max(lam * 0.1, 1e-12)
