@@ -36,18 +36,22 @@ TEST_WORKERS ?= 2
 test: setup lint
 	scripts/ensure_net_tools.sh
 	scripts/ensure_chromium.sh
+	scripts/ensure_mavproxy.sh $(PY)
 	$(VENV)/bin/pytest -q -n $(TEST_WORKERS) --dist loadgroup --durations=10 --ignore=tests/e2e
 	$(VENV)/bin/pytest -q --durations=5 tests/e2e
 
 unit: setup
+	scripts/ensure_mavproxy.sh $(PY)
 	$(VENV)/bin/pytest -q tests/unit tests/contract
 
 # the edit loop: lint, types, unit and contract tests on two workers, the hypothesis fuzzers left to `make test`
 # (CONTRIBUTING.md gives its duration)
 check: setup lint
+	scripts/ensure_mavproxy.sh $(PY)
 	$(VENV)/bin/pytest -q -n $(TEST_WORKERS) --durations=5 -m "not slow" tests/unit tests/contract
 
 integration: setup
+	scripts/ensure_mavproxy.sh $(PY)
 	$(VENV)/bin/pytest -q -m integration
 
 # Onboard + ground station as two hosts: network namespaces, a veth pair, tbf at 57600 bit/s (root; a few minutes).

@@ -14,4 +14,12 @@ try:
 except PackageNotFoundError:  # a checkout that was never installed
     __version__ = "0+unknown"
 
-__all__ = ["__version__"]
+__all__ = ["__version__", "init"]
+
+
+def init(mpstate: object) -> object:
+    """MAVProxy's entry point: `module load rssiloc` (MAVProxy imports a module by its bare name and calls its init)
+    gives services/mavproxy's module. Imported here, lazily: MAVProxy is only in a ground station's environment."""
+    from rssiloc.services.mavproxy.module import RssilocModule
+
+    return RssilocModule(mpstate)

@@ -7,8 +7,7 @@ Per estimate (at most one per channel every MIN_INTERVAL_S of source time, the f
 - ADSB_VEHICLE at the estimate, callsign "RSSI<ch>", emitter type POINT_OBSTACLE, on the ground: both ground stations
   draw ADS-B traffic as a marker on their map from this message alone (QGC's ADSB vehicle layer, Mission Planner's
   ADSB overlay). Chosen over a mission item or a rally point: those would overwrite the pilot's own on the autopilot.
-  The ICAO address is ICAO_BASE + channel (a block no real transponder uses: 0x52xxxx is unallocated), so a GCS
-  tracks one marker per channel and moves it as the estimate moves.
+  The ICAO address is ICAO_BASE + channel (runtime/gcs_wire.py, with the line's format and its reader).
 Pure: messages as (name, fields) for the link to encode; no I/O, no clock but the estimates' own t_ns.
 """
 
@@ -18,6 +17,9 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from rssiloc.schemas.messages import Estimate
+from rssiloc.services.runtime.gcs_wire import ICAO_BASE, status_text
+
+__all__ = ["ICAO_BASE", "EstimateReport", "adsb_fields", "status_text"]
 
 MIN_INTERVAL_S = 5.0  # per channel, source time: a 57.6 kbit/s radio is not flooded, a GCS map follows the fix
 NS = 1_000_000_000
@@ -25,14 +27,6 @@ MAV_SEVERITY_NOTICE = 5
 ADSB_ALTITUDE_GEOMETRIC = 1
 ADSB_EMITTER_POINT_OBSTACLE = 19
 ADSB_FLAGS = 1 | 2 | 16  # VALID_COORDS | VALID_ALTITUDE | VALID_CALLSIGN
-ICAO_BASE = 0x525300
-STATUSTEXT_CHARS = 50
-
-
-def status_text(est: Estimate) -> str:
-    """The console line: channel, position (6 decimals: 0.1 m), the 95% radius (m) when known."""
-    r95 = f" r95 {est.radius95_m:.0f}m" if est.radius95_m is not None else ""
-    return f"RSSI ch{est.channel} {est.lat:.6f},{est.lon:.6f}{r95}"[:STATUSTEXT_CHARS]
 
 
 def adsb_fields(est: Estimate) -> dict[str, Any]:
