@@ -19,6 +19,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "estimator": ("rssiloc.services.estimator.__main__", "live estimator: samples + calibration -> estimates on Zenoh"),
     "calibrate": ("rssiloc.services.estimator.calibrate", "publish a calibration (P0, d0, n) by hand"),
     "estimate": ("rssiloc.services.offline.estimate", "offline estimate from a CSV, MCAP or tlog file"),
+    "join": ("rssiloc.services.offline.join_cli", "an RSSI log from another device + a flight log (.bin, .ulg, "
+             ".tlog) -> CSV"),
     "recorder": ("rssiloc.services.recorder.__main__", "record Zenoh keys into an MCAP file"),
     "recover": ("rssiloc.services.recorder.recover", "rewrite a truncated MCAP recording into a complete one"),
     "replay": ("rssiloc.services.recorder.replay", "republish an MCAP recording on its original keys"),

@@ -25,7 +25,7 @@ import select
 import socket
 import struct
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -331,6 +331,12 @@ class TlogSource:
             self._on_garbage(f"{nxt - p} bytes at offset {p} are not a tlog record")
             self._pos = max(nxt - TLOG_STAMP.size, self._pos + 1)
         return None
+
+    def records(self) -> Iterator[tuple[int, bytes]]:
+        """Every remaining record as (UNIX us, frame bytes), in file order, at once: damaged parts skipped and
+        counted (offline readers that need each record's time)."""
+        while (rec := self._next_record()) is not None:
+            yield rec
 
     def read(self, timeout_s: float) -> list[bytes] | None:
         out: list[bytes] = []

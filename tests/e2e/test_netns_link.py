@@ -43,7 +43,8 @@ from tests.harness import spawn
 pytestmark = [pytest.mark.integration]
 
 SPEED = 1.0
-DURATION_S = 330.0  # flight seconds: the first loiter (calibration), then the survey with the restart and outage
+DURATION_S = 250.0  # flight seconds: the first loiter (calibration), then the survey with the restart and outage
+# (link back at 220 s: the recovery of what the outage missed goes on after the flight, as on a real landing)
 SCENARIO = ("--scenario", "demo", "--seed", "2", "--duration", str(DURATION_S))
 OUTAGE_S = 30.0
 RESTART_AT_S = 165.0  # flight seconds: after the first loiter's calibration (ends at 153 s), the first estimates

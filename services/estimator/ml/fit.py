@@ -9,19 +9,16 @@ import numpy as np
 
 from rssiloc.services.estimator.calibration import D0_M
 from rssiloc.services.estimator.ml.covariance import COVERAGE_INFLATION, cell_size_m, sandwich_cov
-from rssiloc.services.estimator.ml.dedup import PLACE_GAP_S, SAME_POSITION_M
+from rssiloc.services.estimator.ml.dedup import PLACE_GAP_S
 from rssiloc.services.estimator.ml.grid import (
     GRID,
     GRID_MAX_SAMPLES,
     GRID_STARTS,
-    LAG_GRID,
-    LAG_MAX_SAMPLES,
     START_GRID_MAX_SAMPLES,
     closed_form_grid,
     grid_starts,
-    local_scale,
 )
-from rssiloc.services.estimator.ml.latency import best_lag, max_lag_samples, shift
+from rssiloc.services.estimator.ml.latency import best_lag, max_lag_samples, misfit_db, shift
 from rssiloc.services.estimator.ml.mirror import AMBIGUITY_CHI2, mirror_fit
 from rssiloc.services.estimator.ml.prepare import prepare
 from rssiloc.services.estimator.ml.prior import Prior
@@ -131,15 +128,8 @@ def ml_estimate(x_m: Array, y_m: Array, dz_m: Array, rssi_dbm: Array, prior: Pri
     gap = place_gap_samples(sample_interval_s)
 
     def quick_scale(x: Array, y: Array, dz: Array, r: Array) -> float:
-        try:
-            # the latency lives in the readings' fine timing along the track: scored on exact repeats merged only
-            q = prepare(x, y, dz, r, prior, d0_m, ceiling_dbm, floor_dbm, None if att is None else att[: x.size],
-                        gap, SAME_POSITION_M)[0]
-        except ValueError:
-            return float("inf")
-        cap = min(grid_max_samples, LAG_MAX_SAMPLES)
-        st = grid_starts(q, LAG_GRID, 1, cap)
-        return local_scale(q, st[0], cap) if st else float("inf")
+        return misfit_db(x, y, dz, r, prior, d0_m, ceiling_dbm, floor_dbm, None if att is None else att[: x.size],
+                         gap, grid_max_samples)
 
     lag, _s, _s0 = (best_lag(x_m, y_m, dz_m, rssi_dbm, quick_scale, max_lag_samples(sample_interval_s))
                     if estimate_lag else (0, 0.0, 0.0))
