@@ -12,8 +12,10 @@ setup: $(STAMP)
 $(STAMP): pyproject.toml setup.py constraints.txt schemas/mavlink/rssiloc.xml
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "need $(PYTHON) (Python 3.11) on PATH"; exit 1; }
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -c constraints.txt -e '.[dev]'
+	@# uv installs the same pinned set as pip would, several times faster (parallel downloads and unpacking):
+	@# `make demo` on a fresh machine is mostly this step. It comes from PyPI like everything else.
+	$(PY) -m pip install --quiet --disable-pip-version-check $$(grep '^uv==' constraints.txt)
+	$(VENV)/bin/uv pip install --quiet --python $(PY) -c constraints.txt -e '.[dev]'
 	@# pip's editable build step already generated the dialect into services/runtime/_generated (git-ignored);
 	@# running it again is cheap and covers a setuptools that skips build_py for editable installs
 	$(PY) -m rssiloc.services.runtime.mavlink_dialect
