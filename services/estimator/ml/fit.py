@@ -114,6 +114,38 @@ def ml_estimate(x_m: Array, y_m: Array, dz_m: Array, rssi_dbm: Array, prior: Pri
     place_m: the cell of readings at one place (dedup.merge_places), None: dedup.place_size_m, SAME_POSITION_M: exact
     repeats only (the rule before issue 15's hover trap; benchmarks compare the two). Raises
     ValueError with fewer than MIN_SAMPLES distinct airborne positions."""
+    x_m, y_m, dz_m, rssi_dbm, att, sample_interval_s = _usable(x_m, y_m, dz_m, rssi_dbm, attitude_rad, max_samples,
+                                                               sample_interval_s)
+    gap = place_gap_samples(sample_interval_s)
+
+    def quick_scale(x: Array, y: Array, dz: Array, r: Array) -> float:
+        return misfit_db(x, y, dz, r, prior, d0_m, ceiling_dbm, floor_dbm, None if att is None else att[: x.size],
+                         gap, grid_max_samples)
+
+    lag, _s, _s0 = (best_lag(x_m, y_m, dz_m, rssi_dbm, quick_scale, max_lag_samples(sample_interval_s))
+                    if estimate_lag else (0, 0.0, 0.0))
+    x_m, y_m, dz_m, rssi_dbm = shift(x_m, y_m, dz_m, rssi_dbm, lag)
+    att_used = None if att is None else att[: x_m.size]  # the attitude rides with the positions through the shift
+    pb0, mg, grp_hi, grp_lo = prepare(x_m, y_m, dz_m, rssi_dbm, prior, d0_m, ceiling_dbm, floor_dbm, att_used, gap,
+                                      place_m)
+    th = _pass1(pb0, starts, grid_max_samples, start_grid_samples, pass1_max_samples)
+    pb, th, cost, phi, e = _pass2(pb0, th)
+    cell = cell_size_m(pb, phi)
+    mirror = mirror_fit(pb, th, refine, grid_max_samples)
+    if mirror is not None and mirror[1] < cost:  # the reflection's basin is deeper: the first fit was the wrong side
+        (th, cost), mirror = mirror, (th, cost)
+    local = _local_region(pb, th, cost, cell, mirror)
+    reg = _region(pb0, th, local.r95_local, mirror) if region else None
+    return MLSolution(float(th[0]), float(th[1]), float(th[2]), d0_m, float(th[3]), local.cov, local.cov_xy,
+                      local.r95, float(robust_sigma(e)), float(phi), int(mg.x.size),
+                      int(grp_hi.sum() + grp_lo.sum()), cost, float(th[4]), int(lag), pb.axis is not None,
+                      local.ambiguous, local.mirror_x, local.mirror_y, local.mirror_chi2, reg)
+
+
+def _usable(x_m: Array, y_m: Array, dz_m: Array, rssi_dbm: Array, attitude_rad: Array | None, max_samples: int,
+            sample_interval_s: float | None) -> tuple[Array, Array, Array, Array, Array | None, float | None]:
+    """The finite samples (attitude rows with them), as runs of k when more than max_samples (see ML_MAX_SAMPLES):
+    (x, y, dz, rssi, attitude or None, the interval between the samples kept)."""
     x_m, y_m, dz_m, rssi_dbm = (np.asarray(v, dtype=float) for v in (x_m, y_m, dz_m, rssi_dbm))
     ok = np.isfinite(x_m) & np.isfinite(y_m) & np.isfinite(dz_m) & np.isfinite(rssi_dbm)
     x_m, y_m, dz_m, rssi_dbm = x_m[ok], y_m[ok], dz_m[ok], rssi_dbm[ok]
@@ -124,22 +156,14 @@ def ml_estimate(x_m: Array, y_m: Array, dz_m: Array, rssi_dbm: Array, prior: Pri
         x_m, y_m, dz_m, rssi_dbm = (v[:m].reshape(-1, k).mean(axis=1) for v in (x_m, y_m, dz_m, rssi_dbm))
         att = None if att is None else att[:m:k]
         sample_interval_s = None if sample_interval_s is None else sample_interval_s * k
-    att_used = att  # the attitude rides with the positions through the latency shift
-    gap = place_gap_samples(sample_interval_s)
+    return x_m, y_m, dz_m, rssi_dbm, att, sample_interval_s
 
-    def quick_scale(x: Array, y: Array, dz: Array, r: Array) -> float:
-        return misfit_db(x, y, dz, r, prior, d0_m, ceiling_dbm, floor_dbm, None if att is None else att[: x.size],
-                         gap, grid_max_samples)
 
-    lag, _s, _s0 = (best_lag(x_m, y_m, dz_m, rssi_dbm, quick_scale, max_lag_samples(sample_interval_s))
-                    if estimate_lag else (0, 0.0, 0.0))
-    x_m, y_m, dz_m, rssi_dbm = shift(x_m, y_m, dz_m, rssi_dbm, lag)
-    if att_used is not None:
-        att_used = att_used[: x_m.size]
-    pb0, mg, grp_hi, grp_lo = prepare(x_m, y_m, dz_m, rssi_dbm, prior, d0_m, ceiling_dbm, floor_dbm, att_used, gap,
-                                      place_m)
-
-    # pass 1: iid residuals, scale from the best grid point's closed-form fit
+def _pass1(pb0: Problem, starts: list[tuple[float, float]] | None, grid_max_samples: int, start_grid_samples: int,
+           pass1_max_samples: int) -> Array:
+    """Pass 1: iid residuals; each start (the grid's best, the strongest reading's place, the caller's) refined on
+    a strided subset and ranked by the robust scale of its residuals on every sample; the winner refined on every
+    sample at its own start's scale. theta (5,)."""
     cands = grid_starts(pb0, GRID, GRID_STARTS, min(grid_max_samples, start_grid_samples))
     i0 = pb0.ex[int(np.argmax(pb0.r[pb0.ex]))]
     for sx, sy in [(float(pb0.x[i0]), float(pb0.y[i0])), *(starts or [])]:
@@ -150,50 +174,67 @@ def ml_estimate(x_m: Array, y_m: Array, dz_m: Array, rssi_dbm: Array, prior: Pri
     pb1 = pb0.thinned(pass1_max_samples)
     best: tuple[Array, float, float] | None = None
     for c in cands:
-        e0 = pb0.predicted(c)[pb0.ex] - pb0.r[pb0.ex]
-        s0 = robust_sigma(e0)
+        s0 = robust_sigma(pb0.predicted(c)[pb0.ex] - pb0.r[pb0.ex])
         th, _cost = refine(pb1.with_scale(s0), c, PASS1_FTOL)
-        e = pb0.predicted(th)[pb0.ex] - pb0.r[pb0.ex]
         # compare candidates on one yardstick: the robust scale of their residuals on every sample
-        score = robust_sigma(e)
+        score = robust_sigma(pb0.predicted(th)[pb0.ex] - pb0.r[pb0.ex])
         if best is None or score < best[1]:
             best = (th, score, s0)
     assert best is not None
     th = best[0]
     if pb1 is not pb0:  # the winner on every sample, at its own start's scale (as if refined there from the start)
         th, _cost = refine(pb0.with_scale(best[2]), th)
-    # pass 2: serial correlation from pass 1's residuals, then the whitened fit (scale of the whitened residuals)
+    return th
+
+
+def _pass2(pb0: Problem, th: Array) -> tuple[Problem, Array, float, float, Array]:
+    """Pass 2: the serial correlation from pass 1's residuals, then the whitened fit at the scale of the whitened
+    residuals. (its Problem, theta, robust cost, phi, pass 1's residuals (exact samples))."""
     e = pb0.predicted(th)[pb0.ex] - pb0.r[pb0.ex]
     phi = lag1(e, pb0.step, pb0.step_med)
     pb = pb0.with_phi(phi).with_scale(robust_sigma(e))
+    cost = float("nan")
     for _ in range(2):  # the whitened scale depends on the fit; two rounds settle it
         pb = pb.with_scale(robust_sigma(pb.residuals(th)[0][: pb.ex.size]))
         th, cost = refine(pb, th)
-    cell = cell_size_m(pb, phi)
-    mirror = mirror_fit(pb, th, refine, grid_max_samples)
-    if mirror is not None and mirror[1] < cost:  # the reflection's basin is deeper: the first fit was the wrong side
-        (th, cost), mirror = mirror, (th, cost)
+    return pb, th, cost, phi, e
+
+
+@dataclass(frozen=True)
+class _Local:
+    """The fit's local region: cov (5, 5), cov_xy (2, 2) m^2, r95 (m, both candidates when ambiguous), r95_local
+    (the solution's alone), and the mirror when it is a real alternative."""
+
+    cov: Array
+    cov_xy: Array
+    r95: float
+    r95_local: float
+    ambiguous: bool = False
+    mirror_x: float | None = None
+    mirror_y: float | None = None
+    mirror_chi2: float | None = None
+
+
+def _local_region(pb: Problem, th: Array, cost: float, cell: float, mirror: tuple[Array, float] | None) -> _Local:
+    """The sandwich covariance about th, widened to hold the mirror's basin when that fits about as well and lies
+    outside the solution's own 95% ellipse."""
     f_scale = HUBER_K * pb.scale
     cov = sandwich_cov(pb, th, f_scale, cell) * COVERAGE_INFLATION
     cov_xy = 0.5 * (cov[:2, :2] + cov[:2, :2].T)
     r95 = r95_local = radius_for(cov_xy)
-    ambiguous, mirror_x, mirror_y, mirror_chi2 = False, None, None, None
-    if mirror is not None:
-        th_m, cost_m = mirror
-        mirror_chi2 = float(2.0 * (cost_m - cost) / pb.scale**2 / COVERAGE_INFLATION)
-        dd = th_m[:2] - th[:2]
-        distinct = float(dd @ np.linalg.pinv(cov_xy) @ dd) > CHI2_2_95  # outside the 95% ellipse already
-        if distinct and mirror_chi2 < AMBIGUITY_CHI2:
-            cov_m = sandwich_cov(pb, th_m, f_scale, cell)[:2, :2] * COVERAGE_INFLATION
-            cov_m = 0.5 * (cov_m + cov_m.T)
-            # either point may be the truth: the second moment about the reported one of an even mixture of both
-            cov_xy = 0.5 * (cov_xy + cov_m + np.outer(dd, dd))
-            cov[:2, :2] = cov_xy
-            # the circle about the solution that holds the mirror's own 95% circle (and, being larger, its own)
-            r95 = max(r95, float(np.hypot(*dd)) + radius_for(cov_m))
-            ambiguous, mirror_x, mirror_y = True, float(th_m[0]), float(th_m[1])
-    reg = _region(pb0, th, r95_local, mirror) if region else None
-    return MLSolution(float(th[0]), float(th[1]), float(th[2]), d0_m, float(th[3]), cov, cov_xy,
-                      r95, float(robust_sigma(e)), float(phi), int(mg.x.size),
-                      int(grp_hi.sum() + grp_lo.sum()), cost, float(th[4]), int(lag), pb.axis is not None,
-                      ambiguous, mirror_x, mirror_y, mirror_chi2, reg)
+    if mirror is None:
+        return _Local(cov, cov_xy, r95, r95_local)
+    th_m, cost_m = mirror
+    mirror_chi2 = float(2.0 * (cost_m - cost) / pb.scale**2 / COVERAGE_INFLATION)
+    dd = th_m[:2] - th[:2]
+    distinct = float(dd @ np.linalg.pinv(cov_xy) @ dd) > CHI2_2_95  # outside the 95% ellipse already
+    if not (distinct and mirror_chi2 < AMBIGUITY_CHI2):
+        return _Local(cov, cov_xy, r95, r95_local, mirror_chi2=mirror_chi2)
+    cov_m = sandwich_cov(pb, th_m, f_scale, cell)[:2, :2] * COVERAGE_INFLATION
+    cov_m = 0.5 * (cov_m + cov_m.T)
+    # either point may be the truth: the second moment about the reported one of an even mixture of both
+    cov_xy = 0.5 * (cov_xy + cov_m + np.outer(dd, dd))
+    cov[:2, :2] = cov_xy
+    # the circle about the solution that holds the mirror's own 95% circle (and, being larger, its own)
+    r95 = max(r95, float(np.hypot(*dd)) + radius_for(cov_m))
+    return _Local(cov, cov_xy, r95, r95_local, True, float(th_m[0]), float(th_m[1]), mirror_chi2)
