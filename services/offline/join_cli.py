@@ -23,6 +23,7 @@ from rssiloc.services.sensor.bands import parse_band
 
 PROG = "rssiloc join"
 MAX_OFFSET_S = 300.0  # default search: an SDR host without NTP drifts minutes over a season, not hours
+MAX_WINDOW_S = 3600.0  # the widest search: 7,201 coarse candidates, ~25 s
 COLUMNS = ("time_s", "lat", "lon", "alt_m", "channel", "rssi_dbm", "roll_deg", "pitch_deg", "yaw_deg")
 
 
@@ -30,6 +31,14 @@ def _seconds(text: str) -> float:
     v = float(text)
     if not math.isfinite(v):
         raise argparse.ArgumentTypeError(f"not a finite number of seconds: {text!r}")
+    return v
+
+
+def _window(text: str) -> float:
+    v = _seconds(text)
+    if not 0.0 <= v <= MAX_WINDOW_S:
+        raise argparse.ArgumentTypeError(f"{text!r}: the search window must be 0..{MAX_WINDOW_S:g} s (a larger "
+                                         "offset: give it, roughly, with --clock-offset-s)")
     return v
 
 
@@ -56,7 +65,7 @@ def build_parser() -> argparse.ArgumentParser:
     g = p.add_mutually_exclusive_group()
     g.add_argument("--clock-offset-s", type=_seconds, default=None, metavar="S",
                    help="track time minus RSSI time, s, when known (default: estimated)")
-    g.add_argument("--max-offset-s", type=_seconds, default=MAX_OFFSET_S, metavar="S",
+    g.add_argument("--max-offset-s", type=_window, default=MAX_OFFSET_S, metavar="S",
                    help="estimate the offset within +-S (default %(default)s)")
     p.add_argument("--json", action="store_true", help="stdout: one JSON object (offset, counts, clocks)")
     add_common_args(p, zenoh_flags=False)

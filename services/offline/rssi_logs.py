@@ -81,6 +81,10 @@ def _rtl_power(path: Path, bands: list[Band], tz: tzinfo, linear: bool) -> RssiL
                     db.append(value)
                 else:
                     rejected["no_power"] += 1
+    if not t and not rejected:
+        names = ", ".join(f"{b.channel}={b.center_hz:g}:{b.width_hz:g}" for b in bands)
+        raise ValueError(f"{path}: no rtl_power line covers the band of --channel {names} (each band must lie "
+                         "inside one hop)")
     return RssiLog(np.array(t), np.array(ch, dtype=np.int64), np.array(db), rejected, "rtl_power CSV")
 
 

@@ -49,7 +49,8 @@ def _track(t: list[float] | Array, lat: list[float] | Array, lon: list[float] | 
            clock: str, path: Path) -> Track:
     """Columns -> Track: finite rows only, in time order, repeated times dropped (first kept)."""
     cols = [np.asarray(v, dtype=float) for v in (t, lat, lon, alt)]
-    rel_a = np.asarray(rel, dtype=float) if rel is not None else cols[3] - (cols[3][0] if cols[3].size else 0.0)
+    finite_alt = cols[3][np.isfinite(cols[3])]
+    rel_a = np.asarray(rel, dtype=float) if rel is not None else cols[3] - (finite_alt[0] if finite_alt.size else 0.0)
     ok = np.isfinite(cols[0]) & np.isfinite(cols[1]) & np.isfinite(cols[2]) & np.isfinite(cols[3]) & \
         np.isfinite(rel_a) & (np.abs(cols[1]) <= 90) & (np.abs(cols[2]) <= 180) & ~((cols[1] == 0) & (cols[2] == 0))
     order = np.argsort(cols[0][ok], kind="stable")

@@ -8,6 +8,7 @@ set `stop`, so every service finishes its files and closes its session on either
 from __future__ import annotations
 
 import argparse
+import contextlib
 import faulthandler
 import json
 import logging
@@ -27,6 +28,10 @@ from rssiloc.schemas import keys
 from rssiloc.services.runtime.bus import Bus
 from rssiloc.services.runtime.counters import Counters
 from rssiloc.services.runtime.zenoh_flags import add_zenoh_args, config_from_args
+
+# service_main ends the process itself once a service that opened a session has shut down (exit_now); False
+# leaves that to the caller
+HARD_EXIT = True
 
 
 class Ready(Protocol):
@@ -160,7 +165,21 @@ def service_main(name: str, parser: argparse.ArgumentParser, run: RunFn, argv: S
             bus.declare_alive(name, instance)
             log.info("ready (rssiloc/alive/%s/%s)", name, instance)
 
-        code = run(bus, args, stop, ready)
-        return int(code or 0)
+        code = int(run(bus, args, stop, ready) or 0)
     finally:
         bus.close()
+    if not HARD_EXIT:
+        return code
+    exit_now(code)
+
+
+def exit_now(code: int) -> NoReturn:
+    """End the process with `code` once the service has shut down in order (its files closed, its session closed),
+    without the interpreter's finalisation: a zenoh thread still delivering a callback then would take the GIL of a
+    finalising interpreter, be unwound by it through Rust frames, and abort the process ("FATAL: exception not
+    rethrown", exit -6, seen once in a fresh-clone suite). Logs and stdio are flushed first."""
+    logging.shutdown()
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(Exception):
+            stream.flush()
+    os._exit(code)

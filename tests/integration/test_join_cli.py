@@ -86,6 +86,8 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path: Path) -> None:
         (["join", str(BIN), str(scan), "--channel", "9=1G:1k", "-o", str(tmp_path / "d.csv")], "channel"),
         (["join", str(BIN), str(scan), "--timezone", "Mars/Olympus", "-o", str(tmp_path / "e.csv")], "time zone"),
         (["join", str(BIN), str(scan), "--clock-offset-s", "nan", "-o", str(tmp_path / "f.csv")], "finite"),
+        (["join", str(BIN), str(scan), "--max-offset-s", "1e9", "-o", str(tmp_path / "g.csv")], "search window"),
+        (["join", str(BIN), str(scan), "--channel", "0=915M:20k", "-o", str(tmp_path / "h.csv")], "covers"),
     ):
         res = run(*argv)
         assert res.returncode == 2, (argv, res.stderr)
