@@ -7,6 +7,7 @@ attitude): one per window, each the maximum of its window's readings."""
 from __future__ import annotations
 
 import contextlib
+import itertools
 import math
 import os
 import socket
@@ -22,6 +23,7 @@ import pytest
 from rssiloc.schemas import keys
 from rssiloc.schemas.messages import RssiSample, ServiceStatus
 from rssiloc.services.runtime import mavlink_dialect
+from rssiloc.services.runtime.attitude_track import MAX_GAP_S as ATTITUDE_MAX_GAP_S
 from rssiloc.services.runtime.bus import Bus
 from tests.harness import Waiter, local_bus, wait_until
 
@@ -43,6 +45,7 @@ class Autopilot:
         self.port = self.sock.getsockname()[1]
         self.stop = threading.Event()
         self.boot = time.monotonic()
+        self.sent_s: list[float] = []  # monotonic time of each round of frames
         self.thread = threading.Thread(target=self._run, daemon=True)
         self.thread.start()
 
@@ -60,6 +63,7 @@ class Autopilot:
             if peer is None:
                 continue
             boot_ms = round((time.monotonic() - self.boot) * 1000)
+            self.sent_s.append(time.monotonic())
             for msg in (self.mav.heartbeat_encode(m.MAV_TYPE_FIXED_WING, m.MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 0, 4),
                         self.mav.system_time_encode(time.time_ns() // 1000, boot_ms),
                         self.mav.global_position_int_encode(boot_ms, 408_000_000 + boot_ms, 293_000_000,
@@ -67,6 +71,11 @@ class Autopilot:
                         self.mav.attitude_encode(boot_ms, math.radians(5), math.radians(-2), math.radians(170),
                                                  0, 0, 0)):
                 self.sock.sendto(self._frame(msg), peer)
+
+    def longest_gap_s(self) -> float:
+        """The longest wall time between two rounds of frames (a loaded machine stalls this thread)."""
+        t = self.sent_s
+        return max((b - a for a, b in itertools.pairwise(t)), default=0.0)
 
     def close(self) -> None:
         self.stop.set()
@@ -166,7 +175,11 @@ def test_serial_lines_to_rssi_scan_and_samples(tmp_path: Path, autopilot: Autopi
     assert all(40.8 <= m.lat / 1e7 <= 40.81 and m.lon == 293_000_000 for m in scans)
     got = [s for _k, s in samples.items]
     assert len(got) == 12 and all(40.8 <= s.lat <= 40.81 for s in got)
-    assert {(s.roll_deg, s.pitch_deg, s.yaw_deg) for s in got} == {(5.0, -2.0, 170.0)}  # the autopilot's ATTITUDE
+    attitudes = {(s.roll_deg, s.pitch_deg, s.yaw_deg) for s in got}
+    if autopilot.longest_gap_s() <= ATTITUDE_MAX_GAP_S:
+        assert attitudes == {(5.0, -2.0, 170.0)}  # the autopilot's ATTITUDE
+    else:  # this test's autopilot stalled longer than the rule allows to bridge: those scans rightly carry none
+        assert attitudes <= {(5.0, -2.0, 170.0), (None, None, None)} and (5.0, -2.0, 170.0) in attitudes
     assert counters["rejected_garbage"] == 2 and counters["overlong_lines"] == 1
     assert counters["partial_lines"] == 1 and counters["disconnects"] == 1 and counters["reopens"] == 1
     assert counters["windows"] == 6 and counters["samples_published"] == 12 and counters["unit_dbm"] == 1
