@@ -10,6 +10,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import MAVProxy  # noqa: F401  # scripts/ensure_mavproxy.sh installs it (make test): absent, this fails loudly
 import pytest
 
 from rssiloc.schemas import keys
@@ -19,7 +20,6 @@ from tests.harness import LocalBus, free_port, wait_until
 from tests.support.processes import REPO, child_env
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(150)]
-pytest.importorskip("MAVProxy", reason="scripts/ensure_mavproxy.sh installs MAVProxy for the tests (make test)")
 
 
 def test_mavproxy_shows_and_draws_the_estimate(bus: LocalBus, tmp_path: Path) -> None:

@@ -43,7 +43,6 @@ def test_what_is_not_rssilocs_is_left_alone() -> None:
 
 
 def test_map_objects_are_mavproxys_own() -> None:
-    pytest.importorskip("MAVProxy", reason="scripts/ensure_mavproxy.sh installs MAVProxy for the tests (make test)")
     from MAVProxy.modules.mavproxy_map import mp_slipmap_util as slip
 
     from rssiloc.services.mavproxy.module import LAYER, map_objects
