@@ -23,7 +23,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")  # process start, before numpy loa
 import numpy as np
 
 from bench.bench_accuracy import bound_median_m
-from rssiloc.services.estimator.ml import ml_estimate, weak_prior
+from rssiloc.services.estimator.ml import Readings, ml_estimate, weak_prior
 from rssiloc.services.runtime.geo import LocalFrame
 
 VARIANTS = {"as simulated": (True, True), "no NLOS": (True, False), "no antenna pattern": (False, True),
@@ -53,8 +53,9 @@ def run(scenario: str, seed: int) -> list[dict[str, float | str]]:
             if ch not in bounds:
                 bounds[ch] = bound_median_m(x[ok], y[ok], dz, tx_x, tx_y, tx)
             for with_att in (True, False) if pattern else (True,):
-                sol = ml_estimate(x[ok], y[ok], dz, scans.rssi_dbm[ok, ch], weak_prior(),
-                                  attitude_rad=att[ok] if with_att else None, sample_interval_s=1.0)
+                rd = Readings(x[ok], y[ok], dz, scans.rssi_dbm[ok, ch], attitude_rad=att[ok] if with_att else None,
+                              sample_interval_s=1.0)
+                sol = ml_estimate(rd, weak_prior())
                 label = name if with_att else f"{name}, ml without attitude"
                 rows.append({"variant": label, "err": float(np.hypot(sol.x - tx_x, sol.y - tx_y)),
                              "bound": bounds[ch]})

@@ -37,12 +37,13 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")  # process start, before numpy/skl
 import numpy as np
 
 from rssiloc.services.estimator.crlb import (
+    ReadingErrors,
     bound_median_error_m,
     fading_max_std_db,
     fisher_information,
     position_bound,
 )
-from rssiloc.services.estimator.ml import ml_estimate, weak_prior
+from rssiloc.services.estimator.ml import FitOptions, Readings, ml_estimate, weak_prior
 from rssiloc.services.estimator.ml.dedup import SAME_POSITION_M
 from rssiloc.services.estimator.ml.segments import airborne_mask
 from rssiloc.services.estimator.ml.uncertainty import inside_ellipse
@@ -79,9 +80,9 @@ def ml_runs(scenario: str, seed: int, attitude: bool = True, place_m: float | No
         dz = sc.rel_alt_m[ok] - tx["height_m"]
         t0 = time.perf_counter()
         dt = np.diff(sc.t_ns[ok]) / 1e9  # as the live engine: the latency search only where it can matter
-        sol = ml_estimate(x[ok], y[ok], dz, sc.rssi_dbm[ok, ch], weak_prior(),
-                          attitude_rad=att[ok] if attitude else None, sample_interval_s=float(np.median(dt)),
-                          place_m=place_m)
+        rd = Readings(x[ok], y[ok], dz, sc.rssi_dbm[ok, ch], attitude_rad=att[ok] if attitude else None,
+                      sample_interval_s=float(np.median(dt)))
+        sol = ml_estimate(rd, weak_prior(), FitOptions(place_m=place_m))
         ms = (time.perf_counter() - t0) * 1e3
         err = np.array([sol.x - tx_x[0], sol.y - tx_y[0]])
         out.append({"err": float(np.hypot(*err)), "in_ellipse": float(inside_ellipse(err, sol.cov_xy)),
@@ -99,8 +100,8 @@ def bound_median_m(x: np.ndarray, y: np.ndarray, dz: np.ndarray, tx_x: float, tx
     over the airborne ones of the samples x, y, dz (N,) m: the bench's yardstick, shared with bench_ablation."""
     air = airborne_mask(dz)
     white = float(np.hypot(fading_max_std_db(tx["k_factor"]), 0.5 / np.sqrt(12)))  # + 0.5 dB quantisation
-    fim = fisher_information(x[air], y[air], dz[air], tx_x, tx_y, tx["n"], tx["d0_m"], tx["sigma_db"],
-                             tx["shadowing_corr_m"], white)
+    errors = ReadingErrors(tx["sigma_db"], tx["shadowing_corr_m"], white)
+    fim = fisher_information(x[air], y[air], dz[air], (tx_x, tx_y), tx["n"], tx["d0_m"], errors)
     return bound_median_error_m(position_bound(fim))
 
 

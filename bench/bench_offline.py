@@ -117,8 +117,8 @@ def thinning_accuracy(seeds: int, rows: int = 100_000, k: int = 5) -> None:
             assert tr.frame is not None
             for cap, acc in ((rows, whole), (rows // k, thin)):
                 t0 = time.perf_counter()
-                sol = ml.ml_estimate(tr.x, tr.y, tr.rel_alt_m, tr.rssi_dbm, ml.weak_prior(), sample_interval_s=0.1,
-                                     max_samples=cap)
+                rd = ml.Readings(tr.x, tr.y, tr.rel_alt_m, tr.rssi_dbm, sample_interval_s=0.1)
+                sol = ml.ml_estimate(rd, ml.weak_prior(), ml.FitOptions(max_samples=cap))
                 secs = time.perf_counter() - t0
                 lat, lon = tr.frame.to_geodetic([sol.x], [sol.y])
                 err = float(geodesic_distance_m(lat[0], lon[0], *tx))

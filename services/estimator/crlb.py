@@ -10,6 +10,8 @@ flight takes a few seconds), never a hot path.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import numpy.typing as npt
 from scipy.linalg import cho_factor, cho_solve
@@ -33,11 +35,21 @@ def fading_max_std_db(k_factor: float, reads: int = 10, n_draws: int = 20000, se
     return float(np.std(p_db))
 
 
-def fisher_information(x_m: Array, y_m: Array, dz_m: Array, tx_x: float, tx_y: float, n: float, d0_m: float,
-                       sigma_s_db: float, corr_m: float, sigma_w_db: float, fit_n: bool = False) -> Array:
-    """F (p, p), p = 3 (x, y, P0) or 4 (+ n). Samples x, y, dz (N,) m; truth tx_x, tx_y m; n; shadowing std dB and
-    correlation distance m; white std dB."""
-    dx, dy = tx_x - x_m, tx_y - y_m
+@dataclass(frozen=True)
+class ReadingErrors:
+    """A reading's error: shadowing of std sigma_s_db (dB) correlated as exp(-h / corr_m) over horizontal distance
+    h (m), plus white noise of std sigma_w_db (dB)."""
+
+    sigma_s_db: float
+    corr_m: float
+    sigma_w_db: float
+
+
+def fisher_information(x_m: Array, y_m: Array, dz_m: Array, tx_m: tuple[float, float], n: float, d0_m: float,
+                       errors: ReadingErrors, fit_n: bool = False) -> Array:
+    """F (p, p), p = 3 (x, y, P0) or 4 (+ n). Samples x, y, dz (N,) m; truth tx_m (x, y) m; path-loss exponent n
+    at reference distance d0_m m."""
+    dx, dy = tx_m[0] - x_m, tx_m[1] - y_m
     d2 = dx * dx + dy * dy + dz_m * dz_m
     k = -10.0 * n / LN10 / d2  # d mean / d tx_x = k * dx
     cols = [k * dx, k * dy, np.ones_like(d2)]
@@ -45,8 +57,8 @@ def fisher_information(x_m: Array, y_m: Array, dz_m: Array, tx_x: float, tx_y: f
         cols.append(-5.0 * np.log10(d2 / d0_m**2))
     jac = np.column_stack(cols)
     h = squareform(pdist(np.column_stack((x_m, y_m))))
-    cov = sigma_s_db**2 * np.exp(-h / max(corr_m, 1e-9))
-    cov[np.diag_indices_from(cov)] += sigma_w_db**2
+    cov = errors.sigma_s_db**2 * np.exp(-h / max(errors.corr_m, 1e-9))
+    cov[np.diag_indices_from(cov)] += errors.sigma_w_db**2
     del h
     cf = cho_factor(cov, lower=True, overwrite_a=True, check_finite=False)
     return np.asarray(jac.T @ cho_solve(cf, jac, check_finite=False), dtype=float)

@@ -43,9 +43,10 @@ from rssiloc.schemas.messages import T_NS_MAX, Calibration, Estimate, RssiSample
 from rssiloc.services.estimator.calibration import D0_M, fit_pathloss
 from rssiloc.services.estimator.hull import hull_vertices, max_pairwise_haversine_m
 from rssiloc.services.estimator.loiter import LoiterParams, detect_first_loiter
-from rssiloc.services.estimator.ml import MLSolution, Prior, ml_estimate, weak_prior
+from rssiloc.services.estimator.ml import FitOptions, MLSolution, Prior, Readings, ml_estimate, weak_prior
 from rssiloc.services.estimator.multilateration import LinearSolution
 from rssiloc.services.estimator.paper import PaperParams, PaperTrack, paper_iteration, spread_ratio
+from rssiloc.services.estimator.pathloss import PathLoss
 from rssiloc.services.estimator.svd import svd_estimate
 from rssiloc.services.estimator.track import Track
 from rssiloc.services.runtime.geo import geodesic_distance_m, haversine_m
@@ -522,9 +523,9 @@ def _method_ml(it: Iteration, method: str) -> MethodResult | None:
         interval = float(np.median(dt)) if dt.size else None  # lag search only where it can matter
         svd = it.svd
         starts = [(svd.x, svd.y)] if svd is not None and np.isfinite(svd.x) and np.isfinite(svd.y) else []
-        sol = ml_estimate(it.x, it.y, it.dz, it.rssi, _ml_prior(cal, it.config.n_prior),
-                          cal.d0_m if cal is not None else D0_M, starts=starts, sample_interval_s=interval,
-                          attitude_rad=tr.attitude_rad[:n], region=it.config.posterior_region)
+        readings = Readings(it.x, it.y, it.dz, it.rssi, attitude_rad=tr.attitude_rad[:n], sample_interval_s=interval)
+        options = FitOptions(d0_m=cal.d0_m if cal is not None else D0_M, region=it.config.posterior_region)
+        sol = ml_estimate(readings, _ml_prior(cal, it.config.n_prior), options, starts=starts)
     except ValueError as exc:
         log.debug("%s channel %d ml: %s", ch.vehicle, ch.channel, exc)
         return None
@@ -543,8 +544,8 @@ def _method_paper(it: Iteration, method: str) -> MethodResult | None:
     cal = it.cal
     assert cal is not None
     track = it.ch.papers[method]
-    best = track.add(paper_iteration(it.x, it.y, it.dz, it.rssi, it.ch.dmax[it.i - 1], it.i, cal.p0_dbm, cal.d0_m,
-                                     cal.n, track.params))
+    best = track.add(paper_iteration(it.x, it.y, it.dz, it.rssi, it.ch.dmax[it.i - 1], it.i,
+                                     PathLoss(cal.p0_dbm, cal.d0_m, cal.n), track.params))
     if not it.final or best is None:
         return None
     return MethodResult(best.x, best.y, best.iteration, best.error, best.n_nodes, cal.p0_dbm, cal.d0_m, cal.n,

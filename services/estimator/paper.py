@@ -37,7 +37,7 @@ from sklearn.cluster import KMeans
 from threadpoolctl import threadpool_limits
 
 from rssiloc.services.estimator.multilateration import solve
-from rssiloc.services.estimator.pathloss import horizontal_range_sq, rssi_to_distance
+from rssiloc.services.estimator.pathloss import PathLoss, horizontal_range_sq, rssi_to_distance
 
 Array = npt.NDArray[np.float64]
 
@@ -123,16 +123,17 @@ def spread_ratio(x_m: Array, y_m: Array) -> float:
 
 
 def paper_iteration(x_m: Array, y_m: Array, dz_m: Array, rssi_dbm: Array, dmax_m: float, iteration: int,
-                    p0_dbm: float, d0_m: float, n: float, params: PaperParams) -> Iteration | None:
+                    model: PathLoss, params: PaperParams) -> Iteration | None:
     """One iteration over the N samples given (all so far). x, y (N,) local m; dz (N,) receiver height above the
-    transmitter, m; rssi (N,) dBm; dmax_m: the largest pairwise haversine distance of the N positions.
+    transmitter, m; rssi (N,) dBm; dmax_m: the largest pairwise haversine distance of the N positions; model: the
+    calibration (P0, d0, n) that turns readings into ranges.
     None when fewer than 3 clusters survive or the kept nodes are (nearly) collinear."""
     r_thresh = iteration if params.r_thresh is None else params.r_thresh
     k = n_clusters(dmax_m, x_m.size, params)
     idx = select_nodes(x_m, y_m, rssi_dbm, k, r_thresh, params.seed, params.n_init)
     if idx.size < 3 or spread_ratio(x_m[idx], y_m[idx]) < params.min_spread_ratio:
         return None
-    d = rssi_to_distance(rssi_dbm[idx], p0_dbm, d0_m, n)
+    d = rssi_to_distance(rssi_dbm[idx], model.p0_dbm, model.d0_m, model.n)
     sol = solve(x_m[idx], y_m[idx], horizontal_range_sq(d, dz_m[idx]))
     err = sol.residual
     if params.error_norm == "rms":

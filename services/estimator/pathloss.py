@@ -7,10 +7,21 @@ the horizontal plane with r_h^2 = d^2 - dz^2.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import numpy.typing as npt
 
 Array = npt.NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class PathLoss:
+    """The model's constants, as a calibration gives them: P0 (dBm) at d0_m (m) and the exponent n."""
+
+    p0_dbm: float
+    d0_m: float
+    n: float
 
 
 def rssi_to_distance(rssi_dbm: npt.ArrayLike, p0_dbm: float, d0_m: float, n: float) -> Array:

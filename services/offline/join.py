@@ -18,9 +18,10 @@ import numpy as np
 import numpy.typing as npt
 
 from rssiloc.services.estimator.calibration import D0_M
-from rssiloc.services.estimator.ml.fit import ml_estimate
+from rssiloc.services.estimator.ml.fit import FitOptions, ml_estimate
 from rssiloc.services.estimator.ml.latency import misfit_db
 from rssiloc.services.estimator.ml.prior import weak_prior
+from rssiloc.services.estimator.ml.readings import Readings
 from rssiloc.services.offline.rssi_logs import RssiLog
 from rssiloc.services.offline.tracks import Track
 from rssiloc.services.runtime.attitude_track import MAX_GAP_S as ATTITUDE_MAX_GAP_S
@@ -122,28 +123,28 @@ def fit_offset(track: Track, log: RssiLog, max_offset_s: float) -> OffsetFit:
     tx, ty = frame.to_local(track.lat, track.lon)
     prior = weak_prior()
 
-    def placed(offset: float) -> tuple[Array, Array, Array, Array, Array | None] | None:
+    def placed(offset: float) -> Readings | None:
         i0, w, ok = _bracket(track.t_s, t_r + offset, MAX_GAP_S)
         if ok.sum() < max(MIN_READINGS, MIN_COVER * t_r.size):
             return None
         i0, w = i0[ok], w[ok]
         att = attitude_at(track, t_r[ok] + offset)
-        return (_lerp(tx, i0, w), _lerp(ty, i0, w), _lerp(track.rel_alt_m, i0, w), r[ok],
-                np.radians(att) if np.isfinite(att).any() else None)
+        return Readings(_lerp(tx, i0, w), _lerp(ty, i0, w), _lerp(track.rel_alt_m, i0, w), r[ok],
+                        np.radians(att) if np.isfinite(att).any() else None)
 
     def coarse_misfit(offset: float) -> float:
         p = placed(offset)
-        return float("inf") if p is None else misfit_db(*p[:4], prior, D0_M, attitude_rad=p[4])
+        return float("inf") if p is None else misfit_db(p, prior, D0_M)
 
     def fit_cost(offset: float) -> float:
         p = placed(offset)
         if p is None:
             return float("inf")
         try:
-            sol = ml_estimate(*p[:4], prior, D0_M, estimate_lag=False, attitude_rad=p[4])
+            sol = ml_estimate(p, prior, FitOptions(d0_m=D0_M, estimate_lag=False))
         except ValueError:
             return float("inf")
-        return float(sol.cost / p[0].size)
+        return float(sol.cost / p.x_m.size)
 
     coarse = np.unique(np.concatenate((np.arange(-max_offset_s, max_offset_s + COARSE_STEP_S / 2, COARSE_STEP_S),
                                        [0.0])))

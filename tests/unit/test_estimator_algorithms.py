@@ -10,7 +10,7 @@ from rssiloc.services.estimator.hull import max_pairwise_haversine_m
 from rssiloc.services.estimator.loiter import detect_first_loiter
 from rssiloc.services.estimator.multilateration import solve
 from rssiloc.services.estimator.paper import PaperParams, PaperTrack, paper_iteration, select_nodes
-from rssiloc.services.estimator.pathloss import distance_to_rssi, horizontal_range_sq, rssi_to_distance
+from rssiloc.services.estimator.pathloss import PathLoss, distance_to_rssi, horizontal_range_sq, rssi_to_distance
 from rssiloc.services.estimator.svd import svd_estimate
 from rssiloc.services.runtime.geo import LocalFrame, geodesic_distance_m, haversine_m
 from tests.support.synthetic import circle_xy, flight
@@ -78,7 +78,8 @@ def test_paper_noiseless_at_100m_within_40m(lat: float, lon: float) -> None:
     for i in range(1, 1000 // 50 + 1):
         n = 50 * i
         dmax = max_pairwise_haversine_m(f.lat[:n], f.lon[:n], x[:n], y[:n])
-        track.add(paper_iteration(x[:n], y[:n], f.rel_alt_m[:n], f.rssi_dbm[:n], dmax, i, -40.0, 100.0, 2.0, params))
+        track.add(paper_iteration(x[:n], y[:n], f.rel_alt_m[:n], f.rssi_dbm[:n], dmax, i, PathLoss(-40.0, 100.0, 2.0),
+                                  params))
     assert track.best is not None and track.best.n_nodes >= 4
     elat, elon = frame.to_geodetic([track.best.x], [track.best.y])
     assert float(geodesic_distance_m(elat[0], elon[0], lat, lon)) < 40.0

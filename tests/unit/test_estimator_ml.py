@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from rssiloc.services.estimator.engine import EngineConfig, Estimator
-from rssiloc.services.estimator.ml import ml_estimate, weak_prior
+from rssiloc.services.estimator.ml import Readings, ml_estimate, weak_prior
 from rssiloc.services.estimator.ml.censoring import censored_flags, detect_limits
 from rssiloc.services.estimator.ml.dedup import merge_repeated
 from rssiloc.services.estimator.ml.segments import airborne_mask
@@ -65,7 +65,7 @@ def test_radius95_isotropic_closed_form_and_anisotropic_probability() -> None:
 
 def test_exact_data_recovers_position_p0_and_n_without_calibration() -> None:
     x, y, dz, r = survey()
-    s = ml_estimate(x, y, dz, r, weak_prior())
+    s = ml_estimate(Readings(x, y, dz, r), weak_prior())
     assert np.hypot(s.x, s.y) < 0.5
     assert s.p0_dbm == pytest.approx(-40.0, abs=0.05) and s.n == pytest.approx(2.0, abs=0.01)
     assert s.radius95_m < 1.0
@@ -73,7 +73,7 @@ def test_exact_data_recovers_position_p0_and_n_without_calibration() -> None:
 
 def test_transmitter_outside_the_survey_is_found_by_the_grid() -> None:
     x, y, dz, r = survey(sigma=1.0, seed=3, offset=(1100.0, 300.0))  # tx 350 m outside the box
-    s = ml_estimate(x, y, dz, r, weak_prior())
+    s = ml_estimate(Readings(x, y, dz, r), weak_prior())
     assert np.hypot(s.x, s.y) < 60.0
 
 
@@ -81,15 +81,15 @@ def test_saturated_readings_are_censored_not_fitted() -> None:
     x, y, dz, r = survey(sigma=2.0, seed=4)
     ceiling = float(np.quantile(r, 0.9))  # the strongest 10% clip: the range near the tx would read long
     clipped = np.minimum(r, ceiling)
-    s = ml_estimate(x, y, dz, clipped, weak_prior())
+    s = ml_estimate(Readings(x, y, dz, clipped), weak_prior())
     assert s.n_censored > 0
     assert np.hypot(s.x, s.y) < 25.0 and s.n == pytest.approx(2.0, abs=0.2)
 
 
 def test_repeated_positions_do_not_shrink_the_covariance() -> None:
     x, y, dz, r = survey(400, sigma=3.0, seed=5)
-    one = ml_estimate(x, y, dz, r, weak_prior())
-    rep = ml_estimate(np.repeat(x, 10), np.repeat(y, 10), np.repeat(dz, 10), np.repeat(r, 10), weak_prior())
+    one = ml_estimate(Readings(x, y, dz, r), weak_prior())
+    rep = ml_estimate(Readings(np.repeat(x, 10), np.repeat(y, 10), np.repeat(dz, 10), np.repeat(r, 10)), weak_prior())
     assert rep.n_used == one.n_used == 400
     assert rep.radius95_m == pytest.approx(one.radius95_m, rel=0.01)
 
@@ -98,7 +98,7 @@ def test_outliers_are_down_weighted() -> None:
     x, y, dz, r = survey(sigma=2.0, seed=6)
     bad = r.copy()
     bad[::25] -= 30.0  # 4% of readings in deep NLOS
-    s = ml_estimate(x, y, dz, bad, weak_prior())
+    s = ml_estimate(Readings(x, y, dz, bad), weak_prior())
     assert np.hypot(s.x, s.y) < 25.0
 
 
@@ -108,7 +108,7 @@ def test_seeded_coverage_of_the_95_ellipse() -> None:
     inside = 0
     for seed in range(30):
         x, y, dz, r = survey(300, sigma=4.0, seed=100 + seed)
-        s = ml_estimate(x, y, dz, r, weak_prior())
+        s = ml_estimate(Readings(x, y, dz, r), weak_prior())
         inside += inside_ellipse([s.x, s.y], s.cov_xy)
     assert inside >= 26
 

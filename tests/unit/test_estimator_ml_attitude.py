@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rssiloc.services.estimator.ml import ml_estimate, weak_prior
+from rssiloc.services.estimator.ml import FitOptions, Readings, ml_estimate, weak_prior
 from rssiloc.services.estimator.pathloss import distance_to_rssi
 from rssiloc.services.estimator.track import Track
 from rssiloc.services.offline.loaders import load_csv
@@ -44,8 +44,8 @@ def test_attitude_pattern_is_modelled_and_beats_the_elevation_term() -> None:
     with_att, without = [], []
     for seed in range(4):
         x, y, dz, r, att = banked_loiters(seed)
-        a = ml_estimate(x, y, dz, r, weak_prior(), estimate_lag=False, attitude_rad=att)
-        b = ml_estimate(x, y, dz, r, weak_prior(), estimate_lag=False)
+        a = ml_estimate(Readings(x, y, dz, r, attitude_rad=att), weak_prior(), FitOptions(estimate_lag=False))
+        b = ml_estimate(Readings(x, y, dz, r), weak_prior(), FitOptions(estimate_lag=False))
         assert a.attitude_pattern and not b.attitude_pattern
         assert a.tilt == pytest.approx(1.0, abs=0.15)  # the data confirm the dipole as mounted
         assert a.sigma_db == pytest.approx(1.5, rel=0.15)  # what is left is the noise, not the pattern
@@ -62,7 +62,7 @@ def test_attitude_pattern_is_modelled_and_beats_the_elevation_term() -> None:
 def test_without_enough_attitude_the_elevation_term_is_used() -> None:
     x, y, dz, r, att = banked_loiters(0)
     att[: int(0.6 * x.size)] = np.nan  # 40 % known: below MIN_ATTITUDE_FRAC
-    sol = ml_estimate(x, y, dz, r, weak_prior(), estimate_lag=False, attitude_rad=att)
+    sol = ml_estimate(Readings(x, y, dz, r, attitude_rad=att), weak_prior(), FitOptions(estimate_lag=False))
     assert not sol.attitude_pattern and math.isfinite(sol.x)
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from rssiloc.services.estimator.ml import Prior, ml_estimate, weak_prior
+from rssiloc.services.estimator.ml import FitOptions, Prior, Readings, ml_estimate, weak_prior
 from rssiloc.services.estimator.ml.latency import best_lag, shift
 from tests.support.synthetic import lawnmower_xy
 
@@ -50,8 +50,8 @@ def test_best_lag_finds_a_known_latency_and_keeps_zero_without_one() -> None:
 
 def test_ml_self_calibrates_a_five_second_latency() -> None:
     x, y, dz, r = held_survey(lag=150)
-    late = ml_estimate(x, y, dz, r, weak_prior())
-    naive = ml_estimate(x, y, dz, r, weak_prior(), estimate_lag=False)
+    late = ml_estimate(Readings(x, y, dz, r), weak_prior())
+    naive = ml_estimate(Readings(x, y, dz, r), weak_prior(), FitOptions(estimate_lag=False))
     assert abs(late.lag - 150) <= 30
     err, err_naive = np.hypot(late.x, late.y), np.hypot(naive.x, naive.y)
     assert err < 3.0 and err < 0.5 * err_naive
@@ -59,18 +59,18 @@ def test_ml_self_calibrates_a_five_second_latency() -> None:
 
 def test_ml_keeps_lag_zero_on_a_stream_without_latency() -> None:
     x, y, dz, r = held_survey(lag=0, seed=3)
-    s = ml_estimate(x, y, dz, r, weak_prior())
+    s = ml_estimate(Readings(x, y, dz, r), weak_prior())
     assert s.lag == 0 and np.hypot(s.x, s.y) < 3.0
 
 
 @pytest.mark.parametrize("tilt", [0.0, 1.5])
 def test_ml_fits_the_elevation_pattern(tilt: float) -> None:
     x, y, dz, r = held_survey(tilt=tilt, seed=5)
-    s = ml_estimate(x, y, dz, r, weak_prior())
+    s = ml_estimate(Readings(x, y, dz, r), weak_prior())
     assert s.tilt == pytest.approx(tilt, abs=0.3)
     # the held fixes alone put a few metres of along-track error in (half a fix step)
     assert s.n == pytest.approx(2.0, abs=0.2) and np.hypot(s.x, s.y) < 6.0
     if tilt:  # the same fit with the pattern pinned at 0 (an isotropic model) does worse
         w = weak_prior()
-        iso = ml_estimate(x, y, dz, r, Prior(w.p0_dbm, w.p0_sd_db, w.n, w.n_sd, 0.0, 1e-3))
+        iso = ml_estimate(Readings(x, y, dz, r), Prior(w.p0_dbm, w.p0_sd_db, w.n, w.n_sd, 0.0, 1e-3))
         assert np.hypot(iso.x, iso.y) > np.hypot(s.x, s.y)

@@ -13,6 +13,7 @@ from rssiloc.services.estimator.engine import EngineConfig, Estimator
 from rssiloc.services.estimator.ml import region as R
 from rssiloc.services.estimator.ml.prior import Prior, weak_prior
 from rssiloc.services.estimator.ml.problem import Problem, make_problem
+from rssiloc.services.estimator.ml.readings import Readings
 from rssiloc.services.runtime.geo import LocalFrame
 
 P0, N_EXP, ALT = -40.0, 2.5, 40.0
@@ -31,7 +32,7 @@ def problem(pts: np.ndarray, tx: np.ndarray, err_db: np.ndarray, prior: Prior) -
     dz = np.full(pts.shape[0], ALT)
     r = P0 - 10 * N_EXP * np.log10(np.sqrt(np.sum((pts - tx) ** 2, axis=1) + dz**2)) + err_db
     flags = np.zeros(pts.shape[0], dtype=bool)
-    return make_problem(pts[:, 0], pts[:, 1], dz, r, flags, flags, None, None, 1.0, prior)
+    return make_problem(Readings(pts[:, 0], pts[:, 1], dz, r), flags, flags, 1.0, prior)
 
 
 def test_the_grid_likelihood_is_the_dense_gaussian_marginal_up_to_a_constant() -> None:
@@ -125,8 +126,8 @@ def test_degenerate_readings_give_no_region_or_a_finite_one(case: str) -> None:
                "spread over 500 km": (np.arange(n) * 1e4, np.zeros(n), rng.normal(-60.0, 3.0, n)),
                "40 dB noise": (np.arange(n) * 1e-3, np.arange(n) * 1e-3, rng.normal(-60.0, 40.0, n))}[case]
     flags = np.zeros(n, dtype=bool)
-    pb = make_problem(np.asarray(x, dtype=float), np.asarray(y, dtype=float), np.full(n, ALT),
-                      np.asarray(r, dtype=float), flags, flags, None, None, 1.0, weak_prior())
+    rd = Readings(np.asarray(x, dtype=float), np.asarray(y, dtype=float), np.full(n, ALT), np.asarray(r, dtype=float))
+    pb = make_problem(rd, flags, flags, 1.0, weak_prior())
     reg = R.posterior_region(pb, np.array([0.0, 0.0, P0, 2.0, 0.0]), 10.0)
     if reg is not None:
         assert np.isfinite(reg.radius95_m) and np.all(np.isfinite(reg.cov_xy)) and 0.0 < reg.top_mass <= 1.0 + 1e-9

@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from rssiloc.services.estimator.ml import MLSolution, ml_estimate, weak_prior
+from rssiloc.services.estimator.ml import MLSolution, Readings, ml_estimate, weak_prior
 from rssiloc.services.estimator.ml.dedup import PLACE_M, SAME_POSITION_M, merge_places, place_size_m
 from rssiloc.services.estimator.pathloss import distance_to_rssi
 from tests.support.synthetic import lawnmower_xy
@@ -65,7 +65,7 @@ def hover_fit(seed: int, k: int, mean_only: bool = False) -> MLSolution:
     if mean_only:
         hx, hy, hh, hr = (np.array([v.mean()]) for v in (hx, hy, hh, hr))
     xs, ys, hs, rs = (np.concatenate(v) for v in ((x, hx), (y, hy), (h, hh), (r, hr)))
-    return ml_estimate(xs, ys, hs, rs, weak_prior(), sample_interval_s=1.0)
+    return ml_estimate(Readings(xs, ys, hs, rs, sample_interval_s=1.0), weak_prior())
 
 
 @pytest.mark.timeout(60)

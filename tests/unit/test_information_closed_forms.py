@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq
 
-from rssiloc.services.estimator.crlb import fisher_information
-from rssiloc.services.estimator.ml import ml_estimate, weak_prior
+from rssiloc.services.estimator.crlb import ReadingErrors, fisher_information
+from rssiloc.services.estimator.ml import Readings, ml_estimate, weak_prior
 from rssiloc.services.estimator.ml.uncertainty import radius_for
 from rssiloc.services.estimator.pathloss import distance_to_rssi
 from rssiloc.services.runtime.information import (
@@ -151,8 +151,8 @@ def test_independent_readings_match_the_estimators_crlb() -> None:
     path = random_paths(rng, 1, 25)[0]
     sol = Solution(35.0, -60.0, -40.0, 2.3, 3.5)
     mine = reading_information(path[None], sol)[0]
-    ref = fisher_information(path[:, 0], path[:, 1], path[:, 2], sol.x_m, sol.y_m, sol.n, sol.d0_m,
-                             0.0, 1e-6, sol.sigma_db, fit_n=True)
+    ref = fisher_information(path[:, 0], path[:, 1], path[:, 2], (sol.x_m, sol.y_m), sol.n, sol.d0_m,
+                             ReadingErrors(0.0, 1e-6, sol.sigma_db), fit_n=True)
     np.testing.assert_allclose(mine, ref, rtol=1e-9, atol=1e-12 * np.abs(ref).max())
 
 
@@ -163,8 +163,8 @@ def test_correlated_readings_on_a_straight_level_line_match_the_crlb() -> None:
     path = np.column_stack((x, np.full(30, 250.0), np.full(30, 90.0)))
     sol = Solution(0.0, 0.0, -40.0, 2.1, 4.0, corr_m=75.0)
     mine = reading_information(path[None], sol)[0]
-    ref = fisher_information(path[:, 0], path[:, 1], path[:, 2], 0.0, 0.0, sol.n, sol.d0_m, sol.sigma_db, 75.0, 0.0,
-                             fit_n=True)
+    ref = fisher_information(path[:, 0], path[:, 1], path[:, 2], (0.0, 0.0), sol.n, sol.d0_m,
+                             ReadingErrors(sol.sigma_db, 75.0, 0.0), fit_n=True)
     np.testing.assert_allclose(mine, ref, rtol=1e-8, atol=1e-11 * np.abs(ref).max())
 
 
@@ -225,7 +225,7 @@ def test_the_prior_alone_reproduces_mls_reported_radius() -> None:
     dz = np.full(600, 100.0)
     r = distance_to_rssi(np.sqrt(x * x + y * y + dz * dz), -40.0, 100.0, 2.0)
     r = r + np.random.default_rng(1).normal(0.0, 3.0, 600)
-    s = ml_estimate(x, y, dz, r, weak_prior())
+    s = ml_estimate(Readings(x, y, dz, r), weak_prior())
     assert not s.ambiguous
     sol = Solution(s.x, s.y, s.p0_dbm, s.n, s.sigma_db, s.d0_m)
     none = np.empty((1, 0, 3))

@@ -13,7 +13,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from rssiloc.services.estimator.ml import ml_estimate, weak_prior
+from rssiloc.services.estimator.ml import FitOptions, Readings, ml_estimate, weak_prior
 from rssiloc.services.offline.join import MAX_GAP_S, attitude_at, fit_offset, join
 from rssiloc.services.offline.rssi_logs import RssiLog, load_rssi_log, parse_timezone
 from rssiloc.services.offline.tracks import Track, load_track
@@ -39,7 +39,7 @@ def synthetic_log(track: Track, seed: int) -> tuple[RssiLog, LocalFrame]:
 def error_m(track: Track, log: RssiLog, frame: LocalFrame, offset_s: float) -> float:
     j = join(track, log, offset_s)
     x, y = frame.to_local(j.lat, j.lon)
-    sol = ml_estimate(x, y, j.rel_alt_m, j.rssi_db, weak_prior(), estimate_lag=False)
+    sol = ml_estimate(Readings(x, y, j.rel_alt_m, j.rssi_db), weak_prior(), FitOptions(estimate_lag=False))
     return float(np.hypot(sol.x - TX_LOCAL_M[0], sol.y - TX_LOCAL_M[1]))
 
 

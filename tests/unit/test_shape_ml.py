@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from rssiloc.services.estimator import ml
-from rssiloc.services.estimator.ml import MLSolution, Prior, ml_estimate, weak_prior
+from rssiloc.services.estimator.ml import FitOptions, MLSolution, Prior, Readings, ml_estimate, weak_prior
 from rssiloc.services.estimator.ml.prepare import prepare
 from rssiloc.services.estimator.ml.prior import ATT_GAIN_SD, pattern_prior
 from rssiloc.services.runtime.geo import LocalFrame
@@ -29,7 +29,7 @@ def _inputs(seed: int, attitude: bool = False) -> Inputs:
 
 def _fit(inp: Inputs) -> MLSolution:
     x, y, dz, r, att = inp
-    return ml_estimate(x, y, dz, r, weak_prior(), sample_interval_s=1.0, attitude_rad=att)
+    return ml_estimate(Readings(x, y, dz, r, attitude_rad=att, sample_interval_s=1.0), weak_prior())
 
 
 def _same(a: MLSolution, b: MLSolution) -> bool:
@@ -59,7 +59,7 @@ def test_a_fit_leaks_nothing_into_the_next() -> None:
 def test_the_problem_is_a_value_and_the_pattern_prior_explicit() -> None:
     x, y, dz, r, att = _inputs(3, attitude=True)
     prior = weak_prior()
-    pb = prepare(x, y, dz, r, prior, 100.0, None, None, att)[0]
+    pb = prepare(Readings(x, y, dz, r, att), prior, 100.0)[0]
     assert pb.prior == pattern_prior(prior, True) == dataclasses.replace(prior, tilt=1.0, tilt_sd=ATT_GAIN_SD)
     assert pattern_prior(prior, False) is prior
     with pytest.raises(dataclasses.FrozenInstanceError):
@@ -68,12 +68,12 @@ def test_the_problem_is_a_value_and_the_pattern_prior_explicit() -> None:
     assert (pb.scale, float(pb.phi_i.max(initial=0.0))) == (1.0, 0.0)
     assert scaled.scale == 2.0 and scaled.phi_i.size == pb.step.size and np.all(scaled.phi_i > 0)
     th = np.array([10.0, -20.0, -40.0, 2.0, 1.0])
-    assert np.array_equal(pb.residuals(th)[0], prepare(x, y, dz, r, prior, 100.0, None, None, att)[0].residuals(th)[0])
+    assert np.array_equal(pb.residuals(th)[0], prepare(Readings(x, y, dz, r, att), prior, 100.0)[0].residuals(th)[0])
 
 
 def test_the_fits_limits_are_arguments_not_module_state() -> None:
     x, y, dz, r, _ = _inputs(4)
-    whole = ml_estimate(x, y, dz, r, weak_prior(), sample_interval_s=1.0)
-    thin = ml_estimate(x, y, dz, r, weak_prior(), sample_interval_s=1.0, max_samples=200)
+    whole = ml_estimate(Readings(x, y, dz, r, sample_interval_s=1.0), weak_prior())
+    thin = ml_estimate(Readings(x, y, dz, r, sample_interval_s=1.0), weak_prior(), FitOptions(max_samples=200))
     assert thin.n_used <= 200 < whole.n_used
-    assert _same(whole, ml_estimate(x, y, dz, r, weak_prior(), sample_interval_s=1.0))  # nothing stuck at 200
+    assert _same(whole, ml_estimate(Readings(x, y, dz, r, sample_interval_s=1.0), weak_prior()))  # nothing stuck at 200

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scipy.optimize import least_squares
 
-from rssiloc.services.estimator.ml import ml_estimate, weak_prior
+from rssiloc.services.estimator.ml import FitOptions, Readings, ml_estimate, weak_prior
 from rssiloc.services.estimator.ml.covariance import block_ids
 from rssiloc.services.estimator.ml.prepare import prepare
 from rssiloc.services.estimator.ml.problem import Problem
@@ -27,7 +27,7 @@ def survey(n: int, seed: int, sigma: float = 4.0) -> tuple[np.ndarray, ...]:
 
 def problem(n: int = 1200, seed: int = 0, sigma: float = 4.0) -> Problem:
     x, y, dz, r = survey(n, seed, sigma)
-    return prepare(x, y, dz, r, weak_prior(), 1.0, None, None)[0].with_scale(sigma)
+    return prepare(Readings(x, y, dz, r), weak_prior(), 1.0)[0].with_scale(sigma)
 
 
 @pytest.mark.timeout(30)
@@ -76,8 +76,8 @@ def test_thinned_is_a_pure_strided_subset() -> None:
 @pytest.mark.parametrize("seed", [3, 4])
 def test_the_subsets_leave_the_estimate_where_the_full_data_put_it(seed: int) -> None:
     x, y, dz, r = survey(4000, seed)
-    fast = ml_estimate(x, y, dz, r, weak_prior(), 1.0, estimate_lag=False)
-    full = ml_estimate(x, y, dz, r, weak_prior(), 1.0, estimate_lag=False, start_grid_samples=10**9,
-                       pass1_max_samples=10**9)
+    fast = ml_estimate(Readings(x, y, dz, r), weak_prior(), FitOptions(d0_m=1.0, estimate_lag=False))
+    full = ml_estimate(Readings(x, y, dz, r), weak_prior(),
+                       FitOptions(d0_m=1.0, estimate_lag=False, start_grid_samples=10**9, pass1_max_samples=10**9))
     assert np.hypot(fast.x - full.x, fast.y - full.y) < 0.05 * full.radius95_m
     assert fast.radius95_m == pytest.approx(full.radius95_m, rel=0.02)

@@ -202,13 +202,13 @@ def test_ml_fits_a_bounded_number_of_samples() -> None:
     from rssiloc.services.runtime.geo import LocalFrame
 
     x, y = LocalFrame(*TX).to_local(f.lat, f.lon)
-    whole = ml.ml_estimate(x, y, f.rel_alt_m, f.rssi_dbm, ml.weak_prior(), sample_interval_s=1.0)
-    thin = ml.ml_estimate(x, y, f.rel_alt_m, f.rssi_dbm, ml.weak_prior(), sample_interval_s=1.0, max_samples=1000)
+    whole = ml.ml_estimate(ml.Readings(x, y, f.rel_alt_m, f.rssi_dbm, sample_interval_s=1.0), ml.weak_prior())
+    rd = ml.Readings(x, y, f.rel_alt_m, f.rssi_dbm, sample_interval_s=1.0)
+    thin = ml.ml_estimate(rd, ml.weak_prior(), ml.FitOptions(max_samples=1000))
     assert thin.n_used <= 1000 < whole.n_used
     assert np.hypot(thin.x - whole.x, thin.y - whole.y) < 2 * whole.radius95_m
     # the start grid on a subset: the same fit
-    sub = ml.ml_estimate(x, y, f.rel_alt_m, f.rssi_dbm, ml.weak_prior(), sample_interval_s=1.0, max_samples=10**9,
-                         grid_max_samples=500)
+    sub = ml.ml_estimate(rd, ml.weak_prior(), ml.FitOptions(max_samples=10**9, grid_max_samples=500))
     assert np.hypot(sub.x - whole.x, sub.y - whole.y) < 0.01
 
 

@@ -34,18 +34,27 @@ Pure numpy/scipy; the caller gives local metres. One concept per module: prior (
 of one fit, immutable), prepare (steps 1-2), grid (step 3), robust (scale, serial correlation), solver (step 4's
 minimiser), fit (steps 0, 4 and
 the whole pipeline: ml_estimate), covariance (step 5), mirror (step 6); latency, segments, censoring, dedup,
-antenna and uncertainty are the helpers. `from rssiloc.services.estimator.ml import ml_estimate, MLSolution, Prior,
-weak_prior` is the interface.
+antenna and uncertainty are the helpers. `from rssiloc.services.estimator.ml import ml_estimate, Readings,
+FitOptions, MLSolution, Prior, weak_prior` is the interface.
 """
 
 from __future__ import annotations
 
 from rssiloc.services.estimator.ml.covariance import COVERAGE_INFLATION
-from rssiloc.services.estimator.ml.fit import HUBER_K, ML_MAX_SAMPLES, MLSolution, ml_estimate
+from rssiloc.services.estimator.ml.fit import (
+           DEFAULT_OPTIONS,
+           HUBER_K,
+           ML_MAX_SAMPLES,
+           FitOptions,
+           MLSolution,
+           ml_estimate,
+)
 from rssiloc.services.estimator.ml.grid import GRID_MAX_SAMPLES
 from rssiloc.services.estimator.ml.mirror import AMBIGUITY_CHI2, principal_line, reflect
 from rssiloc.services.estimator.ml.prepare import MIN_SAMPLES
 from rssiloc.services.estimator.ml.prior import Prior, pattern_prior, weak_prior
+from rssiloc.services.estimator.ml.readings import Readings
 
-__all__ = ["AMBIGUITY_CHI2", "COVERAGE_INFLATION", "GRID_MAX_SAMPLES", "HUBER_K", "MIN_SAMPLES", "ML_MAX_SAMPLES",
-           "MLSolution", "Prior", "ml_estimate", "pattern_prior", "principal_line", "reflect", "weak_prior"]
+__all__ = ["AMBIGUITY_CHI2", "COVERAGE_INFLATION", "DEFAULT_OPTIONS", "GRID_MAX_SAMPLES", "HUBER_K", "MIN_SAMPLES",
+           "ML_MAX_SAMPLES", "FitOptions", "MLSolution", "Prior", "Readings", "ml_estimate", "pattern_prior",
+           "principal_line", "reflect", "weak_prior"]

@@ -3,7 +3,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -23,6 +23,7 @@ from rssiloc.services.estimator.ml.mirror import AMBIGUITY_CHI2, mirror_fit
 from rssiloc.services.estimator.ml.prepare import prepare
 from rssiloc.services.estimator.ml.prior import Prior
 from rssiloc.services.estimator.ml.problem import Array, Problem
+from rssiloc.services.estimator.ml.readings import Readings
 from rssiloc.services.estimator.ml.region import Region, posterior_region
 from rssiloc.services.estimator.ml.robust import lag1, robust_sigma
 from rssiloc.services.estimator.ml.solver import FTOL, huber_lm
@@ -97,81 +98,93 @@ def _region(pb: Problem, th: Array, r95_local: float, mirror: tuple[Array, float
         return None
 
 
-def ml_estimate(x_m: Array, y_m: Array, dz_m: Array, rssi_dbm: Array, prior: Prior, d0_m: float = D0_M,
-                starts: list[tuple[float, float]] | None = None, ceiling_dbm: float | None = None,
-                floor_dbm: float | None = None, estimate_lag: bool = True,
-                sample_interval_s: float | None = None, attitude_rad: Array | None = None, *,
-                max_samples: int = ML_MAX_SAMPLES, grid_max_samples: int = GRID_MAX_SAMPLES,
-                start_grid_samples: int = START_GRID_MAX_SAMPLES, pass1_max_samples: int = PASS1_MAX_SAMPLES,
-                place_m: float | None = None, region: bool = False) -> MLSolution:
-    """Fit (x, y, P0, n, tilt). x, y (N,) local m; dz (N,) receiver height above the transmitter, m; rssi (N,)
-    dB(m); prior on P0/n; starts: extra (x, y) starting points (e.g. the svd solution); estimate_lag: self-calibrate
-    the power stream's latency (latency.py; the arrays must then be in time order) up to MAX_LAG_S, given the median
-    `sample_interval_s` between readings (None: unknown, every candidate); attitude_rad: (N, 3) roll, pitch, yaw of
-    the aircraft at each sample (NaN where unknown) for the receive dipole's pattern; max_samples: a longer series is
-    fitted as runs (see ML_MAX_SAMPLES); grid_max_samples: the closed-form grids' subset (see GRID_MAX_SAMPLES), the
-    start grid's at most start_grid_samples (START_GRID_MAX_SAMPLES); pass1_max_samples: see PASS1_MAX_SAMPLES;
-    place_m: the cell of readings at one place (dedup.merge_places), None: dedup.place_size_m, SAME_POSITION_M: exact
-    repeats only (the rule before issue 15's hover trap; benchmarks compare the two). Raises
-    ValueError with fewer than MIN_SAMPLES distinct airborne positions."""
-    x_m, y_m, dz_m, rssi_dbm, att, sample_interval_s = _usable(x_m, y_m, dz_m, rssi_dbm, attitude_rad, max_samples,
-                                                               sample_interval_s)
-    gap = place_gap_samples(sample_interval_s)
+@dataclass(frozen=True)
+class FitOptions:
+    """How ml fits, beyond the readings and the prior. d0_m: the reference distance of P0, m; estimate_lag:
+    self-calibrate the power stream's latency (latency.py) up to MAX_LAG_S; region: also compute the posterior
+    region (region.py); place_m: the cell of readings at one place (dedup.merge_places; None: dedup.place_size_m,
+    SAME_POSITION_M: exact repeats only); max_samples: a longer series is fitted as runs (ML_MAX_SAMPLES);
+    grid_max_samples: the closed-form grids' subset (GRID_MAX_SAMPLES), the start grid's at most
+    start_grid_samples (START_GRID_MAX_SAMPLES); pass1_max_samples: PASS1_MAX_SAMPLES."""
+
+    d0_m: float = D0_M
+    estimate_lag: bool = True
+    region: bool = False
+    place_m: float | None = None
+    max_samples: int = ML_MAX_SAMPLES
+    grid_max_samples: int = GRID_MAX_SAMPLES
+    start_grid_samples: int = START_GRID_MAX_SAMPLES
+    pass1_max_samples: int = PASS1_MAX_SAMPLES
+
+
+DEFAULT_OPTIONS = FitOptions()
+
+
+def ml_estimate(readings: Readings, prior: Prior, options: FitOptions = DEFAULT_OPTIONS,
+                starts: list[tuple[float, float]] | None = None) -> MLSolution:
+    """Fit (x, y, P0, n, tilt) to one channel's readings (in time order when the latency is estimated), P0 and n
+    held by `prior`; starts: extra (x, y) starting points, local m (e.g. the svd solution). Raises ValueError with
+    fewer than MIN_SAMPLES distinct airborne positions."""
+    o = options
+    rd = _usable(readings, o.max_samples)
+    gap = place_gap_samples(rd.sample_interval_s)
 
     def quick_scale(x: Array, y: Array, dz: Array, r: Array) -> float:
-        return misfit_db(x, y, dz, r, prior, d0_m, ceiling_dbm, floor_dbm, None if att is None else att[: x.size],
-                         gap, grid_max_samples)
+        att = None if rd.attitude_rad is None else rd.attitude_rad[: x.size]
+        return misfit_db(replace(rd, x_m=x, y_m=y, dz_m=dz, rssi_dbm=r, attitude_rad=att), prior, o.d0_m, gap,
+                         o.grid_max_samples)
 
-    lag, _s, _s0 = (best_lag(x_m, y_m, dz_m, rssi_dbm, quick_scale, max_lag_samples(sample_interval_s))
-                    if estimate_lag else (0, 0.0, 0.0))
-    x_m, y_m, dz_m, rssi_dbm = shift(x_m, y_m, dz_m, rssi_dbm, lag)
-    att_used = None if att is None else att[: x_m.size]  # the attitude rides with the positions through the shift
-    pb0, mg, grp_hi, grp_lo = prepare(x_m, y_m, dz_m, rssi_dbm, prior, d0_m, ceiling_dbm, floor_dbm, att_used, gap,
-                                      place_m)
-    th = _pass1(pb0, starts, grid_max_samples, start_grid_samples, pass1_max_samples)
+    lag = (best_lag(rd.x_m, rd.y_m, rd.dz_m, rd.rssi_dbm, quick_scale, max_lag_samples(rd.sample_interval_s))[0]
+           if o.estimate_lag else 0)
+    x_m, y_m, dz_m, rssi_dbm = shift(rd.x_m, rd.y_m, rd.dz_m, rd.rssi_dbm, lag)
+    att = None if rd.attitude_rad is None else rd.attitude_rad[: x_m.size]  # the attitude rides with the positions
+    pb0, mg, grp_hi, grp_lo = prepare(replace(rd, x_m=x_m, y_m=y_m, dz_m=dz_m, rssi_dbm=rssi_dbm, attitude_rad=att),
+                                      prior, o.d0_m, gap, o.place_m)
+    th = _pass1(pb0, starts, o)
     pb, th, cost, phi, e = _pass2(pb0, th)
     cell = cell_size_m(pb, phi)
-    mirror = mirror_fit(pb, th, refine, grid_max_samples)
+    mirror = mirror_fit(pb, th, refine, o.grid_max_samples)
     if mirror is not None and mirror[1] < cost:  # the reflection's basin is deeper: the first fit was the wrong side
         (th, cost), mirror = mirror, (th, cost)
     local = _local_region(pb, th, cost, cell, mirror)
-    reg = _region(pb0, th, local.r95_local, mirror) if region else None
-    return MLSolution(float(th[0]), float(th[1]), float(th[2]), d0_m, float(th[3]), local.cov, local.cov_xy,
-                      local.r95, float(robust_sigma(e)), float(phi), int(mg.x.size),
-                      int(grp_hi.sum() + grp_lo.sum()), cost, float(th[4]), int(lag), pb.axis is not None,
-                      local.ambiguous, local.mirror_x, local.mirror_y, local.mirror_chi2, reg)
+    return MLSolution(
+        x=float(th[0]), y=float(th[1]), p0_dbm=float(th[2]), d0_m=o.d0_m, n=float(th[3]), cov=local.cov,
+        cov_xy=local.cov_xy, radius95_m=local.r95, sigma_db=float(robust_sigma(e)), phi=float(phi),
+        n_used=int(mg.x.size), n_censored=int(grp_hi.sum() + grp_lo.sum()), cost=cost, tilt=float(th[4]),
+        lag=int(lag), attitude_pattern=pb.axis is not None, ambiguous=local.ambiguous, mirror_x=local.mirror_x,
+        mirror_y=local.mirror_y, mirror_chi2=local.mirror_chi2,
+        region=_region(pb0, th, local.r95_local, mirror) if o.region else None)
 
 
-def _usable(x_m: Array, y_m: Array, dz_m: Array, rssi_dbm: Array, attitude_rad: Array | None, max_samples: int,
-            sample_interval_s: float | None) -> tuple[Array, Array, Array, Array, Array | None, float | None]:
-    """The finite samples (attitude rows with them), as runs of k when more than max_samples (see ML_MAX_SAMPLES):
-    (x, y, dz, rssi, attitude or None, the interval between the samples kept)."""
-    x_m, y_m, dz_m, rssi_dbm = (np.asarray(v, dtype=float) for v in (x_m, y_m, dz_m, rssi_dbm))
+def _usable(rd: Readings, max_samples: int) -> Readings:
+    """The finite readings (attitude rows with them), as runs of k when more than max_samples (see
+    ML_MAX_SAMPLES), with the interval between the readings kept."""
+    x_m, y_m, dz_m, rssi_dbm = (np.asarray(v, dtype=float) for v in (rd.x_m, rd.y_m, rd.dz_m, rd.rssi_dbm))
     ok = np.isfinite(x_m) & np.isfinite(y_m) & np.isfinite(dz_m) & np.isfinite(rssi_dbm)
     x_m, y_m, dz_m, rssi_dbm = x_m[ok], y_m[ok], dz_m[ok], rssi_dbm[ok]
-    att = None if attitude_rad is None else np.asarray(attitude_rad, dtype=float).reshape(-1, 3)[ok]
+    att = None if rd.attitude_rad is None else np.asarray(rd.attitude_rad, dtype=float).reshape(-1, 3)[ok]
+    interval = rd.sample_interval_s
     if x_m.size > max_samples:  # runs of k consecutive samples as one (see ML_MAX_SAMPLES)
         k = -(-x_m.size // max_samples)
         m = x_m.size // k * k
         x_m, y_m, dz_m, rssi_dbm = (v[:m].reshape(-1, k).mean(axis=1) for v in (x_m, y_m, dz_m, rssi_dbm))
         att = None if att is None else att[:m:k]
-        sample_interval_s = None if sample_interval_s is None else sample_interval_s * k
-    return x_m, y_m, dz_m, rssi_dbm, att, sample_interval_s
+        interval = None if interval is None else interval * k
+    return replace(rd, x_m=x_m, y_m=y_m, dz_m=dz_m, rssi_dbm=rssi_dbm, attitude_rad=att, sample_interval_s=interval)
 
 
-def _pass1(pb0: Problem, starts: list[tuple[float, float]] | None, grid_max_samples: int, start_grid_samples: int,
-           pass1_max_samples: int) -> Array:
+def _pass1(pb0: Problem, starts: list[tuple[float, float]] | None, o: FitOptions) -> Array:
     """Pass 1: iid residuals; each start (the grid's best, the strongest reading's place, the caller's) refined on
     a strided subset and ranked by the robust scale of its residuals on every sample; the winner refined on every
     sample at its own start's scale. theta (5,)."""
-    cands = grid_starts(pb0, GRID, GRID_STARTS, min(grid_max_samples, start_grid_samples))
+    cands = grid_starts(pb0, GRID, GRID_STARTS, min(o.grid_max_samples, o.start_grid_samples))
     i0 = pb0.ex[int(np.argmax(pb0.r[pb0.ex]))]
     for sx, sy in [(float(pb0.x[i0]), float(pb0.y[i0])), *(starts or [])]:
         if np.isfinite(sx) and np.isfinite(sy):
-            p0, n, tilt, _c = closed_form_grid(pb0, np.array([sx]), np.array([sy]), grid_max_samples)
+            p0, n, tilt, _c = closed_form_grid(pb0, np.array([sx]), np.array([sy]), o.grid_max_samples)
             cands.append(np.array([sx, sy, float(np.clip(p0[0], -200, 50)), float(np.clip(n[0], 1.0, 6.0)),
                                    float(np.clip(tilt[0], -3.0, 3.0))]))
-    pb1 = pb0.thinned(pass1_max_samples)
+    pb1 = pb0.thinned(o.pass1_max_samples)
     best: tuple[Array, float, float] | None = None
     for c in cands:
         s0 = robust_sigma(pb0.predicted(c)[pb0.ex] - pb0.r[pb0.ex])

@@ -19,6 +19,7 @@ from rssiloc.services.estimator.ml.dedup import SAME_POSITION_M
 from rssiloc.services.estimator.ml.grid import GRID_MAX_SAMPLES, LAG_GRID, LAG_MAX_SAMPLES, grid_starts, local_scale
 from rssiloc.services.estimator.ml.prepare import prepare
 from rssiloc.services.estimator.ml.prior import Prior
+from rssiloc.services.estimator.ml.readings import Readings
 
 Array = npt.NDArray[np.float64]
 LAG_CANDIDATES = tuple(range(0, 301, 30))  # samples: 0-10 s at 30 Hz
@@ -63,15 +64,13 @@ def best_lag(x: Array, y: Array, dz: Array, r: Array,
     return best, best_score, base
 
 
-def misfit_db(x: Array, y: Array, dz: Array, r: Array, prior: Prior, d0_m: float, ceiling_dbm: float | None = None,
-              floor_dbm: float | None = None, attitude_rad: Array | None = None, gap: int = 1,
-              max_samples: int = GRID_MAX_SAMPLES) -> float:
-    """How badly readings r (N,) dB fit at positions x, y (N,) local m, dz (N,) m, paired as given: the robust
+def misfit_db(rd: Readings, prior: Prior, d0_m: float, gap: int = 1, max_samples: int = GRID_MAX_SAMPLES) -> float:
+    """How badly the readings fit where they are paired (each rssi with its position, as given): the robust
     residual scale (dB) at the best point of a coarse closed-form grid (LAG_GRID), refined locally; inf when they
     cannot be fitted. Scores a pairing (a lag here, a clock offset in offline/join.py); readings merged at exact
-    repeats only, since a pairing lives in the fine timing along the track. attitude_rad (N, 3) or None."""
+    repeats only, since a pairing lives in the fine timing along the track."""
     try:
-        q = prepare(x, y, dz, r, prior, d0_m, ceiling_dbm, floor_dbm, attitude_rad, gap, SAME_POSITION_M)[0]
+        q = prepare(rd, prior, d0_m, gap, SAME_POSITION_M)[0]
     except ValueError:
         return float("inf")
     cap = min(max_samples, LAG_MAX_SAMPLES)

@@ -12,6 +12,7 @@ from rssiloc.services.estimator.ml.censoring import censored_flags, detect_limit
 from rssiloc.services.estimator.ml.dedup import PLACE_GAP_S, Merged, merge_places, place_size_m
 from rssiloc.services.estimator.ml.prior import Prior, pattern_prior
 from rssiloc.services.estimator.ml.problem import Array, Axis, Problem, make_problem
+from rssiloc.services.estimator.ml.readings import Readings
 from rssiloc.services.estimator.ml.segments import airborne_mask
 
 MIN_SAMPLES = 8
@@ -30,19 +31,17 @@ def dipole_axis(att: Array | None) -> Axis | None:
     return body_z_ned(a[:, 0], a[:, 1], a[:, 2])
 
 
-def prepare(x_m: Array, y_m: Array, dz_m: Array, rssi_dbm: Array, prior: Prior, d0_m: float,
-            ceiling_dbm: float | None, floor_dbm: float | None, att: Array | None = None,
-            gap_samples: int = int(PLACE_GAP_S), place_m: float | None = None
-            ) -> tuple[Problem, Merged, npt.NDArray[np.bool_], npt.NDArray[np.bool_]]:
-    """Airborne samples, censoring, readings at one place merged (dedup.merge_places: cells of `place_m`, None:
+def prepare(rd: Readings, prior: Prior, d0_m: float, gap_samples: int = int(PLACE_GAP_S),
+            place_m: float | None = None) -> tuple[Problem, Merged, npt.NDArray[np.bool_], npt.NDArray[np.bool_]]:
+    """Airborne readings, censoring, readings at one place merged (dedup.merge_places: cells of `place_m`, None:
     dedup.place_size_m of the uncensored readings; a visit ends after `gap_samples` samples away) -> the fit's
-    problem (and the merge and censored groups). Arrays (N,) in time order, local m, m above the transmitter, dB;
-    att: (N, 3) roll, pitch, yaw rad per sample or None.
-    ValueError with fewer than MIN_SAMPLES distinct airborne positions or uncensored readings."""
+    problem (and the merge and censored groups). ValueError with fewer than MIN_SAMPLES distinct airborne positions
+    or uncensored readings."""
+    x_m, y_m, dz_m, rssi_dbm, att = rd.x_m, rd.y_m, rd.dz_m, rd.rssi_dbm, rd.attitude_rad
     air = airborne_mask(dz_m)
     x_m, y_m, dz_m, rssi_dbm = x_m[air], y_m[air], dz_m[air], rssi_dbm[air]
     att = None if att is None else att[air]
-    limits = detect_limits(rssi_dbm, ceiling_dbm, floor_dbm)
+    limits = detect_limits(rssi_dbm, rd.ceiling_dbm, rd.floor_dbm)
     at_hi, at_lo = censored_flags(rssi_dbm, limits)
     if place_m is None:
         exact = ~(at_hi | at_lo)
@@ -58,8 +57,8 @@ def prepare(x_m: Array, y_m: Array, dz_m: Array, rssi_dbm: Array, prior: Prior, 
     if limits.floor_dbm is not None:
         grp_lo = (mg.censored_frac >= 0.5) & ~grp_hi
     axis = dipole_axis(None if att is None else att[mg.first])
-    pb = make_problem(mg.x, mg.y, mg.dz, mg.rssi_dbm, grp_hi, grp_lo, limits.ceiling_dbm, limits.floor_dbm, d0_m,
-                      pattern_prior(prior, axis is not None), axis)
+    merged = Readings(mg.x, mg.y, mg.dz, mg.rssi_dbm, ceiling_dbm=limits.ceiling_dbm, floor_dbm=limits.floor_dbm)
+    pb = make_problem(merged, grp_hi, grp_lo, d0_m, pattern_prior(prior, axis is not None), axis)
     if pb.ex.size < MIN_SAMPLES:
         raise ValueError("too few uncensored readings")
     return pb, mg, grp_hi, grp_lo

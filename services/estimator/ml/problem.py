@@ -17,6 +17,7 @@ import numpy.typing as npt
 from rssiloc.services.estimator.ml.antenna import dipole_gain_db
 from rssiloc.services.estimator.ml.decibel import LN10, ten_log10
 from rssiloc.services.estimator.ml.prior import Prior
+from rssiloc.services.estimator.ml.readings import Readings
 
 Array = npt.NDArray[np.float64]
 Axis = tuple[Array, Array, Array]
@@ -88,8 +89,8 @@ class Problem:
             return self
         sl = slice(None, None, k)
         axis = None if self.axis is None else (self.axis[0][sl], self.axis[1][sl], self.axis[2][sl])
-        return make_problem(self.x[sl], self.y[sl], self.dz[sl], self.r[sl], self.hi[sl], self.lo[sl], self.ceiling,
-                            self.floor, self.d0, self.prior, axis).with_scale(self.scale)
+        rd = Readings(self.x[sl], self.y[sl], self.dz[sl], self.r[sl], ceiling_dbm=self.ceiling, floor_dbm=self.floor)
+        return make_problem(rd, self.hi[sl], self.lo[sl], self.d0, self.prior, axis).with_scale(self.scale)
 
     def predict(self, th: Array, pattern_locates: bool = True) -> tuple[Array, Array]:
         """Predicted rssi (M,) and its Jacobian (M, 5) in (x_t, y_t, P0, n, tilt). `pattern_locates=False` drops the
@@ -160,10 +161,11 @@ class Problem:
         return out_e, out_j
 
 
-def make_problem(x: Array, y: Array, dz: Array, r: Array, hi: npt.NDArray[np.bool_], lo: npt.NDArray[np.bool_],
-                 ceiling: float | None, floor: float | None, d0: float, prior: Prior,
+def make_problem(rd: Readings, hi: npt.NDArray[np.bool_], lo: npt.NDArray[np.bool_], d0: float, prior: Prior,
                  axis: Axis | None = None) -> Problem:
-    """A Problem with iid residuals (phi 0) in unit scale; ceiling/floor None: no such limit."""
+    """A Problem with iid residuals (phi 0) in unit scale from readings `rd` (its attitude unused: `axis` is the
+    dipole's), hi / lo (N,) the readings censored at its ceiling / floor (None: no such limit)."""
+    x, y, dz, r, ceiling, floor = rd.x_m, rd.y_m, rd.dz_m, rd.rssi_dbm, rd.ceiling_dbm, rd.floor_dbm
     ex = np.flatnonzero(~(hi | lo))
     step = np.sqrt(np.diff(x[ex]) ** 2 + np.diff(y[ex]) ** 2 + np.diff(dz[ex]) ** 2)
     step_med = float(np.median(step[step > 0])) if np.any(step > 0) else 1.0
