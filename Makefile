@@ -30,17 +30,16 @@ lint: setup
 
 typecheck: lint
 
-# two workers for most of the suite (services and flights waiting on source time, not CPU); then the network
-# namespace tests alone, in order: their radio is real time and a loaded neighbour starved it (a history query
-# over the 57.6 kbit/s link timed out)
+# two workers for most of the suite (services and flights waiting on source time, not CPU), niced, and beside them
+# the network namespace tests in order at normal priority: their radio is real time and a loaded neighbour starved
+# it once (a history query over the 57.6 kbit/s link timed out); scripts/run_suite.sh
 TEST_WORKERS ?= 2
 
 test: setup lint
 	scripts/ensure_net_tools.sh
 	scripts/ensure_chromium.sh
 	scripts/ensure_mavproxy.sh $(PY)
-	$(VENV)/bin/pytest -q -n $(TEST_WORKERS) --dist loadgroup --durations=10 --ignore=tests/e2e
-	$(VENV)/bin/pytest -q --durations=5 tests/e2e
+	scripts/run_suite.sh $(VENV) $(TEST_WORKERS)
 
 unit: setup
 	scripts/ensure_mavproxy.sh $(PY)
