@@ -62,6 +62,43 @@ def _next_start(buf: bytes, i: int) -> int:
     return min(a, b)
 
 
+@dataclass(frozen=True, slots=True)
+class _Header:
+    """What the header of a frame says (its lengths in bytes, its ids); `incompat` is 0 for MAVLink 1."""
+
+    size: int  # the header's own bytes
+    plen: int  # payload bytes
+    msgid: int
+    sysid: int
+    compid: int
+    version: int  # 1 or 2
+    incompat: int
+
+    @property
+    def signed(self) -> bool:
+        return bool(self.incompat & IFLAG_SIGNED)
+
+    @property
+    def total(self) -> int:
+        """The whole frame, header to signature, bytes."""
+        return self.size + self.plen + CRC_LEN + (SIGNATURE_LEN if self.signed else 0)
+
+    def frame(self, data: bytes, known: bool) -> Frame:
+        return Frame(data, self.msgid, self.sysid, self.compid, self.version, self.signed, known=known)
+
+
+def _header_at(buf: bytes, j: int) -> _Header | None:
+    """The header of the frame whose start byte is at j, or None when buf ends inside it."""
+    if buf[j] == STX_V1:
+        if len(buf) - j < HEADER_V1:
+            return None
+        return _Header(HEADER_V1, buf[j + 1], buf[j + 5], buf[j + 3], buf[j + 4], 1, 0)
+    if len(buf) - j < HEADER_V2:
+        return None
+    msgid = buf[j + 7] | (buf[j + 8] << 8) | (buf[j + 9] << 16)
+    return _Header(HEADER_V2, buf[j + 1], msgid, buf[j + 5], buf[j + 6], 2, buf[j + 2])
+
+
 class Framer:
     """Split bytes into CRC-checked MAVLink frames; every rejected byte run is reported through `reject`.
 
@@ -111,87 +148,62 @@ class Framer:
                 return frames, b""
             if j > i and not after_bad_crc:
                 self._reject("garbage", f"{j - i} bytes before a start byte")
-            after_bad_crc = False
             i = j
-            if buf[j] == STX_V1:
-                header = HEADER_V1
-                if n - j < header:
-                    if final:
-                        i, after_bad_crc = self._truncated(j, n)
-                        continue
-                    break
-                signed = False
-                msgid = buf[j + 5]
-                sysid, compid = buf[j + 3], buf[j + 4]
-                version = 1
-            else:
-                header = HEADER_V2
-                if n - j < header:
-                    if final:
-                        i, after_bad_crc = self._truncated(j, n)
-                        continue
-                    break
-                incompat = buf[j + 2]
-                if incompat & ~IFLAG_SIGNED:
-                    self._reject("garbage", f"start byte with unknown incompat flags 0x{incompat:02x}")
-                    i = j + 1
-                    after_bad_crc = True
-                    continue
-                signed = bool(incompat & IFLAG_SIGNED)
-                msgid = buf[j + 7] | (buf[j + 8] << 8) | (buf[j + 9] << 16)
-                sysid, compid = buf[j + 5], buf[j + 6]
-                version = 2
-            plen = buf[j + 1]
-            total = header + plen + CRC_LEN + (SIGNATURE_LEN if signed else 0)
-            if n - j < total:
-                if final:
-                    i, after_bad_crc = self._truncated(j, n)
-                    continue
-                break
-            end = j + total
-            extra = self._crc_extra.get(msgid)
-            if extra is None:
-                if not final and n - end < MAX_FRAME:
-                    break  # a stream: wait until every frame that may start inside this one can be checked
-                if (end == n or buf[end] in (STX_V1, STX_V2)) and not self._verified_inside(buf, j + 1, end):
-                    frames.append(Frame(buf[j:end], msgid, sysid, compid, version, signed, known=False))
-                    i = end
-                else:
-                    i = j + 1  # an unverifiable frame that does not end on a boundary: its start byte is noise
-                continue
-            crc_at = j + header + plen
-            computed = self._crc(buf[j + 1:crc_at] + bytes((extra,)))
-            if computed != _U16.unpack_from(buf, crc_at)[0]:
-                self._reject("bad_crc", f"msgid {msgid} from {sysid}/{compid}")
-                i = j + 1
-                after_bad_crc = True
-                continue
-            frames.append(Frame(buf[j:end], msgid, sysid, compid, version, signed, known=True))
-            i = end
+            step = self._frame_at(buf, j, final, frames)
+            if step is None:
+                break  # a stream: the rest waits for more bytes
+            i, after_bad_crc = step
         if i >= n or final:
             return frames, b""
         return frames, buf[i:]
 
+    def _frame_at(self, buf: bytes, j: int, final: bool, frames: list[Frame]) -> tuple[int, bool] | None:
+        """Take the frame whose start byte is at j into `frames`, or reject it: where the search resumes and whether
+        the bytes up to there belong to a rejection; None when a stream must wait for more bytes."""
+        n = len(buf)
+        head = _header_at(buf, j)
+        if head is not None and head.incompat & ~IFLAG_SIGNED:
+            self._reject("garbage", f"start byte with unknown incompat flags 0x{head.incompat:02x}")
+            return j + 1, True
+        if head is None or n - j < head.total:
+            return self._truncated(j, n) if final else None
+        end = j + head.total
+        extra = self._crc_extra.get(head.msgid)
+        if extra is None:
+            return self._unknown_at(buf, j, head, final, frames)
+        if not self._crc_matches(buf, j, head, extra):
+            self._reject("bad_crc", f"msgid {head.msgid} from {head.sysid}/{head.compid}")
+            return j + 1, True
+        frames.append(head.frame(buf[j:end], known=True))
+        return end, False
+
+    def _unknown_at(self, buf: bytes, j: int, head: _Header, final: bool,
+                    frames: list[Frame]) -> tuple[int, bool] | None:
+        """A complete frame of an id the dialect does not know at j: passed on only on a boundary with no CRC-valid
+        frame inside it (the module's docstring), else its start byte is noise."""
+        n = len(buf)
+        end = j + head.total
+        if not final and n - end < MAX_FRAME:
+            return None  # a stream: wait until every frame that may start inside this one can be checked
+        if (end == n or buf[end] in (STX_V1, STX_V2)) and not self._verified_inside(buf, j + 1, end):
+            frames.append(head.frame(buf[j:end], known=False))
+            return end, False
+        return j + 1, False
+
+    def _crc_matches(self, buf: bytes, k: int, head: _Header, extra: int) -> bool:
+        """The CRC of the complete frame at k (with its id's CRC_EXTRA) matches the one it carries."""
+        crc_at = k + head.size + head.plen
+        return self._crc(buf[k + 1:crc_at] + bytes((extra,))) == _U16.unpack_from(buf, crc_at)[0]
+
     def _verified_at(self, buf: bytes, k: int) -> bool:
         """A complete frame of a known id with a matching CRC starts at k."""
-        n = len(buf)
-        if buf[k] == STX_V1:
-            header, signed = HEADER_V1, False
-            if n - k < header:
-                return False
-            msgid = buf[k + 5]
-        else:
-            header = HEADER_V2
-            if n - k < header or buf[k + 2] & ~IFLAG_SIGNED:
-                return False
-            signed = bool(buf[k + 2] & IFLAG_SIGNED)
-            msgid = buf[k + 7] | (buf[k + 8] << 8) | (buf[k + 9] << 16)
-        extra = self._crc_extra.get(msgid)
-        plen = buf[k + 1]
-        if extra is None or n - k < header + plen + CRC_LEN + (SIGNATURE_LEN if signed else 0):
+        head = _header_at(buf, k)
+        if head is None or head.incompat & ~IFLAG_SIGNED:
             return False
-        crc_at = k + header + plen
-        return self._crc(buf[k + 1:crc_at] + bytes((extra,))) == _U16.unpack_from(buf, crc_at)[0]
+        extra = self._crc_extra.get(head.msgid)
+        if extra is None or len(buf) - k < head.total:
+            return False
+        return self._crc_matches(buf, k, head, extra)
 
     def _verified_inside(self, buf: bytes, start: int, end: int) -> bool:
         """A CRC-valid frame starts somewhere in buf[start:end] (so what spans it is no frame)."""
