@@ -52,29 +52,40 @@ def centi(values: tuple[float | None, ...]) -> list[int]:
     return out
 
 
+@dataclass(frozen=True, kw_only=True)
+class SideConfig:
+    """How a MavlinkSide is set up: the links it hears and sends on, as which system, signed or not."""
+
+    conn: str  # the autopilot's link, heard and written
+    send_scans: bool  # RSSI_SCAN goes out (always, with `out_conn`)
+    out_conn: str | None = None  # RSSI_SCAN goes here instead of `conn` (the heartbeat to both)
+    sysid: int | None = None  # the autopilot's system id; None: from its HEARTBEAT (DEFAULT_SYSID until heard)
+    secret: bytes | None = None  # MAVLink 2 signing secret: every frame written is signed
+    request_streams: bool = True  # ask the autopilot for the messages it does not stream (StreamRequests)
+
+
 class MavlinkSide:
     """One link to hear the autopilot on (`conn`), optionally another to send scans to (`out_conn`)."""
 
-    def __init__(self, conn: str, out_conn: str | None, sysid: int | None, counters: Counters,
-                 clock: SourceClock, track: FixTrack, send_scans: bool, secret: bytes | None = None,
-                 request_streams: bool = True) -> None:
+    def __init__(self, config: SideConfig, counters: Counters, clock: SourceClock, track: FixTrack) -> None:
         self.mod = mavlink_dialect.load()
-        self.secret = secret
+        self.secret = config.secret
         self.counters, self.clock, self.track = counters, clock, track
         self.attitudes = AttitudeTrack()
-        self.fixed_sysid = sysid
-        self.sysid = sysid if sysid is not None else DEFAULT_SYSID
-        self.autopilot_heard = sysid is not None
+        self.fixed_sysid = config.sysid
+        self.sysid = config.sysid if config.sysid is not None else DEFAULT_SYSID
+        self.autopilot_heard = config.sysid is not None
         self.comp = int(self.mod.MAV_COMP_ID_ONBOARD_COMPUTER)
+        conn, out_conn = config.conn, config.out_conn
         kwargs: dict[str, Any] = {"autoreconnect": True} if not conn.startswith(("udp", "tcp")) else {}
         self.link = open_link(conn, source_system=self.sysid, source_component=self.comp, **kwargs)
         self.out = (open_link(out_conn, source_system=self.sysid, source_component=self.comp, input=False)
                     if out_conn else None)
-        self.send_scans = send_scans or self.out is not None
+        self.send_scans = config.send_scans or self.out is not None
         self._enc = self._encoder()
         self._next_heartbeat = 0.0
         # on a port of its own, a real autopilot streams nothing until asked (runtime/stream_requests.py)
-        self.streams = StreamRequests(enabled=request_streams)
+        self.streams = StreamRequests(enabled=config.request_streams)
 
     def _encoder(self) -> Any:
         enc = self.mod.MAVLink(None, self.sysid, self.comp)

@@ -23,7 +23,7 @@ from typing import Any
 from rssiloc.schemas import keys
 from rssiloc.schemas.messages import SimTruth
 from rssiloc.services.runtime.bus import Bus
-from rssiloc.services.runtime.companion_link import MavlinkSide, Scan
+from rssiloc.services.runtime.companion_link import MavlinkSide, Scan, SideConfig
 from rssiloc.services.runtime.fix_track import Fix, FixTrack, Miss
 from rssiloc.services.runtime.mavlink_clock import SourceClock
 from rssiloc.services.runtime.service import Ready
@@ -111,7 +111,8 @@ class Follower:
 def run_follow(bus: Bus, args: argparse.Namespace, scenario: Scenario, stop: threading.Event, ready: Ready) -> int:
     clock, track = SourceClock(), FixTrack()
     try:
-        side = MavlinkSide(args.follow, args.follow_out, None, bus.counters, clock, track, send_scans=True)
+        side = MavlinkSide(SideConfig(conn=args.follow, out_conn=args.follow_out, send_scans=True), bus.counters, clock,
+                           track)
     except Exception as exc:  # pymavlink raises many kinds for a bad or busy connection
         log.error("cannot open --follow %s: %s", args.follow, exc)
         return 2

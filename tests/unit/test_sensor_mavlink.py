@@ -13,7 +13,7 @@ import pytest
 from rssiloc.schemas.messages import RssiSample
 from rssiloc.services.ingest.decoder import Decoder
 from rssiloc.services.runtime import mavlink_dialect
-from rssiloc.services.runtime.companion_link import INT16_MAX, MavlinkSide, centi
+from rssiloc.services.runtime.companion_link import INT16_MAX, MavlinkSide, SideConfig, centi
 from rssiloc.services.runtime.counters import Counters
 from rssiloc.services.runtime.fix_track import FixTrack
 from rssiloc.services.runtime.mavlink_clock import SourceClock
@@ -43,7 +43,8 @@ def test_sensor_hears_the_autopilot_and_ingest_reads_its_scans() -> None:
     autopilot.bind(("127.0.0.1", 0))
     autopilot.settimeout(5)
     counters, clock, track = Counters(logging.getLogger("test")), SourceClock(), FixTrack()
-    side = MavlinkSide(f"udpout:127.0.0.1:{autopilot.getsockname()[1]}", None, None, counters, clock, track, True)
+    side = MavlinkSide(SideConfig(conn=f"udpout:127.0.0.1:{autopilot.getsockname()[1]}", send_scans=True), counters,
+                       clock, track)
     try:
         side.heartbeat()  # the router (here: the autopilot) learns the sensor's address from it
         hb, sensor_addr = autopilot.recvfrom(1000)
@@ -102,8 +103,8 @@ def test_signed_frames_pass_ingests_signature_check(tmp_path: Any) -> None:
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind(("127.0.0.1", 0))
     sock.settimeout(5)
-    side = MavlinkSide(f"udpout:127.0.0.1:{sock.getsockname()[1]}", None, SYSID, Counters(logging.getLogger("t")),
-                       SourceClock(), FixTrack(), True, secret=secret)
+    side = MavlinkSide(SideConfig(conn=f"udpout:127.0.0.1:{sock.getsockname()[1]}", sysid=SYSID, send_scans=True,
+                                  secret=secret), Counters(logging.getLogger("t")), SourceClock(), FixTrack())
     try:
         side.heartbeat()
         side.send_scan(Scan(T0_US * 1000, (-70.0, *[None] * 7), 1), None)
