@@ -222,3 +222,10 @@ def _next_record(data: bytes, start: int) -> int | None:
         if _record_end(data, i) is not None:
             return i
     return None
+
+
+def store_counters(store: BatchStore) -> dict[str, int]:
+    """What the store dropped or failed to write, as status counters (each end's status has them)."""
+    return {"store_dropped_bound": store.dropped_bound, "store_dropped_torn": store.dropped_torn,
+            "store_dropped_corrupt": store.dropped_corrupt, "store_dropped_disk_full": store.dropped_disk_full,
+            "store_write_errors": store.write_errors}

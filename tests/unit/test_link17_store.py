@@ -139,7 +139,7 @@ def test_chunks_are_oldest_first_and_paced_to_the_share_of_the_link() -> None:
 
 
 def test_history_queries_are_rate_limited_with_a_burst() -> None:
-    from rssiloc.services.relay.__main__ import TokenBucket
+    from rssiloc.services.relay.onboard import TokenBucket
 
     bucket = TokenBucket(10.0, 20)
     assert sum(bucket.take(0.0) for _ in range(50)) == 20  # a burst of 20, then refused
