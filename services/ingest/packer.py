@@ -10,6 +10,15 @@ from typing import Any
 from rssiloc.services.runtime import mavlink_dialect
 
 SIGNING_EPOCH_S = 1_420_070_400  # MAVLink signing timestamps: 10 us units since 2015-01-01 00:00 UTC
+GCS_SYSID, GCS_COMPID = 255, 190  # the ids a ground station uses (MAV_COMP_ID_MISSIONPLANNER)
+
+
+def gcs_heartbeat() -> bytes:
+    """A ground station's HEARTBEAT frame (GCS_SYSID:GCS_COMPID, unsigned): what udpout: sends so that the remote
+    learns where to send."""
+    mod = mavlink_dialect.load()
+    mav = mod.MAVLink(None, srcSystem=GCS_SYSID, srcComponent=GCS_COMPID)
+    return bytes(mav.heartbeat_encode(mod.MAV_TYPE_GCS, mod.MAV_AUTOPILOT_INVALID, 0, 0, 0).pack(mav))
 
 
 class Packer:

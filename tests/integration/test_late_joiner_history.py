@@ -96,7 +96,8 @@ def test_a_late_subscriber_gets_what_the_registry_caches(bus: LocalBus) -> None:
 
 @pytest.mark.timeout(30)
 def test_ingests_cache_flag_sets_the_rssi_depth_of_its_bus() -> None:
-    from rssiloc.services.ingest.__main__ import Publisher, build_parser
+    from rssiloc.services.ingest.__main__ import build_parser
+    from rssiloc.services.ingest.publisher import Publisher
 
     bus = Bus(zenoh.open(build_config(listen=["tcp/127.0.0.1:0"])))  # a loopback peer, scouting off
     try:

@@ -9,7 +9,8 @@ from pathlib import Path
 
 import pytest
 
-from rssiloc.services.ingest.__main__ import build_parser, check, main
+from rssiloc.services.ingest.__main__ import build_parser, main
+from rssiloc.services.ingest.options import check
 from tests.support.fences import write_box
 
 UDP = "udpin:127.0.0.1:14550"  # checked, never opened: every case fails before anything opens
