@@ -1,5 +1,5 @@
-"""The ingest flags: their types, their argument groups, and their checks before any session opens (which load the
-command envelope and the command key into the parsed arguments)."""
+"""The ingest flags: their types, their argument groups, and their checks before any session opens. The checks
+also load the command envelope and the command key into the parsed arguments."""
 
 from __future__ import annotations
 
