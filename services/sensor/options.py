@@ -92,6 +92,7 @@ def add_output_args(p: argparse.ArgumentParser) -> None:
 
 
 def serial_spec(text: str) -> tuple[str, int]:
+    """--serial DEVICE[,BAUD] -> (device, baud in bit/s)."""
     m = SERIAL_RE.match(text)
     if m is None:
         raise ValueError(f"--serial {text!r}: expected DEVICE[,BAUD], e.g. /dev/ttyUSB0,115200")
@@ -102,6 +103,7 @@ def serial_spec(text: str) -> tuple[str, int]:
 
 
 def iq_format(args: argparse.Namespace) -> str:
+    """The IQ sample format: --iq-format, else from the file's name."""
     if args.iq_format:
         return str(args.iq_format)
     name = (args.iq or "").lower()
@@ -109,6 +111,7 @@ def iq_format(args: argparse.Namespace) -> str:
 
 
 def start_ns(text: str) -> int:
+    """--start-time ISO 8601 -> UNIX ns."""
     try:
         dt = datetime.fromisoformat(text)
     except ValueError:
@@ -117,12 +120,14 @@ def start_ns(text: str) -> int:
 
 
 def bands_of(args: argparse.Namespace) -> list[Band]:
+    """The --channel bands, checked against each other."""
     bands = [parse_band(t) for t in args.channel]
     check_bands(bands)
     return bands
 
 
 def channel_power(args: argparse.Namespace, bands: list[Band]) -> ChannelPower:
+    """The IQ front end (sample rate, centre, FFT) for `bands`, each of which must lie in the captured span."""
     fs = parse_hz(args.sample_rate)
     if fs <= 0:
         raise ValueError("--sample-rate must be > 0")
@@ -177,6 +182,7 @@ def check(args: argparse.Namespace) -> None:
 
 
 def make_source(args: argparse.Namespace, bus: Bus) -> Source:
+    """The one source the flags name, counting on the bus's counters."""
     counters = bus.counters
     if args.serial is not None:
         dev, baud = serial_spec(args.serial)
