@@ -23,6 +23,7 @@ from __future__ import annotations
 import struct
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+from typing import NamedTuple
 
 STX_V1 = 0xFE
 STX_V2 = 0xFD
@@ -62,9 +63,9 @@ def _next_start(buf: bytes, i: int) -> int:
     return min(a, b)
 
 
-@dataclass(frozen=True, slots=True)
-class _Header:
-    """What the header of a frame says (its lengths in bytes, its ids); `incompat` is 0 for MAVLink 1."""
+class _Header(NamedTuple):
+    """What the header of a frame says (its lengths in bytes, its ids); `incompat` is 0 for MAVLink 1. A tuple: one
+    is made for every start byte read."""
 
     size: int  # the header's own bytes
     plen: int  # payload bytes
@@ -73,15 +74,8 @@ class _Header:
     compid: int
     version: int  # 1 or 2
     incompat: int
-
-    @property
-    def signed(self) -> bool:
-        return bool(self.incompat & IFLAG_SIGNED)
-
-    @property
-    def total(self) -> int:
-        """The whole frame, header to signature, bytes."""
-        return self.size + self.plen + CRC_LEN + (SIGNATURE_LEN if self.signed else 0)
+    signed: bool
+    total: int  # the whole frame, header to signature, bytes
 
     def frame(self, data: bytes, known: bool) -> Frame:
         return Frame(data, self.msgid, self.sysid, self.compid, self.version, self.signed, known=known)
@@ -92,11 +86,15 @@ def _header_at(buf: bytes, j: int) -> _Header | None:
     if buf[j] == STX_V1:
         if len(buf) - j < HEADER_V1:
             return None
-        return _Header(HEADER_V1, buf[j + 1], buf[j + 5], buf[j + 3], buf[j + 4], 1, 0)
+        plen = buf[j + 1]
+        return _Header(HEADER_V1, plen, buf[j + 5], buf[j + 3], buf[j + 4], 1, 0, False, HEADER_V1 + plen + CRC_LEN)
     if len(buf) - j < HEADER_V2:
         return None
+    plen, incompat = buf[j + 1], buf[j + 2]
+    signed = bool(incompat & IFLAG_SIGNED)
     msgid = buf[j + 7] | (buf[j + 8] << 8) | (buf[j + 9] << 16)
-    return _Header(HEADER_V2, buf[j + 1], msgid, buf[j + 5], buf[j + 6], 2, buf[j + 2])
+    total = HEADER_V2 + plen + CRC_LEN + (SIGNATURE_LEN if signed else 0)
+    return _Header(HEADER_V2, plen, msgid, buf[j + 5], buf[j + 6], 2, incompat, signed, total)
 
 
 class Framer:
