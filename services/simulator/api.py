@@ -18,9 +18,9 @@ import numpy.typing as npt
 
 from rssiloc.services.runtime.geo import LocalFrame
 from rssiloc.services.simulator import sensor as S
-from rssiloc.services.simulator.channel import received_power_dbm, shadowing_for
+from rssiloc.services.simulator.channel import ReceiverPoses, received_power_dbm, shadowing_for
 from rssiloc.services.simulator.flight import FixedWingFlight, Trajectory, run_steps
-from rssiloc.services.simulator.gps import gps_fixes
+from rssiloc.services.simulator.gps import Fixes, gps_fixes
 from rssiloc.services.simulator.multirotor import Multirotor, MultirotorFlight
 from rssiloc.services.simulator.plan import Leg, leg_dict
 from rssiloc.services.simulator.scenarios import Scenario, Streams, build
@@ -149,24 +149,39 @@ def simulate(scenario: str | Scenario, seed: int = 0, duration_s: float | None =
     st = Streams.from_seed(seed)
     t0 = iso_to_ns(sc.t0_iso) if t0_ns is None else int(t0_ns)
     frame = LocalFrame(sc.home[0], sc.home[1])
-    home_alt = sc.home[2]
 
     if duration_s is None:
         duration_s = sc.time_budget_s
     traj = run_steps(flight_of(sc, st.flight, duration_s))
-    fx = gps_fixes(traj, sc.gps, st.gps, DT_S)
-    fix_lat, fix_lon = frame.to_geodetic(fx.x, fx.y)
+    fixes = fixes_of(gps_fixes(traj, sc.gps, st.gps, DT_S), frame, sc.home[2], t0)
+    rssi = window_reports(sc, traj, st)
+    scans = scans_of(fixes, rssi, round(sc.gps.rate_hz / sc.sensor.rate_hz))
+    truth = truth_of(sc, int(seed), t0, traj, frame, int(scans.t_ns.size))
+    return SimResult(scans=scans, fixes=fixes, attitude=attitude_of(traj, t0), sim_truth=truth, trajectory=traj,
+                     scenario=sc)
 
-    # raw sensor reads at every physics step (10 Hz), then 1 s window maxima
+
+def fixes_of(fx: Fixes, frame: LocalFrame, home_alt: float, t0: int) -> GpsFixes:
+    """The GPS fixes (local frame, s since start) as sent: geodetic, MSL and above home, on the clock from t0 ns."""
+    fix_lat, fix_lon = frame.to_geodetic(fx.x, fx.y)
+    fix_t_ns = t0 + np.round(fx.t * 1e9).astype(np.int64)
+    return GpsFixes(t_ns=fix_t_ns, lat=fix_lat, lon=fix_lon, alt_m=home_alt + fx.h, rel_alt_m=fx.h, vn=fx.vn,
+                    ve=fx.ve, vd=fx.vd, heading_deg=fx.heading_deg)
+
+
+def window_reports(sc: Scenario, traj: Trajectory, st: Streams) -> Array:
+    """(K, 8) dBm: the sensor's raw reads at every physics step (10 Hz, fading and noise from `st.fading`), then
+    each window's maximum per channel, quantised; NaN for a channel no link uses and for a window a dropout hides."""
     model = sc.sensor
     per_window = round(model.read_hz * model.window_s)
     read_every = max(1, round(1.0 / (model.read_hz * DT_S)))
     r = np.arange(0, traj.t.size, read_every)
     reads = np.full((r.size, N_CHANNELS), -np.inf)
+    at_reads = ReceiverPoses(x=traj.x[r], y=traj.y[r], h=traj.h[r], roll=traj.roll[r], pitch=traj.pitch[r],
+                             yaw=traj.yaw[r])
     for link in sc.links:
         shadow = shadowing_for(link, st.shadowing)
-        p = received_power_dbm(link, shadow, st.fading, traj.x[r], traj.y[r], traj.h[r], traj.roll[r],
-                               traj.pitch[r], traj.yaw[r])
+        p = received_power_dbm(link, shadow, st.fading, at_reads)
         reads[:, link.channel] = S.add_noise(p, model, st.fading)
     unused = np.ones(N_CHANNELS, dtype=bool)
     unused[[link.channel for link in sc.links]] = False
@@ -174,38 +189,46 @@ def simulate(scenario: str | Scenario, seed: int = 0, duration_s: float | None =
     rssi = S.quantise(maxima, model)
     rssi[:, unused] = np.nan
     rssi[S.dropped(np.arange(1, rssi.shape[0] + 1) * model.window_s, model)] = np.nan
+    return rssi
 
-    # report k (1-based) at t = k * window with the fix of that instant
-    fixes_per_report = round(sc.gps.rate_hz / model.rate_hz)
+
+def scans_of(fixes: GpsFixes, rssi: Array, fixes_per_report: int) -> Scans:
+    """Report k (1-based) of `rssi` (K, 8) at t = k windows, with the fix of that instant; reports past the last
+    fix are dropped."""
     fix_idx = np.arange(1, rssi.shape[0] + 1) * fixes_per_report
-    keep = fix_idx < fx.t.size
+    keep = fix_idx < fixes.t_ns.size
     fix_idx, rssi = fix_idx[keep], rssi[keep]
-    fix_t_ns = t0 + np.round(fx.t * 1e9).astype(np.int64)
-    scans = Scans(t_ns=fix_t_ns[fix_idx], lat=fix_lat[fix_idx], lon=fix_lon[fix_idx],
-                  alt_m=home_alt + fx.h[fix_idx], rel_alt_m=fx.h[fix_idx].copy(), rssi_dbm=rssi)
-    fixes = GpsFixes(t_ns=fix_t_ns, lat=fix_lat, lon=fix_lon, alt_m=home_alt + fx.h, rel_alt_m=fx.h, vn=fx.vn,
-                     ve=fx.ve, vd=fx.vd, heading_deg=fx.heading_deg)
+    return Scans(t_ns=fixes.t_ns[fix_idx], lat=fixes.lat[fix_idx], lon=fixes.lon[fix_idx],
+                 alt_m=fixes.alt_m[fix_idx], rel_alt_m=fixes.rel_alt_m[fix_idx].copy(), rssi_dbm=rssi)
+
+
+def attitude_of(traj: Trajectory, t0: int) -> Attitude:
+    """The attitude, mode and speeds at every physics step, on the clock from t0 ns; body rates by differences."""
     grad_t = np.gradient(traj.t) if traj.t.size > 1 else np.ones(1)
-    attitude = Attitude(
+    return Attitude(
         t_ns=t0 + np.round(traj.t * 1e9).astype(np.int64), roll=traj.roll, pitch=traj.pitch, yaw=traj.yaw,
         rollspeed=np.gradient(traj.roll) / grad_t if traj.t.size > 1 else np.zeros(1),
         pitchspeed=np.gradient(traj.pitch) / grad_t if traj.t.size > 1 else np.zeros(1),
         yawspeed=traj.yaw_rate, mode=traj.mode, airspeed=traj.airspeed, groundspeed=np.hypot(traj.ve, traj.vn),
         airborne=traj.airborne)
 
+
+def truth_of(sc: Scenario, seed: int, t0: int, traj: Trajectory, frame: LocalFrame, n_scans: int
+             ) -> SimulationTruth:
+    """What the flight of `sc` with `seed` really was (the `--truth` document), its clock starting at t0 ns."""
+    home_alt = sc.home[2]
     lo_start, lo_end = traj.first_loiter_t
     first = sc.plan.first_loiter
     lo_lat, lo_lon = frame.to_geodetic([first.x], [first.y])
-    truth = SimulationTruth(
-        scenario=sc.name, seed=int(seed), vehicle_sysid=VEHICLE_SYSID, t0_ns=int(t0),
+    return SimulationTruth(
+        scenario=sc.name, seed=seed, vehicle_sysid=VEHICLE_SYSID, t0_ns=int(t0),
         home=(sc.home[0], sc.home[1], home_alt),
         transmitters=tuple(LinkTruth.of(link, frame) for link in sc.targets), beacon=LinkTruth.of(sc.beacon, frame),
         loiter=LoiterTruth(float(lo_lat[0]), float(lo_lon[0]), first.radius_m, first.alt_m, first.turns,
                            None if np.isnan(lo_start) else int(t0 + round(lo_start * 1e9)),
                            None if np.isnan(lo_end) else int(t0 + round(lo_end * 1e9))),
-        sensor=model, gps=sc.gps, wind=sc.wind, airframe=sc.airframe, survey_area=sc.area,
+        sensor=sc.sensor, gps=sc.gps, wind=sc.wind, airframe=sc.airframe, survey_area=sc.area,
         patterns=tuple(sc.plan.patterns), flight_plan=tuple(leg_truth(leg, frame) for leg in traj.legs),
-        n_scans=int(scans.t_ns.size), duration_s=float(traj.t[-1]),
+        n_scans=n_scans, duration_s=float(traj.t[-1]),
         world=sc.world.as_dict() if sc.world is not None else None,
     )
-    return SimResult(scans=scans, fixes=fixes, attitude=attitude, sim_truth=truth, trajectory=traj, scenario=sc)

@@ -203,24 +203,35 @@ def fading_of_draws(link: Link, re_n: Array, im_n: Array, in_nlos: npt.NDArray[n
 Shadow = ShadowingField | SummedField
 
 
-def received_power_dbm(link: Link, shadow: Shadow, rng: np.random.Generator, x: Array, y: Array, h: Array,
-                       roll: Array, pitch: Array, yaw: Array) -> Array:
-    """Power at the receiver input (dBm) at each read position; all inputs shape (N,), output (N,)."""
-    p, in_nlos = _slow_power_dbm(link, shadow, x, y, h, roll, pitch, yaw)
-    return np.asarray(p + fading_db(link, rng, x.shape, in_nlos), dtype=float)
+@dataclass(frozen=True)
+class ReceiverPoses:
+    """Where the receiver is at each read: x east, y north (m, local frame), h (m above home), roll, pitch, yaw
+    (rad, NED); all shape (N,)."""
+
+    x: Array
+    y: Array
+    h: Array
+    roll: Array
+    pitch: Array
+    yaw: Array
 
 
-def received_power_of_draws(link: Link, shadow: Shadow, re_n: Array, im_n: Array, x: Array, y: Array,
-                            h: Array, roll: Array, pitch: Array, yaw: Array) -> Array:
+def received_power_dbm(link: Link, shadow: Shadow, rng: np.random.Generator, rx: ReceiverPoses) -> Array:
+    """Power at the receiver input (dBm) at each read pose, shape (N,); the fading drawn from `rng`."""
+    p, in_nlos = _slow_power_dbm(link, shadow, rx)
+    return np.asarray(p + fading_db(link, rng, rx.x.shape, in_nlos), dtype=float)
+
+
+def received_power_of_draws(link: Link, shadow: Shadow, re_n: Array, im_n: Array, rx: ReceiverPoses) -> Array:
     """`received_power_dbm` with the fading's normal draws given (re_n, im_n: shape (N,)): the same numbers for
     the same draws, read by read (the live simulator draws them up front and uses them as it flies)."""
-    p, in_nlos = _slow_power_dbm(link, shadow, x, y, h, roll, pitch, yaw)
+    p, in_nlos = _slow_power_dbm(link, shadow, rx)
     return np.asarray(p + fading_of_draws(link, re_n, im_n, in_nlos), dtype=float)
 
 
-def _slow_power_dbm(link: Link, shadow: Shadow, x: Array, y: Array, h: Array, roll: Array, pitch: Array,
-                    yaw: Array) -> tuple[Array, npt.NDArray[np.bool_] | None]:
+def _slow_power_dbm(link: Link, shadow: Shadow, rx: ReceiverPoses) -> tuple[Array, npt.NDArray[np.bool_] | None]:
     """Path loss, shadowing, NLOS loss and antenna gain (dBm), and which reads are in NLOS (None: no patches)."""
+    x, y, h = rx.x, rx.y, rx.h
     p: Array = mean_power_dbm(link, slant_range_m(link, x, y, h)) + shadow(x, y)
     in_nlos: npt.NDArray[np.bool_] | None = None
     if link.nlos_patches:
@@ -228,7 +239,7 @@ def _slow_power_dbm(link: Link, shadow: Shadow, x: Array, y: Array, h: Array, ro
         p = p - loss
         in_nlos = loss > 0.5 * min(patch[3] for patch in link.nlos_patches)
     if link.antenna_pattern:
-        p = p + antenna_gain_db(link, x, y, h, roll, pitch, yaw)
+        p = p + antenna_gain_db(link, x, y, h, rx.roll, rx.pitch, rx.yaw)
     if link.ground_eps_r is not None:
         p = p + two_ray_gain_db(link, x, y, h)
     if link.tx_pattern:

@@ -29,7 +29,7 @@ from rssiloc.services.runtime.geo import LocalFrame
 from rssiloc.services.simulator import modes as M
 from rssiloc.services.simulator import sensor as S
 from rssiloc.services.simulator.api import DT_S, N_CHANNELS, VEHICLE_SYSID, SimResult, flight_of, iso_to_ns, leg_truth
-from rssiloc.services.simulator.channel import received_power_of_draws, shadowing_for
+from rssiloc.services.simulator.channel import ReceiverPoses, received_power_of_draws, shadowing_for
 from rssiloc.services.simulator.flight import Airframe, StepRecord, Trajectory
 from rssiloc.services.simulator.gps import fix_every, gps_errors
 from rssiloc.services.simulator.guidance import (
@@ -318,11 +318,11 @@ class LiveFlight:
         if hi > len(self._reads):
             return []
         cols = np.array(self._reads[lo:hi], dtype=float).T
-        rx, ry, rh, rroll, rpitch, ryaw = cols
+        rx = ReceiverPoses(x=cols[0], y=cols[1], h=cols[2], roll=cols[3], pitch=cols[4], yaw=cols[5])
         model = self.scenario.sensor
         window = np.full((w, N_CHANNELS), -np.inf)
         for link, shadow, re_n, im_n, exp_n in self._links:
-            p = received_power_of_draws(link, shadow, re_n[lo:hi], im_n[lo:hi], rx, ry, rh, rroll, rpitch, ryaw)
+            p = received_power_of_draws(link, shadow, re_n[lo:hi], im_n[lo:hi], rx)
             window[:, link.channel] = S.add_noise_of_draws(p, model, exp_n[lo:hi])
         rssi = S.quantise(S.window_max(window, w), model)[0]
         rssi[[c for c in range(N_CHANNELS) if c not in self._used]] = np.nan

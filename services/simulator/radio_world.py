@@ -17,7 +17,7 @@ import numpy.typing as npt
 
 from rssiloc.services.runtime.geo import LocalFrame
 from rssiloc.services.simulator import sensor as S
-from rssiloc.services.simulator.channel import received_power_of_draws, shadowing_for
+from rssiloc.services.simulator.channel import ReceiverPoses, received_power_of_draws, shadowing_for
 from rssiloc.services.simulator.scenarios import Scenario, Streams
 
 Array = npt.NDArray[np.float64]
@@ -47,13 +47,14 @@ class RadioWorld:
     def read(self, lat: float, lon: float, h_m: float, roll: float, pitch: float, yaw: float) -> Array | None:
         x, y = self.frame.to_local(np.array([lat]), np.array([lon]))
         h, r, p, w = (np.array([v], dtype=float) for v in (h_m, roll, pitch, yaw))
+        at = ReceiverPoses(x=x, y=y, h=h, roll=r, pitch=p, yaw=w)
         row = self._window[self._filled]
         for link, shadow in self._links:
             if link.fading == "none":
                 re_n = im_n = np.zeros(1)
             else:
                 re_n, im_n = self._fading.standard_normal(1), self._fading.standard_normal(1)
-            power = received_power_of_draws(link, shadow, re_n, im_n, x, y, h, r, p, w)
+            power = received_power_of_draws(link, shadow, re_n, im_n, at)
             row[link.channel] = S.add_noise_of_draws(power, self.model, self._fading.exponential(1.0, 1))[0]
         self._filled += 1
         if self._filled < self.per_window:

@@ -45,8 +45,8 @@ def test_long_straight_leg_recovers_n_and_sigma_within_10_percent() -> None:
     for seed in range(3):
         link = _link(n=n_true, sigma_db=sigma_true, shadowing_corr_m=30.0)
         field = C.ShadowingField(link.sigma_db, link.shadowing_corr_m, np.random.default_rng(seed))
-        p = C.received_power_dbm(link, field, np.random.default_rng(seed), x, y, h, tr.roll[leg], tr.pitch[leg],
-                                 tr.yaw[leg])
+        poses = C.ReceiverPoses(x=x, y=y, h=h, roll=tr.roll[leg], pitch=tr.pitch[leg], yaw=tr.yaw[leg])
+        p = C.received_power_dbm(link, field, np.random.default_rng(seed), poses)
         u = 10.0 * np.log10(C.slant_range_m(link, x, y, h) / link.d0_m)
         a = np.column_stack([np.ones_like(u), -u])
         (p0_fit, n_fit), *_ = np.linalg.lstsq(a, p, rcond=None)
