@@ -29,6 +29,7 @@ from rssiloc.services.simulator.guidance import (
     G,
     LegMemory,
     Situation,
+    Target,
     wrap,
 )
 from rssiloc.services.simulator.plan import Land, Leg, Plan
@@ -266,7 +267,19 @@ class FixedWingFlight(Stepping):
                 return StepRecord(*at_t, 0.0, roll_t, 0.0, mode, index_t, airborne_t)
             mem.next_leg(leg, pilot.current(), ac.x, ac.y, t)
 
-        # --- lateral: L1 pursuit -> bank -> heading rate ----------------------------------------------------
+        psi_rate = self._bank(target, vg_e, vg_n, vg, l1)
+        self._hold_speed(target)
+        self._climb(target)
+        ac.psi = (ac.psi + psi_rate * dt) % (2.0 * math.pi)
+        pitch = math.atan2(ac.vz, max(ac.v, 1.0)) + (math.radians(2.0) if not ac.on_ground else 0.0)  # + trim AoA
+        record = StepRecord(*at_t, psi_rate, roll_t, pitch, mode, index_t, airborne_t)
+        self._move(step, leg, wE, wN)
+        return record
+
+    def _bank(self, target: Target, vg_e: float, vg_n: float, vg: float, l1: float) -> float:
+        """Lateral: L1 pursuit of the target (ground velocity vg_e, vg_n, speed vg m/s; L1 distance l1 m) -> bank,
+        rolled toward at the roll-rate limit -> the heading rate the step turns at, rad/s (0 on the ground)."""
+        af, ac = self.af, self.ac
         tx, ty = target.px - ac.x, target.py - ac.y
         dist = max(math.hypot(tx, ty), 1.0)
         # ArduPilot clamps eta to +-90 deg: a target behind would otherwise give sin(eta) ~ 0 and no turn at all
@@ -280,7 +293,12 @@ class FixedWingFlight(Stepping):
         ac.phi += max(-self.roll_step, min(self.roll_step, phi_cmd - ac.phi))
         if not ac.on_ground:
             psi_rate = G * math.tan(ac.phi) / max(ac.v, af.v_min)
-        # --- speed ------------------------------------------------------------------------------------------
+        return psi_rate
+
+    def _hold_speed(self, target: Target) -> None:
+        """Airspeed: the take-off roll's acceleration or the roll-out's braking on the ground, else toward the
+        target's speed within the airframe's acceleration and speed limits."""
+        af, ac, dt = self.af, self.ac, self.dt
         if ac.on_ground:
             if ac.landed:
                 ac.v = max(0.0, ac.v - af.ground_decel * dt)
@@ -290,7 +308,11 @@ class FixedWingFlight(Stepping):
             v_cmd = max(af.v_min, min(af.v_max, target.v_mps))
             ac.v += max(-af.accel_max * dt, min(af.accel_max * dt, v_cmd - ac.v))
             ac.v = max(af.v_min, min(af.v_max, ac.v))
-        # --- vertical ---------------------------------------------------------------------------------------
+
+    def _climb(self, target: Target) -> None:
+        """Vertical: lift-off at the rotate speed; in the air, a climb rate toward the target's height within the
+        climb and sink limits, changed at most 2 m/s^2."""
+        af, ac, dt = self.af, self.ac, self.dt
         if ac.on_ground:
             ac.vz = 0.0
             if ac.v >= af.rotate_speed and not ac.landed:
@@ -298,20 +320,19 @@ class FixedWingFlight(Stepping):
         else:
             vz_cmd = max(-af.sink_max, min(af.climb_max, 0.5 * (target.h_m - ac.h)))
             ac.vz += max(-2.0 * dt, min(2.0 * dt, vz_cmd - ac.vz))
-        # --- integrate --------------------------------------------------------------------------------------
-        ac.psi = (ac.psi + psi_rate * dt) % (2.0 * math.pi)
-        pitch = math.atan2(ac.vz, max(ac.v, 1.0)) + (math.radians(2.0) if not ac.on_ground else 0.0)  # + trim AoA
-        record = StepRecord(*at_t, psi_rate, roll_t, pitch, mode, index_t, airborne_t)
+
+    def _move(self, step: int, leg: Leg, wE: float, wN: float) -> None:
+        """Integrate the position over the step (air velocity plus the wind wE, wN m/s once airborne), touch down
+        on the landing's final, and advance the gusts with step `step`'s noise."""
+        ac, dt = self.ac, self.dt
         ac.x += (ac.v * math.sin(ac.psi) + (0.0 if ac.on_ground else wE)) * dt
         ac.y += (ac.v * math.cos(ac.psi) + (0.0 if ac.on_ground else wN)) * dt
         ac.h += ac.vz * dt
-        if not ac.on_ground and ac.h <= 0.0 and isinstance(leg, Land) and mem.on_final:
+        if not ac.on_ground and ac.h <= 0.0 and isinstance(leg, Land) and self.mem.on_final:
             ac.h, ac.vz, ac.on_ground, ac.phi, ac.landed = 0.0, 0.0, True, 0.0, True
         ac.h = max(ac.h, 0.0)
         self.ge = self.rho * self.ge + self.gust_noise[step, 0]
         self.gn = self.rho * self.gn + self.gust_noise[step, 1]
-        return record
-
 
 
 def run_steps(flight: FixedWingFlight | Any) -> Trajectory:

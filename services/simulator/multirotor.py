@@ -168,52 +168,79 @@ class MultirotorFlight(Stepping):
                 self.over = True
                 return StepRecord(*at_t, 0.0, roll_t, pitch_t, mode, index_t, airborne_t)
             mem.next_leg(leg, pilot.current(), ac.x, ac.y, t)
-        # --- horizontal: a speed that brakes to a stop at the point, a lagged and limited velocity loop ----------
+        ae, an = self._accelerate(target)
+        yaw_rate = self._yaw_rate(vg)
+        self._climb(target)
+        phi_cmd, theta_cmd = self._tilt(ae, an, air_e, air_n)
+        record = StepRecord(*at_t, yaw_rate, roll_t, pitch_t, mode, index_t, airborne_t)
+        self._move(step, leg, (ae, an), yaw_rate, (phi_cmd, theta_cmd))
+        return record
+
+    def _accelerate(self, target: Target) -> tuple[float, float]:
+        """Horizontal: the acceleration east, north (m/s^2) of a velocity loop (lagged, limited) toward a speed that
+        brakes to a stop at the target's point; none on the ground."""
+        af, ac = self.af, self.ac
         dx, dy = target.px - ac.x, target.py - ac.y
         d = math.hypot(dx, dy)
         if ac.on_ground:
-            ae = an = 0.0
-        else:
-            brake = 0.8 * af.accel_max
-            v_des = min(target.v_mps, math.sqrt(2.0 * brake * d), d / af.velocity_tau_s)
-            vde, vdn = (v_des * dx / d, v_des * dy / d) if d > 1e-6 else (0.0, 0.0)
-            ae, an = (vde - self.ve) / af.velocity_tau_s, (vdn - self.vn) / af.velocity_tau_s
-            a = math.hypot(ae, an)
-            if a > af.accel_max:
-                ae, an = ae * af.accel_max / a, an * af.accel_max / a
-        # --- yaw toward the velocity once moving ---------------------------------------------------------------
+            return 0.0, 0.0
+        brake = 0.8 * af.accel_max
+        v_des = min(target.v_mps, math.sqrt(2.0 * brake * d), d / af.velocity_tau_s)
+        vde, vdn = (v_des * dx / d, v_des * dy / d) if d > 1e-6 else (0.0, 0.0)
+        ae, an = (vde - self.ve) / af.velocity_tau_s, (vdn - self.vn) / af.velocity_tau_s
+        a = math.hypot(ae, an)
+        if a > af.accel_max:
+            ae, an = ae * af.accel_max / a, an * af.accel_max / a
+        return ae, an
+
+    def _yaw_rate(self, vg: float) -> float:
+        """Yaw toward the ground velocity once moving faster than 1 m/s (ground speed vg), within the yaw-rate
+        limit; rad/s."""
         yaw_rate = 0.0
         if vg > 1.0:
-            err = wrap(math.atan2(self.ve, self.vn) - ac.psi)
-            most = math.radians(af.yaw_rate_deg) * dt
-            yaw_rate = max(-most, min(most, err)) / dt
-        # --- vertical ------------------------------------------------------------------------------------------
+            err = wrap(math.atan2(self.ve, self.vn) - self.ac.psi)
+            most = math.radians(self.af.yaw_rate_deg) * self.dt
+            yaw_rate = max(-most, min(most, err)) / self.dt
+        return yaw_rate
+
+    def _climb(self, target: Target) -> None:
+        """Vertical: a climb rate toward the target's height within the climb and sink limits (none once landed),
+        changed at most 2 m/s^2; climbing off the ground lifts off."""
+        af, ac, dt = self.af, self.ac, self.dt
         vz_cmd = max(-af.sink_max, min(af.climb_max, 0.8 * (target.h_m - ac.h)))
         if ac.landed:
             vz_cmd = 0.0
         ac.vz += max(-2.0 * dt, min(2.0 * dt, vz_cmd - ac.vz))
         if ac.on_ground and not ac.landed and ac.vz > 0.0:
             ac.on_ground = False
-        # --- tilt: the horizontal force is acceleration plus drag, in the body frame ----------------------------
-        drag = af.drag_per_m * math.hypot(air_e, air_n)
+
+    def _tilt(self, ae: float, an: float, air_e: float, air_n: float) -> tuple[float, float]:
+        """The (roll, pitch) rad that makes the horizontal force, acceleration ae, an plus the drag of the air
+        velocity air_e, air_n (m/s), in the body frame, within the tilt limit; level on the ground."""
+        ac = self.ac
+        drag = self.af.drag_per_m * math.hypot(air_e, air_n)
         fe, fn = ae + drag * air_e, an + drag * air_n
         fwd = fe * math.sin(ac.psi) + fn * math.cos(ac.psi)
         right = fe * math.cos(ac.psi) - fn * math.sin(ac.psi)
         theta_cmd = 0.0 if ac.on_ground else max(-self.tilt_max, min(self.tilt_max, -math.atan(fwd / G)))
         phi_cmd = 0.0 if ac.on_ground else max(-self.tilt_max, min(self.tilt_max, math.atan(right / G)))
-        record = StepRecord(*at_t, yaw_rate, roll_t, pitch_t, mode, index_t, airborne_t)
-        # --- integrate -----------------------------------------------------------------------------------------
-        self.ve += ae * dt
-        self.vn += an * dt
+        return phi_cmd, theta_cmd
+
+    def _move(self, step: int, leg: Leg, accel: tuple[float, float], yaw_rate: float, tilt: tuple[float, float]
+              ) -> None:
+        """Integrate the step: velocity by the acceleration (east, north m/s^2), position, heading by yaw_rate
+        (rad/s), attitude to the (roll, pitch) tilt; touch down on the landing's final; advance the gusts."""
+        ac, dt = self.ac, self.dt
+        self.ve += accel[0] * dt
+        self.vn += accel[1] * dt
         ac.x += self.ve * dt
         ac.y += self.vn * dt
         ac.h += ac.vz * dt
         ac.psi = (ac.psi + yaw_rate * dt) % (2.0 * math.pi)
-        ac.phi, self.theta = phi_cmd, theta_cmd
-        if not ac.on_ground and ac.h <= 0.0 and isinstance(leg, Land) and mem.on_final:
+        ac.phi, self.theta = tilt
+        if not ac.on_ground and ac.h <= 0.0 and isinstance(leg, Land) and self.mem.on_final:
             ac.h, ac.vz, ac.on_ground, ac.landed, ac.phi, self.theta = 0.0, 0.0, True, True, 0.0, 0.0
             self.ve = self.vn = 0.0
         ac.h = max(ac.h, 0.0)
         self.ge = self.rho * self.ge + self.gust_noise[step, 0]
         self.gn = self.rho * self.gn + self.gust_noise[step, 1]
-        return record

@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 
-from rssiloc.services.simulator.channel import _slow_power_dbm, shadowing_for
+from rssiloc.services.simulator.channel import ReceiverPoses, _slow_power_dbm, shadowing_for
 from rssiloc.services.simulator.follow import links_truth, truth_document
 from rssiloc.services.simulator.live import LiveFlight
 from rssiloc.services.simulator.radio_world import RadioWorld
@@ -59,7 +59,8 @@ def test_each_place_reads_what_the_channel_has_there() -> None:
         lat, lon = world.frame.to_geodetic([x], [y])
         got = reports_at(world, float(lat[0]), float(lon[0]), 20)[:, link.channel]
         zero = np.zeros(1)
-        slow, _nlos = _slow_power_dbm(link, shadow, np.array([x]), np.array([y]), np.array([40.0]), zero, zero, zero)
+        level = ReceiverPoses(x=np.array([x]), y=np.array([y]), h=np.array([40.0]), roll=zero, pitch=zero, yaw=zero)
+        slow, _nlos = _slow_power_dbm(link, shadow, level)
         assert slow[0] - 3.0 <= np.nanmedian(got) <= slow[0] + 8.0, (dx, dy, np.nanmedian(got), slow[0])
 
 
