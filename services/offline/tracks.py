@@ -44,13 +44,26 @@ class Track:
     clock: str
 
 
-def _track(t: list[float] | Array, lat: list[float] | Array, lon: list[float] | Array, alt: list[float] | Array,
-           rel: list[float] | Array | None, att_t: list[float] | Array, att: list[list[float]] | Array,
-           clock: str, path: Path) -> Track:
+@dataclass(frozen=True)
+class _Columns:
+    """A log's columns as its loader read them, before cleaning: t (N,) s, lat, lon (N,) deg, alt (N,) m MSL, rel
+    (N,) m above home (None: above the first finite altitude); att_t (K,) s and att (K, 3) roll, pitch, yaw deg."""
+
+    t: list[float] | Array
+    lat: list[float] | Array
+    lon: list[float] | Array
+    alt: list[float] | Array
+    rel: list[float] | Array | None
+    att_t: list[float] | Array
+    att: list[list[float]] | Array
+
+
+def _track(c: _Columns, clock: str, path: Path) -> Track:
     """Columns -> Track: finite rows only, in time order, repeated times dropped (first kept)."""
-    cols = [np.asarray(v, dtype=float) for v in (t, lat, lon, alt)]
+    cols = [np.asarray(v, dtype=float) for v in (c.t, c.lat, c.lon, c.alt)]
     finite_alt = cols[3][np.isfinite(cols[3])]
-    rel_a = np.asarray(rel, dtype=float) if rel is not None else cols[3] - (finite_alt[0] if finite_alt.size else 0.0)
+    rel_a = np.asarray(c.rel, dtype=float) if c.rel is not None else \
+        cols[3] - (finite_alt[0] if finite_alt.size else 0.0)
     ok = np.isfinite(cols[0]) & np.isfinite(cols[1]) & np.isfinite(cols[2]) & np.isfinite(cols[3]) & \
         np.isfinite(rel_a) & (np.abs(cols[1]) <= 90) & (np.abs(cols[2]) <= 180) & ~((cols[1] == 0) & (cols[2] == 0))
     order = np.argsort(cols[0][ok], kind="stable")
@@ -58,13 +71,18 @@ def _track(t: list[float] | Array, lat: list[float] | Array, lon: list[float] | 
     keep = np.concatenate(([True], np.diff(t_s) > 0)) if t_s.size else np.zeros(0, dtype=bool)
     if int(keep.sum()) < 2:
         raise ValueError(f"{path}: fewer than 2 positions in the log")
-    at = np.asarray(att_t, dtype=float).reshape(-1)
-    ad = np.asarray(att, dtype=float).reshape(-1, 3)
+    at = np.asarray(c.att_t, dtype=float).reshape(-1)
+    ad = np.asarray(c.att, dtype=float).reshape(-1, 3)
     aok = np.isfinite(at) & np.all(np.isfinite(ad), axis=1)
     ao = np.argsort(at[aok], kind="stable")
     at, ad = at[aok][ao], ad[aok][ao]
     akeep = np.concatenate(([True], np.diff(at) > 0)) if at.size else np.zeros(0, dtype=bool)
     return Track(t_s[keep], la[keep], lo[keep], al[keep], re[keep], at[akeep], ad[akeep], clock)
+
+
+def _rows_columns(rows: Array, att_t: list[float], att: list[list[float]]) -> _Columns:
+    """Columns of position rows (N, 5) t, lat, lon, alt, rel and the attitude read alongside them."""
+    return _Columns(t=rows[:, 0], lat=rows[:, 1], lon=rows[:, 2], alt=rows[:, 3], rel=rows[:, 4], att_t=att_t, att=att)
 
 
 class _DataFlash(DFReader.DFReader_binary):
@@ -124,7 +142,7 @@ def _bin_track(log: Any, path: Path) -> Track:
     # DFReader's clock is GPS time once a fix gave it a week, else seconds since boot
     clock = "GPS time (UTC)" if cols.size and cols[:, 0].max() > UNIX_2001_S else \
         "the autopilot's boot clock (no GPS time in the log)"
-    return _track(cols[:, 0], cols[:, 1], cols[:, 2], cols[:, 3], cols[:, 4], att_t, att, clock, path)
+    return _track(_rows_columns(cols, att_t, att), clock, path)
 
 
 def _quat_to_euler_deg(q: Array) -> Array:
@@ -177,7 +195,8 @@ def load_ulg(path: Path) -> Track:
     att_t = va["timestamp"] * 1e-6 + utc_offset if va is not None else np.zeros(0)
     att = _quat_to_euler_deg(np.column_stack([va[f"q[{k}]"] for k in range(4)])) if va is not None \
         else np.zeros((0, 3))
-    return _track(np.asarray(t) + utc_offset, lat, lon, alt, None, att_t, att, clock, path)
+    return _track(_Columns(t=np.asarray(t) + utc_offset, lat=lat, lon=lon, alt=alt, rel=None, att_t=att_t, att=att),
+                  clock, path)
 
 
 def load_tlog(path: Path) -> Track:
@@ -201,8 +220,7 @@ def load_tlog(path: Path) -> Track:
             elif kind == "GLOBAL_POSITION_INT":
                 rows.append((stamp_us * 1e-6, m.lat * 1e-7, m.lon * 1e-7, m.alt * 1e-3, m.relative_alt * 1e-3))
     cols = np.array(rows, dtype=float).reshape(-1, 5)
-    return _track(cols[:, 0], cols[:, 1], cols[:, 2], cols[:, 3], cols[:, 4], att_t, att,
-                  "the logging host's clock", path)
+    return _track(_rows_columns(cols, att_t, att), "the logging host's clock", path)
 
 
 def load_csv_track(path: Path) -> Track:
@@ -222,7 +240,8 @@ def load_csv_track(path: Path) -> Track:
 
     t, alt = col("time_s"), col("alt_m")
     att = np.column_stack([col(c) for c in ("roll_deg", "pitch_deg", "yaw_deg")])
-    return _track(t, col("lat"), col("lon"), alt, alt, t, att, "the CSV's time_s (Unix s)", path)
+    return _track(_Columns(t=t, lat=col("lat"), lon=col("lon"), alt=alt, rel=alt, att_t=t, att=att),
+                  "the CSV's time_s (Unix s)", path)
 
 
 TRACK_LOADERS = {".bin": load_bin, ".ulg": load_ulg, ".tlog": load_tlog, ".csv": load_csv_track}
