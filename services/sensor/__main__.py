@@ -8,9 +8,10 @@ its binding is installed). Readings are grouped into `--window-s` windows reduce
 Consumes (MAVLink on `--mavlink CONN`): the autopilot's HEARTBEAT (system id), SYSTEM_TIME (time),
 GLOBAL_POSITION_INT (for `--with-position` and `--zenoh-publish`) and ATTITUDE (for `--zenoh-publish`).
 Produces: RSSI_SCAN as component 191 on `--mavlink` (or `--mavlink-out`); with `--zenoh-publish`, RssiSample on
-rssiloc/{vehicle}/rssi/{channel}; ServiceStatus on rssiloc/{vehicle}/status/sensor; liveliness
-rssiloc/alive/sensor/{instance}. A file input is converted as fast as it reads and the service exits 0 at its end;
-standard input that closes ends the service the same way (a FIFO is held open: a restarted writer is read again).
+rssiloc/{vehicle}/rssi/{channel}; with `--csv-log FILE`, its windows as CSV for `rssiloc join`; ServiceStatus on
+rssiloc/{vehicle}/status/sensor; liveliness rssiloc/alive/sensor/{instance}. A file input is converted as fast
+as it reads and the service exits 0 at its end; standard input that closes ends the service the same way (a FIFO
+is held open: a restarted writer is read again).
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ import select
 import threading
 import time
 from collections.abc import Sequence
+from pathlib import Path
 
 from rssiloc.services.runtime.bus import Bus
 from rssiloc.services.runtime.companion_link import MavlinkSide
@@ -28,6 +30,7 @@ from rssiloc.services.runtime.fix_track import FixTrack
 from rssiloc.services.runtime.mavlink_clock import SourceClock
 from rssiloc.services.runtime.service import Ready, add_common_args, service_main
 from rssiloc.services.sensor import options
+from rssiloc.services.sensor.csv_log import CsvLog
 from rssiloc.services.sensor.pipeline import SERVICE, Sensor
 
 log = logging.getLogger("rssiloc.sensor")
@@ -70,12 +73,19 @@ def run(bus: Bus, args: argparse.Namespace, stop: threading.Event, ready: Ready)
         source.close()
         log.error("cannot open --mavlink %s: %s", args.mavlink, exc)
         return 2
+    try:
+        csv_log = CsvLog(Path(args.csv_log), bus.counters) if args.csv_log else None
+    except OSError as exc:  # created since the flags were checked, or not writable
+        source.close()
+        side.close()
+        log.error("cannot open --csv-log %s: %s", args.csv_log, exc)
+        return 2
     unit = options.unit_of(args)
     bus.counters.add("unit_dbfs" if unit == "dBFS" else "unit_dbm")  # the status says what the numbers are
     log.info("reading %s (%s), windows of %g s (%s) -> %s%s", args.serial or args.rtl_power or args.iq or args.sdr,
              unit, args.window_s, args.reduce, "Zenoh" if args.zenoh_publish else "RSSI_SCAN",
              f" and RSSI_SCAN on {args.mavlink_out}" if args.zenoh_publish and args.mavlink_out else "")
-    sensor = Sensor(bus, args, source, side, clock, track)
+    sensor = Sensor(bus, args, source, side, clock, track, csv_log)
     ready()
     next_status = time.monotonic() + args.status_period_s
     try:
@@ -97,6 +107,8 @@ def run(bus: Bus, args: argparse.Namespace, stop: threading.Event, ready: Ready)
         sensor.finish()
         source.close()
         side.close()
+        if csv_log is not None:
+            csv_log.close()
         log.info("counters at exit: %s", dict(sorted(bus.counters.snapshot().items())))
     return 0
 

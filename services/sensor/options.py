@@ -87,6 +87,9 @@ def add_output_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-stream-requests", action="store_true",
                    help="never ask the autopilot for GLOBAL_POSITION_INT, ATTITUDE and SYSTEM_TIME rates (another "
                         "program owns them); by default they are requested while missing, as ingest does")
+    p.add_argument("--csv-log", metavar="FILE", default=None,
+                   help="also write each window as CSV rows (time_utc, channel, rssi_dbm) to FILE, a new file (an "
+                        "existing one is never overwritten): `rssiloc join` reads it beside a .bin/.ulg/.tlog")
     p.add_argument("--vehicle", default=None, help="vehicle id in the keys (default v{system id}, as ingest)")
     p.add_argument("--status-period-s", type=positive(3600.0), default=1.0, help="status period, s (default 1)")
 
@@ -174,6 +177,12 @@ def check(args: argparse.Namespace) -> None:
             raise ValueError(f"--{flag.replace('_', '-')} {path}: no such file")
     if args.start_time is not None:
         start_ns(args.start_time)
+    if args.csv_log is not None:
+        log_path = Path(args.csv_log)
+        if log_path.exists():
+            raise ValueError(f"--csv-log {log_path}: exists; refusing to overwrite it (give a new file)")
+        if not log_path.parent.is_dir():
+            raise ValueError(f"--csv-log {log_path}: no such directory {str(log_path.parent)!r}")
     if args.signing_key is not None:
         try:
             signing.load_key(args.signing_key)

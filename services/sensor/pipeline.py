@@ -16,6 +16,7 @@ from rssiloc.services.runtime.companion_link import MavlinkSide
 from rssiloc.services.runtime.fix_track import Fix, FixTrack, Miss
 from rssiloc.services.runtime.mavlink_clock import SourceClock
 from rssiloc.services.runtime.service import default_instance
+from rssiloc.services.sensor.csv_log import CsvLog
 from rssiloc.services.sensor.sources import Source
 from rssiloc.services.sensor.windows import Scan, Windower
 
@@ -30,8 +31,9 @@ class Sensor:
     """The service's state between the source and the outputs (thin: the logic lives in the modules)."""
 
     def __init__(self, bus: Bus, args: argparse.Namespace, source: Source, side: MavlinkSide,
-                 clock: SourceClock, track: FixTrack) -> None:
+                 clock: SourceClock, track: FixTrack, csv_log: CsvLog | None = None) -> None:
         self.bus, self.args, self.source, self.side, self.clock, self.track = bus, args, source, side, clock, track
+        self.csv_log = csv_log
         self.counters = bus.counters
         self.windows = Windower(args.window_s, args.reduce, args.grace_s)
         self.pending: deque[Scan] = deque()
@@ -86,6 +88,8 @@ class Sensor:
             if self.source.live and not self.clock.synced:
                 self.counters.add("windows_host_clock")  # no SYSTEM_TIME yet: the companion computer's clock
             self.newest_t_ns = max(self.newest_t_ns, scan.t_ns)
+            if self.csv_log is not None:
+                self.csv_log.write(scan)
             if self.args.with_position or self.args.zenoh_publish:
                 self.pending.append(scan)
             else:

@@ -8,20 +8,17 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
-from datetime import datetime, timedelta, timezone
+from datetime import timedelta, timezone
 from pathlib import Path
 
-import numpy as np
 import pytest
 
-from rssiloc.services.offline.tracks import load_track
-from rssiloc.services.runtime.geo import LocalFrame, geodesic_distance_m
+from rssiloc.services.runtime.geo import geodesic_distance_m
 from tests.harness import REPO, child_env
+from tests.support.rtl_power_synth import BIN, rtl_power_log
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(120)]
-BIN = REPO / "tests" / "data" / "sitl_copter_lawnmower.bin"
 OFFSET_S = 37.4
-TX_LOCAL_M = (120.0, -60.0)
 LOCAL = timezone(timedelta(hours=2))
 
 
@@ -30,31 +27,9 @@ def run(*argv: str) -> subprocess.CompletedProcess[str]:
                           text=True, timeout=100, stdin=subprocess.DEVNULL)
 
 
-def rtl_power_log(path: Path) -> tuple[float, float]:
-    """rtl_power's lines for a 433.92 MHz transmitter along the track, one per second of the SDR host's clock;
-    returns the transmitter's (lat, lon)."""
-    track = load_track(BIN)
-    frame = LocalFrame.centred_on(track.lat, track.lon)
-    rng = np.random.default_rng(7)
-    lines = []
-    for t_dev in np.arange(track.t_s[0] - OFFSET_S + 5.0, track.t_s[-1] - OFFSET_S - 5.0, 1.0):
-        t = t_dev + OFFSET_S
-        x, y = frame.to_local(np.interp(t, track.t_s, track.lat), np.interp(t, track.t_s, track.lon))
-        d = float(np.sqrt((x - TX_LOCAL_M[0]) ** 2 + (y - TX_LOCAL_M[1]) ** 2 +
-                          np.interp(t, track.t_s, track.rel_alt_m) ** 2))
-        level = -10.0 - 25.0 * np.log10(d) + rng.normal(0.0, 4.0)
-        stamp = datetime.fromtimestamp(float(np.floor(t_dev)), LOCAL).strftime("%Y-%m-%d, %H:%M:%S")
-        noise = rng.normal(-85.0, 1.0, 4)
-        bins = [noise[0], level, level, noise[3]]  # the band's two 10 kHz bins carry the carrier
-        lines.append(f"{stamp}, 433900000, 433940000, 10000.00, 4096, " + ", ".join(f"{v:.2f}" for v in bins))
-    path.write_text("\n".join(lines) + "\n")
-    lat, lon = frame.to_geodetic(np.array([TX_LOCAL_M[0]]), np.array([TX_LOCAL_M[1]]))
-    return float(lat[0]), float(lon[0])
-
-
 def test_a_dataflash_track_and_an_rtl_power_log_join_and_locate(tmp_path: Path) -> None:
     scan, out = tmp_path / "scan.csv", tmp_path / "joined.csv"
-    tx = rtl_power_log(scan)
+    tx = rtl_power_log(scan, OFFSET_S, LOCAL)
     res = run("join", str(BIN), str(scan), "--channel", "0=433.92M:20k", "--timezone", "+02:00", "-o", str(out),
               "--json")
     assert res.returncode == 0, res.stderr

@@ -131,6 +131,8 @@ def test_iq_file_tone_power_and_sample_clock(tmp_path: Path) -> None:
     ["--serial", "/dev/ttyUSB0,12", "--mavlink", "udpout:1.2.3.4:5"],
     ["--sdr", "rtlsdr", "--channel", "0=433.92M:25k", "--center-freq", "433.92M", "--mavlink", "udpout:1.2.3.4:5"],
     ["--rtl-power", "/no/such/file", "--channel", "0=433M:25k", "--mavlink", "udpout:1.2.3.4:5"],
+    ["--rtl-power", "-", "--channel", "0=433M:25k", "--mavlink", "udpout:1.2.3.4:5", "--csv-log", "/no/dir/x.csv"],
+    ["--rtl-power", "-", "--channel", "0=433M:25k", "--mavlink", "udpout:1.2.3.4:5", "--csv-log", "."],
 ])
 def test_bad_flags_exit_2_with_one_line(flags: list[str], tmp_path: Path) -> None:
     done = subprocess.run([sys.executable, "-m", "rssiloc", "sensor", *flags, *LOCAL], cwd=tmp_path,
