@@ -8,6 +8,7 @@ fixed-wing turns toward it at no less than its minimum turn radius and then loit
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
@@ -51,21 +52,32 @@ def multirotor_paths(here: tuple[float, float], targets: Array, speed_mps: float
     return pos, np.minimum(dist / max(speed_mps, 1e-9), k * interval_s)
 
 
-def fixed_wing_paths(here: tuple[float, float], heading_rad: float, targets: Array, speed_mps: float,
-                     min_turn_radius_m: float, loiter_radius_m: float, k: int, interval_s: float = 1.0,
-                     clockwise: bool = True) -> Array:
-    """The positions (C, k, 2) m at the next k readings of a fixed-wing at speed_mps from `here` on heading_rad (from
-    north, clockwise) commanded to each target (C, 2): it turns toward the target at a heading rate no more than
-    speed / min_turn_radius_m, and within twice the loiter radius steers onto the loiter circle about it (the
-    tangent plus a correction toward the circle), as a guided waypoint is flown."""
+@dataclass(frozen=True)
+class FixedWing:
+    """How a fixed-wing flies to a guided point: at speed_mps (m/s), turning no tighter than min_turn_radius_m (m),
+    then loitering about the point at loiter_radius_m (m), clockwise seen from above unless `clockwise` is False."""
+
+    speed_mps: float
+    min_turn_radius_m: float
+    loiter_radius_m: float
+    clockwise: bool = True
+
+
+def fixed_wing_paths(here: tuple[float, float], heading_rad: float, targets: Array, wing: FixedWing, k: int,
+                     interval_s: float = 1.0) -> Array:
+    """The positions (C, k, 2) m at the next k readings of a fixed-wing flying as `wing` says from `here` on
+    heading_rad (from north, clockwise) commanded to each target (C, 2): it turns toward the target at a heading rate
+    no more than speed / min_turn_radius_m, and within twice the loiter radius steers onto the loiter circle about it
+    (the tangent plus a correction toward the circle), as a guided waypoint is flown."""
+    speed_mps = wing.speed_mps
     c = targets.shape[0]
     dt = interval_s / SUB_STEPS
-    rate = speed_mps / max(min_turn_radius_m, 1e-6) * dt  # rad per sub-step
+    rate = speed_mps / max(wing.min_turn_radius_m, 1e-6) * dt  # rad per sub-step
     px = np.full(c, float(here[0]))
     py = np.full(c, float(here[1]))
     psi = np.full(c, float(heading_rad))
-    r_l = max(loiter_radius_m, min_turn_radius_m)
-    sign = 1.0 if clockwise else -1.0
+    r_l = max(wing.loiter_radius_m, wing.min_turn_radius_m)
+    sign = 1.0 if wing.clockwise else -1.0
     out = np.empty((c, k, 2))
     for i in range(k * SUB_STEPS):
         rx, ry = px - targets[:, 0], py - targets[:, 1]

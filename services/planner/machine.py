@@ -207,6 +207,14 @@ class Planner:
                             found=frozenset(self.found), airframe=cfg.airframe, fence=cfg.fence, alt_m=cfg.alt_m,
                             alt_min_m=cfg.alt_min_m, alt_max_m=cfg.alt_max_m, time_left_s=time_left_s,
                             found_radius_m=cfg.found_radius_m, refine=all_found)
+        return self._search_step(state, now, current, guided, guided_now)
+
+    def _search_step(self, state: SearchState, now: int, current: int | None, guided: str | None,
+                     guided_now: Callable[[], bool] | None) -> Step:
+        """The strategy's decision on `state`, through the fence and altitude gate, then the GUIDED gate: the step's
+        plan and, engaged and in GUIDED, its command."""
+        cfg = self.config
+        position = state.position
         try:
             decision = self.choose(state, now)
             waypoints = tuple(decision.waypoints)[:MAX_WAYPOINTS]
@@ -216,7 +224,7 @@ class Planner:
         if decision.channel is not None:
             self._search_channel = decision.channel
         channel = decision.channel
-        radius = self._radius(inputs.channels, channel)
+        radius = self._radius(state.channels, channel)
         if not waypoints:
             return self._plan(now, "engaged" if cfg.engage and guided is None else
                               ("advisory" if not cfg.engage else "holding"), (), channel, radius, decision,

@@ -113,8 +113,8 @@ def turn_track_xy(here_xy: Array, heading: float, target_xy: Array, airframe: Ai
     target's loiter circle, long enough to reach it (the distance plus a half turn, at most MAX_TURN_CHECK_S)."""
     dist = float(np.hypot(*(target_xy - here_xy)))
     k = int(min(math.ceil((dist + math.pi * airframe.min_turn_radius_m) / airframe.cruise_mps) + 1, MAX_TURN_CHECK_S))
-    return cand.fixed_wing_paths((float(here_xy[0]), float(here_xy[1])), heading, target_xy[None, :],
-                                 airframe.cruise_mps, airframe.min_turn_radius_m, airframe.loiter_radius_m, k, 1.0)
+    wing = cand.FixedWing(airframe.cruise_mps, airframe.min_turn_radius_m, airframe.loiter_radius_m)
+    return cand.fixed_wing_paths((float(here_xy[0]), float(here_xy[1])), heading, target_xy[None, :], wing, k, 1.0)
 
 
 def path_reason(position: VehiclePosition, waypoints: Sequence[Waypoint], fence: Fence, alt_min_m: float,

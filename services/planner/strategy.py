@@ -293,7 +293,8 @@ def _search(state: SearchState, here: Array, box: Array, live: dict[int, Channel
         denom = fly_s + OVERHEAD_S
     else:
         heading = safety.heading_rad(pos)
-        paths = cand.fixed_wing_paths(h, heading, targets, speed, af.min_turn_radius_m, af.loiter_radius_m, k,
+        paths = cand.fixed_wing_paths(h, heading, targets,
+                                      cand.FixedWing(speed, af.min_turn_radius_m, af.loiter_radius_m), k,
                                       READING_INTERVAL_S)
         ok = _tracks_ok(state, here, paths, targets)
         targets, paths = targets[ok], paths[ok]

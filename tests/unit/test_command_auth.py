@@ -12,7 +12,7 @@ import pytest
 from rssiloc.schemas.messages import GuidanceCommand
 from rssiloc.schemas.validation import decode, encode
 from rssiloc.services.ingest.gate import Envelope, Gate
-from rssiloc.services.planner.__main__ import Seal, command_source
+from rssiloc.services.planner.seal import Seal, command_source
 from rssiloc.services.runtime import command_auth
 from rssiloc.services.runtime.fence import parse_fence
 from tests.support.fences import box

@@ -147,8 +147,8 @@ def test_airframe_limits() -> None:
     """Fixed-wing: the predicted tracks turn no tighter than the minimum radius, the waypoint carries the loiter
     radius; multirotor: speed within its limits, hover (radius 0)."""
     v, r_min = 20.0, 60.0
-    paths = cand.fixed_wing_paths((0.0, 0.0), 0.0, np.array([[300.0, -300.0], [-200.0, 0.0], [0.0, 50.0]]), v,
-                                  r_min, 80.0, 40)
+    paths = cand.fixed_wing_paths((0.0, 0.0), 0.0, np.array([[300.0, -300.0], [-200.0, 0.0], [0.0, 50.0]]),
+                                  cand.FixedWing(v, r_min, 80.0), 40)
     step = np.diff(np.concatenate((np.zeros((3, 1, 2)), paths), axis=1), axis=1)
     assert np.allclose(np.hypot(step[..., 0], step[..., 1])[:, 1:], v, rtol=0.05)
     heading = np.unwrap(np.arctan2(step[..., 0], step[..., 1]), axis=1)
