@@ -22,7 +22,7 @@ from rssiloc.schemas.messages import (
     SimTruth,
     VehiclePosition,
 )
-from rssiloc.services.recorder import __main__ as recorder
+from rssiloc.services.recorder import options as recorder
 from rssiloc.services.runtime.bus import Bus
 from rssiloc.services.runtime.zenoh_flags import build_config
 
