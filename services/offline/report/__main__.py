@@ -25,14 +25,12 @@ from rssiloc.services.estimator.cli_args import (
     parse_channels,
     parse_methods,
 )
-from rssiloc.services.estimator.engine import DEFAULT_METHOD
+from rssiloc.services.estimator.engine import DEFAULT_METHOD, Beacon
 from rssiloc.services.offline.report.analysis import Analysis, analyse
-from rssiloc.services.offline.report.data import load_report_input
+from rssiloc.services.offline.report.data import ReportInput, load_report_input
+from rssiloc.services.offline.report.exports import write_exports
 from rssiloc.services.offline.report.figure import render
-from rssiloc.services.offline.report.geojson import feature_collection
-from rssiloc.services.offline.report.ground_plan import plan_text, search_points
 from rssiloc.services.offline.report.html import render_html
-from rssiloc.services.offline.report.kml import kml_document, kmz_archive
 from rssiloc.services.runtime.fence import load_fence
 from rssiloc.services.runtime.service import add_common_args, one_line_errors, setup_logging
 from rssiloc.services.runtime.tiles import TileSource, default_cache_dir, open_tiles
@@ -82,42 +80,25 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     setup_logging(args.log_level)
-    if not args.file.is_file():
-        print(f"rssiloc report: no such file: {args.file}", file=sys.stderr)
-        return 2
-    for flag, path, suffixes in (("--kml", args.kml, (".kml", ".kmz")), ("--mission", args.mission,
-                                                                          (".plan", ".waypoints"))):
-        if path is not None and path.suffix.lower() not in suffixes:
-            print(f"rssiloc report: {flag} {path}: the file must end in {' or '.join(suffixes)}", file=sys.stderr)
-            return 2
+    problem = file_problem(args)
+    if problem is not None:
+        return refuse(problem, None)
     tiles: TileSource | None = None
     if args.tiles is not None:
         try:
             tiles = open_tiles(args.tiles, args.tile_cache, args.tiles_attribution)
         except ValueError as exc:
-            print(f"rssiloc report: {exc}", file=sys.stderr)
-            return 2
+            return refuse(str(exc), None)
     try:
         inp = load_report_input(args.file, args.truth)
     except (OSError, ValueError) as exc:
-        if tiles is not None:
-            tiles.close()
-        print(f"rssiloc report: {exc}", file=sys.stderr)
-        return 2
+        return refuse(str(exc), tiles)
     if args.fence is not None:
         try:
             inp.fence = load_fence(args.fence)
         except (OSError, ValueError) as exc:
-            if tiles is not None:
-                tiles.close()
-            print(f"rssiloc report: --fence {args.fence}: {exc}", file=sys.stderr)
-            return 2
-    beacon = args.beacon
-    if beacon is None and inp.truth is not None:
-        known = [t for t in inp.truth.transmitters if t.role == "beacon"]
-        if known:
-            beacon = parse_beacon(f"{known[0].channel},{known[0].lat},{known[0].lon},{known[0].height_m}")
-    config = engine_config(parser, args, "report", beacon)
+            return refuse(f"--fence {args.fence}: {exc}", tiles)
+    config = engine_config(parser, args, "report", beacon_of(args.beacon, inp))
     analysis = analyse(inp, config)
     png = args.png or args.out.with_suffix(".png")
     args.out.parent.mkdir(parents=True, exist_ok=True)
@@ -126,24 +107,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     finally:
         if tiles is not None:
             tiles.close()
-    basemap = None
-    if tiles is not None:
-        got = ", ".join(f"{k} {v}" for k, v in sorted(tiles.counters.items())) or "none"
-        basemap = f"Basemap: {tiles.attribution} (tiles: {got})."
-        log.info("basemap tiles: %s", got)
-    render_html(inp, analysis, svg, args.out, basemap)
-    fc = feature_collection(analysis)
-    if args.geojson:
-        args.geojson.write_text(json.dumps(fc, ensure_ascii=False))
-    if args.kml:
-        doc = kml_document(fc, f"rssiloc report: {args.file.name}")
-        args.kml.write_bytes(kmz_archive(doc) if args.kml.suffix.lower() == ".kmz" else doc)
-    if args.mission:
-        finals = [e for v in analysis.channels if (e := v.final(analysis.primary)) is not None]
-        regions = {f["properties"]["channel"]: f["geometry"]["coordinates"][0] for f in fc["features"]
-                   if f["properties"].get("kind") == "region95" and f["properties"].get("primary")
-                   and f["geometry"]["type"] == "Polygon"}
-        args.mission.write_text(plan_text(search_points(finals, regions), args.mission.suffix.lower()))
+    render_html(inp, analysis, svg, args.out, basemap_note(tiles))
+    write_exports(analysis, args.file.name, args.geojson, args.kml, args.mission)
     if args.json:
         print(json.dumps(summary(analysis, args.out, png, args.geojson)))
         return 0
@@ -152,6 +117,43 @@ def main(argv: Sequence[str] | None = None) -> int:
         if path:
             print(f"{label}: {path}")
     return 0
+
+
+def file_problem(args: argparse.Namespace) -> str | None:
+    """Why the input file or an output's name cannot work (one line), or None."""
+    if not args.file.is_file():
+        return f"no such file: {args.file}"
+    for flag, path, suffixes in (("--kml", args.kml, (".kml", ".kmz")), ("--mission", args.mission,
+                                                                          (".plan", ".waypoints"))):
+        if path is not None and path.suffix.lower() not in suffixes:
+            return f"{flag} {path}: the file must end in {' or '.join(suffixes)}"
+    return None
+
+
+def refuse(problem: str, tiles: TileSource | None) -> int:
+    """Close the basemap, say why on stderr in one line: exit status 2."""
+    if tiles is not None:
+        tiles.close()
+    print(f"rssiloc report: {problem}", file=sys.stderr)
+    return 2
+
+
+def beacon_of(flag: Beacon | None, inp: ReportInput) -> Beacon | None:
+    """--beacon, else the truth's beacon when the truth is known, else None."""
+    if flag is None and inp.truth is not None:
+        known = [t for t in inp.truth.transmitters if t.role == "beacon"]
+        if known:
+            return parse_beacon(f"{known[0].channel},{known[0].lat},{known[0].lon},{known[0].height_m}")
+    return flag
+
+
+def basemap_note(tiles: TileSource | None) -> str | None:
+    """The page's line on the basemap and the tiles it took (None without one); the tiles' counters are logged."""
+    if tiles is None:
+        return None
+    got = ", ".join(f"{k} {v}" for k, v in sorted(tiles.counters.items())) or "none"
+    log.info("basemap tiles: %s", got)
+    return f"Basemap: {tiles.attribution} (tiles: {got})."
 
 
 def summary(analysis: Analysis, out: Path, png: Path, geojson: Path | None) -> dict[str, object]:

@@ -214,25 +214,49 @@ def _guidance(ax: Axes, view: ChannelView, guidance: Guidance) -> None:
 
 
 def draw_map(ax: Axes, view: ChannelView, analysis: Analysis, tiles: TileSource | None = None) -> None:
+    """The channel's map on `ax` (the module docstring's parts), in the order they are drawn."""
     prefix = map_id(view)
     parts = map_parts(view, analysis)
     if tiles is not None:
         _basemap(ax, view, parts, tiles)
     _graticule(ax, view, parts)
+    _track(ax, view, prefix)
+    _fence(ax, parts, prefix)
+    if analysis.loiter is not None:
+        lat, lon, radius = analysis.loiter
+        cx, cy = view.local(lat, lon)
+        ax.add_patch(Circle((cx, cy), radius, fill=False, ls="--", color="orange", lw=1.5, zorder=3,
+                            label="first loiter"))
+    _paper_nodes(ax, view)
+    _other_finals(ax, view, analysis, prefix)
+    _primary(ax, view, analysis, parts, prefix)
+    if parts.guidance is not None:
+        _guidance(ax, view, parts.guidance)
+    if view.truth is not None:
+        tx, ty = view.local(view.truth.lat, view.truth.lon)
+        ax.plot(tx, ty, "*", color="gold", ms=18, mec="k", zorder=9, label="truth")
+    _frame(ax, view, parts)
+
+
+def _track(ax: Axes, view: ChannelView, prefix: str) -> None:
+    """The samples coloured by RSSI, and their colour bar beside the map."""
     track = ax.scatter(view.x, view.y, c=view.rssi, s=6, cmap="viridis", zorder=2, linewidths=0, rasterized=True,
                        gid=f"{prefix}-track")
     # beside the map's box whatever its aspect: 80 pt right of its right edge (room for the latitude labels)
     beside = ax.transAxes + ScaledTranslation(80 / 72, 0, ax.figure.dpi_scale_trans)
     cax = ax.inset_axes((1.0, 0.1, 0.025, 0.8), transform=beside)
     ax.figure.colorbar(track, cax=cax, label=f"RSSI ch {view.channel} (dBm)")
+
+
+def _fence(ax: Axes, parts: MapParts, prefix: str) -> None:
+    """The fence's boundary (solid) and its no-go zones (dashed)."""
     for i, (fx, fy) in enumerate(parts.fence):
         ax.plot(fx, fy, "-" if i == 0 else "--", color="#d62728" if i else "#222222", lw=1.6, zorder=3,
                 label=("fence" if i == 0 else "no-go zone") if i <= 1 else None, gid=f"{prefix}-fence-{i}")
-    if analysis.loiter is not None:
-        lat, lon, radius = analysis.loiter
-        cx, cy = view.local(lat, lon)
-        ax.add_patch(Circle((cx, cy), radius, fill=False, ls="--", color="orange", lw=1.5, zorder=3,
-                            label="first loiter"))
+
+
+def _paper_nodes(ax: Axes, view: ChannelView) -> None:
+    """The paper's best iteration: its K-means clusters and the nodes it kept."""
     best = view.paper_best
     if best is not None and view.paper_labels is not None:
         n = best.n_samples
@@ -241,35 +265,44 @@ def draw_map(ax: Axes, view: ChannelView, analysis: Analysis, tiles: TileSource 
         nodes = best.node_index
         ax.scatter(view.x[nodes], view.y[nodes], s=40, facecolors="none", edgecolors="k", lw=1.2, zorder=4,
                    label=f"paper: kept nodes ({best.n_nodes} of K={best.k}, iteration {best.iteration})")
+
+
+def _other_finals(ax: Axes, view: ChannelView, analysis: Analysis, prefix: str) -> None:
+    """Each other method's final estimate, a lighter marker."""
     for method, its in view.estimates.items():
         if method == analysis.primary:
             continue
         x, y = view.local(its[-1].lat, its[-1].lon)
         ax.plot(x, y, "o", color=_colour(method), ms=7, alpha=0.5, mec="white", mew=1, zorder=5,
                 label=_estimate_label(view, method, its[-1]), gid=f"{prefix}-estimate-{method}")
+
+
+def _primary(ax: Axes, view: ChannelView, analysis: Analysis, parts: MapParts, prefix: str) -> None:
+    """The primary method: its 95% region, its estimate per iteration (a faint path), its final estimate and, when
+    that is ambiguous, the mirror candidate."""
     primary = view.estimates.get(analysis.primary)
-    if primary:
-        colour = _colour(analysis.primary)
-        for i, (rx, ry) in enumerate(parts.regions.get(analysis.primary, [])):
-            kind = parts.region_kind[analysis.primary]
-            ax.add_patch(Polygon(np.column_stack([rx, ry]), closed=True, facecolor=colour, alpha=0.22,
-                                 edgecolor=colour, lw=1.8, zorder=6,
-                                 label=f"{analysis.primary} 95% region ({kind})" if i == 0 else None,
-                                 gid=f"{prefix}-region95-{analysis.primary}" + ("-mirror" if i else "")))
-        pts = np.array([view.local(e.lat, e.lon) for e in primary])
-        ax.plot(pts[:, 0], pts[:, 1], "-", color=colour, alpha=0.4, lw=1, zorder=6)
-        final = primary[-1]
-        ax.plot(pts[-1, 0], pts[-1, 1], "o", color=colour, ms=11, mec="k", mew=1.5, zorder=8,
-                label=_estimate_label(view, analysis.primary, final), gid=f"{prefix}-estimate-{analysis.primary}")
-        if final.ambiguous and final.mirror_lat is not None and final.mirror_lon is not None:
-            mx, my = view.local(final.mirror_lat, final.mirror_lon)
-            ax.plot(mx, my, "o", mfc="none", mec=colour, ms=11, mew=2, zorder=8,
-                    label=f"{analysis.primary}: mirror candidate (ambiguous)")
-    if parts.guidance is not None:
-        _guidance(ax, view, parts.guidance)
-    if view.truth is not None:
-        tx, ty = view.local(view.truth.lat, view.truth.lon)
-        ax.plot(tx, ty, "*", color="gold", ms=18, mec="k", zorder=9, label="truth")
+    if not primary:
+        return
+    colour = _colour(analysis.primary)
+    for i, (rx, ry) in enumerate(parts.regions.get(analysis.primary, [])):
+        kind = parts.region_kind[analysis.primary]
+        ax.add_patch(Polygon(np.column_stack([rx, ry]), closed=True, facecolor=colour, alpha=0.22,
+                             edgecolor=colour, lw=1.8, zorder=6,
+                             label=f"{analysis.primary} 95% region ({kind})" if i == 0 else None,
+                             gid=f"{prefix}-region95-{analysis.primary}" + ("-mirror" if i else "")))
+    pts = np.array([view.local(e.lat, e.lon) for e in primary])
+    ax.plot(pts[:, 0], pts[:, 1], "-", color=colour, alpha=0.4, lw=1, zorder=6)
+    final = primary[-1]
+    ax.plot(pts[-1, 0], pts[-1, 1], "o", color=colour, ms=11, mec="k", mew=1.5, zorder=8,
+            label=_estimate_label(view, analysis.primary, final), gid=f"{prefix}-estimate-{analysis.primary}")
+    if final.ambiguous and final.mirror_lat is not None and final.mirror_lon is not None:
+        mx, my = view.local(final.mirror_lat, final.mirror_lon)
+        ax.plot(mx, my, "o", mfc="none", mec=colour, ms=11, mew=2, zorder=8,
+                label=f"{analysis.primary}: mirror candidate (ambiguous)")
+
+
+def _frame(ax: Axes, view: ChannelView, parts: MapParts) -> None:
+    """The map's extent, axis labels, title, legend (under the map), scale bar and north arrow."""
     ax.set_xlim(*parts.xlim)
     ax.set_ylim(*parts.ylim)
     ax.set_aspect("equal", adjustable="box")
