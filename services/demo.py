@@ -182,30 +182,10 @@ def run_pipeline(args: argparse.Namespace) -> DemoResult:
     collector = EstimateCollector()
     try:
         bus.session.declare_subscriber(keys.estimate_all(), collector.on_sample)
-        recorder = bus.start("recorder", "rssiloc", "recorder", "--out", str(mcap_path))
-        beacon_arg = f"{beacon['channel']},{beacon['lat']},{beacon['lon']},{beacon.get('height_m', 0.0)}"
-        for site, methods in SITES:
-            bus.start(f"estimator-{site}", "rssiloc", "estimator", "--site", site, "--method", ",".join(methods),
-                      "--every", str(EVERY), "--beacon", beacon_arg, "--instance", site)
-        bus.start("ingest", "rssiloc", "ingest", "--mavlink", f"udpin:127.0.0.1:{udp_port}")
-        bus.wait_alive("recorder", proc=recorder)
-        bus.wait_alive("estimator", count=len(SITES))
-        bus.wait_alive("ingest")
-        if getattr(args, "view_port", 0):
-            bus.wait_alive("view", proc=bus.start("view", "rssiloc", "view", "--port", str(args.view_port)))
-            print(f"live view: in a browser, http://127.0.0.1:{args.view_port}/ ; in Foxglove or Lichtblick, Open "
-                  f"connection -> Foxglove WebSocket -> ws://127.0.0.1:{args.view_port} (layout: "
-                  f"deploy/foxglove-layout.json)", flush=True)
+        start_services(bus, args, mcap_path, beacon, udp_port)
         log.info("all services ready after %.1f s; flying %s at %gx", time.monotonic() - t_start,
                  args.scenario, args.speed)
-        sim = bus.start("simulator", "rssiloc", "simulate", *sim_common, "--speed", str(args.speed),
-                        "--mavlink", f"udpout:127.0.0.1:{udp_port}")
-        try:
-            code = sim.wait(max(1.0, deadline - time.monotonic()))
-        except subprocess.TimeoutExpired:
-            raise RuntimeError("timed out while flying") from None
-        if code != 0:
-            raise RuntimeError(f"simulator failed:\n{sim.log()}")
+        fly(bus, args, sim_common, udp_port, deadline)
         expected = {(site, ch, m): (expected_readings[ch] // EVERY) * EVERY
                     for site, methods in SITES for m in methods for ch in targets if expected_readings[ch] >= EVERY}
         complete = collector.wait_for(expected, min(deadline, time.monotonic() + 30.0))
@@ -215,6 +195,45 @@ def run_pipeline(args: argparse.Namespace) -> DemoResult:
     finally:
         bus.close()
 
+    rows = result_rows(collector, targets)
+    counts = mcap_summary(mcap_path) if mcap_path.exists() else Counter()
+    return DemoResult(rows, mcap_path, counts, truth, sum(expected_readings[c] for c in targets),
+                      time.monotonic() - t_start, complete)
+
+
+def start_services(bus: LocalBus, args: argparse.Namespace, mcap_path: Path, beacon: dict[str, Any],
+                   udp_port: int) -> None:
+    """The recorder, an estimator per site and ingest (and, with --view-port, the view), each waited for alive."""
+    recorder = bus.start("recorder", "rssiloc", "recorder", "--out", str(mcap_path))
+    beacon_arg = f"{beacon['channel']},{beacon['lat']},{beacon['lon']},{beacon.get('height_m', 0.0)}"
+    for site, methods in SITES:
+        bus.start(f"estimator-{site}", "rssiloc", "estimator", "--site", site, "--method", ",".join(methods),
+                  "--every", str(EVERY), "--beacon", beacon_arg, "--instance", site)
+    bus.start("ingest", "rssiloc", "ingest", "--mavlink", f"udpin:127.0.0.1:{udp_port}")
+    bus.wait_alive("recorder", proc=recorder)
+    bus.wait_alive("estimator", count=len(SITES))
+    bus.wait_alive("ingest")
+    if getattr(args, "view_port", 0):
+        bus.wait_alive("view", proc=bus.start("view", "rssiloc", "view", "--port", str(args.view_port)))
+        print(f"live view: in a browser, http://127.0.0.1:{args.view_port}/ ; in Foxglove or Lichtblick, Open "
+              f"connection -> Foxglove WebSocket -> ws://127.0.0.1:{args.view_port} (layout: "
+              f"deploy/foxglove-layout.json)", flush=True)
+
+
+def fly(bus: LocalBus, args: argparse.Namespace, sim_common: list[str], udp_port: int, deadline: float) -> None:
+    """The simulator's flight, its MAVLink to ingest, until it ends (by `deadline`, time.monotonic() s)."""
+    sim = bus.start("simulator", "rssiloc", "simulate", *sim_common, "--speed", str(args.speed),
+                    "--mavlink", f"udpout:127.0.0.1:{udp_port}")
+    try:
+        code = sim.wait(max(1.0, deadline - time.monotonic()))
+    except subprocess.TimeoutExpired:
+        raise RuntimeError("timed out while flying") from None
+    if code != 0:
+        raise RuntimeError(f"simulator failed:\n{sim.log()}")
+
+
+def result_rows(collector: EstimateCollector, targets: dict[int, dict[str, Any]]) -> list[dict[str, Any]]:
+    """A row per latest (site, channel, method) estimate of a simulated target, with its error to the truth (m)."""
     rows = []
     for (site, ch, _method), est in sorted(collector.latest.items()):
         tx = targets.get(ch)
@@ -224,9 +243,7 @@ def run_pipeline(args: argparse.Namespace) -> DemoResult:
         rows.append({"site": site, "method": est.method, "channel": ch, "lat": est.lat, "lon": est.lon,
                      "error_m": err, "radius95_m": est.radius95_m, "n_samples": est.n_samples,
                      "iteration": est.iteration})
-    counts = mcap_summary(mcap_path) if mcap_path.exists() else Counter()
-    return DemoResult(rows, mcap_path, counts, truth, sum(expected_readings[c] for c in targets),
-                      time.monotonic() - t_start, complete)
+    return rows
 
 
 def main(argv: Sequence[str] | None = None) -> int:
