@@ -27,6 +27,7 @@ demo: setup
 lint: setup
 	$(VENV)/bin/ruff check --no-cache rssiloc schemas services tests bench scripts setup.py
 	$(VENV)/bin/mypy
+	$(PY) scripts/check_walls.py
 
 typecheck: lint
 
