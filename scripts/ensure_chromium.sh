@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The browser tests (tests/integration/test_report16_report.py: `rssiloc report`'s page; test_view_page.py:
+# The browser tests (tests/integration/test_report_page.py: `rssiloc report`'s page; test_view_page.py:
 # `rssiloc view`'s live map) render in headless Chromium (tests/support/chromium.py). Install Debian's chromium when no Chromium is on PATH and we are root (CI: a clean Debian/Ubuntu
 # machine); otherwise say what is missing and let the test fail loudly rather than skip. RSSILOC_CHROMIUM names
 # another binary.

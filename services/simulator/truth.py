@@ -1,7 +1,7 @@
 """The ground truth of a simulated flight, typed from `simulate()` to the `--truth` file and the bus.
 
 `SimulationTruth.as_dict()` is the `--truth` JSON (`json.dumps(..., indent=1)`: benches, tests and `rssiloc report`
-read it, so its keys, order and values are a format, pinned by tests/unit/test_shape_simulator_pinned.py);
+read it, so its keys, order and values are a format, pinned by tests/unit/test_simulator_pinned.py);
 `SimulationTruth.message(vehicle)` is the SimTruth message of `rssiloc/{vehicle}/truth`.
 """
 

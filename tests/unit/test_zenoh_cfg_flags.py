@@ -10,7 +10,7 @@ import pytest
 
 from rssiloc.services.runtime import router
 from rssiloc.services.runtime.zenoh_flags import build_config, config_from_args
-from tests.unit.test_trust_defaults_zenoh_flags import SERVICES, get
+from tests.unit.test_zenoh_flags_defaults import SERVICES, get
 
 
 @pytest.mark.timeout(30)

@@ -1,4 +1,4 @@
-"""Issue 12, offline input: one bad row never refuses a file, a method that cannot run says why, flags are finite,
+"""Offline input: one bad row never refuses a file, a method that cannot run says why, flags are finite,
 the exit status says whether an estimate was made, and the bulk offline path equals the live one."""
 
 from __future__ import annotations

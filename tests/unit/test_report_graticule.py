@@ -1,4 +1,4 @@
-"""The report map's latitude/longitude labels (issue 16 item 4): each graticule line is where its label says, checked
+"""The report map's latitude/longitude labels: each graticule line is where its label says, checked
 against a known point, at mid and high latitude and across the antimeridian."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Issue 12, ingest: flags are checked before any session opens or file is touched (exit 2, one line), and the
+"""Ingest: flags are checked before any session opens or file is touched (exit 2, one line), and the
 MAVLink listener defaults to loopback."""
 
 from __future__ import annotations

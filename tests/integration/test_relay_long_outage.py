@@ -1,4 +1,4 @@
-"""The thin link past 30 seconds (issue 17): a 10-minute outage and a GCS relay restart lose nothing, one copy
+"""The thin link past 30 seconds: a 10-minute outage and a GCS relay restart lose nothing, one copy
 crosses the radio, live data first.
 
 Two routers on loopback with the relay deployment's configs (deploy/relay/: raw sample keys denied on the radio),

@@ -1,4 +1,4 @@
-"""Issue 12 item 6: status counters are per vehicle where they claim to be. An estimator following one vehicle
+"""Status counters are per vehicle where they claim to be. An estimator following one vehicle
 publishes its status under that vehicle, counting that vehicle's inputs only, while another vehicle (and one
 impersonating it in the payload) talks on the same bus."""
 

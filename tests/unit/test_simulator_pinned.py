@@ -1,6 +1,6 @@
 """The simulator's refactors change no number: seeded flights match what they were before `fly()` was split into
 guidance functions, the per-step record replaced the numbered columns and the MAVLink took the dialect's enum
-constants (issue 13 item 6). Compared within tolerances (tests/support/pinned.py), not by exact hashes, which differ
+constants. Compared within tolerances (tests/support/pinned.py), not by exact hashes, which differ
 across CPUs. A change of the physics must re-pin on purpose (RSSILOC_REPIN=1), saying why."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Safe network defaults (issue 12, item 8): without flags nothing listens beyond loopback and nothing scouts;
+"""Safe network defaults: without flags nothing listens beyond loopback and nothing scouts;
 with --config the file's mode/listen/scouting win unless a flag is given explicitly."""
 
 from __future__ import annotations

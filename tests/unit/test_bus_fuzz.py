@@ -1,4 +1,4 @@
-"""Fuzz of every bus decoder (issue 12, Tests): for each message class of schemas.messages.MESSAGES, decode() of
+"""Fuzz of every bus decoder: for each message class of schemas.messages.MESSAGES, decode() of
 random JSON values, random bytes and mutations of valid encoded messages raises MessageError and nothing else, and a
 valid message round-trips; Bus's subscriber callback (Bus._decoder) never raises and either delivers a valid
 message on a key that agrees with it or counts exactly one rejection.
@@ -79,7 +79,7 @@ def _value(t: mi.Type) -> st.SearchStrategy[Any]:
     elif isinstance(inner, mi.DictType):
         base = st.dictionaries(st.text(max_size=30), _value(inner.value_type), max_size=8)
     else:
-        raise TypeError(f"no strategy for {inner!r}: extend tests/unit/test_trust_bus_fuzz.py")
+        raise TypeError(f"no strategy for {inner!r}: extend tests/unit/test_bus_fuzz.py")
     return st.one_of(st.none(), base) if nullable else base
 
 

@@ -1,4 +1,4 @@
-"""Issue 12, ingest as a process over real UDP: hostile frames never stop it nor poison what follows, and with a
+"""Ingest as a process over real UDP: hostile frames never stop it nor poison what follows, and with a
 signing key a forged unsigned position or clock cannot move or drop signed scans."""
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from rssiloc.schemas.messages import RssiSample, ServiceStatus
 from rssiloc.schemas.validation import decode
 from rssiloc.services.runtime import mavlink_dialect
 from tests.harness import LocalBus, free_port, wait_on
-from tests.unit.test_trust_ingest_signing import KEY, flight, off_track_m
+from tests.unit.test_ingest_signing_required import KEY, flight, off_track_m
 
 MOD = mavlink_dialect.load()
 NO = 32767

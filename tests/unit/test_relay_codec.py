@@ -1,4 +1,4 @@
-"""The radio encoding (services/relay/codec.py, issue 17 item 3): lossless for what ingest decodes from MAVLink,
+"""The radio encoding (services/relay/codec.py): lossless for what ingest decodes from MAVLink,
 within the stated resolution otherwise, smaller per sample than RSSI_SCAN + ATTITUDE, and its decoder raises only
 RadioError on any input (hypothesis)."""
 

@@ -1,4 +1,4 @@
-"""A real recorder process against hostile bytes on the bus (issue 12's rows): it records what follows, the file reads
+"""A real recorder process against hostile bytes on the bus: it records what follows, the file reads
 to its end; an existing --out is never touched; a damaged recording replays what is intact and says `recover`."""
 
 from __future__ import annotations

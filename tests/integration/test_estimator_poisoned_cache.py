@@ -1,4 +1,4 @@
-"""Issue 12: poison already in a publisher's cache cannot crash-loop a restarted consumer.
+"""Poison already in a publisher's cache cannot crash-loop a restarted consumer.
 
 The test's own session plays ingest: zenoh.ext AdvancedPublishers (cache) on rssiloc/v1/rssi/{0,1,2} and
 rssiloc/v1/calibration/3 hold hostile payloads (lat 90, t_ns 2^63 and 2^64, nested JSON, NaN, a payload whose

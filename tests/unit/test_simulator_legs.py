@@ -1,4 +1,4 @@
-"""The simulator's inner shape (issue 13 item 6): one guidance function per leg type (a new leg is one more), a
+"""The simulator's inner shape: one guidance function per leg type (a new leg is one more), a
 per-step record with named fields, the dialect's enum constants in the MAVLink, the truth typed to file and bus."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""The report's reading of guidance (issue 15) and calibrations (issue 16 item 4): duplicates by value are one row,
+"""The report's reading of guidance and calibrations: duplicates by value are one row,
 each command is paired with the autopilot's answer to it."""
 
 from __future__ import annotations

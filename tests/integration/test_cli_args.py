@@ -1,4 +1,4 @@
-"""Issue 12 item 9: every command's flags are checked before any session opens or file is touched (exit 2, one line,
+"""Every command's flags are checked before any session opens or file is touched (exit 2, one line,
 no traceback); every subcommand answers --help."""
 
 from __future__ import annotations

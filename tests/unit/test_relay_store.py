@@ -1,6 +1,6 @@
-"""The relay's persistent batch store and catch-up bookkeeping (services/relay/store.py, catchup.py; issue 17
-items 2 and 4): whatever was completely written survives a restart, a torn tail is cut, the bound is the only loss,
-and gaps are fetched oldest first in paced chunks."""
+"""The relay's persistent batch store and catch-up bookkeeping (services/relay/store.py, catchup.py): whatever was
+completely written survives a restart, a torn tail is cut, the bound is the only loss, and gaps are fetched oldest
+first in paced chunks."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Issue 12, offline input fuzzed (hypothesis): whatever lines a CSV holds, the loader never raises, every line is
+"""Offline input fuzzed (hypothesis): whatever lines a CSV holds, the loader never raises, every line is
 either a reading or a counted rejection, and every valid row among them is kept, in order."""
 
 from __future__ import annotations

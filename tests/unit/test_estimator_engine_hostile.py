@@ -1,4 +1,4 @@
-"""Issue 12, the estimator's part: no input kills it (poles, times at the schema's edge, hostile values), per-id state
+"""The estimator's engine: no input kills it (poles, times at the schema's edge, hostile values), per-id state
 is bounded, and a straight-line flight is reported as ambiguous instead of one confident (possibly mirrored) point."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""The report's basemap (issue 16 item 4): a tiny generated .mbtiles (TMS rows flipped) and a URL template fetched
+"""The report's basemap: a tiny generated .mbtiles (TMS rows flipped) and a URL template fetched
 from a local HTTP server (never the internet): the warped basemap shows, at a known point, the tile that holds it;
 fetches say who they are and are cached; a source that fails is never required."""
 

@@ -1,4 +1,4 @@
-"""Issue 12, ingest: the time rule (wild times rejected, real jumps adopted), poles, bounded per-system state,
+"""Ingest: the time rule (wild times rejected, real jumps adopted), poles, bounded per-system state,
 per-vehicle counters, and no message that raises."""
 
 from __future__ import annotations

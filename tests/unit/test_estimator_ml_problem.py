@@ -1,4 +1,4 @@
-"""ml's shape (issue 13 item 6): a subpackage with one concept per module behind the old import, a Problem that is a
+"""ml's modules: a subpackage with one concept per module behind the old import, a Problem that is a
 pure value (no fit changes it or leaks into the next), the attitude's pattern prior explicit, limits as arguments."""
 
 from __future__ import annotations

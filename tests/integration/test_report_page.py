@@ -1,4 +1,4 @@
-"""`rssiloc report` as a person sees it (issue 16 item 4, issue 15's report piece): on a recording with samples, the
+"""`rssiloc report` as a person sees it: on a recording with samples, the
 same calibration recorded twice, the truth and the planner's plans, commands and acks, the page draws ml (the
 default method) with its 95% region, the other methods lighter, latitude/longitude labels, each calibration once,
 the planned path and every command marked by its answer, a basemap from a tiny .mbtiles or from a tile server on
@@ -30,7 +30,7 @@ from rssiloc.services.runtime.geo import offset_deg
 from rssiloc.services.simulator.api import simulate
 from tests.harness import REPO, child_env
 from tests.support.chromium import DevTools, screenshot
-from tests.unit.test_report16_tiles import make_mbtiles, png_tile
+from tests.unit.test_report_tiles import make_mbtiles, png_tile
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(180)]
 VEHICLE = "v1"

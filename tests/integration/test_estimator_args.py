@@ -1,4 +1,4 @@
-"""Issue 12 item 9, the estimator's commands: a bad flag exits 2 with one line before any network work (no router
+"""The estimator's commands: a bad flag exits 2 with one line before any network work (no router
 exists here at all: a command that opened a session first would hang or fail otherwise)."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Issue 12, ingest signing: with a key, unsigned or badly signed GLOBAL_POSITION_INT, ATTITUDE and SYSTEM_TIME
+"""Ingest signing: with a key, unsigned or badly signed GLOBAL_POSITION_INT, ATTITUDE and SYSTEM_TIME
 are rejected as RSSI_SCAN is, so a forged position or clock cannot move a signed scan (real MAVLink 2 signed
 bytes through the reader and the decoder)."""
 

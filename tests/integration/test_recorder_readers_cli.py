@@ -1,4 +1,4 @@
-"""Commands as a user runs them (issue 12's rows): bad recorder flags exit 2 before any file or network work; recover
+"""Commands as a user runs them: bad recorder flags exit 2 before any file or network work; recover
 never writes onto its input or an existing file and refuses what is not a recording; estimate / report / replay on a
 file that is not a whole recording print one line naming the file and `rssiloc recover`, exit non-zero, no traceback.
 """

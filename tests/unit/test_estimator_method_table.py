@@ -1,4 +1,4 @@
-"""The engine's method table (issue 13 item 6): one table, one result type, svd computed once per iteration and
+"""The engine's method table: one table, one result type, svd computed once per iteration and
 reused as ml's start; and the engine's estimates unchanged by the refactor (digests computed before it)."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""The report's 95% region (issue 16 item 4): the estimate's covariance ellipse, the mirror pair when ambiguous, the
+"""The report's 95% region: the estimate's covariance ellipse, the mirror pair when ambiguous, the
 circle when only radius95_m is known; as GeoJSON, RFC 7946 polygons (right-hand rule) rounded to 1e-7 deg, cut at the
 antimeridian. The shape is runtime.foxglove_region's (the live map's), read through the report's region95."""
 

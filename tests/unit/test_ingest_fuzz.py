@@ -1,4 +1,4 @@
-"""Issue 12, ingest's frame path under fuzzing (hypothesis): framing + reader + decoder never raise on random bytes
+"""Ingest's frame path under fuzzing (hypothesis): framing + reader + decoder never raise on random bytes
 or on random mutations of valid frame streams (bit flips, truncations, insertions, splices of partial frames), and
 every valid frame that was not corrupted still comes out as its samples, on the datagram and the stream path."""
 
