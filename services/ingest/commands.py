@@ -1,35 +1,6 @@
 """Which guidance commands ingest sends, which it refuses, and how each one ends (no I/O, no threads, no clock of its
-own: the caller passes the monotonic time `now` and each vehicle's source clock).
-
-A GuidanceCommand is sent to the vehicle's autopilot only when all of these hold, else it is refused with the ack
-`not-sent` (counted `commands_refused` and `commands_refused_<reason>`):
-- `no_autopilot`: an autopilot HEARTBEAT (component 1) of the vehicle has been heard;
-- `autopilot_silent`: ... within the last SILENT_S (5 s, monotonic: ArduPilot and PX4 send 1 Hz, so five missed);
-- `not_guided`: the newest heartbeat says guided (autopilot.is_guided): PX4 would store a reposition sent outside
-  Hold and fly it on the pilot's next switch to Hold, so the planner's own check is not the only one;
-- `no_clock`, `stale`, `ahead`: the vehicle has a source time (its newest scan or fix), and the command's t_ns is
-  at most `max_age_s` (5 s) older than it and at most MAX_AHEAD_S (30 s, the ingest time guard's step) newer: the
-  planner stamps a command with the newest data it used, so an older one is a decision about where the aircraft
-  no longer is (5 s at 20 m/s is 100 m), or a replay;
-- `no_home`: for `reposition`, a fix has given home's altitude above mean sea level;
-- the envelope (gate.py, when the book has a gate): on receipt the numbers, the sequence and the rate
-  (`not_finite`, `replay`, `rate`), and before sending the altitude band, the airframe's speed and turn, the target,
-  the path from the newest fix and the loiter circle inside the fence (`altitude`, `speed`, `loiter`, `no_position`,
-  `position_stale`, `outside_fence`, `path`, `loiter_circle`);
-- `superseded`: a newer command for the same vehicle came while this one waited (below).
-At most one command per vehicle is outstanding: MISSION_ACK carries no sequence number, so a second command sent
-before the first is answered could not be told from it. A command that comes while one is outstanding waits (the
-newest only) and is checked again when the outstanding one ends.
-
-An outstanding command ends with the autopilot's answer from the autopilot's own ids, addressed to ingest's source
-ids (or broadcast): MISSION_ACK of mission type MISSION (`accepted` for MAV_MISSION_ACCEPTED, else `rejected`, the
-MAV_MISSION_RESULT in `code`), or COMMAND_ACK of MAV_CMD_DO_REPOSITION (MAV_RESULT_ACCEPTED or not;
-MAV_RESULT_IN_PROGRESS waits on) -- or with `timeout` when none came within `ack_timeout_s` (3 s) of monotonic
-time: the autopilot answers in real time whatever the source clock does, and a link that dies stops the source
-clock too, so a source-time timeout would never fire when it matters. A DO_CHANGE_SPEED's COMMAND_ACK is counted
-(`speed_acked`, `speed_rejected`) and told in the go-to's ack detail when it came first. Counters per vehicle:
-commands_received, commands_sent, commands_acked, commands_rejected, commands_timeout, commands_refused.
-An ack's t_ns is the vehicle's newest source time (the command's own t_ns when ingest has none).
+own: the caller passes the monotonic time `now` and each vehicle's source clock). The rules, reason by reason, are
+docs/ARCHITECTURE.md's "Ingest's command gate".
 """
 
 from __future__ import annotations

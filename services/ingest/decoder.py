@@ -1,39 +1,7 @@
 """Decoded MAVLink messages -> the RssiSample and VehiclePosition messages to publish (no I/O, no Zenoh).
 
-- RSSI_SCAN with a position: one RssiSample per channel with a reading (rssi != INT16_MAX), t_ns = time_usec x 1000,
-  lat/lon = degE7 / 1e7, altitudes = mm / 1000, rssi_dbm = cdBm / 100.
-- RSSI_SCAN with lat = lon = INT32_MAX (the onboard sensor has no position): the position is interpolated at
-  time_usec between the two accepted GLOBAL_POSITION_INT fixes that bracket it (rejected as `interp_gap` when they
-  are more than 2 s apart). A scan newer than the newest fix waits for the next fix; it is rejected as
-  `no_position` if no fix has come once the scans are PENDING_HORIZON_S ahead of it, or at the end of the input.
-- GLOBAL_POSITION_INT: boot time is mapped to UNIX time by the newest SYSTEM_TIME of the same system (see `clock`).
-  Fixes that arrive before the first SYSTEM_TIME with a set UNIX time are validated, held (at most
-  MAX_PENDING_FIXES) and mapped once that SYSTEM_TIME comes; if it never comes they are rejected as `no_time_sync`.
-  Every accepted fix enters the interpolation track; VehiclePosition is published at most `position_rate_hz` per
-  vehicle (in source time, so a file conversion is deterministic).
-- ATTITUDE: mapped to UNIX time like a fix and kept per vehicle (attitudes.py); each RssiSample carries the attitude
-  at its time (degrees, rounded to 0.1) when one is known within a fraction of a second, else null. An ATTITUDE that
-  is not finite or out of range is rejected as `bad_attitude`; one before the clock is known is counted
-  (`attitudes_unsynced`) and dropped: it only refines the antenna model, it never holds a sample back.
-- Vehicles: each MAVLink system id is vehicle "v{sysid}", unless a fixed vehicle id is given; then the first system
-  that sends RSSI_SCAN or GLOBAL_POSITION_INT is that vehicle and others are rejected as `other_system`.
-  SYSTEM_TIME is kept per system, so a ground station's SYSTEM_TIME never sets the vehicle's clock. At most
-  MAX_SYSTEMS systems (vehicles, and clocks) are tracked; the least recently heard beyond that is forgotten
-  (`evicted_systems`).
-- Time: scan and fix times follow `validate.TimeGuard` (wild times rejected, a confirmed jump starts a new timeline:
-  `time_jumps`; the scans still waiting for a fix and, for fixes, the interpolation track of the old timeline are
-  dropped), SYSTEM_TIME follows `clock.BootClock` (one wild SYSTEM_TIME never moves the offset:
-  `rejected_system_time_jump`; a confirmed one does: `clock_jumps`).
-- HEARTBEAT from a system's autopilot (`autopilot.is_autopilot`: component 1, not a GCS, not
-  MAV_AUTOPILOT_INVALID) -> one AutopilotState on rssiloc/{vehicle}/autopilot per heartbeat (`heartbeats`), stamped
-  with the vehicle's newest accepted source time (scan or fix): HEARTBEAT carries no time of its own, and the source
-  clock is the only clock of a published message. Before the vehicle has any source time the heartbeat is counted
-  (`heartbeats_unsynced`) and not published. A mode change is counted (`mode_changes`) and logged. The autopilot's
-  ids are kept per vehicle (`autopilot_of`): commands go to them. Other components' heartbeats are counted
-  (`heartbeats_other`) and do not make a vehicle.
-- Counters: everything the decoder counts goes to `counters` (the totals, logged) and to the vehicle it belongs to
-  (`vehicle_counters(vid)`); what belongs to no vehicle (another system, a clock of a system that is no vehicle)
-  is in `shared`. No input raises: `on_message` turns any exception into `rejected_internal_error`.
+`Decoder.on_message` per message; what each message becomes, and every counter, is docs/ARCHITECTURE.md's
+"Ingest's decoder, message by message".
 """
 
 from __future__ import annotations

@@ -1,32 +1,6 @@
 """The command gate: ingest's own check of every GuidanceCommand against the flight envelope, whatever the planner
-says (no I/O, no clock of its own: the caller passes the vehicle's source time and its newest fix).
-
-Ingest is the last process before the autopilot, so it enforces the envelope itself with the same fence and airframe
-tables the planner plans within (runtime.fence, runtime.airframes): the planner's commands pass it (the same fence,
-checked twice, the margins left to the planner), a stray or hostile publisher's do not. Two steps, each returning
-None or the Refusal (a counter suffix and one line):
-
-`admit(cmd, now_ns)`, on receipt, in this order:
-- `unsigned`, `bad_auth` (with a command key): the command's HMAC-SHA256 tag verifies under the key the planner
-  signs with (runtime.command_auth): only the planner may command;
-- `not_finite`: every number finite and within float32 (MAVLink's floats: 1e39 would overflow the packing);
-- `replay`: the sequence number strictly above the last admitted one of the same (vehicle, source) -- `source` is
-  the planner instance that sent it (None: one anonymous source); at most MAX_SOURCES are remembered, the least
-  recently heard forgotten first (a forgotten source's replay is still older than ingest's max age: refused `stale`);
-- `rate`: a token bucket per vehicle in the vehicle's SOURCE time (`rate_hz` commands per second, `burst` at once):
-  a replay at 10x, and a flood on the bus, is limited by how fast the aircraft's own clock runs.
-
-`check(cmd, here, fixed_wing)`, just before the frames go out (a command that waited is checked on the newest fix):
-- `altitude`: rel_alt_m inside [alt_min_m, alt_max_m] above home;
-- `speed`: speed_mps (when given) inside the airframe's [min_speed_mps, max_speed_mps];
-- `loiter`: a fixed wing's loiter radius (its own, else the airframe's) no tighter than its turn;
-- `no_position`, `position_stale`: a fix of the vehicle, at most `max_fix_age_s` older than its source clock;
-- `outside_fence`: the target inside the fence and outside every no-go zone;
-- `path`: the straight path from the newest fix to the target inside the fence, touching no boundary (the
-  aircraft's leg may start inside the planner's margin: it may be flying along the edge);
-- `loiter_circle`: the whole loiter circle inside the fence.
-The airframe is `envelope.airframe`, else the autopilot's MAV_TYPE chooses: a fixed wing (or a VTOL ArduPlane
-flies) FIXED_WING, anything else MULTIROTOR.
+says (no I/O, no clock of its own: the caller passes the vehicle's source time and its newest fix). Its checks, in
+order, are docs/ARCHITECTURE.md's "Ingest's command gate".
 """
 
 from __future__ import annotations

@@ -1,36 +1,8 @@
 """The planner's method: fly where the next readings tell most about the unfound transmitters' positions.
 
-`choose(state, now_ns) -> Decision` (the types: search_state.py), pure: no Zenoh, no MAVLink, no clock (`now_ns`
-and `state.time_left_s` are source time), no memory between calls (the readings in the state are the memory: a
-replay or a restarted planner decides alike).
-
-Method (D-optimal, per second of flight). Candidates are guided points: a ring lattice about each hypothesis (below)
-at 0.35-2.8 of the channel's 95% radius (clamped to 40-400 m) and the hypothesis itself, a 7 x 7 lattice over the
-fence's box, and short moves about the aircraft. Each candidate's readings over the next horizon (30 s multirotor,
-60 s fixed-wing, at most the time left) are predicted under the airframe's limits (candidates.py: a multirotor flies
-straight and hovers, a fixed-wing turns no tighter than its minimum radius and loiters about the point). Per unfound
-channel the expected posterior after them is ml's linearised model (runtime.information: P0, n and the elevation
-pattern's tilt marginalised, the shadowing AR(1)-correlated along the path over the estimate's shadowing_corr_m,
-else CORR_M), each reading weighted by the share of it that is new (1 - rho^2 against the nearest reading already
-taken): readings where the aircraft has been or hovers share that place's shadowing and add nothing, so no hover or
-creep is planned for information an honest estimator would not gain (the hover trap). The expected log det gain is
-averaged over hypotheses: ml's estimate (and its +-1 sd sigma points while its 95% radius is over twice the found
-radius), its mirror when ambiguous, and the places of a tempered grid posterior of the channel's own samples
-(posterior.py) away from the estimate, which get OTHERS_WEIGHT of it: ml on this model can sit confidently in a
-wrong basin (NLOS, antenna nulls), and a plan about it alone confirms it. A channel's gain is capped at what takes
-its 95% radius to FOUND_MARGIN x the found radius (past found, information is worth nothing and the plan moves to
-the next channel). Score = summed gain / (flying time + OVERHEAD_S); a candidate along the current velocity gets up
-to KEEP_BONUS more (no dithering without a memory). A candidate whose straight leg (multirotor) or turn-limited
-track and whole loiter circle (fixed-wing) leaves the fence is dropped before scoring, as the safety gate would
-refuse it. Until a channel's estimate has MIN_SEARCH_SAMPLES samples the aircraft chases a carrot
-EXPLORE_LOOKAHEAD_M ahead on a loop at EXPLORE_FRACTION of the fence's box: readings at a spread of ranges from
-every side, which ml's self-calibration of P0 and n needs. The channels the planner has found (state.found) are
-left; one whose estimate qualifies (is_found) but is not yet confirmed by the planner is still searched (its gain is
-capped near nothing, so it yields to any unfound channel, and the aircraft flies on to new readings rather than
-hovering while the next estimate confirms it); with no channel left the decision has no waypoints (the service
-decides what "done" flies), unless the state asks to refine (--after-found refine): then the found channels are
-searched on, as if the found radius were REFINE_FRACTION of it (the time left buys a tighter fix, and flying on
-keeps the readings new where a hover would not).
+`choose(state, now_ns) -> Decision`, pure and stateless (source time only; the readings in the state are the
+memory, so a replay or a restarted planner decides alike). The method is docs/ARCHITECTURE.md's "The
+planner's information strategy".
 """
 
 from __future__ import annotations
