@@ -46,7 +46,7 @@ from rssiloc.services.runtime.foxglove_geojson import (
 from rssiloc.services.runtime.foxglove_map import MAX_TRACK_POINTS, MapTopics
 from rssiloc.services.runtime.foxglove_region import region_of
 from rssiloc.services.view.hub import ViewHub
-from tests.unit.test_bus_fuzz import json_values, message
+from tests.support.message_strategies import json_values, message
 
 FUZZ = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 FUZZ_EACH = settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])  # x 10 classes

@@ -29,7 +29,7 @@ from rssiloc.schemas import export
 from rssiloc.schemas.messages import BY_NAME, MESSAGES
 from rssiloc.schemas.validation import MessageError, decode, encode, jsonschema_of, msgspec_schema_of
 from rssiloc.services.runtime.foxglove_plot import REGION_STATS_SCHEMA
-from tests.unit.test_bus_fuzz import field_values, json_values, message
+from tests.support.message_strategies import field_values, json_values, message
 
 IDS = [cls.__name__ for cls in MESSAGES]
 CORPUS = settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])

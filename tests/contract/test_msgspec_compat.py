@@ -31,7 +31,7 @@ from rssiloc.schemas.messages import (
     TransmitterTruth,
 )
 from rssiloc.schemas.validation import MessageError, decode, encode
-from tests.unit.test_bus_fuzz import message as valid_message
+from tests.support.message_strategies import message as valid_message
 
 DATA = Path(__file__).resolve().parents[1] / "data"
 IDS = [c.__name__ for c in MESSAGES]

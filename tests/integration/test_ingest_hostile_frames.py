@@ -15,7 +15,7 @@ from rssiloc.schemas.messages import RssiSample, ServiceStatus
 from rssiloc.schemas.validation import decode
 from rssiloc.services.runtime import mavlink_dialect
 from tests.harness import LocalBus, free_port, wait_on
-from tests.unit.test_ingest_signing_required import KEY, flight, off_track_m
+from tests.support.signed_flight import KEY, flight, off_track_m
 
 MOD = mavlink_dialect.load()
 NO = 32767

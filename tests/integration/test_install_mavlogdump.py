@@ -16,7 +16,7 @@ import pymavlink
 import pytest
 
 from tests.harness import REPO
-from tests.integration.test_install_wheel import write_scan_tlog
+from tests.support.scan_tlog import write_scan_tlog
 
 
 def pymavlink_copy(dest: Path) -> Path:

@@ -30,7 +30,7 @@ from rssiloc.services.runtime.geo import offset_deg
 from rssiloc.services.simulator.api import simulate
 from tests.harness import REPO, child_env
 from tests.support.chromium import DevTools, screenshot
-from tests.unit.test_report_tiles import make_mbtiles, png_tile
+from tests.support.tiles import make_mbtiles, png_tile
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(180)]
 VEHICLE = "v1"

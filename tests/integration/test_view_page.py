@@ -27,8 +27,8 @@ from rssiloc.services.runtime.foxglove_geojson import CHI2_2_95, lonlat_offset
 from rssiloc.services.runtime.processes import Proc
 from tests.harness import LocalBus, Waiter, free_port, local_bus, wait_until
 from tests.support.foxglove_ws import FoxgloveClient, Received
+from tests.support.tiles import colour_of, make_mbtiles, png_tile
 from tests.support.view_page import assert_track_and_region, get, render
-from tests.unit.test_report_tiles import colour_of, make_mbtiles, png_tile
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(180)]
 T0 = 1_760_000_000_000_000_000

@@ -9,7 +9,7 @@ from types import SimpleNamespace
 import pytest
 
 from rssiloc.services.ingest.attitudes import Attitude, AttitudeTrack
-from tests.unit.test_ingest_decoder import NOPOS, T0_US, gpi, make, samples, scan, systime
+from tests.support.decoder_messages import NOPOS, T0_US, gpi, make, samples, scan, systime
 
 
 def att(boot_ms: int, roll: float = 0.3, pitch: float = -0.05, yaw: float = 1.0) -> SimpleNamespace:

@@ -6,22 +6,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from rssiloc.schemas.messages import Estimate
 from rssiloc.services.planner import coverage, strategies
-from rssiloc.services.planner.search_state import ChannelView, SampleTrack, SearchState
-from tests.unit.test_strategy_planner import FRAME, box_fence, estimate, local, position, state
+from rssiloc.services.planner.search_state import SearchState
+from tests.support.planner_state import box_fence, estimate, flown, local, position, state
 
 pytestmark = pytest.mark.timeout(60)
 
 
-def flown(st: SearchState, xy: np.ndarray, est: Estimate | None = None) -> SearchState:
-    """`st` with readings taken along the points xy (N, 2) m, 1 s apart, and the channel's estimate `est`."""
-    lat, lon = FRAME.to_geodetic(xy[:, 0], xy[:, 1])
-    n = len(xy)
-    track = SampleTrack(np.arange(n, dtype=np.int64) * 10**9, lat, lon, np.full(n, 140.0), np.full(n, 40.0),
-                        np.full(n, -60.0))
-    return SearchState(st.vehicle, st.position, {0: ChannelView(0, est, None, track)}, st.found, st.airframe,
-                       st.fence, st.alt_m, st.alt_min_m, st.alt_max_m, st.time_left_s, st.found_radius_m)
 
 
 def test_lanes_are_boustrophedon() -> None:

@@ -9,8 +9,7 @@ import pytest
 
 from rssiloc.services.planner import coverage, explore_first, strategies
 from rssiloc.services.planner import strategy as info
-from tests.unit.test_planner_coverage import flown
-from tests.unit.test_strategy_planner import estimate, position, state
+from tests.support.planner_state import estimate, flown, position, state
 
 pytestmark = pytest.mark.timeout(60)
 

@@ -6,8 +6,6 @@ from __future__ import annotations
 
 import hashlib
 import http.server
-import io
-import math
 import sqlite3
 import threading
 from collections.abc import Iterator
@@ -18,47 +16,22 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from PIL import Image
 
 from rssiloc.services.offline.report.basemap import choose_zoom, warp
 from rssiloc.services.runtime.geo import LocalFrame
 from rssiloc.services.runtime.tiles import USER_AGENT, MBTiles, UrlTiles, decode_tile, open_tiles
+from tests.support.tiles import colour_of, make_mbtiles, png_tile, xyz_tile
 
 pytestmark = pytest.mark.timeout(60)
 LAT, LON, ZOOM = 40.8075, 29.3643, 15
 
 
-def xyz_tile(lat: float, lon: float, z: int) -> tuple[int, int]:
-    """The slippy-map tile of a point (OpenStreetMap wiki's formula, written out independently of basemap.py)."""
-    n = 2**z
-    x = int((lon + 180.0) / 360.0 * n)
-    lat_r = math.radians(lat)
-    y = int((1.0 - math.log(math.tan(lat_r) + 1.0 / math.cos(lat_r)) / math.pi) / 2.0 * n)
-    return x, y
 
 
-def colour_of(x: int, y: int) -> tuple[int, int, int]:
-    return (x * 37) % 256, (y * 91) % 256, 200
 
 
-def png_tile(x: int, y: int) -> bytes:
-    buf = io.BytesIO()
-    Image.new("RGB", (256, 256), colour_of(x, y)).save(buf, format="PNG")
-    return buf.getvalue()
 
 
-def make_mbtiles(path: Path, lat: float, lon: float, z: int, radius: int = 3, fmt: str = "png") -> None:
-    """An MBTiles file with (2 radius + 1)^2 solid tiles about the point's tile at zoom z, rows in TMS order."""
-    cx, cy = xyz_tile(lat, lon, z)
-    with sqlite3.connect(path) as db:
-        db.execute("CREATE TABLE metadata (name TEXT, value TEXT)")
-        db.execute("CREATE TABLE tiles (zoom_level INTEGER, tile_column INTEGER, tile_row INTEGER, tile_data BLOB)")
-        db.executemany("INSERT INTO metadata VALUES (?, ?)", [("name", "test"), ("format", fmt),
-                                                              ("attribution", "test tiles")])
-        for x in range(cx - radius, cx + radius + 1):
-            for y in range(cy - radius, cy + radius + 1):
-                db.execute("INSERT INTO tiles VALUES (?, ?, ?, ?)", (z, x, 2**z - 1 - y, png_tile(x, y)))
-    db.close()
 
 
 def _pixel_at(bm_image: np.ndarray, extent: tuple[float, float, float, float], x: float, y: float) -> np.ndarray:

@@ -10,7 +10,7 @@ import pytest
 
 from rssiloc.services.runtime import router
 from rssiloc.services.runtime.zenoh_flags import build_config, config_from_args
-from tests.unit.test_zenoh_flags_defaults import SERVICES, get
+from tests.support.zenoh_configs import SERVICES, get
 
 
 @pytest.mark.timeout(30)

@@ -5,29 +5,13 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import json
 from pathlib import Path
-from typing import Any
 
 import pytest
 
 from rssiloc.services.runtime import router
 from rssiloc.services.runtime.zenoh_flags import add_zenoh_args, build_config, config_from_args
-
-# every command with zenoh flags, with the least it needs to parse
-SERVICES: dict[str, list[str]] = {
-    "rssiloc.services.runtime.router": [],
-    "rssiloc.services.ingest.__main__": [],
-    "rssiloc.services.simulator.__main__": [],
-    "rssiloc.services.estimator.__main__": ["--site", "gcs"],
-    "rssiloc.services.estimator.calibrate": ["--channel", "0", "--p0", "-55", "--d0", "100", "--n", "2.2"],
-    "rssiloc.services.recorder.__main__": ["--out", "x.mcap"],
-    "rssiloc.services.recorder.replay": ["x.mcap"],
-}
-
-
-def get(conf: object, key: str) -> Any:
-    return json.loads(conf.get_json(key))  # type: ignore[attr-defined]
+from tests.support.zenoh_configs import SERVICES, get
 
 
 def listen_for(conf: object, mode: str) -> list[str]:
