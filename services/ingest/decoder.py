@@ -7,7 +7,6 @@
 from __future__ import annotations
 
 import logging
-import math
 from collections import Counter, OrderedDict, deque
 from dataclasses import dataclass, field
 from typing import Any
@@ -15,10 +14,10 @@ from typing import Any
 from rssiloc.schemas import keys
 from rssiloc.schemas.messages import AutopilotState, RssiSample, VehiclePosition
 from rssiloc.services.ingest import autopilot
-from rssiloc.services.ingest.attitudes import Attitude, AttitudeTrack
-from rssiloc.services.ingest.attitudes import valid as valid_attitude
 from rssiloc.services.ingest.clock import BootClock, Update
 from rssiloc.services.ingest.validate import JumpGuard, TimeGuard, check_position, check_rssi, check_time
+from rssiloc.services.runtime.attitude_track import Attitude, AttitudeTrack, wire_degrees
+from rssiloc.services.runtime.attitude_track import valid as valid_attitude
 from rssiloc.services.runtime.counters import Counters
 from rssiloc.services.runtime.positions import MAX_GAP_S, Fix, Miss, PositionTrack
 
@@ -34,13 +33,6 @@ DEFAULT_POSITION_RATE_HZ = 5.0  # a map needs a few updates per second, not the 
 
 Output = tuple[str, RssiSample | VehiclePosition | AutopilotState]
 log = logging.getLogger("rssiloc.ingest.decoder")
-ATTITUDE_DECIMALS = 1  # degrees: far finer than an airframe's antenna pattern is known, and each sample crosses
-# the radio: full float precision would add ~40 bytes (+30%) to every RssiSample's JSON
-
-
-def _deg(rad: float) -> float:
-    return round(math.degrees(rad), ATTITUDE_DECIMALS)
-
 
 @dataclass(slots=True)
 class _Scan:
@@ -267,8 +259,7 @@ class Decoder:
     def _samples(self, v: _Vehicle, scan: _Scan, at: Fix) -> list[Output]:
         out: list[Output] = []
         att = v.attitudes.at(scan.t_ns)
-        roll, pitch, yaw = ((None, None, None) if att is None else
-                            (_deg(att.roll), _deg(att.pitch), _deg(att.yaw)))
+        roll, pitch, yaw = (None, None, None) if att is None else wire_degrees(att)
         for channel, dbm in scan.readings:
             out.append((keys.rssi(v.vid, channel),
                         RssiSample(scan.t_ns, v.vid, channel, at.lat, at.lon, at.alt_m, at.rel_alt_m, dbm,

@@ -21,7 +21,8 @@ from typing import Any
 
 from rssiloc.services.runtime import mavlink_dialect
 from rssiloc.services.runtime import mavlink_signing as signing
-from rssiloc.services.runtime.attitude_track import AttitudeTrack
+from rssiloc.services.runtime.attitude_track import Attitude, AttitudeTrack
+from rssiloc.services.runtime.attitude_track import valid as valid_attitude
 from rssiloc.services.runtime.counters import Counters
 from rssiloc.services.runtime.fix_track import Fix, FixTrack
 from rssiloc.services.runtime.mavlink_clock import SourceClock
@@ -33,6 +34,7 @@ INT16_MAX, INT32_MAX = 2**15 - 1, 2**31 - 1
 DEFAULT_SYSID = 1  # ArduPilot's and PX4's SYSID_THISMAV default, until the autopilot's HEARTBEAT says otherwise
 HEARTBEAT_S = 1.0  # MAVLink's heartbeat rate for a component
 READ_BURST = 500  # messages read per poll, so one busy link never starves the receiver
+NEW_TIMELINE_NS = 10 * 10**9  # an ATTITUDE this far behind the newest starts a new timeline
 
 
 @dataclass(frozen=True)
@@ -161,7 +163,13 @@ class MavlinkSide:
             self.counters.add("fixes")
         elif kind == "ATTITUDE" and self._is_autopilot(msg):
             t_ns = self.clock.boot_to_unix_ns(int(msg.time_boot_ms))
-            if t_ns is not None and self.attitudes.add(t_ns, msg.roll, msg.pitch, msg.yaw):
+            roll, pitch, yaw = float(msg.roll), float(msg.pitch), float(msg.yaw)
+            if t_ns is None or not valid_attitude(roll, pitch, yaw):
+                return
+            newest = self.attitudes.newest_ns
+            if newest is not None and t_ns < newest - NEW_TIMELINE_NS:  # a reboot or a clock set back: start afresh
+                self.attitudes = AttitudeTrack()
+            if self.attitudes.add(Attitude(t_ns, roll, pitch, yaw)):
                 self.counters.add("attitudes")
 
     # -- sending --------------------------------------------------------------------------------------------------

@@ -11,6 +11,7 @@ from collections import deque
 from rssiloc import __version__
 from rssiloc.schemas import keys
 from rssiloc.schemas.messages import T_NS_MAX, RssiSample, ServiceStatus
+from rssiloc.services.runtime.attitude_track import wire_degrees
 from rssiloc.services.runtime.bus import Bus
 from rssiloc.services.runtime.companion_link import MavlinkSide
 from rssiloc.services.runtime.fix_track import Fix, FixTrack, Miss
@@ -123,7 +124,7 @@ class Sensor:
             self.counters.reject("no_position", f"scan at {scan.t_ns} ns: no fix within {PENDING_S} s")
             return
         att = self.side.attitudes.at(scan.t_ns)  # for the estimator's antenna model, as ingest attaches it
-        roll, pitch, yaw = att if att is not None else (None, None, None)
+        roll, pitch, yaw = wire_degrees(att) if att is not None else (None, None, None)
         for channel, value in enumerate(scan.values):
             if value is None:
                 continue

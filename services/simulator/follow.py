@@ -98,7 +98,7 @@ class Follower:
                     self.next_ns = max(self.next_ns, resume)
                 continue
             att = self.side.attitudes.at(t_ns)
-            roll, pitch, yaw = (math.radians(a) for a in att) if att is not None else (0.0, 0.0, 0.0)
+            roll, pitch, yaw = (att.roll, att.pitch, att.yaw) if att is not None else (0.0, 0.0, 0.0)
             report = self.world.read(where.lat, where.lon, where.rel_alt_m, roll, pitch, yaw)
             self.reads += 1
             if report is None:

@@ -91,17 +91,21 @@ def test_positions_interpolate_wait_and_gap() -> None:
     assert track.at(T0 + 3 * S) is Miss.NONE  # 4 s between fixes: no position
 
 
-def test_attitude_interpolated_yaw_the_short_way_none_in_a_gap() -> None:
-    from rssiloc.services.runtime.attitude_track import AttitudeTrack
+def test_attitude_on_the_wire_in_degrees_yaw_the_short_way_none_in_a_gap() -> None:
+    """The companion's attitudes (runtime/attitude_track.py, ingest's own rule) as the sensor's RssiSample carries
+    them: degrees to 0.1, yaw interpolated the short way across +-180, none across a gap."""
+    from rssiloc.services.runtime.attitude_track import Attitude, AttitudeTrack, wire_degrees
 
     track = AttitudeTrack()
     assert track.at(T0) is None
-    assert track.add(T0, math.radians(10), math.radians(2), math.radians(179))
-    assert track.add(T0 + S // 10, math.radians(20), math.radians(4), math.radians(-179))
-    assert not track.add(T0 + S // 10, 0.0, 0.0, 0.0)  # not newer
-    assert not track.add(T0 + S, float("nan"), 0.0, 0.0) and not track.add(T0 + S, 0.0, 2.0, 0.0)
-    roll, pitch, yaw = track.at(T0 + S // 20)  # type: ignore[misc]
+    assert track.add(Attitude(T0, math.radians(10), math.radians(2), math.radians(179)))
+    assert track.add(Attitude(T0 + S // 10, math.radians(20), math.radians(4), math.radians(-179)))
+    assert not track.add(Attitude(T0 + S // 10, 0.0, 0.0, 0.0))  # not newer
+    mid = track.at(T0 + S // 20)
+    assert mid is not None
+    roll, pitch, yaw = wire_degrees(mid)
     assert (roll, pitch, abs(yaw)) == (15.0, 3.0, 180.0)
-    assert track.add(T0 + S, 0.0, 0.0, 0.0)
+    assert track.add(Attitude(T0 + S, 0.0, 0.0, 0.0))
     assert track.at(T0 + S // 2) is None  # 0.9 s between frames: no attitude
-    assert track.at(T0 + S) == (0.0, 0.0, 0.0)
+    newest = track.at(T0 + S)
+    assert newest is not None and wire_degrees(newest) == (0.0, 0.0, 0.0)
