@@ -7,9 +7,10 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from rssiloc.services.runtime.model_constants import D0_M
+
 Array = npt.NDArray[np.float64]
 
-D0_M = 100.0  # the paper's reference distance
 MIN_LOG10_SPREAD = 0.03  # std of log10(d): below this (ranges within ~±7%) n and P0 are not separable
 MAX_N_SE = 0.3  # a fitted n less certain than this is worse than a sensible prior (2 +- 0.3 covers open terrain)
 

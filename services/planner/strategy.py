@@ -29,11 +29,10 @@ from rssiloc.services.runtime.information import (
     reading_jacobian,
     whiten,
 )
+from rssiloc.services.runtime.model_constants import COVERAGE_INFLATION, D0_M
 
 Array = npt.NDArray[np.float64]
-ML_COVERAGE_INFLATION = 3.2  # ml's covariance inflation (estimator.ml.COVERAGE_INFLATION; equal by a unit test)
 DEFAULT_SIGMA_DB = 4.0  # shadowing std when the estimate carries none
-DEFAULT_D0_M = 100.0
 P0_SD_DB = 2.0  # what the samples so far leave unknown of P0 and n (an Estimate carries no P0/n covariance)
 N_SD = 0.2
 TILT_SD = 0.5  # the elevation pattern's coefficient, marginalised: readings near overhead (antenna nulls, the tilt
@@ -148,7 +147,7 @@ def linearisation(ch: ChannelView, frame: LocalFrame, found_radius_m: float, box
         cal.sigma_db if cal is not None and cal.sigma_db > 0 else DEFAULT_SIGMA_DB)
     base = Solution(float(x[0]), float(y[0]), float(est.p0_dbm if est.p0_dbm is not None else -40.0),
                     float(est.n if est.n is not None else 2.0), float(max(sigma, 0.5)),
-                    float(est.d0_m or DEFAULT_D0_M), float(est.shadowing_corr_m or CORR_M))
+                    float(est.d0_m or D0_M), float(est.shadowing_corr_m or CORR_M))
     pts: list[tuple[float, float]] = [(base.x_m, base.y_m)]
     wts = [1.0]
     hyp = [pts[0]]
@@ -208,9 +207,9 @@ def expected_gain(c3: Array, sol: Solution, prior: Array, weights: Array, radius
                   ) -> tuple[Array, Array]:
     """runtime.information.expected_information with a weight (C, K) on each reading's information (its new share,
     revisit_weights): (log det gain (C,) nats, expected 95% radius (C,) m; NaN unless `radius`). Readings on the
-    estimator's scale (ML_COVERAGE_INFLATION), P0 and n marginalised."""
+    estimator's scale (COVERAGE_INFLATION), P0 and n marginalised."""
     w = whiten(reading_jacobian(c3, sol, pattern=prior.shape[0] == 5), c3, sol.corr_m) * np.sqrt(weights)[..., None]
-    f_new = np.matmul(w.transpose(0, 2, 1), w) / (sol.sigma_db**2 * ML_COVERAGE_INFLATION)
+    f_new = np.matmul(w.transpose(0, 2, 1), w) / (sol.sigma_db**2 * COVERAGE_INFLATION)
     cov = np.linalg.inv(f_new + prior)[:, :2, :2]
     cov = 0.5 * (cov + cov.transpose(0, 2, 1))
     prior_cov = np.linalg.inv(prior)[:2, :2]
@@ -348,4 +347,4 @@ def _tracks_ok(state: SearchState, here: Array, paths: Array, targets: Array) ->
     return np.asarray(ok & state.fence.circles_inside_xy(targets, r, state.airframe.fence_margin_m))
 
 
-__all__ = ["ML_COVERAGE_INFLATION", "carrot", "choose", "explore_loop", "is_found", "linearisation", "score_paths"]
+__all__ = ["carrot", "choose", "explore_loop", "is_found", "linearisation", "score_paths"]

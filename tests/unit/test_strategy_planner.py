@@ -35,10 +35,6 @@ pytestmark = pytest.mark.timeout(60)
 
 
 
-def test_inflation_is_mls() -> None:
-    assert strategy.ML_COVERAGE_INFLATION == COVERAGE_INFLATION
-
-
 def test_crossing_the_long_axis_beats_crossing_the_short_one() -> None:
     """An ellipse long east-west (sd 80 m) and narrow north-south (sd 15 m). RSSI measures range, so a reading
     informs along its line of sight to the transmitter: a pass crossing the long axis (north-south, beyond its end)
@@ -83,8 +79,8 @@ def test_a_hover_adds_one_reading_only() -> None:
     lin = strategy.linearisation(ChannelView(0, est, None, SampleTrack.empty()), FRAME, 20.0)
     one = np.full((1, 1, 3), [60.0, 0.0, 38.5])
     many = np.full((1, 30, 3), [60.0, 0.0, 38.5])
-    a = expected_information(one, lin.sols[0], lin.prior, strategy.ML_COVERAGE_INFLATION).logdet_gain[0]
-    b = expected_information(many, lin.sols[0], lin.prior, strategy.ML_COVERAGE_INFLATION).logdet_gain[0]
+    a = expected_information(one, lin.sols[0], lin.prior, COVERAGE_INFLATION).logdet_gain[0]
+    b = expected_information(many, lin.sols[0], lin.prior, COVERAGE_INFLATION).logdet_gain[0]
     assert b == pytest.approx(a, rel=1e-9)
     # and a multirotor candidate that reaches its target early scores its hover at nothing
     paths, fly_s = cand.multirotor_paths((0.0, 0.0), np.array([[30.0, 0.0]]), 10.0, 30)

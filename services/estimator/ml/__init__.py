@@ -6,7 +6,6 @@ docs/ARCHITECTURE.md ("ml, step by step") walks through them in order.
 
 from __future__ import annotations
 
-from rssiloc.services.estimator.ml.covariance import COVERAGE_INFLATION
 from rssiloc.services.estimator.ml.fit import (
            DEFAULT_OPTIONS,
            HUBER_K,
@@ -20,6 +19,7 @@ from rssiloc.services.estimator.ml.mirror import AMBIGUITY_CHI2, principal_line,
 from rssiloc.services.estimator.ml.prepare import MIN_SAMPLES
 from rssiloc.services.estimator.ml.prior import Prior, pattern_prior, weak_prior
 from rssiloc.services.estimator.ml.readings import Readings
+from rssiloc.services.runtime.model_constants import COVERAGE_INFLATION
 
 __all__ = ["AMBIGUITY_CHI2", "COVERAGE_INFLATION", "DEFAULT_OPTIONS", "GRID_MAX_SAMPLES", "HUBER_K", "MIN_SAMPLES",
            "ML_MAX_SAMPLES", "FitOptions", "MLSolution", "Prior", "Readings", "ml_estimate", "pattern_prior",

@@ -1,6 +1,6 @@
 """ml's honest covariance: the cluster-robust sandwich H^-1 S H^-1 of the whitened, Huber-weighted scores, S summed
 over spatial cells a few correlation distances wide (correlation left after whitening still counts), then inflated
-by COVERAGE_INFLATION (measured in bench/bench_accuracy.py on >= 200 simulated runs)."""
+by COVERAGE_INFLATION (runtime/model_constants.py; measured in bench/bench_accuracy.py on >= 200 simulated runs)."""
 
 from __future__ import annotations
 
@@ -11,7 +11,6 @@ from rssiloc.services.estimator.ml.problem import N_THETA, Array, Problem
 
 BLOCK_CORR = 4.0  # cell side in correlation distances: exp(-4) leaves 2% correlation between neighbouring cells
 BLOCK_STEPS = 3.0  # ... and at least this many sample steps, so a cell holds a piece of track
-COVERAGE_INFLATION = 3.2  # variance factor: bench_accuracy, 8 seeds x 3 scenarios needed 2.3-4.7 (see docs/results.md)
 
 
 def cell_size_m(pb: Problem, phi: float) -> float:

@@ -8,7 +8,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from rssiloc.services.estimator.calibration import D0_M
-from rssiloc.services.estimator.ml.covariance import COVERAGE_INFLATION, cell_size_m, sandwich_cov
+from rssiloc.services.estimator.ml.covariance import cell_size_m, sandwich_cov
 from rssiloc.services.estimator.ml.dedup import PLACE_GAP_S
 from rssiloc.services.estimator.ml.grid import (
     GRID,
@@ -28,6 +28,7 @@ from rssiloc.services.estimator.ml.region import Region, posterior_region
 from rssiloc.services.estimator.ml.robust import lag1, robust_sigma
 from rssiloc.services.estimator.ml.solver import FTOL, huber_lm
 from rssiloc.services.estimator.ml.uncertainty import CHI2_2_95, radius_for
+from rssiloc.services.runtime.model_constants import COVERAGE_INFLATION
 
 HUBER_K = 1.5  # robust sigmas: the classic 95%-efficient Huber point, outliers (NLOS, pattern nulls) down-weighted
 # A fit takes at most this many samples (55 h at 1 Hz): a longer series is fitted as runs of k consecutive samples,

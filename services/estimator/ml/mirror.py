@@ -8,9 +8,9 @@ from collections.abc import Callable
 
 import numpy as np
 
-from rssiloc.services.estimator.ml.covariance import COVERAGE_INFLATION
 from rssiloc.services.estimator.ml.grid import closed_form_grid
 from rssiloc.services.estimator.ml.problem import Array, Problem
+from rssiloc.services.runtime.model_constants import COVERAGE_INFLATION
 
 # -2 log likelihood ratio (deflated by COVERAGE_INFLATION, as the covariance is inflated) below which the mirror is a
 # candidate: at 5.9 the mirror's posterior odds are exp(-5.9 / 2) = 5%, so a 95% region must hold it
