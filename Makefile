@@ -18,7 +18,7 @@ $(STAMP): pyproject.toml setup.py constraints.txt schemas/mavlink/rssiloc.xml
 	$(VENV)/bin/uv pip install --quiet --python $(PY) -c constraints.txt -e '.[dev]'
 	@# pip's editable build step already generated the dialect into services/runtime/_generated (git-ignored);
 	@# running it again is cheap and covers a setuptools that skips build_py for editable installs
-	$(PY) -m rssiloc.services.runtime.mavlink_dialect
+	$(PY) -m rssiloc.services.runtime.mavlink.dialect
 	touch $(STAMP)
 
 demo: setup

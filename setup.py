@@ -1,5 +1,5 @@
 """What pyproject.toml cannot say: the sub-packages of the mapped schemas/ and services/ directories, and the build
-step that generates the MAVLink dialect module into the wheel (services/runtime/mavlink_dialect.py does the work)."""
+step that generates the MAVLink dialect module into the wheel (services/runtime/mavlink/dialect.py does the work)."""
 
 from __future__ import annotations
 
@@ -27,8 +27,8 @@ def packages() -> list[str]:
 
 
 def dialect() -> ModuleType:
-    """services/runtime/mavlink_dialect.py by path: the package is not importable while it is being built."""
-    path = HERE / "services" / "runtime" / "mavlink_dialect.py"
+    """services/runtime/mavlink/dialect.py by path: the package is not importable while it is being built."""
+    path = HERE / "services" / "runtime" / "mavlink" / "dialect.py"
     spec = importlib.util.spec_from_file_location("_rssiloc_build_dialect", path)
     assert spec is not None and spec.loader is not None
     module = importlib.util.module_from_spec(spec)

@@ -24,7 +24,7 @@ import numpy as np
 
 from bench.bench_accuracy import bound_median_m
 from rssiloc.services.estimator.ml import Readings, ml_estimate, weak_prior
-from rssiloc.services.runtime.geo import LocalFrame
+from rssiloc.services.runtime.geo.frame import LocalFrame
 
 VARIANTS = {"as simulated": (True, True), "no NLOS": (True, False), "no antenna pattern": (False, True),
             "neither": (False, False)}

@@ -47,7 +47,7 @@ from rssiloc.services.estimator.ml import FitOptions, Readings, ml_estimate, wea
 from rssiloc.services.estimator.ml.dedup import SAME_POSITION_M
 from rssiloc.services.estimator.ml.segments import airborne_mask
 from rssiloc.services.estimator.ml.uncertainty import inside_ellipse
-from rssiloc.services.runtime.geo import LocalFrame
+from rssiloc.services.runtime.geo.frame import LocalFrame
 
 SCENARIOS = ("gtu-sim", "gtu-flight", "konya", "line")
 M_A = {"gtu-sim": 130.0, "gtu-flight": 50.0, "konya": 50.0, "line": 130.0}

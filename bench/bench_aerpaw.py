@@ -27,7 +27,7 @@ from bench import skipped
 from rssiloc.services.estimator.engine import EngineConfig
 from rssiloc.services.estimator.paper import PaperParams
 from rssiloc.services.offline.estimate import estimate_file
-from rssiloc.services.runtime.geo import haversine_m
+from rssiloc.services.runtime.geo.frame import haversine_m
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "afar-digital-twin"
 TRUTH = {  # from the data's README

@@ -21,7 +21,7 @@ import numpy.typing as npt
 from scipy.optimize import curve_fit
 
 from bench import skipped
-from rssiloc.services.runtime.geo import LocalFrame
+from rssiloc.services.runtime.geo.frame import LocalFrame
 
 Array = npt.NDArray[np.float64]
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "afar-digital-twin"

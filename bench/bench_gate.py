@@ -17,9 +17,9 @@ import numpy as np
 
 from rssiloc.schemas.messages import GuidanceCommand
 from rssiloc.services.ingest.gate import Envelope, Gate
-from rssiloc.services.runtime import command_auth
-from rssiloc.services.runtime.fence import Fence, parse_fence
-from rssiloc.services.runtime.geo import LocalFrame
+from rssiloc.services.runtime.fleet import command_auth
+from rssiloc.services.runtime.geo.fence import Fence, parse_fence
+from rssiloc.services.runtime.geo.frame import LocalFrame
 
 S = 1_000_000_000
 T0 = 1_700_000_000 * S

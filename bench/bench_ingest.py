@@ -28,9 +28,9 @@ from rssiloc.schemas.validation import encode
 from rssiloc.services.ingest.decoder import Decoder
 from rssiloc.services.ingest.reader import MessageReader
 from rssiloc.services.ingest.sources import TlogSource
-from rssiloc.services.runtime import mavlink_dialect
-from rssiloc.services.runtime.counters import Counters
-from rssiloc.services.runtime.processes import LocalBus, free_port
+from rssiloc.services.runtime.bus.counters import Counters
+from rssiloc.services.runtime.bus.processes import LocalBus, free_port
+from rssiloc.services.runtime.mavlink import dialect as mavlink_dialect
 
 CHANNELS = 3
 WINDOW = 2000  # scans in flight: well inside the ingest socket buffer

@@ -69,8 +69,8 @@ def samples_of(index: int, channels: int, seconds: int, seed: int = 0) -> list[R
 def publish_worker(endpoint: str, indices: Sequence[int], channels: int, seconds: int, speed: float) -> int:
     """One publisher process: every sample of `indices`, interleaved across vehicles, at `speed` x real time
     (0: as fast as the router takes them)."""
-    from rssiloc.services.runtime.bus import Bus
-    from rssiloc.services.runtime.processes import client_config
+    from rssiloc.services.runtime.bus.processes import client_config
+    from rssiloc.services.runtime.bus.zenoh_bus import Bus
 
     per_vehicle = [samples_of(i, channels, seconds) for i in indices]
     bus = Bus.open(client_config(endpoint))
@@ -165,7 +165,7 @@ class LoadResult:
 def run_load(vehicles: int, channels: int, seconds: int, method: str = "svd", procs: int = 4, speed: float = 10.0,
              log_dir: Path | None = None, stall_s: float = 30.0) -> LoadResult:
     """Start a router, one estimator and `procs` publishers on loopback; wait until the estimator has every sample."""
-    from rssiloc.services.runtime.processes import LocalBus
+    from rssiloc.services.runtime.bus.processes import LocalBus
 
     log_dir = log_dir or Path(tempfile.mkdtemp(prefix="rl-load-"))
     total = vehicles * channels * seconds

@@ -36,7 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from rssiloc.services.estimator.pathloss import distance_to_rssi
-from rssiloc.services.runtime.geo import LocalFrame, geodesic_distance_m
+from rssiloc.services.runtime.geo.frame import LocalFrame, geodesic_distance_m
 from tests.support.synthetic import T0_NS, lawnmower_xy
 
 CENTRE = (40.806, 29.359)

@@ -25,7 +25,7 @@ import numpy as np
 from rssiloc.schemas.messages import Calibration, RssiSample
 from rssiloc.services.estimator.engine import Beacon, EngineConfig, Estimator
 from rssiloc.services.estimator.paper import PaperParams
-from rssiloc.services.runtime.geo import LocalFrame, haversine_m
+from rssiloc.services.runtime.geo.frame import LocalFrame, haversine_m
 
 if TYPE_CHECKING:
     from rssiloc.services.simulator.api import Scans

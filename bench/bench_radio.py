@@ -23,8 +23,8 @@ import zenoh
 
 from rssiloc.schemas import keys
 from rssiloc.schemas.messages import RssiSample
-from rssiloc.services.runtime.bus import Bus
-from rssiloc.services.runtime.processes import LivelinessWatch, Proc, client_config, free_port, spawn
+from rssiloc.services.runtime.bus.processes import LivelinessWatch, Proc, client_config, free_port, spawn
+from rssiloc.services.runtime.bus.zenoh_bus import Bus
 from tests.support.radio_proxy import RadioProxy
 
 DEPLOY = Path(__file__).resolve().parents[1] / "deploy"
@@ -42,7 +42,7 @@ def sample(k: int, channel: int) -> RssiSample:
 
 def mavlink_bytes() -> tuple[int, int]:
     """One RSSI_SCAN and one ATTITUDE frame's bytes on the wire (MAVLink 2, unsigned)."""
-    from rssiloc.services.runtime.mavlink_dialect import load
+    from rssiloc.services.runtime.mavlink.dialect import load
 
     m = load()
     mav = m.MAVLink(None, srcSystem=1, srcComponent=191)

@@ -20,8 +20,8 @@ from rssiloc.schemas import keys
 from rssiloc.schemas.messages import RssiSample, ServiceStatus, VehiclePosition
 from rssiloc.schemas.validation import encode
 from rssiloc.services.recorder.mcap_sink import McapSink
-from rssiloc.services.runtime.bus import Bus
-from rssiloc.services.runtime.processes import LocalBus, spawn
+from rssiloc.services.runtime.bus.processes import LocalBus, spawn
+from rssiloc.services.runtime.bus.zenoh_bus import Bus
 
 T0 = 1_714_554_000_000_000_000
 

@@ -45,8 +45,8 @@ from rssiloc.services.planner.baselines import HillClimb
 from rssiloc.services.planner.machine import Inputs, Planner, PlannerConfig
 from rssiloc.services.planner.search_state import ChannelView, Decision, SampleTrack, SearchState
 from rssiloc.services.runtime.airframes import AIRFRAMES
-from rssiloc.services.runtime.fence import Fence, parse_fence
-from rssiloc.services.runtime.geo import haversine_m
+from rssiloc.services.runtime.geo.fence import Fence, parse_fence
+from rssiloc.services.runtime.geo.frame import haversine_m
 from rssiloc.services.simulator.worlds import FAMILIES
 
 NS = 1_000_000_000

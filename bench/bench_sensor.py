@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from rssiloc.services.runtime.counters import Counters
+from rssiloc.services.runtime.bus.counters import Counters
 from rssiloc.services.sensor.bands import Band
 from rssiloc.services.sensor.iq import ChannelPower
 from rssiloc.services.sensor.lines import LineSplitter

@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from bench import SKIPPED
-from rssiloc.services.runtime.geo import haversine_m
+from rssiloc.services.runtime.geo.frame import haversine_m
 from tests.harness import LocalBus
 from tests.support.sitl import sitl_dir
 from tests.support.sitl_flight import NS, SitlFlight, fly_sitl

@@ -24,9 +24,9 @@ import numpy as np
 
 from rssiloc.schemas import keys
 from rssiloc.schemas.messages import RssiSample, VehiclePosition
-from rssiloc.services.runtime import foxglove_topics as topics
-from rssiloc.services.runtime.bus import Bus
-from rssiloc.services.runtime.processes import LocalBus, free_port
+from rssiloc.services.runtime.bus.processes import LocalBus, free_port
+from rssiloc.services.runtime.bus.zenoh_bus import Bus
+from rssiloc.services.runtime.foxglove import topics
 from tests.support.foxglove_ws import FoxgloveClient
 
 

@@ -21,7 +21,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")  # process start, before numpy loa
 import numpy as np
 
 from rssiloc.services.estimator.engine import EngineConfig, Estimator
-from rssiloc.services.runtime.geo import haversine_m
+from rssiloc.services.runtime.geo.frame import haversine_m
 from rssiloc.services.simulator.api import simulate
 from rssiloc.services.simulator.scenarios import build
 from rssiloc.services.simulator.worlds import FAMILIES

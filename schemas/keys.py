@@ -1,9 +1,9 @@
 """The key registry: every Zenoh key expression rssiloc uses, in one place.
 
-Ids go in the path, versions never do. Every id is one key chunk (`ID_PATTERN`): no '/', no wildcards.
-Each row (`KeySpec`) also carries the key's delivery policy, which the Bus applies (services/runtime/bus.py): plain or
-advanced publisher, cache depth, history and recovery for late joiners, recovered by the recorder, answered to a
-plain `get`, expected rate. `markdown_table()` renders the rows for the README.
+Ids go in the path, versions never do. Every id is one key chunk (`ID_PATTERN`): no '/', no wildcards. Each row
+(`KeySpec`) also carries the key's delivery policy, which the Bus applies (services/runtime/bus/zenoh_bus.py): plain or
+advanced publisher, cache depth, history and recovery for late joiners, recovered by the recorder, answered to a plain
+`get`, expected rate. `markdown_table()` renders the rows for the README.
 """
 
 from __future__ import annotations

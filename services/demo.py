@@ -32,11 +32,11 @@ from mcap.reader import make_reader
 from rssiloc.schemas import keys
 from rssiloc.schemas.messages import Estimate
 from rssiloc.schemas.validation import MessageError, decode
-from rssiloc.services.runtime.arg_types import integer, positive, seed
-from rssiloc.services.runtime.foxglove_topics import is_map_topic
-from rssiloc.services.runtime.geo import haversine_m
-from rssiloc.services.runtime.processes import LocalBus, free_port, spawn
-from rssiloc.services.runtime.service import one_line_errors, setup_logging
+from rssiloc.services.runtime.bus.arg_types import integer, positive, seed
+from rssiloc.services.runtime.bus.processes import LocalBus, free_port, spawn
+from rssiloc.services.runtime.bus.service import one_line_errors, setup_logging
+from rssiloc.services.runtime.foxglove.topics import is_map_topic
+from rssiloc.services.runtime.geo.frame import haversine_m
 from rssiloc.services.simulator.scenarios import SCENARIOS
 
 log = logging.getLogger("rssiloc.demo")

@@ -1,4 +1,4 @@
-"""Integration-test harness: the loopback bus of services/runtime/processes.py (run from the checkout:
+"""Integration-test harness: the loopback bus of services/runtime/bus/processes.py (run from the checkout:
 tests/support/processes.py), as a context manager.
 
 A real Zenoh router on `tcp/127.0.0.1:<free port>`, multicast and gossip scouting off, services as real subprocesses
@@ -16,8 +16,8 @@ from typing import Any
 
 from rssiloc.schemas import keys
 from rssiloc.schemas.messages import ServiceStatus
-from rssiloc.services.runtime.bus import Bus
-from rssiloc.services.runtime.processes import Proc, client_config, free_port
+from rssiloc.services.runtime.bus.processes import Proc, client_config, free_port
+from rssiloc.services.runtime.bus.zenoh_bus import Bus
 from tests.support.processes import REPO, LocalBus, child_env, spawn
 
 __all__ = ["REPO", "LocalBus", "Proc", "Waiter", "child_env", "client_config", "free_port", "local_bus", "spawn",

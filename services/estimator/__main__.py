@@ -44,8 +44,8 @@ from rssiloc.services.estimator.engine import (
     Outputs,
     Rejected,
 )
-from rssiloc.services.runtime.bus import Bus
-from rssiloc.services.runtime.service import Ready, add_common_args, default_instance, service_main
+from rssiloc.services.runtime.bus.service import Ready, add_common_args, default_instance, service_main
+from rssiloc.services.runtime.bus.zenoh_bus import Bus
 
 log = logging.getLogger("rssiloc.estimator")
 STATUS_PERIOD_S = 5.0  # a human watching a dashboard; cheap on a thin radio link

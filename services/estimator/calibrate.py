@@ -21,8 +21,8 @@ import msgspec
 from rssiloc.schemas import keys
 from rssiloc.schemas.messages import Calibration
 from rssiloc.schemas.validation import encode
-from rssiloc.services.runtime.bus import Bus
-from rssiloc.services.runtime.service import Ready, add_common_args, service_main
+from rssiloc.services.runtime.bus.service import Ready, add_common_args, service_main
+from rssiloc.services.runtime.bus.zenoh_bus import Bus
 
 log = logging.getLogger("rssiloc.calibrate")
 DELIVERY_GRACE_S = 0.5  # after a match: time for the put (and a late subscriber's history query) to complete

@@ -13,7 +13,7 @@ from collections.abc import Callable
 from rssiloc.schemas import keys
 from rssiloc.services.estimator.engine import DEFAULT_METHOD, METHODS, Beacon, EngineConfig, FixedCalibration
 from rssiloc.services.estimator.paper import PaperParams
-from rssiloc.services.runtime.arg_types import finite, integer
+from rssiloc.services.runtime.bus.arg_types import finite, integer
 
 P0_DBM = (-200.0, 50.0)  # as RssiSample's rssi_dbm: a P0 outside is no receiver's reading
 D0_M = (0.01, 100_000.0)  # a reference distance, m

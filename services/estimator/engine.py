@@ -49,7 +49,7 @@ from rssiloc.services.estimator.paper import PaperParams, PaperTrack, paper_iter
 from rssiloc.services.estimator.pathloss import PathLoss
 from rssiloc.services.estimator.svd import svd_estimate
 from rssiloc.services.estimator.track import Track
-from rssiloc.services.runtime.geo import geodesic_distance_m, haversine_m
+from rssiloc.services.runtime.geo.frame import geodesic_distance_m, haversine_m
 
 log = logging.getLogger(__name__)
 

@@ -6,7 +6,7 @@ import numpy as np
 import numpy.typing as npt
 from scipy.spatial import ConvexHull, QhullError
 
-from rssiloc.services.runtime.geo import haversine_m
+from rssiloc.services.runtime.geo.frame import haversine_m
 
 Array = npt.NDArray[np.float64]
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
-from rssiloc.services.runtime.geo import LocalFrame
+from rssiloc.services.runtime.geo.frame import LocalFrame
 
 Array = npt.NDArray[np.float64]
 

@@ -37,10 +37,10 @@ from rssiloc.services.ingest.publisher import SERVICE
 from rssiloc.services.ingest.reader import MessageReader
 from rssiloc.services.ingest.signing import SignatureChecker
 from rssiloc.services.ingest.sources import open_source
-from rssiloc.services.runtime.bus import Bus
-from rssiloc.services.runtime.counters import Counters
-from rssiloc.services.runtime.service import Ready, add_common_args, service_main
-from rssiloc.services.runtime.signing_key import load_key
+from rssiloc.services.runtime.bus.counters import Counters
+from rssiloc.services.runtime.bus.service import Ready, add_common_args, service_main
+from rssiloc.services.runtime.bus.zenoh_bus import Bus
+from rssiloc.services.runtime.mavlink.signing_key import load_key
 
 log = logging.getLogger("rssiloc.ingest")
 

@@ -26,7 +26,7 @@ from rssiloc.schemas.messages import AutopilotState, GuidanceCommand
 from rssiloc.services.ingest import commands
 from rssiloc.services.ingest.commands import Action, CommandBook, Publish, Send
 from rssiloc.services.ingest.packer import Packer
-from rssiloc.services.runtime.bus import Bus
+from rssiloc.services.runtime.bus.zenoh_bus import Bus
 
 log = logging.getLogger("rssiloc.ingest.commander")
 

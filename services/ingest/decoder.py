@@ -16,10 +16,10 @@ from rssiloc.schemas.messages import AutopilotState, RssiSample, VehiclePosition
 from rssiloc.services.ingest import autopilot
 from rssiloc.services.ingest.clock import BootClock, Update
 from rssiloc.services.ingest.validate import JumpGuard, TimeGuard, check_position, check_rssi, check_time
-from rssiloc.services.runtime.attitude_track import Attitude, AttitudeTrack, wire_degrees
-from rssiloc.services.runtime.attitude_track import valid as valid_attitude
-from rssiloc.services.runtime.counters import Counters
-from rssiloc.services.runtime.positions import MAX_GAP_S, Fix, Miss, PositionTrack
+from rssiloc.services.runtime.bus.counters import Counters
+from rssiloc.services.runtime.mavlink.attitude_track import Attitude, AttitudeTrack, wire_degrees
+from rssiloc.services.runtime.mavlink.attitude_track import valid as valid_attitude
+from rssiloc.services.runtime.mavlink.positions import MAX_GAP_S, Fix, Miss, PositionTrack
 
 INT16_MAX = 32767  # RSSI_SCAN: no reading on this channel
 INT32_MAX = 2147483647  # RSSI_SCAN: the scan carries no position

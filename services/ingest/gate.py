@@ -10,9 +10,9 @@ from collections import OrderedDict
 from dataclasses import dataclass
 
 from rssiloc.schemas.messages import GuidanceCommand
-from rssiloc.services.runtime import command_auth
 from rssiloc.services.runtime.airframes import FIXED_WING, MULTIROTOR, AirframeLimits
-from rssiloc.services.runtime.fence import Fence
+from rssiloc.services.runtime.fleet import command_auth
+from rssiloc.services.runtime.geo.fence import Fence
 
 NS = 1_000_000_000
 FLOAT32_MAX = 3.4028234663852886e38

@@ -7,7 +7,7 @@ Per estimate (at most one per channel every MIN_INTERVAL_S of source time, the f
 - ADSB_VEHICLE at the estimate, callsign "RSSI<ch>", emitter type POINT_OBSTACLE, on the ground: both ground stations
   draw ADS-B traffic as a marker on their map from this message alone (QGC's ADSB vehicle layer, Mission Planner's
   ADSB overlay). Chosen over a mission item or a rally point: those would overwrite the pilot's own on the autopilot.
-  The ICAO address is ICAO_BASE + channel (runtime/gcs_wire.py, with the line's format and its reader).
+  The ICAO address is ICAO_BASE + channel (runtime/mavlink/gcs_wire.py, with the line's format and its reader).
 Pure: messages as (name, fields) for the link to encode; no I/O, no clock but the estimates' own t_ns.
 """
 
@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from rssiloc.schemas.messages import Estimate
-from rssiloc.services.runtime.gcs_wire import ICAO_BASE, status_text
+from rssiloc.services.runtime.mavlink.gcs_wire import ICAO_BASE, status_text
 
 __all__ = ["ICAO_BASE", "EstimateReport", "adsb_fields", "status_text"]
 

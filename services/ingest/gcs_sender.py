@@ -11,7 +11,7 @@ from typing import Any
 from rssiloc.schemas.messages import Estimate
 from rssiloc.services.ingest.gcs_report import EstimateReport
 from rssiloc.services.ingest.packer import Packer
-from rssiloc.services.runtime.counters import Counters
+from rssiloc.services.runtime.bus.counters import Counters
 
 log = logging.getLogger("rssiloc.ingest")
 MODES = ("off", "statustext", "marker")

@@ -21,10 +21,10 @@ from rssiloc.services.ingest.packer import Packer
 from rssiloc.services.ingest.pinning import AddressPins
 from rssiloc.services.ingest.publisher import Publisher
 from rssiloc.services.ingest.reader import MessageReader
-from rssiloc.services.runtime.bus import Bus
-from rssiloc.services.runtime.counters import Counters
-from rssiloc.services.runtime.service import default_instance
-from rssiloc.services.runtime.stream_requests import StreamRequests
+from rssiloc.services.runtime.bus.counters import Counters
+from rssiloc.services.runtime.bus.service import default_instance
+from rssiloc.services.runtime.bus.zenoh_bus import Bus
+from rssiloc.services.runtime.mavlink.stream_requests import StreamRequests
 
 log = logging.getLogger("rssiloc.ingest")
 
@@ -160,8 +160,8 @@ def read_only(_data: bytes, _address: Any = None) -> None:
 
 def request_streams(streams: StreamRequests, packer: Packer, write: LockedWriter, at: dict[int, Any],
                     counters: Counters) -> None:
-    """Send the stream requests that are due (runtime/stream_requests.py); a link that cannot take them is counted,
-    never fatal."""
+    """Send the stream requests that are due (runtime/mavlink/stream_requests.py); a link that cannot take them is
+    counted, never fatal."""
     for (sysid, _compid), name, fields in streams.due(time.monotonic()):
         try:
             write(packer.encode(name, fields), at.get(sysid))

@@ -16,11 +16,11 @@ from rssiloc.services.ingest.gate import Envelope
 from rssiloc.services.ingest.gcs_sender import MODES
 from rssiloc.services.ingest.packer import GCS_COMPID, GCS_SYSID
 from rssiloc.services.ingest.sources import check_conn
-from rssiloc.services.runtime import command_auth
 from rssiloc.services.runtime.airframes import AIRFRAMES
-from rssiloc.services.runtime.arg_types import finite, integer, positive
-from rssiloc.services.runtime.fence import FenceError, load_fence
-from rssiloc.services.runtime.signing_key import load_key
+from rssiloc.services.runtime.bus.arg_types import finite, integer, positive
+from rssiloc.services.runtime.fleet import command_auth
+from rssiloc.services.runtime.geo.fence import FenceError, load_fence
+from rssiloc.services.runtime.mavlink.signing_key import load_key
 
 DEFAULT_CACHE = keys.RSSI_CACHE  # the registry's rssi depth: a restarted estimator recovers the flight so far
 
@@ -79,7 +79,7 @@ def add_link_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-stream-requests", action="store_true",
                    help="never ask the autopilot for message rates (another program owns them); by default ingest "
                         "asks for GLOBAL_POSITION_INT, ATTITUDE and SYSTEM_TIME while they do not arrive "
-                        "(SET_MESSAGE_INTERVAL, else REQUEST_DATA_STREAM; services/runtime/stream_requests.py)")
+                        "(SET_MESSAGE_INTERVAL, else REQUEST_DATA_STREAM; services/runtime/mavlink/stream_requests.py)")
 
 
 def add_gcs_report_args(p: argparse.ArgumentParser) -> None:

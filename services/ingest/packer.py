@@ -7,7 +7,7 @@ import threading
 import time
 from typing import Any
 
-from rssiloc.services.runtime import mavlink_dialect
+from rssiloc.services.runtime.mavlink import dialect as mavlink_dialect
 
 SIGNING_EPOCH_S = 1_420_070_400  # MAVLink signing timestamps: 10 us units since 2015-01-01 00:00 UTC
 GCS_SYSID, GCS_COMPID = 255, 190  # the ids a ground station uses (MAV_COMP_ID_MISSIONPLANNER)

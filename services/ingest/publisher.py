@@ -10,7 +10,7 @@ from rssiloc.schemas import keys
 from rssiloc.schemas.messages import ServiceStatus
 from rssiloc.services.ingest.commander import Commander
 from rssiloc.services.ingest.decoder import Decoder, Output
-from rssiloc.services.runtime.bus import Bus
+from rssiloc.services.runtime.bus.zenoh_bus import Bus
 
 SERVICE = "ingest"
 NO_VEHICLE_YET = "unknown"  # status key before any vehicle has been heard (and no --vehicle given)

@@ -23,8 +23,8 @@ from typing import Any
 
 from rssiloc.services.ingest.framing import Frame, Framer
 from rssiloc.services.ingest.signing import SignatureChecker
-from rssiloc.services.runtime import mavlink_dialect
-from rssiloc.services.runtime.counters import Counters
+from rssiloc.services.runtime.bus.counters import Counters
+from rssiloc.services.runtime.mavlink import dialect as mavlink_dialect
 
 
 class MessageReader:

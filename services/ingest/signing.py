@@ -12,7 +12,7 @@ from __future__ import annotations
 import hashlib
 import hmac
 
-from rssiloc.services.runtime.signing_key import KEY_LEN
+from rssiloc.services.runtime.mavlink.signing_key import KEY_LEN
 
 NEW_STREAM_SLACK = 60 * 100_000  # a new stream may start up to 1 min behind the newest timestamp seen (10 us units)
 

@@ -20,7 +20,7 @@ from collections import deque
 
 from rssiloc.schemas.messages import T_NS_MAX
 from rssiloc.services.ingest.clock import MIN_UNIX_US
-from rssiloc.services.runtime.geo import haversine_m
+from rssiloc.services.runtime.geo.frame import haversine_m
 
 RSSI_MIN_DBM = -130.0  # below any receiver's sensitivity: a sensor fault, not a reading
 RSSI_MAX_DBM = 0.0  # 1 mW into the receiver at the paper's distances means a fault or the transmitter on board

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
 
-from rssiloc.services.runtime.gcs_wire import marker_channel, parse_status_text
-from rssiloc.services.runtime.geo import haversine_m
+from rssiloc.services.runtime.geo.frame import haversine_m
+from rssiloc.services.runtime.mavlink.gcs_wire import marker_channel, parse_status_text
 
 SAME_PLACE_M = 1.0  # a marker this close to the line's position is the same estimate again: not a change
 

@@ -44,8 +44,8 @@ from rssiloc.services.estimator.engine import (
 from rssiloc.services.estimator.paper import spread_ratio
 from rssiloc.services.estimator.selfcal import self_calibrate
 from rssiloc.services.offline.loaders import Columns, Loaded, load
-from rssiloc.services.runtime.geo import LocalFrame
-from rssiloc.services.runtime.service import add_common_args, one_line_errors, setup_logging
+from rssiloc.services.runtime.bus.service import add_common_args, one_line_errors, setup_logging
+from rssiloc.services.runtime.geo.frame import LocalFrame
 
 log = logging.getLogger("rssiloc.estimate")
 

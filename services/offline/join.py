@@ -24,8 +24,8 @@ from rssiloc.services.estimator.ml.prior import weak_prior
 from rssiloc.services.estimator.ml.readings import Readings
 from rssiloc.services.offline.rssi_logs import RssiLog
 from rssiloc.services.offline.tracks import Track
-from rssiloc.services.runtime.attitude_track import MAX_GAP_S as ATTITUDE_MAX_GAP_S
-from rssiloc.services.runtime.geo import LocalFrame
+from rssiloc.services.runtime.geo.frame import LocalFrame
+from rssiloc.services.runtime.mavlink.attitude_track import MAX_GAP_S as ATTITUDE_MAX_GAP_S
 
 Array = npt.NDArray[np.float64]
 MAX_GAP_S = 2.0  # positions further apart than this leave the readings between them without one (a logging gap)

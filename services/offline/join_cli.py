@@ -18,7 +18,7 @@ from pathlib import Path
 from rssiloc.services.offline.join import Joined, fit_offset, join
 from rssiloc.services.offline.rssi_logs import load_rssi_log, parse_timezone
 from rssiloc.services.offline.tracks import TRACK_LOADERS, load_track
-from rssiloc.services.runtime.service import add_common_args, one_line_errors, setup_logging
+from rssiloc.services.runtime.bus.service import add_common_args, one_line_errors, setup_logging
 from rssiloc.services.sensor.bands import parse_band
 
 PROG = "rssiloc join"

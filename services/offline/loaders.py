@@ -32,7 +32,7 @@ from rssiloc.schemas.validation import MessageError
 from rssiloc.services.ingest.decoder import Decoder
 from rssiloc.services.ingest.reader import MessageReader
 from rssiloc.services.ingest.sources import TlogSource
-from rssiloc.services.runtime.counters import Counters
+from rssiloc.services.runtime.bus.counters import Counters
 from rssiloc.services.runtime.recording import read_recording
 
 log = logging.getLogger("rssiloc.estimate")

@@ -204,7 +204,7 @@ def load_tlog(path: Path) -> Track:
     read by ingest's own tlog reader and framer (damaged records skipped)."""
     from rssiloc.services.ingest.reader import MessageReader
     from rssiloc.services.ingest.sources import TlogSource
-    from rssiloc.services.runtime.counters import Counters
+    from rssiloc.services.runtime.bus.counters import Counters
 
     counters = Counters(log)
     reader = MessageReader(counters)

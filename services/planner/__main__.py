@@ -47,8 +47,8 @@ from rssiloc.services.planner.options import check, make_config
 from rssiloc.services.planner.planning import publish_stale, publish_status, step
 from rssiloc.services.planner.seal import Seal, command_source
 from rssiloc.services.planner.store import HISTORY_SETTLE_S, Store
-from rssiloc.services.runtime.bus import Bus
-from rssiloc.services.runtime.service import Ready, default_instance, service_main
+from rssiloc.services.runtime.bus.service import Ready, default_instance, service_main
+from rssiloc.services.runtime.bus.zenoh_bus import Bus
 
 log = logging.getLogger("rssiloc.planner")
 STATUS_PERIOD_S = 5.0  # as the estimator: a human watching a dashboard

@@ -33,8 +33,8 @@ import zenoh
 from rssiloc.schemas import keys
 from rssiloc.schemas.messages import Estimate, GuidancePlan
 from rssiloc.schemas.validation import MessageError, decode
-from rssiloc.services.runtime.geo import haversine_m
-from rssiloc.services.runtime.processes import LocalBus, free_port, spawn
+from rssiloc.services.runtime.bus.processes import LocalBus, free_port, spawn
+from rssiloc.services.runtime.geo.frame import haversine_m
 from rssiloc.services.simulator.scenarios import fence_geojson
 
 log = logging.getLogger("rssiloc.demo")

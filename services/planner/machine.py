@@ -43,8 +43,8 @@ from rssiloc.services.planner import safety
 from rssiloc.services.planner.found import is_found
 from rssiloc.services.planner.search_state import ChannelView, Decision, SearchState
 from rssiloc.services.runtime.airframes import AirframeLimits
-from rssiloc.services.runtime.fence import Fence
-from rssiloc.services.runtime.geo import geodesic_distance_m
+from rssiloc.services.runtime.geo.fence import Fence
+from rssiloc.services.runtime.geo.frame import geodesic_distance_m
 
 NS = safety.NS
 DEFAULT_TIME_BUDGET_S = 600.0  # the AERPAW challenge's 10-minute flight

@@ -8,11 +8,11 @@ import argparse
 from rssiloc.schemas import keys
 from rssiloc.services.planner.machine import AFTER_FOUND, DEFAULT_TIME_BUDGET_S, PlannerConfig
 from rssiloc.services.planner.strategies import DEFAULT_STRATEGY, STRATEGY_TABLE
-from rssiloc.services.runtime import command_auth
 from rssiloc.services.runtime.airframes import AIRFRAMES
-from rssiloc.services.runtime.arg_types import finite, positive
-from rssiloc.services.runtime.fence import Fence, FenceError, load_fence
-from rssiloc.services.runtime.service import add_common_args
+from rssiloc.services.runtime.bus.arg_types import finite, positive
+from rssiloc.services.runtime.bus.service import add_common_args
+from rssiloc.services.runtime.fleet import command_auth
+from rssiloc.services.runtime.geo.fence import Fence, FenceError, load_fence
 
 
 def parser(description: str | None) -> argparse.ArgumentParser:

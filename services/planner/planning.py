@@ -11,7 +11,7 @@ from rssiloc.schemas.messages import ServiceStatus
 from rssiloc.services.planner.machine import Planner
 from rssiloc.services.planner.seal import Seal
 from rssiloc.services.planner.store import Store
-from rssiloc.services.runtime.bus import Bus
+from rssiloc.services.runtime.bus.zenoh_bus import Bus
 
 log = logging.getLogger("rssiloc.planner")
 
@@ -75,7 +75,7 @@ def publish_status(bus: Bus, machine: Planner, store: Store, instance: str) -> N
     snap["waypoints_refused"] = machine.refused
     snap["ignored_estimate_methods"] = store.ignored_methods
     snap["steps_skipped"] = store.skipped
-    snap["wild_timestamps"] = store.clock.refused  # refused by the source clock (runtime/source_clock.py)
+    snap["wild_timestamps"] = store.clock.refused  # refused by the source clock (runtime/bus/source_clock.py)
     with store.lock:
         now = store.latest.now_ns
     try:

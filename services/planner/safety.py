@@ -27,7 +27,7 @@ import numpy.typing as npt
 from rssiloc.schemas.messages import AutopilotState, VehiclePosition, Waypoint
 from rssiloc.services.planner import candidates as cand
 from rssiloc.services.runtime.airframes import AirframeLimits
-from rssiloc.services.runtime.fence import Fence
+from rssiloc.services.runtime.geo.fence import Fence
 
 Array = npt.NDArray[np.float64]
 MAX_TURN_CHECK_S = 120  # a fixed-wing's turn-limited track to waypoint 1 is checked this far at most (s at cruise)

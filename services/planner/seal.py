@@ -9,7 +9,7 @@ from dataclasses import dataclass
 import msgspec
 
 from rssiloc.schemas.messages import GuidanceCommand
-from rssiloc.services.runtime import command_auth
+from rssiloc.services.runtime.fleet import command_auth
 
 MAX_ID = 64  # schemas.messages.ID_PATTERN: a key chunk of 1-64 characters
 

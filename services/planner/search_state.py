@@ -19,7 +19,7 @@ from rssiloc.schemas.messages import Calibration, Estimate, VehiclePosition, Way
 from rssiloc.services.runtime.airframes import AirframeLimits
 
 if TYPE_CHECKING:
-    from rssiloc.services.runtime.fence import Fence
+    from rssiloc.services.runtime.geo.fence import Fence
 
 IntArray = npt.NDArray[np.int64]
 Array = npt.NDArray[np.float64]

@@ -21,7 +21,7 @@ from rssiloc.schemas.messages import (
 from rssiloc.services.planner import safety
 from rssiloc.services.planner.machine import Inputs
 from rssiloc.services.planner.search_state import ChannelView, SampleTrack
-from rssiloc.services.runtime.source_clock import SourceClock
+from rssiloc.services.runtime.bus.source_clock import SourceClock
 
 NS = 1_000_000_000
 STEP_NS = NS  # one planning step per second of source time

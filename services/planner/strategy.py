@@ -21,7 +21,7 @@ from rssiloc.services.planner import safety
 from rssiloc.services.planner.found import is_found
 from rssiloc.services.planner.posterior import grid_posterior, modes
 from rssiloc.services.planner.search_state import ChannelView, Decision, SearchState
-from rssiloc.services.runtime.geo import LocalFrame
+from rssiloc.services.runtime.geo.frame import LocalFrame
 from rssiloc.services.runtime.information import (
     Solution,
     circle_radius,

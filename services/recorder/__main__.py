@@ -37,9 +37,9 @@ from rssiloc.services.recorder.intake import Item, subscribe
 from rssiloc.services.recorder.mcap_sink import McapSink
 from rssiloc.services.recorder.options import RECOVERED_KEYS, STATUS_VEHICLE, check
 from rssiloc.services.recorder.writer import Writer
-from rssiloc.services.runtime.bus import Bus
-from rssiloc.services.runtime.foxglove_map import MapTopics
-from rssiloc.services.runtime.service import Ready, service_main
+from rssiloc.services.runtime.bus.service import Ready, service_main
+from rssiloc.services.runtime.bus.zenoh_bus import Bus
+from rssiloc.services.runtime.foxglove.map import MapTopics
 
 STOP_DRAIN_S = 5.0  # after SIGINT/SIGTERM: at most this long writing what still arrives, then the file is finished
 

@@ -9,7 +9,7 @@ from collections.abc import Sequence
 
 import zenoh
 
-from rssiloc.services.runtime.bus import Bus
+from rssiloc.services.runtime.bus.zenoh_bus import Bus
 
 Item = tuple[str, str, bytes, int]  # key, encoding, payload, log time (UNIX ns of this computer's clock)
 

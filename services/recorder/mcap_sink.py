@@ -32,7 +32,7 @@ from mcap.writer import CompressionType, Writer
 from rssiloc import __version__
 from rssiloc.schemas.messages import BY_NAME
 from rssiloc.schemas.validation import MessageError, check_shape, jsonschema_of
-from rssiloc.services.runtime.foxglove_map import MapMessage
+from rssiloc.services.runtime.foxglove.map import MapMessage
 
 log = logging.getLogger(__name__)
 PROFILE = "rssiloc"

@@ -12,8 +12,8 @@ import zenoh
 
 from rssiloc.schemas import keys
 from rssiloc.services.recorder.mcap_sink import is_stream
-from rssiloc.services.runtime.foxglove_fence import fence_geojson
-from rssiloc.services.runtime.service import add_common_args
+from rssiloc.services.runtime.bus.service import add_common_args
+from rssiloc.services.runtime.foxglove.fence import fence_geojson
 
 STATUS_VEHICLE = "all"
 RECOVERED_KEYS = keys.RECOVERED  # the registry's recovered rows: samples, calibrations, the simulator's truth

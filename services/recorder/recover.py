@@ -26,8 +26,8 @@ from pathlib import Path
 from mcap.writer import CompressionType, Writer
 
 from rssiloc import __version__
+from rssiloc.services.runtime.bus.service import add_common_args, setup_logging
 from rssiloc.services.runtime.recording import RecordingError, RecordingScan
-from rssiloc.services.runtime.service import add_common_args, setup_logging
 
 log = logging.getLogger("rssiloc.recover")
 

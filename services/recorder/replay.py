@@ -28,10 +28,10 @@ from pathlib import Path
 
 import zenoh
 
-from rssiloc.services.runtime.bus import Bus
-from rssiloc.services.runtime.foxglove_topics import is_map_topic
+from rssiloc.services.runtime.bus.service import Ready, add_common_args, service_main
+from rssiloc.services.runtime.bus.zenoh_bus import Bus
+from rssiloc.services.runtime.foxglove.topics import is_map_topic
 from rssiloc.services.runtime.recording import MAGIC, NOT_MCAP_HINT, RecordingError, read_recording
-from rssiloc.services.runtime.service import Ready, add_common_args, service_main
 
 
 def build_parser() -> argparse.ArgumentParser:

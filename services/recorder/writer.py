@@ -8,9 +8,9 @@ import struct
 from rssiloc.schemas.validation import MessageError
 from rssiloc.services.recorder.intake import Item
 from rssiloc.services.recorder.mcap_sink import McapSink, RecordRejected
-from rssiloc.services.runtime.counters import Counters
-from rssiloc.services.runtime.foxglove_feed import map_input
-from rssiloc.services.runtime.foxglove_map import MapTopics
+from rssiloc.services.runtime.bus.counters import Counters
+from rssiloc.services.runtime.foxglove.feed import map_input
+from rssiloc.services.runtime.foxglove.map import MapTopics
 
 
 class Writer:

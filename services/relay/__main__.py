@@ -31,9 +31,9 @@ from rssiloc.schemas import keys
 from rssiloc.schemas.messages import ServiceStatus
 from rssiloc.services.relay.ground import Ground
 from rssiloc.services.relay.onboard import Onboard
-from rssiloc.services.runtime.arg_types import positive
-from rssiloc.services.runtime.bus import Bus
-from rssiloc.services.runtime.service import Ready, add_common_args, service_main
+from rssiloc.services.runtime.bus.arg_types import positive
+from rssiloc.services.runtime.bus.service import Ready, add_common_args, service_main
+from rssiloc.services.runtime.bus.zenoh_bus import Bus
 
 
 def build_parser() -> argparse.ArgumentParser:

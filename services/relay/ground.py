@@ -14,7 +14,7 @@ from rssiloc.schemas.validation import MessageError
 from rssiloc.services.relay import catchup
 from rssiloc.services.relay.codec import RadioError, check_extra, decode_batch
 from rssiloc.services.relay.store import BatchStore, store_counters
-from rssiloc.services.runtime.bus import Bus
+from rssiloc.services.runtime.bus.zenoh_bus import Bus
 
 STALE_HEAD_S = 5.0  # the GCS asks the onboard store for its newest seq at least this often
 MAX_SEQ_AHEAD = 86_400  # a batch numbered further beyond the newest known than a day of 1 s batches is forged

@@ -15,7 +15,7 @@ from rssiloc.schemas.messages import Calibration, RssiSample, SimTruth
 from rssiloc.schemas.validation import encode
 from rssiloc.services.relay.codec import Extra, RadioError, decode_batch, encode_batch
 from rssiloc.services.relay.store import BatchStore, store_counters
-from rssiloc.services.runtime.bus import Bus
+from rssiloc.services.runtime.bus.zenoh_bus import Bus
 
 BATCH_HOLD_S = 0.2  # a scan's samples arrive within milliseconds of each other: a batch goes this long after its first
 MAX_BATCH_SAMPLES = 256  # a recovery burst goes out in batches of at most this many samples (~2 kB)

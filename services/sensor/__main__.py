@@ -24,11 +24,11 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
-from rssiloc.services.runtime.bus import Bus
-from rssiloc.services.runtime.companion_link import MavlinkSide
-from rssiloc.services.runtime.fix_track import FixTrack
-from rssiloc.services.runtime.mavlink_clock import SourceClock
-from rssiloc.services.runtime.service import Ready, add_common_args, service_main
+from rssiloc.services.runtime.bus.service import Ready, add_common_args, service_main
+from rssiloc.services.runtime.bus.zenoh_bus import Bus
+from rssiloc.services.runtime.mavlink.clock import SourceClock
+from rssiloc.services.runtime.mavlink.companion_link import MavlinkSide
+from rssiloc.services.runtime.mavlink.fix_track import FixTrack
 from rssiloc.services.sensor import options
 from rssiloc.services.sensor.csv_log import CsvLog
 from rssiloc.services.sensor.pipeline import SERVICE, Sensor

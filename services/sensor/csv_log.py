@@ -7,8 +7,8 @@ import logging
 from datetime import UTC, datetime
 from pathlib import Path
 
-from rssiloc.services.runtime.companion_link import Scan
-from rssiloc.services.runtime.counters import Counters
+from rssiloc.services.runtime.bus.counters import Counters
+from rssiloc.services.runtime.mavlink.companion_link import Scan
 
 log = logging.getLogger("rssiloc.sensor")
 HEADER = "time_utc,channel,rssi_dbm\n"

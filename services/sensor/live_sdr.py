@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from rssiloc.services.runtime.counters import Counters
+from rssiloc.services.runtime.bus.counters import Counters
 from rssiloc.services.sensor.iq import ChannelPower
 from rssiloc.services.sensor.sources import Now, Reading, power_readings
 

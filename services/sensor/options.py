@@ -10,10 +10,10 @@ from pathlib import Path
 
 from rssiloc.schemas import keys
 from rssiloc.schemas.messages import ID_PATTERN
-from rssiloc.services.runtime import mavlink_signing as signing
-from rssiloc.services.runtime.arg_types import finite, integer, positive
-from rssiloc.services.runtime.bus import Bus
-from rssiloc.services.runtime.companion_link import SideConfig
+from rssiloc.services.runtime.bus.arg_types import finite, integer, positive
+from rssiloc.services.runtime.bus.zenoh_bus import Bus
+from rssiloc.services.runtime.mavlink import signing
+from rssiloc.services.runtime.mavlink.companion_link import SideConfig
 from rssiloc.services.sensor import live_sdr
 from rssiloc.services.sensor.bands import Band, check_bands, parse_band, parse_hz
 from rssiloc.services.sensor.iq import FORMATS, ChannelPower

@@ -11,12 +11,12 @@ from collections import deque
 from rssiloc import __version__
 from rssiloc.schemas import keys
 from rssiloc.schemas.messages import T_NS_MAX, RssiSample, ServiceStatus
-from rssiloc.services.runtime.attitude_track import wire_degrees
-from rssiloc.services.runtime.bus import Bus
-from rssiloc.services.runtime.companion_link import MavlinkSide
-from rssiloc.services.runtime.fix_track import Fix, FixTrack, Miss
-from rssiloc.services.runtime.mavlink_clock import SourceClock
-from rssiloc.services.runtime.service import default_instance
+from rssiloc.services.runtime.bus.service import default_instance
+from rssiloc.services.runtime.bus.zenoh_bus import Bus
+from rssiloc.services.runtime.mavlink.attitude_track import wire_degrees
+from rssiloc.services.runtime.mavlink.clock import SourceClock
+from rssiloc.services.runtime.mavlink.companion_link import MavlinkSide
+from rssiloc.services.runtime.mavlink.fix_track import Fix, FixTrack, Miss
 from rssiloc.services.sensor.csv_log import CsvLog
 from rssiloc.services.sensor.sources import Source
 from rssiloc.services.sensor.windows import Scan, Windower

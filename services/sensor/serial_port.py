@@ -13,7 +13,7 @@ import time
 
 import serial
 
-from rssiloc.services.runtime.counters import Counters
+from rssiloc.services.runtime.bus.counters import Counters
 
 log = logging.getLogger("rssiloc.sensor.serial")
 RECONNECT_S = 0.25  # how often a missing device is tried again: an open() of a missing path costs nothing, and

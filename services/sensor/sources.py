@@ -19,7 +19,7 @@ from collections.abc import Callable
 from datetime import datetime
 from typing import Protocol
 
-from rssiloc.services.runtime.counters import Counters
+from rssiloc.services.runtime.bus.counters import Counters
 from rssiloc.services.sensor import rtl_power
 from rssiloc.services.sensor.bands import Band
 from rssiloc.services.sensor.iq import FORMATS, ChannelPower, decode

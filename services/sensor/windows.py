@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from rssiloc.services.runtime.companion_link import Scan
+from rssiloc.services.runtime.mavlink.companion_link import Scan
 from rssiloc.services.sensor.bands import MAX_CHANNELS
 
 __all__ = ["REDUCERS", "Scan", "Windower"]

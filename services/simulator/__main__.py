@@ -24,10 +24,10 @@ from pathlib import Path
 
 from rssiloc.schemas import keys
 from rssiloc.schemas.messages import T_NS_MAX
-from rssiloc.services.runtime.arg_types import positive, seed
-from rssiloc.services.runtime.bus import Bus
-from rssiloc.services.runtime.mavlink_link import open_link
-from rssiloc.services.runtime.service import Ready, add_common_args, service_main
+from rssiloc.services.runtime.bus.arg_types import positive, seed
+from rssiloc.services.runtime.bus.service import Ready, add_common_args, service_main
+from rssiloc.services.runtime.bus.zenoh_bus import Bus
+from rssiloc.services.runtime.mavlink.link import open_link
 from rssiloc.services.simulator.api import iso_to_ns, simulate
 from rssiloc.services.simulator.live import AIRFRAMES, with_airframe
 from rssiloc.services.simulator.mavlink_out import SYSID, Encoders, identity, send

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from rssiloc.services.runtime.geo import LocalFrame
+from rssiloc.services.runtime.geo.frame import LocalFrame
 from rssiloc.services.simulator import sensor as S
 from rssiloc.services.simulator.channel import ReceiverPoses, received_power_dbm, shadowing_for
 from rssiloc.services.simulator.flight import FixedWingFlight, Trajectory, run_steps

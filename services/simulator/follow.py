@@ -22,11 +22,11 @@ from typing import Any
 
 from rssiloc.schemas import keys
 from rssiloc.schemas.messages import SimTruth
-from rssiloc.services.runtime.bus import Bus
-from rssiloc.services.runtime.companion_link import MavlinkSide, Scan, SideConfig
-from rssiloc.services.runtime.fix_track import Fix, FixTrack, Miss
-from rssiloc.services.runtime.mavlink_clock import SourceClock
-from rssiloc.services.runtime.service import Ready
+from rssiloc.services.runtime.bus.service import Ready
+from rssiloc.services.runtime.bus.zenoh_bus import Bus
+from rssiloc.services.runtime.mavlink.clock import SourceClock
+from rssiloc.services.runtime.mavlink.companion_link import MavlinkSide, Scan, SideConfig
+from rssiloc.services.runtime.mavlink.fix_track import Fix, FixTrack, Miss
 from rssiloc.services.simulator.radio_world import RadioWorld
 from rssiloc.services.simulator.scenarios import Scenario
 from rssiloc.services.simulator.truth import LinkTruth

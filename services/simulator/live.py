@@ -25,7 +25,7 @@ from typing import NamedTuple
 import numpy as np
 
 from rssiloc.schemas.messages import AutopilotState, GuidanceCommand, RssiSample, SimTruth, VehiclePosition
-from rssiloc.services.runtime.geo import LocalFrame
+from rssiloc.services.runtime.geo.frame import LocalFrame
 from rssiloc.services.simulator import modes as M
 from rssiloc.services.simulator import sensor as S
 from rssiloc.services.simulator.api import DT_S, N_CHANNELS, VEHICLE_SYSID, SimResult, flight_of, iso_to_ns, leg_truth

@@ -28,10 +28,10 @@ from pymavlink import mavutil
 from rssiloc import __version__
 from rssiloc.schemas import keys
 from rssiloc.schemas.messages import ServiceStatus
-from rssiloc.services.runtime import mavlink_dialect
-from rssiloc.services.runtime.bus import Bus
-from rssiloc.services.runtime.mavlink_link import open_link
-from rssiloc.services.runtime.service import Ready, default_instance
+from rssiloc.services.runtime.bus.service import Ready, default_instance
+from rssiloc.services.runtime.bus.zenoh_bus import Bus
+from rssiloc.services.runtime.mavlink import dialect as mavlink_dialect
+from rssiloc.services.runtime.mavlink.link import open_link
 from rssiloc.services.simulator.autopilot_link import AutopilotLink
 from rssiloc.services.simulator.live import LiveFlight
 from rssiloc.services.simulator.live_out import LiveFrames

@@ -19,7 +19,7 @@ from typing import Any, BinaryIO
 
 import numpy as np
 
-from rssiloc.services.runtime import mavlink_dialect
+from rssiloc.services.runtime.mavlink import dialect as mavlink_dialect
 from rssiloc.services.simulator import modes
 from rssiloc.services.simulator.api import SimResult
 

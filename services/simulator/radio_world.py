@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
-from rssiloc.services.runtime.geo import LocalFrame
+from rssiloc.services.runtime.geo.frame import LocalFrame
 from rssiloc.services.simulator import sensor as S
 from rssiloc.services.simulator.channel import ReceiverPoses, received_power_of_draws, shadowing_for
 from rssiloc.services.simulator.scenarios import Scenario, Streams

@@ -32,7 +32,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from rssiloc.services.runtime.geo import LocalFrame
+from rssiloc.services.runtime.geo.frame import LocalFrame
 from rssiloc.services.simulator import plan as P
 from rssiloc.services.simulator import worlds as W
 from rssiloc.services.simulator.channel import Link, friis_p0_dbm

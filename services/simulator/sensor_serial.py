@@ -22,7 +22,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from rssiloc.services.runtime import mavlink_dialect
+from rssiloc.services.runtime.mavlink import dialect as mavlink_dialect
 
 log = logging.getLogger("rssiloc.simulator.sensor_serial")
 INT16_MAX = 2**15 - 1  # RSSI_SCAN: no reading on this channel

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from rssiloc.schemas.messages import SimTruth, TransmitterTruth
-from rssiloc.services.runtime.geo import LocalFrame
+from rssiloc.services.runtime.geo.frame import LocalFrame
 from rssiloc.services.simulator.channel import Link
 from rssiloc.services.simulator.flight import Airframe, Wind
 from rssiloc.services.simulator.gps import GpsModel

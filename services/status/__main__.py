@@ -17,8 +17,8 @@ from collections.abc import Sequence
 
 from rssiloc.schemas import keys
 from rssiloc.schemas.messages import ServiceStatus
-from rssiloc.services.runtime.bus import Bus
-from rssiloc.services.runtime.service import Ready, add_common_args, default_instance, service_main
+from rssiloc.services.runtime.bus.service import Ready, add_common_args, default_instance, service_main
+from rssiloc.services.runtime.bus.zenoh_bus import Bus
 from rssiloc.services.status.table import as_json, format_table, rows
 
 log = logging.getLogger("rssiloc.status")

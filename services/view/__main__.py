@@ -37,9 +37,9 @@ import zenoh
 from rssiloc import __version__
 from rssiloc.schemas import keys
 from rssiloc.schemas.messages import ServiceStatus
-from rssiloc.services.runtime.bus import Bus
-from rssiloc.services.runtime.foxglove_map import MapTopics
-from rssiloc.services.runtime.service import Ready, service_main
+from rssiloc.services.runtime.bus.service import Ready, service_main
+from rssiloc.services.runtime.bus.zenoh_bus import Bus
+from rssiloc.services.runtime.foxglove.map import MapTopics
 from rssiloc.services.view import options, servers
 from rssiloc.services.view.hub import ViewHub
 from rssiloc.services.view.listener import Listener

@@ -10,7 +10,7 @@ no `foxglove.sdk.*` name but `foxglove.websocket.v1` is offered as `foxglove.sdk
 bytes go both ways unchanged: a client written to the foxglove.websocket.v1 spec reads foxglove.sdk.v1's frames
 (tests/support/foxglove_ws.py). A slow browser stalls only its own relay; the SDK then drops that client's oldest
 messages, as it would without the relay. Every other GET is the map page or its JSON (MapState), a basemap tile
-(`/tiles/{z}/{x}/{y}`: runtime.tiles, from --tiles, so the page itself never loads anything from elsewhere), or 404.
+(`/tiles/{z}/{x}/{y}`: runtime.geo.tiles, from --tiles, so the page itself never loads anything from elsewhere), or 404.
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ from socketserver import TCPServer
 from typing import Any
 from urllib.parse import urlsplit
 
-from rssiloc.services.runtime.tiles import TileSource
+from rssiloc.services.runtime.geo.tiles import TileSource
 
 LEGACY = "foxglove.websocket.v1"  # ws-protocol's name: Lichtblick, @foxglove/ws-protocol, older Studio
 CURRENT = "foxglove.sdk.v1"  # foxglove-sdk 0.30's

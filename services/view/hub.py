@@ -25,9 +25,9 @@ import foxglove
 
 from rssiloc.schemas.messages import BY_NAME
 from rssiloc.schemas.validation import MessageError, decode, jsonschema_of
-from rssiloc.services.runtime.bus import key_mismatch, schema_name
-from rssiloc.services.runtime.counters import Counters
-from rssiloc.services.runtime.foxglove_map import MapMessage, MapSchema, MapTopics
+from rssiloc.services.runtime.bus.counters import Counters
+from rssiloc.services.runtime.bus.zenoh_bus import key_mismatch, schema_name
+from rssiloc.services.runtime.foxglove.map import MapMessage, MapSchema, MapTopics
 from rssiloc.services.view.map_state import MapState
 
 # advertised to every client, so bounded: 8 vehicles x 4 channels x 2 sites x 4 methods of map and message topics and

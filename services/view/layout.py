@@ -21,7 +21,7 @@ from collections.abc import Sequence
 import foxglove.layouts as fl
 
 from rssiloc.schemas import keys
-from rssiloc.services.runtime import foxglove_topics as topics
+from rssiloc.services.runtime.foxglove import topics
 
 DEFAULT_METHOD = "ml"
 SITE_COLORS = ("#d62728", "#1f77b4", "#2ca02c", "#9467bd")

@@ -21,9 +21,9 @@ from collections import OrderedDict
 from typing import Any
 
 from rssiloc.schemas.messages import Estimate, GuidancePlan, SimTruth, VehiclePosition
-from rssiloc.services.runtime.foxglove_fix import color_hex
-from rssiloc.services.runtime.foxglove_map import Track
-from rssiloc.services.runtime.foxglove_region import circle_at, region_of
+from rssiloc.services.runtime.foxglove.fix import color_hex
+from rssiloc.services.runtime.foxglove.map import Track
+from rssiloc.services.runtime.foxglove.region import circle_at, region_of
 
 MAX_VEHICLES = 256  # as foxglove_map: 16 aircraft x 16 channels
 MAX_ESTIMATES = 1024  # 16 channels x 4 methods x 2 sites x 8 vehicles; ~2 kB each, a 2 MB document at most

@@ -9,10 +9,10 @@ import re
 from pathlib import Path
 
 from rssiloc.schemas import keys
-from rssiloc.services.runtime.arg_types import integer, positive
-from rssiloc.services.runtime.foxglove_fence import fence_geojson
-from rssiloc.services.runtime.service import add_common_args
-from rssiloc.services.runtime.tiles import default_cache_dir, open_tiles
+from rssiloc.services.runtime.bus.arg_types import integer, positive
+from rssiloc.services.runtime.bus.service import add_common_args
+from rssiloc.services.runtime.foxglove.fence import fence_geojson
+from rssiloc.services.runtime.geo.tiles import default_cache_dir, open_tiles
 
 STATUS_VEHICLE = "all"
 _LABEL = r"[A-Za-z0-9]([A-Za-z0-9-]{0,61}[A-Za-z0-9])?"  # RFC 1123

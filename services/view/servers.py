@@ -11,7 +11,7 @@ from logging import Logger
 import foxglove
 
 from rssiloc import __version__
-from rssiloc.services.runtime.tiles import TileSource, open_tiles
+from rssiloc.services.runtime.geo.tiles import TileSource, open_tiles
 from rssiloc.services.view.front import FrontDoor
 from rssiloc.services.view.listener import Listener
 from rssiloc.services.view.map_state import MapState

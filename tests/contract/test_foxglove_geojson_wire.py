@@ -1,4 +1,4 @@
-"""The report's reader of foxglove.GeoJSON payloads (runtime/foxglove_geojson_wire.py) against the protobuf package's
+"""The report's reader of foxglove.GeoJSON payloads (runtime/foxglove/geojson_wire.py) against the protobuf package's
 parser of the schema foxglove-sdk publishes, on payloads the sdk wrote and on arbitrary bytes."""
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ from google.protobuf.message import DecodeError
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from rssiloc.services.runtime.foxglove_geojson_wire import geojson_text
+from rssiloc.services.runtime.foxglove.geojson_wire import geojson_text
 from tests.contract.test_foxglove_map import GEOJSON_CLASS as GEOJSON  # the sdk schema's protobuf class
 
 

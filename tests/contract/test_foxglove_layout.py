@@ -10,8 +10,8 @@ from typing import Any
 
 from rssiloc.schemas.messages import RssiSample
 from rssiloc.schemas.validation import jsonschema_of
-from rssiloc.services.runtime import foxglove_topics as topics
-from rssiloc.services.runtime.foxglove_plot import REGION_STATS_SCHEMA
+from rssiloc.services.runtime.foxglove import topics
+from rssiloc.services.runtime.foxglove.plot import REGION_STATS_SCHEMA
 from rssiloc.services.view.layout import build_layout, quoted, render
 from tests.contract.test_foxglove_schemas import parse_json_schema
 

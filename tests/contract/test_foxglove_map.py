@@ -29,13 +29,13 @@ from rssiloc.schemas.messages import (
     Waypoint,
 )
 from rssiloc.schemas.validation import encode
-from rssiloc.services.runtime import foxglove_map
-from rssiloc.services.runtime import foxglove_topics as topics
-from rssiloc.services.runtime.bus import encoding_for
-from rssiloc.services.runtime.counters import Counters
-from rssiloc.services.runtime.foxglove_fence import fence_geojson
-from rssiloc.services.runtime.foxglove_fix import estimate_covariance
-from rssiloc.services.runtime.foxglove_geojson import (
+from rssiloc.services.runtime.bus.counters import Counters
+from rssiloc.services.runtime.bus.zenoh_bus import encoding_for
+from rssiloc.services.runtime.foxglove import map as foxglove_map
+from rssiloc.services.runtime.foxglove import topics
+from rssiloc.services.runtime.foxglove.fence import fence_geojson
+from rssiloc.services.runtime.foxglove.fix import estimate_covariance
+from rssiloc.services.runtime.foxglove.geojson import (
     CHI2_2_95,
     ellipse_offsets,
     line,
@@ -43,8 +43,8 @@ from rssiloc.services.runtime.foxglove_geojson import (
     offsets_to_lonlat,
     polygon,
 )
-from rssiloc.services.runtime.foxglove_map import MAX_TRACK_POINTS, MapTopics
-from rssiloc.services.runtime.foxglove_region import region_of
+from rssiloc.services.runtime.foxglove.map import MAX_TRACK_POINTS, MapTopics
+from rssiloc.services.runtime.foxglove.region import region_of
 from rssiloc.services.view.hub import ViewHub
 from tests.support.message_strategies import json_values, message
 

@@ -28,7 +28,7 @@ from hypothesis import strategies as st
 from rssiloc.schemas import export
 from rssiloc.schemas.messages import BY_NAME, MESSAGES
 from rssiloc.schemas.validation import MessageError, decode, encode, jsonschema_of, msgspec_schema_of
-from rssiloc.services.runtime.foxglove_plot import REGION_STATS_SCHEMA
+from rssiloc.services.runtime.foxglove.plot import REGION_STATS_SCHEMA
 from tests.support.message_strategies import field_values, json_values, message
 
 IDS = [cls.__name__ for cls in MESSAGES]

@@ -8,11 +8,12 @@ from pathlib import Path
 import pytest
 
 from rssiloc.services import cli
-from rssiloc.services.runtime import mavlink_dialect, mavlink_tools
+from rssiloc.services.runtime.mavlink import dialect as mavlink_dialect
+from rssiloc.services.runtime.mavlink import tools as mavlink_tools
 
 
 def test_mavlink_is_a_command() -> None:
-    assert cli.COMMANDS["mavlink"][0] == "rssiloc.services.runtime.mavlink_tools"
+    assert cli.COMMANDS["mavlink"][0] == "rssiloc.services.runtime.mavlink.tools"
 
 
 def test_without_a_flag_it_only_says_where_things_are(capsys: pytest.CaptureFixture[str]) -> None:

@@ -11,7 +11,7 @@ from pathlib import Path
 import pymavlink
 import pytest
 
-from rssiloc.services.runtime import mavlink_dialect
+from rssiloc.services.runtime.mavlink import dialect as mavlink_dialect
 from tests.stock_mavlink import REPO, build_stock_dialect
 
 RSSI_SCAN_FIELDS = [

@@ -196,7 +196,7 @@ def test_bus_publish_validates_before_anything_is_sent() -> None:
     """No unchecked path: ingest's publish is the bus's, which encodes (and so validates) every message."""
     import inspect
 
-    from rssiloc.services.runtime.bus import Bus
+    from rssiloc.services.runtime.bus.zenoh_bus import Bus
 
     assert "check" not in inspect.signature(Bus.publish).parameters
     assert "check" not in inspect.signature(encode).parameters

@@ -23,8 +23,8 @@ from rssiloc.schemas.messages import (
     VehiclePosition,
 )
 from rssiloc.services.recorder import options as recorder
-from rssiloc.services.runtime.bus import Bus
-from rssiloc.services.runtime.zenoh_flags import build_config
+from rssiloc.services.runtime.bus.zenoh_bus import Bus
+from rssiloc.services.runtime.bus.zenoh_flags import build_config
 
 SERVICES = Path(__file__).resolve().parents[2] / "services"
 

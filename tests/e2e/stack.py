@@ -25,7 +25,7 @@ import zenoh.ext as zext
 from rssiloc.schemas import keys
 from rssiloc.schemas.messages import Estimate, RssiSample, ServiceStatus
 from rssiloc.schemas.validation import decode
-from rssiloc.services.runtime.processes import LivelinessWatch, Proc
+from rssiloc.services.runtime.bus.processes import LivelinessWatch, Proc
 from tests.e2e.netns import Host, TwoHosts
 from tests.harness import wait_until
 
@@ -45,7 +45,7 @@ def router_args(host: Host, peer: Host | None, config: Path | None, extra: Seque
     `rssiloc router`; "zenohd": the arguments of the zenohd program (the same flags, but -c for the config)."""
     args = ["--listen", host.local_endpoint, "--listen", host.sock_endpoint, "--no-multicast-scouting"]
     if impl == "rssiloc":
-        args = ["rssiloc.services.runtime.router", "--instance", host.role, *args, "--log-level", "INFO"]
+        args = ["rssiloc.services.runtime.bus.router", "--instance", host.role, *args, "--log-level", "INFO"]
     if config is not None:
         args += ["--config" if impl == "rssiloc" else "-c", str(config)]
     if peer is None:

@@ -35,7 +35,7 @@ from mcap.reader import make_reader
 
 from rssiloc.schemas.messages import Estimate, RssiSample
 from rssiloc.schemas.validation import decode
-from rssiloc.services.runtime.geo import geodesic_distance_m
+from rssiloc.services.runtime.geo.frame import geodesic_distance_m
 from tests.e2e.netns import TwoHosts, two_hosts
 from tests.e2e.stack import DEPLOY, ROUTERS, Stack, start_routers, wait_for
 from tests.harness import spawn

@@ -38,7 +38,7 @@ from rssiloc.schemas.messages import Estimate, RssiSample
 from rssiloc.schemas.validation import decode
 from rssiloc.services.relay.codec import decode_batch
 from rssiloc.services.relay.store import BatchStore
-from rssiloc.services.runtime.processes import Proc
+from rssiloc.services.runtime.bus.processes import Proc
 from tests.e2e.netns import Host, TwoHosts, two_hosts
 from tests.e2e.stack import DEPLOY, QUIET, Stack, start_routers, wait_for
 from tests.harness import spawn

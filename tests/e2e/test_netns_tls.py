@@ -35,8 +35,8 @@ import zenoh
 from rssiloc.schemas import keys
 from rssiloc.schemas.messages import Calibration, RssiSample
 from rssiloc.schemas.validation import encode
-from rssiloc.services.runtime.bus import Bus
-from rssiloc.services.runtime.processes import Proc
+from rssiloc.services.runtime.bus.processes import Proc
+from rssiloc.services.runtime.bus.zenoh_bus import Bus
 from tests.e2e.netns import ROUTER_PORT, Host, TwoHosts, sh, two_hosts
 from tests.e2e.stack import QUIET, Observer, Stack, wait_for
 from tests.e2e.tls import PROBE_REFUSED, Pki, make_pki, render
@@ -97,10 +97,10 @@ def start_tls_routers(hosts: TwoHosts, pki: Pki, work: Path) -> Stack:
                       CA=pki.ca.cert, KEY=ident.key, CERT=ident.cert)
     routers = {
         "gcs": hosts.spawn(hosts.gcs, "router-gcs", [
-            "rssiloc.services.runtime.router", "--instance", "gcs", "--config", str(gcs_conf), *QUIET,
+            "rssiloc.services.runtime.bus.router", "--instance", "gcs", "--config", str(gcs_conf), *QUIET,
             "--listen", Host.local_endpoint, "--listen", hosts.gcs.sock_endpoint, "--listen", tls_endpoint(hosts.gcs)]),
         "uav": hosts.spawn(hosts.uav, "router-uav", [
-            "rssiloc.services.runtime.router", "--instance", "uav", "--config", str(uav_conf), *QUIET,
+            "rssiloc.services.runtime.bus.router", "--instance", "uav", "--config", str(uav_conf), *QUIET,
             "--listen", Host.local_endpoint, "--listen", hosts.uav.sock_endpoint]),
     }
     for role, host in (("gcs", hosts.gcs), ("uav", hosts.uav)):

@@ -32,7 +32,7 @@ from mcap.reader import make_reader
 
 from rssiloc.schemas.messages import Estimate, RssiSample
 from rssiloc.schemas.validation import decode
-from rssiloc.services.runtime.geo import geodesic_distance_m
+from rssiloc.services.runtime.geo.frame import geodesic_distance_m
 from tests.e2e.netns import Host, TwoHosts, two_hosts
 from tests.e2e.stack import QUIET, Observer, Stack, wait_for
 from tests.e2e.test_netns_tls import stranger_host, tls_endpoint
@@ -69,10 +69,10 @@ def start_fleet_routers(hosts: TwoHosts, pki: Pki, work: Path) -> Stack:
                       CA=pki.ca.cert, KEY=ident.key, CERT=ident.cert)
     routers = {
         "gcs": hosts.spawn(hosts.gcs, "router-gcs", [
-            "rssiloc.services.runtime.router", "--instance", "gcs", "--config", str(gcs_conf), *QUIET,
+            "rssiloc.services.runtime.bus.router", "--instance", "gcs", "--config", str(gcs_conf), *QUIET,
             "--listen", Host.local_endpoint, "--listen", hosts.gcs.sock_endpoint, "--listen", tls_endpoint(hosts.gcs)]),
         "uav": hosts.spawn(hosts.uav, "router-uav", [
-            "rssiloc.services.runtime.router", "--instance", "uav", "--config", str(uav_conf), *QUIET,
+            "rssiloc.services.runtime.bus.router", "--instance", "uav", "--config", str(uav_conf), *QUIET,
             "--listen", Host.local_endpoint, "--listen", hosts.uav.sock_endpoint]),
     }
     for role, host in (("gcs", hosts.gcs), ("uav", hosts.uav)):

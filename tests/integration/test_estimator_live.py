@@ -8,8 +8,8 @@ import pytest
 
 from rssiloc.schemas import keys
 from rssiloc.schemas.messages import Estimate
-from rssiloc.services.runtime.bus import Bus
-from rssiloc.services.runtime.geo import geodesic_distance_m
+from rssiloc.services.runtime.bus.zenoh_bus import Bus
+from rssiloc.services.runtime.geo.frame import geodesic_distance_m
 from tests.harness import LocalBus, Waiter, wait_until
 from tests.support.synthetic import flight
 

@@ -20,8 +20,8 @@ from mcap.reader import make_reader
 from rssiloc.schemas import keys
 from rssiloc.schemas.messages import T_NS_MAX, Calibration, Estimate, RssiSample, ServiceStatus
 from rssiloc.schemas.validation import decode, encode
-from rssiloc.services.runtime.bus import Bus
-from rssiloc.services.runtime.geo import geodesic_distance_m
+from rssiloc.services.runtime.bus.zenoh_bus import Bus
+from rssiloc.services.runtime.geo.frame import geodesic_distance_m
 from tests.harness import LocalBus, Waiter, start_recorder, wait_until
 from tests.support.synthetic import flight
 

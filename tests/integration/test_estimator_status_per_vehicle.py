@@ -9,7 +9,7 @@ import pytest
 from rssiloc.schemas import keys
 from rssiloc.schemas.messages import ServiceStatus
 from rssiloc.schemas.validation import encode
-from rssiloc.services.runtime.bus import Bus
+from rssiloc.services.runtime.bus.zenoh_bus import Bus
 from tests.harness import LocalBus, Waiter
 from tests.support.synthetic import flight
 

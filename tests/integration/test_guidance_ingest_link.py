@@ -26,8 +26,8 @@ import pytest
 
 from rssiloc.schemas import keys
 from rssiloc.schemas.messages import AutopilotState, GuidanceAck, GuidanceCommand, RssiSample, ServiceStatus
-from rssiloc.services.runtime import command_auth
-from rssiloc.services.runtime.bus import Bus
+from rssiloc.services.runtime.bus.zenoh_bus import Bus
+from rssiloc.services.runtime.fleet import command_auth
 from tests.harness import LocalBus, Proc, Waiter, free_port, wait_until
 from tests.stock_mavlink import build_stock_dialect
 from tests.support.fences import envelope_flags, write_box

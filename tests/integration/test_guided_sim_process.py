@@ -18,7 +18,7 @@ import pytest
 
 from rssiloc.schemas import keys
 from rssiloc.schemas.messages import ServiceStatus
-from rssiloc.services.runtime.bus import Bus
+from rssiloc.services.runtime.bus.zenoh_bus import Bus
 from tests.harness import LocalBus, Waiter, free_port, wait_until
 from tests.stock_mavlink import build_stock_dialect
 

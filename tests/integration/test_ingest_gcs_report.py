@@ -14,7 +14,7 @@ from pymavlink.dialects.v20 import common as stock
 
 from rssiloc.schemas import keys
 from rssiloc.schemas.messages import Estimate
-from rssiloc.services.runtime.bus import Bus
+from rssiloc.services.runtime.bus.zenoh_bus import Bus
 from tests.harness import LocalBus, free_port, wait_until
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(120)]

@@ -13,7 +13,7 @@ import pytest
 
 from rssiloc.schemas.messages import RssiSample, ServiceStatus
 from rssiloc.schemas.validation import decode
-from rssiloc.services.runtime import mavlink_dialect
+from rssiloc.services.runtime.mavlink import dialect as mavlink_dialect
 from tests.harness import LocalBus, free_port, wait_on
 from tests.support.signed_flight import KEY, flight, off_track_m
 

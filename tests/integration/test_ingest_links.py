@@ -12,7 +12,7 @@ import pytest
 
 from rssiloc.schemas.messages import RssiSample, ServiceStatus, VehiclePosition
 from rssiloc.schemas.validation import decode
-from rssiloc.services.runtime import mavlink_dialect
+from rssiloc.services.runtime.mavlink import dialect as mavlink_dialect
 from tests.harness import REPO, LocalBus, free_port, wait_on
 
 MOD = mavlink_dialect.load()

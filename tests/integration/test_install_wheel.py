@@ -25,7 +25,7 @@ from pathlib import Path
 
 import pytest
 
-from rssiloc.services.runtime import mavlink_dialect
+from rssiloc.services.runtime.mavlink import dialect as mavlink_dialect
 from tests.harness import REPO, LocalBus
 from tests.support.scan_tlog import SCANS, write_scan_tlog
 
@@ -159,8 +159,8 @@ def test_unprivileged_user_runs_estimate_and_ingest_and_writes_nothing(installed
     before = tree_state(venv)
     assert venv.stat().st_uid == 0 and not (venv.stat().st_mode & 0o022)  # root's, not writable by others
 
-    where = subprocess.run(as_user(str(installed["py"]), "-c", "import rssiloc, rssiloc.services.runtime."
-                                   "mavlink_dialect as d; m = d.load(); print(rssiloc.__file__); print(m.__file__); "
+    where = subprocess.run(as_user(str(installed["py"]), "-c", "import rssiloc, rssiloc.services.runtime.mavlink."
+                                   "dialect as d; m = d.load(); print(rssiloc.__file__); print(m.__file__); "
                                    "print(d.CHECKOUT)"),
                            env=env, cwd=home, capture_output=True, text=True, timeout=60)
     assert where.returncode == 0, where.stderr

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from rssiloc.services.runtime.geo import geodesic_distance_m
+from rssiloc.services.runtime.geo.frame import geodesic_distance_m
 from tests.harness import REPO, child_env
 from tests.support.rtl_power_synth import BIN, rtl_power_log
 

@@ -15,8 +15,8 @@ import zenoh
 from rssiloc.schemas import keys
 from rssiloc.schemas.messages import BY_NAME, Calibration, Estimate, ServiceStatus
 from rssiloc.schemas.validation import decode
-from rssiloc.services.runtime.bus import Bus, schema_name
-from rssiloc.services.runtime.processes import client_config
+from rssiloc.services.runtime.bus.processes import client_config
+from rssiloc.services.runtime.bus.zenoh_bus import Bus, schema_name
 from tests.harness import LocalBus, Waiter
 from tests.support.synthetic import flight
 

@@ -12,9 +12,9 @@ import zenoh
 
 from rssiloc.schemas import keys
 from rssiloc.schemas.messages import Calibration, Estimate, RssiSample, ServiceStatus, VehiclePosition
-from rssiloc.services.runtime.bus import Bus
-from rssiloc.services.runtime.processes import client_config
-from rssiloc.services.runtime.zenoh_flags import build_config
+from rssiloc.services.runtime.bus.processes import client_config
+from rssiloc.services.runtime.bus.zenoh_bus import Bus
+from rssiloc.services.runtime.bus.zenoh_flags import build_config
 from tests.harness import LocalBus, Waiter
 from tests.support.synthetic import flight
 

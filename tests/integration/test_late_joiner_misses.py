@@ -19,8 +19,8 @@ import zenoh
 
 from rssiloc.schemas import keys
 from rssiloc.schemas.messages import RssiSample, ServiceStatus
-from rssiloc.services.runtime.bus import Bus
-from rssiloc.services.runtime.processes import client_config
+from rssiloc.services.runtime.bus.processes import client_config
+from rssiloc.services.runtime.bus.zenoh_bus import Bus
 from tests.harness import LocalBus, Waiter, start_recorder, wait_until
 from tests.support.synthetic import flight
 

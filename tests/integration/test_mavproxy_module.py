@@ -15,7 +15,7 @@ import pytest
 
 from rssiloc.schemas import keys
 from rssiloc.schemas.messages import Estimate
-from rssiloc.services.runtime.bus import Bus
+from rssiloc.services.runtime.bus.zenoh_bus import Bus
 from tests.harness import LocalBus, free_port, wait_until
 from tests.support.processes import REPO, child_env
 

@@ -23,8 +23,8 @@ from rssiloc.schemas.validation import decode
 from rssiloc.services.demo import EVERY, SITES, DemoResult, run_pipeline
 from rssiloc.services.estimator import __main__ as estimator_cli
 from rssiloc.services.estimator.engine import Estimator
-from rssiloc.services.runtime.bus import Bus
-from rssiloc.services.runtime.foxglove_topics import is_map_topic
+from rssiloc.services.runtime.bus.zenoh_bus import Bus
+from rssiloc.services.runtime.foxglove.topics import is_map_topic
 from tests.harness import local_bus
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(240)]

@@ -17,12 +17,12 @@ import pytest
 from rssiloc.schemas import keys
 from rssiloc.schemas.messages import Estimate, GuidanceAck, GuidanceCommand, GuidancePlan, SimTruth
 from rssiloc.services.ingest.gate import REASONS
-from rssiloc.services.runtime import command_auth
 from rssiloc.services.runtime.airframes import MULTIROTOR
-from rssiloc.services.runtime.bus import Bus
-from rssiloc.services.runtime.fence import load_fence
-from rssiloc.services.runtime.geo import geodesic_distance_m
-from rssiloc.services.runtime.signing_key import load_key
+from rssiloc.services.runtime.bus.zenoh_bus import Bus
+from rssiloc.services.runtime.fleet import command_auth
+from rssiloc.services.runtime.geo.fence import load_fence
+from rssiloc.services.runtime.geo.frame import geodesic_distance_m
+from rssiloc.services.runtime.mavlink.signing_key import load_key
 from rssiloc.services.simulator.scenarios import fence_geojson
 from tests.harness import LocalBus, Waiter, free_port
 

@@ -26,9 +26,9 @@ from rssiloc.schemas.messages import (
     VehiclePosition,
 )
 from rssiloc.services.runtime.airframes import FIXED_WING, MULTIROTOR
-from rssiloc.services.runtime.bus import Bus
-from rssiloc.services.runtime.fence import Fence, load_fence
-from rssiloc.services.runtime.geo import LocalFrame
+from rssiloc.services.runtime.bus.zenoh_bus import Bus
+from rssiloc.services.runtime.geo.fence import Fence, load_fence
+from rssiloc.services.runtime.geo.frame import LocalFrame
 from tests.harness import LocalBus, Proc, Waiter, wait_until
 
 NS = 1_000_000_000

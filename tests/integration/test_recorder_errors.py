@@ -8,7 +8,7 @@ import pytest
 
 from rssiloc.schemas import keys
 from rssiloc.schemas.messages import RssiSample
-from rssiloc.services.runtime.bus import Bus
+from rssiloc.services.runtime.bus.zenoh_bus import Bus
 from tests.harness import LocalBus
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(60)]

@@ -15,7 +15,7 @@ from rssiloc.schemas import keys
 from rssiloc.schemas.messages import RssiSample
 from rssiloc.schemas.validation import encode
 from rssiloc.services.recorder.mcap_sink import McapSink
-from rssiloc.services.runtime.bus import Bus
+from rssiloc.services.runtime.bus.zenoh_bus import Bus
 from tests.harness import LocalBus, Proc, Waiter, start_recorder
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(90)]

@@ -24,8 +24,8 @@ import zenoh
 from rssiloc.schemas import keys
 from rssiloc.schemas.messages import RssiSample, ServiceStatus
 from rssiloc.services.relay.store import BatchStore
-from rssiloc.services.runtime.bus import Bus
-from rssiloc.services.runtime.processes import LivelinessWatch, Proc, client_config, free_port
+from rssiloc.services.runtime.bus.processes import LivelinessWatch, Proc, client_config, free_port
+from rssiloc.services.runtime.bus.zenoh_bus import Bus
 from rssiloc.services.runtime.recording import read_recording
 from tests.harness import Waiter, wait_until
 from tests.support.processes import spawn

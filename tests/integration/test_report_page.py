@@ -26,7 +26,7 @@ from rssiloc.schemas.validation import encode
 from rssiloc.services.offline.loaders import load
 from rssiloc.services.offline.report.data import truth_from_json
 from rssiloc.services.recorder.mcap_sink import McapSink
-from rssiloc.services.runtime.geo import offset_deg
+from rssiloc.services.runtime.geo.frame import offset_deg
 from rssiloc.services.simulator.api import simulate
 from tests.harness import REPO, child_env
 from tests.support.chromium import DevTools, screenshot

@@ -18,8 +18,8 @@ from pathlib import Path
 import pytest
 
 from rssiloc.services.offline.rssi_logs import load_rssi_log
-from rssiloc.services.runtime import mavlink_dialect
-from rssiloc.services.runtime.geo import geodesic_distance_m
+from rssiloc.services.runtime.geo.frame import geodesic_distance_m
+from rssiloc.services.runtime.mavlink import dialect as mavlink_dialect
 from rssiloc.services.sensor.bands import parse_band
 from tests.harness import REPO, child_env
 from tests.support.rtl_power_synth import BIN, CHANNEL, rtl_power_log

@@ -19,7 +19,7 @@ import pytest
 
 from rssiloc.schemas import keys
 from rssiloc.schemas.messages import Estimate, RssiSample, ServiceStatus
-from rssiloc.services.runtime.bus import Bus
+from rssiloc.services.runtime.bus.zenoh_bus import Bus
 from tests.harness import Waiter, free_port, local_bus
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(150)]

@@ -18,8 +18,8 @@ import pytest
 
 from rssiloc.schemas import keys
 from rssiloc.schemas.messages import ServiceStatus
-from rssiloc.services.runtime import mavlink_dialect
-from rssiloc.services.runtime.bus import Bus
+from rssiloc.services.runtime.bus.zenoh_bus import Bus
+from rssiloc.services.runtime.mavlink import dialect as mavlink_dialect
 from tests.harness import REPO, Waiter, child_env, local_bus
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(60)]

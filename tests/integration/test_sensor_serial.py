@@ -22,9 +22,9 @@ import pytest
 
 from rssiloc.schemas import keys
 from rssiloc.schemas.messages import RssiSample, ServiceStatus
-from rssiloc.services.runtime import mavlink_dialect
-from rssiloc.services.runtime.attitude_track import MAX_GAP_S as ATTITUDE_MAX_GAP_S
-from rssiloc.services.runtime.bus import Bus
+from rssiloc.services.runtime.bus.zenoh_bus import Bus
+from rssiloc.services.runtime.mavlink import dialect as mavlink_dialect
+from rssiloc.services.runtime.mavlink.attitude_track import MAX_GAP_S as ATTITUDE_MAX_GAP_S
 from tests.harness import Waiter, local_bus, wait_until
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(90)]

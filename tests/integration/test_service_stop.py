@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from rssiloc.services.runtime.processes import free_port
+from rssiloc.services.runtime.bus.processes import free_port
 from tests.harness import spawn, wait_until
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(90)]

@@ -12,8 +12,8 @@ from pathlib import Path
 
 import pytest
 
-from rssiloc.services.runtime.fence import parse_fence
-from rssiloc.services.runtime.geo import geodesic_distance_m
+from rssiloc.services.runtime.geo.fence import parse_fence
+from rssiloc.services.runtime.geo.frame import geodesic_distance_m
 from rssiloc.services.simulator.scenarios import fence_geojson
 from tests.harness import LocalBus
 from tests.support.sitl import binary

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from rssiloc.services.runtime.fence_upload import FenceLink
+from rssiloc.services.runtime.geo.fence_upload import FenceLink
 from rssiloc.services.simulator.scenarios import build, fence_geojson
 from tests.harness import LocalBus, free_port
 from tests.support.sitl import sitl

@@ -11,8 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from rssiloc.services.runtime.fence import load_fence
-from rssiloc.services.runtime.fence_items import EXCLUSION, INCLUSION, fence_items
+from rssiloc.services.runtime.geo.fence import load_fence
+from rssiloc.services.runtime.geo.fence_items import EXCLUSION, INCLUSION, fence_items
 from rssiloc.services.simulator.scenarios import fence_geojson
 from tests.support.sitl import sitl
 

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from rssiloc.schemas.messages import ServiceStatus, VehiclePosition
-from rssiloc.services.runtime.bus import Bus
+from rssiloc.services.runtime.bus.zenoh_bus import Bus
 from tests.harness import LocalBus, Waiter
 from tests.support.sitl import sitl
 

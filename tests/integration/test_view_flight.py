@@ -24,10 +24,10 @@ from mcap.reader import make_reader
 from rssiloc.schemas import keys
 from rssiloc.schemas.messages import Estimate, VehiclePosition
 from rssiloc.schemas.validation import decode
-from rssiloc.services.runtime import foxglove_topics as topics
-from rssiloc.services.runtime.bus import Bus
-from rssiloc.services.runtime.foxglove_geojson import CHI2_2_95, lonlat_offset
-from rssiloc.services.runtime.processes import Proc
+from rssiloc.services.runtime.bus.processes import Proc
+from rssiloc.services.runtime.bus.zenoh_bus import Bus
+from rssiloc.services.runtime.foxglove import topics
+from rssiloc.services.runtime.foxglove.geojson import CHI2_2_95, lonlat_offset
 from tests.harness import LocalBus, free_port, local_bus
 from tests.support.foxglove_ws import FoxgloveClient, Received
 from tests.support.view_page import assert_track_and_region, get, render

@@ -1,6 +1,6 @@
 """The view's front door (services/view/front.py) in-process, on loopback, before foxglove-sdk's real server: a
 refused subprotocol gets the SDK's own refusal; stop() ends open relays at once; connections past MAX_CONNECTIONS
-are closed, not queued; and a tile source that failed is asked again after retry_after_s (runtime.tiles)."""
+are closed, not queued; and a tile source that failed is asked again after retry_after_s (runtime.geo.tiles)."""
 
 from __future__ import annotations
 
@@ -15,8 +15,8 @@ from websockets.exceptions import ConnectionClosed, InvalidStatus
 from websockets.sync.client import connect
 from websockets.typing import Subprotocol
 
-from rssiloc.services.runtime import tiles as tiles_mod
-from rssiloc.services.runtime.tiles import FAIL_LIMIT, UrlTiles
+from rssiloc.services.runtime.geo import tiles as tiles_mod
+from rssiloc.services.runtime.geo.tiles import FAIL_LIMIT, UrlTiles
 from rssiloc.services.view import front
 from rssiloc.services.view.front import FrontDoor
 from tests.support.foxglove_ws import FoxgloveClient

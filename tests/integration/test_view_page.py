@@ -21,10 +21,10 @@ from pyproj import Geod
 
 from rssiloc.schemas import keys
 from rssiloc.schemas.messages import Estimate, GuidancePlan, ServiceStatus, VehiclePosition, Waypoint
-from rssiloc.services.runtime import foxglove_topics as topics
-from rssiloc.services.runtime.bus import Bus
-from rssiloc.services.runtime.foxglove_geojson import CHI2_2_95, lonlat_offset
-from rssiloc.services.runtime.processes import Proc
+from rssiloc.services.runtime.bus.processes import Proc
+from rssiloc.services.runtime.bus.zenoh_bus import Bus
+from rssiloc.services.runtime.foxglove import topics
+from rssiloc.services.runtime.foxglove.geojson import CHI2_2_95, lonlat_offset
 from tests.harness import LocalBus, Waiter, free_port, local_bus, wait_until
 from tests.support.foxglove_ws import FoxgloveClient, Received
 from tests.support.tiles import colour_of, make_mbtiles, png_tile

@@ -11,7 +11,7 @@ from mcap.reader import make_reader
 
 from rssiloc.schemas import keys
 from rssiloc.schemas.messages import Estimate, SimTruth, TransmitterTruth, VehiclePosition
-from rssiloc.services.runtime import foxglove_topics as topics
+from rssiloc.services.runtime.foxglove import topics
 from tests.harness import LocalBus, free_port, local_bus, start_recorder
 from tests.support.foxglove_ws import FoxgloveClient, Received
 

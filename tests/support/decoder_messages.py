@@ -8,7 +8,7 @@ from types import SimpleNamespace
 
 from rssiloc.schemas.messages import RssiSample
 from rssiloc.services.ingest.decoder import Decoder
-from rssiloc.services.runtime.counters import Counters
+from rssiloc.services.runtime.bus.counters import Counters
 
 NO = 32767
 NOPOS = 2147483647

@@ -10,8 +10,8 @@ import numpy as np
 from rssiloc.schemas.messages import Estimate, VehiclePosition
 from rssiloc.services.planner.search_state import ChannelView, SampleTrack, SearchState
 from rssiloc.services.runtime.airframes import MULTIROTOR, AirframeLimits
-from rssiloc.services.runtime.fence import Fence, parse_fence
-from rssiloc.services.runtime.geo import LocalFrame
+from rssiloc.services.runtime.geo.fence import Fence, parse_fence
+from rssiloc.services.runtime.geo.frame import LocalFrame
 
 FRAME = LocalFrame(35.72, -78.69)
 

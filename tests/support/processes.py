@@ -1,4 +1,4 @@
-"""The product's process runner (rssiloc.services.runtime.processes) as the tests use it: children run from the
+"""The product's process runner (rssiloc.services.runtime.bus.processes) as the tests use it: children run from the
 checkout (working directory and PYTHONPATH = the repository), so `python -m tests.e2e...` helpers and relative
 paths resolve as they do in the tests themselves."""
 
@@ -7,8 +7,8 @@ from __future__ import annotations
 from collections.abc import Sequence
 from pathlib import Path
 
-from rssiloc.services.runtime import processes
-from rssiloc.services.runtime.processes import Proc
+from rssiloc.services.runtime.bus import processes
+from rssiloc.services.runtime.bus.processes import Proc
 
 REPO = Path(__file__).resolve().parents[2]
 

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from rssiloc.services.offline.tracks import load_track
-from rssiloc.services.runtime.geo import LocalFrame
+from rssiloc.services.runtime.geo.frame import LocalFrame
 from tests.harness import REPO
 
 BIN = REPO / "tests" / "data" / "sitl_copter_lawnmower.bin"  # a DataFlash log flown on ArduCopter SITL

@@ -7,7 +7,7 @@ import math
 import struct
 from pathlib import Path
 
-from rssiloc.services.runtime import mavlink_dialect
+from rssiloc.services.runtime.mavlink import dialect as mavlink_dialect
 
 T0_US = 1_714_554_000_000_000
 SCANS = 180

@@ -7,8 +7,8 @@ import hashlib
 from typing import Any
 
 from rssiloc.schemas.messages import RssiSample
-from rssiloc.services.runtime import mavlink_dialect
-from rssiloc.services.runtime.geo import haversine_m
+from rssiloc.services.runtime.geo.frame import haversine_m
+from rssiloc.services.runtime.mavlink import dialect as mavlink_dialect
 
 MOD = mavlink_dialect.load()
 LAT0, LON0 = 473_977_000, 85_455_000  # degE7: the genuine track starts here

@@ -25,10 +25,10 @@ from rssiloc.schemas.messages import (
     RssiSample,
     SimTruth,
 )
-from rssiloc.services.runtime.bus import Bus
-from rssiloc.services.runtime.fence_items import FenceItem
-from rssiloc.services.runtime.fence_upload import FenceLink
-from rssiloc.services.runtime.processes import free_port
+from rssiloc.services.runtime.bus.processes import free_port
+from rssiloc.services.runtime.bus.zenoh_bus import Bus
+from rssiloc.services.runtime.geo.fence_items import FenceItem
+from rssiloc.services.runtime.geo.fence_upload import FenceLink
 from rssiloc.services.simulator.plan import Waypoint
 from rssiloc.services.simulator.scenarios import build, fence_geojson
 from tests.harness import LocalBus, Waiter
@@ -64,7 +64,7 @@ class SitlFlight:
 def survey_mission(scenario: Any, alt_m: float) -> list[FenceItem]:
     """The scenario's survey legs as an ArduPilot mission: item 0 home (ArduPilot overwrites it), then one
     NAV_WAYPOINT per waypoint at alt_m above home."""
-    from rssiloc.services.runtime.geo import LocalFrame
+    from rssiloc.services.runtime.geo.frame import LocalFrame
 
     frame = LocalFrame(scenario.home[0], scenario.home[1])
     pts = [(leg.x, leg.y) for leg in scenario.plan.survey if isinstance(leg, Waypoint)]

@@ -106,7 +106,7 @@ class Pilot:
 
     def plane_take_off(self, alt_m: float, timeout_s: float) -> None:
         """ArduPlane's TAKEOFF mode climbs out to TKOFF_ALT on its own and loiters; then GUIDED."""
-        from rssiloc.services.runtime.fence_upload import FenceLink
+        from rssiloc.services.runtime.geo.fence_upload import FenceLink
 
         FenceLink(self.m, *self.target).set_param("TKOFF_ALT", alt_m)
         end = time.monotonic() + timeout_s

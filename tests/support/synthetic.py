@@ -13,7 +13,7 @@ import numpy.typing as npt
 
 from rssiloc.schemas.messages import RssiSample
 from rssiloc.services.estimator.pathloss import distance_to_rssi
-from rssiloc.services.runtime.geo import LocalFrame
+from rssiloc.services.runtime.geo.frame import LocalFrame
 
 Array = npt.NDArray[np.float64]
 T0_NS = 1_714_554_000_000_000_000  # 2024-05-01T09:00:00Z

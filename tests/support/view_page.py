@@ -13,8 +13,8 @@ from typing import Any
 
 import numpy as np
 
-from rssiloc.services.runtime.foxglove_fix import color_hex
-from rssiloc.services.runtime.processes import Proc
+from rssiloc.services.runtime.bus.processes import Proc
+from rssiloc.services.runtime.foxglove.fix import color_hex
 from tests.harness import wait_until
 from tests.support.chromium import DevTools, screenshot
 

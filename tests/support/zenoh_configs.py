@@ -8,7 +8,7 @@ from typing import Any
 
 # every command with zenoh flags, with the least it needs to parse
 SERVICES: dict[str, list[str]] = {
-    "rssiloc.services.runtime.router": [],
+    "rssiloc.services.runtime.bus.router": [],
     "rssiloc.services.ingest.__main__": [],
     "rssiloc.services.simulator.__main__": [],
     "rssiloc.services.estimator.__main__": ["--site", "gcs"],

@@ -25,8 +25,8 @@ from hypothesis import strategies as st
 from rssiloc.schemas import keys
 from rssiloc.schemas.messages import MESSAGES, RssiSample
 from rssiloc.schemas.validation import MAX_PAYLOAD_BYTES, MessageError, decode, encode
-from rssiloc.services.runtime.bus import Bus
-from rssiloc.services.runtime.counters import Counters
+from rssiloc.services.runtime.bus.counters import Counters
+from rssiloc.services.runtime.bus.zenoh_bus import Bus
 from tests.support.message_strategies import field_values, json_values, message, split_optional, struct_fields
 
 EXAMPLES = 300  # per test and message class; `pytest -q` reports each test's run, --hypothesis-show-statistics more
@@ -142,7 +142,7 @@ def test_field_replaced_dropped_or_added_raises_only_message_error(cls: type, da
         assert decode(cls, encode(got)) == got
 
 
-# -- services.runtime.bus.Bus's subscriber callback -------------------------------------------------------------
+# -- services.runtime.bus.zenoh_bus.Bus's subscriber callback ---------------------------------------------------
 @dataclasses.dataclass
 class FakePayload:
     data: bytes

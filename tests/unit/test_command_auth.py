@@ -13,8 +13,8 @@ from rssiloc.schemas.messages import GuidanceCommand
 from rssiloc.schemas.validation import decode, encode
 from rssiloc.services.ingest.gate import Envelope, Gate
 from rssiloc.services.planner.seal import Seal, command_source
-from rssiloc.services.runtime import command_auth
-from rssiloc.services.runtime.fence import parse_fence
+from rssiloc.services.runtime.fleet import command_auth
+from rssiloc.services.runtime.geo.fence import parse_fence
 from tests.support.fences import box
 
 KEY = hashlib.sha256(b"issue 24 command key").digest()

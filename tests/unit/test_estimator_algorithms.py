@@ -12,7 +12,7 @@ from rssiloc.services.estimator.multilateration import solve
 from rssiloc.services.estimator.paper import PaperParams, PaperTrack, paper_iteration, select_nodes
 from rssiloc.services.estimator.pathloss import PathLoss, distance_to_rssi, horizontal_range_sq, rssi_to_distance
 from rssiloc.services.estimator.svd import svd_estimate
-from rssiloc.services.runtime.geo import LocalFrame, geodesic_distance_m, haversine_m
+from rssiloc.services.runtime.geo.frame import LocalFrame, geodesic_distance_m, haversine_m
 from tests.support.synthetic import circle_xy, flight
 
 SITES = [(40.806, 29.359), (69.65, 18.96), (-33.9, 151.2), (0.5, 179.9995)]  # GTU, 69 N, south, antimeridian

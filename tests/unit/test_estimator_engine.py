@@ -8,7 +8,7 @@ import pytest
 from rssiloc.schemas.messages import Calibration, Estimate, RssiSample
 from rssiloc.services.estimator.engine import Beacon, EngineConfig, Estimator, FixedCalibration
 from rssiloc.services.estimator.pathloss import distance_to_rssi
-from rssiloc.services.runtime.geo import LocalFrame, geodesic_distance_m
+from rssiloc.services.runtime.geo.frame import LocalFrame, geodesic_distance_m
 from tests.support.synthetic import T0_NS, circle_xy, flight, lawnmower_xy
 
 TX = (40.806, 29.359)

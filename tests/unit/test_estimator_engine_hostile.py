@@ -14,8 +14,8 @@ from rssiloc.schemas.messages import T_NS_MAX, Calibration, Estimate, RssiSample
 from rssiloc.services.estimator.__main__ import handle
 from rssiloc.services.estimator.engine import Beacon, EngineConfig, Estimator, FixedCalibration, Outputs, Rejected
 from rssiloc.services.estimator.pathloss import distance_to_rssi
-from rssiloc.services.runtime.counters import Counters
-from rssiloc.services.runtime.geo import LocalFrame, geodesic_distance_m
+from rssiloc.services.runtime.bus.counters import Counters
+from rssiloc.services.runtime.geo.frame import LocalFrame, geodesic_distance_m
 from tests.support.synthetic import flight
 
 TX = (40.806, 29.359)

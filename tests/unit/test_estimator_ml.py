@@ -12,7 +12,7 @@ from rssiloc.services.estimator.ml.dedup import merge_repeated
 from rssiloc.services.estimator.ml.segments import airborne_mask
 from rssiloc.services.estimator.ml.uncertainty import circle_probability, inside_ellipse, radius_for
 from rssiloc.services.estimator.pathloss import distance_to_rssi
-from rssiloc.services.runtime.geo import geodesic_distance_m
+from rssiloc.services.runtime.geo.frame import geodesic_distance_m
 from tests.support.synthetic import flight, lawnmower_xy
 
 TX = (40.806, 29.359)

@@ -12,7 +12,7 @@ from rssiloc.services.estimator import ml
 from rssiloc.services.estimator.ml import FitOptions, MLSolution, Prior, Readings, ml_estimate, weak_prior
 from rssiloc.services.estimator.ml.prepare import prepare
 from rssiloc.services.estimator.ml.prior import ATT_GAIN_SD, pattern_prior
-from rssiloc.services.runtime.geo import LocalFrame
+from rssiloc.services.runtime.geo.frame import LocalFrame
 from tests.support.synthetic import flight
 
 pytestmark = pytest.mark.timeout(60)

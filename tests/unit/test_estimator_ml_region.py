@@ -14,7 +14,7 @@ from rssiloc.services.estimator.ml import region as R
 from rssiloc.services.estimator.ml.prior import Prior, weak_prior
 from rssiloc.services.estimator.ml.problem import Problem, make_problem
 from rssiloc.services.estimator.ml.readings import Readings
-from rssiloc.services.runtime.geo import LocalFrame
+from rssiloc.services.runtime.geo.frame import LocalFrame
 
 P0, N_EXP, ALT = -40.0, 2.5, 40.0
 

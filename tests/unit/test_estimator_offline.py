@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from rssiloc.services.offline import estimate as offline
-from rssiloc.services.runtime.geo import geodesic_distance_m
+from rssiloc.services.runtime.geo.frame import geodesic_distance_m
 from tests.support.synthetic import flight
 
 TX = (69.65, 18.96)  # 69 N

@@ -14,7 +14,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from rssiloc.services.planner.__main__ import main
-from rssiloc.services.runtime.fence import (
+from rssiloc.services.runtime.geo.fence import (
     Fence,
     FenceError,
     _even_odd,
@@ -22,7 +22,7 @@ from rssiloc.services.runtime.fence import (
     load_fence,
     parse_fence,
 )
-from rssiloc.services.runtime.geo import LocalFrame
+from rssiloc.services.runtime.geo.frame import LocalFrame
 
 LAT0, LON0 = 40.8, 29.36
 HALF = 500.0  # the test square's half side, m

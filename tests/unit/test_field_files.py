@@ -18,8 +18,8 @@ from hypothesis import strategies as st
 from rssiloc.schemas.messages import Estimate
 from rssiloc.services.offline.report.ground_plan import mp_waypoints, qgc_plan, search_points
 from rssiloc.services.offline.report.kml import kml_document, kmz_archive
-from rssiloc.services.runtime.fence import FenceError, load_fence, parse_fence
-from rssiloc.services.runtime.fence_formats import circle_ring, fence_geojson
+from rssiloc.services.runtime.geo.fence import FenceError, load_fence, parse_fence
+from rssiloc.services.runtime.geo.fence_formats import circle_ring, fence_geojson
 
 # a 400 x 400 m box near AERPAW's Lake Wheeler field (lat, lon corners) and a no-go square inside it
 BOX = [(35.7256, -78.6982), (35.7256, -78.6938), (35.7292, -78.6938), (35.7292, -78.6982)]

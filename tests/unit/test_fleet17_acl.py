@@ -10,8 +10,8 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from rssiloc.services.runtime import fleet_acl
-from rssiloc.services.runtime.fleet_config import main, render
+from rssiloc.services.runtime.fleet import acl as fleet_acl
+from rssiloc.services.runtime.fleet.config import main, render
 
 pytestmark = pytest.mark.timeout(60)
 

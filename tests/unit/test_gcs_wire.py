@@ -1,5 +1,5 @@
-"""The estimate's console line (services/runtime/gcs_wire.py): what ingest writes, the MAVProxy module reads back,
-for any estimate; any other text (an autopilot's own messages share the stream) is not an estimate, and never an
+"""The estimate's console line (services/runtime/mavlink/gcs_wire.py): what ingest writes, the MAVProxy module reads
+back, for any estimate; any other text (an autopilot's own messages share the stream) is not an estimate, and never an
 error."""
 
 from __future__ import annotations
@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from rssiloc.schemas.messages import Estimate
-from rssiloc.services.runtime.gcs_wire import (
+from rssiloc.services.runtime.mavlink.gcs_wire import (
     CHANNELS,
     ICAO_BASE,
     STATUSTEXT_CHARS,

@@ -5,7 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from rssiloc.services.runtime.geo import LocalFrame, circular_mean_deg, geodesic_distance_m, haversine_m, offset_deg
+from rssiloc.services.runtime.geo.frame import (
+    LocalFrame,
+    circular_mean_deg,
+    geodesic_distance_m,
+    haversine_m,
+    offset_deg,
+)
 
 SITES = [(40.806, 29.359), (69.65, 18.96), (-16.5, 179.95), (0.0, -179.99), (-77.8, 166.7)]
 

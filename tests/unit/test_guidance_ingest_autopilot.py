@@ -14,8 +14,8 @@ from rssiloc.schemas.validation import encode
 from rssiloc.services.ingest import autopilot
 from rssiloc.services.ingest.decoder import Decoder
 from rssiloc.services.ingest.reader import MessageReader
-from rssiloc.services.runtime import mavlink_dialect
-from rssiloc.services.runtime.counters import Counters
+from rssiloc.services.runtime.bus.counters import Counters
+from rssiloc.services.runtime.mavlink import dialect as mavlink_dialect
 
 MOD = mavlink_dialect.load()
 NO = 32767

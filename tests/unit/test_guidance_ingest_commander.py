@@ -17,8 +17,8 @@ from rssiloc.services.ingest.commander import Commander
 from rssiloc.services.ingest.commands import CommandBook
 from rssiloc.services.ingest.framing import Framer
 from rssiloc.services.ingest.signing import SignatureChecker
-from rssiloc.services.runtime import mavlink_dialect
-from rssiloc.services.runtime.counters import Counters
+from rssiloc.services.runtime.bus.counters import Counters
+from rssiloc.services.runtime.mavlink import dialect as mavlink_dialect
 from tests.harness import wait_until
 
 MOD = mavlink_dialect.load()

@@ -16,8 +16,8 @@ from rssiloc.schemas.validation import encode
 from rssiloc.services.ingest import goto
 from rssiloc.services.ingest.commands import CommandBook, Publish, Send
 from rssiloc.services.ingest.gate import Envelope, Gate
-from rssiloc.services.runtime import mavlink_dialect
-from rssiloc.services.runtime.fence import parse_fence
+from rssiloc.services.runtime.geo.fence import parse_fence
+from rssiloc.services.runtime.mavlink import dialect as mavlink_dialect
 from tests.stock_mavlink import build_stock_dialect
 from tests.support.fences import box
 

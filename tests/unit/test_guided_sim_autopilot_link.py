@@ -12,7 +12,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from rssiloc.services.runtime import mavlink_dialect
+from rssiloc.services.runtime.mavlink import dialect as mavlink_dialect
 from rssiloc.services.simulator.autopilot_link import AutopilotLink
 from rssiloc.services.simulator.live import LiveFlight
 from rssiloc.services.simulator.plan import Guided

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from rssiloc.schemas.messages import GuidanceCommand
-from rssiloc.services.runtime.geo import LocalFrame
+from rssiloc.services.runtime.geo.frame import LocalFrame
 from rssiloc.services.simulator import mavlink_out
 from rssiloc.services.simulator.api import simulate
 from rssiloc.services.simulator.live import LiveFlight, StepOutput, positions_of, samples_of

@@ -8,7 +8,7 @@ from types import SimpleNamespace
 
 import pytest
 
-from rssiloc.services.runtime.attitude_track import Attitude, AttitudeTrack
+from rssiloc.services.runtime.mavlink.attitude_track import Attitude, AttitudeTrack
 from tests.support.decoder_messages import NOPOS, T0_US, gpi, make, samples, scan, systime
 
 

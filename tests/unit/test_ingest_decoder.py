@@ -6,7 +6,7 @@ import pytest
 
 from rssiloc.schemas.messages import RssiSample, VehiclePosition
 from rssiloc.services.ingest.decoder import Decoder
-from rssiloc.services.runtime.positions import Fix, PositionTrack, interpolate
+from rssiloc.services.runtime.mavlink.positions import Fix, PositionTrack, interpolate
 from tests.support.decoder_messages import NO, NOPOS, T0_US, gpi, make, samples, scan, systime
 
 

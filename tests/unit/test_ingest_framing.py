@@ -8,8 +8,8 @@ from typing import Any
 import numpy as np
 
 from rssiloc.services.ingest.reader import MessageReader
-from rssiloc.services.runtime import mavlink_dialect
-from rssiloc.services.runtime.counters import Counters
+from rssiloc.services.runtime.bus.counters import Counters
+from rssiloc.services.runtime.mavlink import dialect as mavlink_dialect
 
 MOD = mavlink_dialect.load()
 NO = 32767

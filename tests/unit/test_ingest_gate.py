@@ -16,8 +16,8 @@ from hypothesis import strategies as st
 from rssiloc.schemas.messages import GuidanceCommand
 from rssiloc.services.ingest.gate import Envelope, Gate
 from rssiloc.services.runtime.airframes import FIXED_WING, MULTIROTOR
-from rssiloc.services.runtime.fence import Fence, parse_fence
-from rssiloc.services.runtime.geo import LocalFrame
+from rssiloc.services.runtime.geo.fence import Fence, parse_fence
+from rssiloc.services.runtime.geo.frame import LocalFrame
 from tests.support.fences import box
 
 S = 1_000_000_000

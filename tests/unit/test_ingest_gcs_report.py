@@ -7,7 +7,7 @@ from pymavlink.dialects.v20 import common as stock
 
 from rssiloc.schemas.messages import Estimate
 from rssiloc.services.ingest.gcs_report import ICAO_BASE, EstimateReport, status_text
-from rssiloc.services.runtime import mavlink_dialect
+from rssiloc.services.runtime.mavlink import dialect as mavlink_dialect
 
 NS = 1_000_000_000
 

@@ -7,7 +7,7 @@ from __future__ import annotations
 from typing import Any
 
 from rssiloc.services.ingest.pinning import AddressPins
-from rssiloc.services.runtime import mavlink_dialect
+from rssiloc.services.runtime.mavlink import dialect as mavlink_dialect
 
 MOD = mavlink_dialect.load()
 AP, STRANGER, NEW = ("127.0.0.1", 14551), ("127.0.0.1", 40000), ("127.0.0.1", 14600)

@@ -12,8 +12,8 @@ from rssiloc.schemas.messages import RssiSample
 from rssiloc.schemas.validation import decode, encode
 from rssiloc.services.ingest.decoder import Decoder
 from rssiloc.services.ingest.reader import MessageReader
-from rssiloc.services.runtime import mavlink_dialect
-from rssiloc.services.runtime.counters import Counters
+from rssiloc.services.runtime.bus.counters import Counters
+from rssiloc.services.runtime.mavlink import dialect as mavlink_dialect
 
 MOD = mavlink_dialect.load()
 NO = 32767

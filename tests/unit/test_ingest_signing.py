@@ -10,9 +10,9 @@ import pytest
 
 from rssiloc.services.ingest.reader import MessageReader
 from rssiloc.services.ingest.signing import SignatureChecker
-from rssiloc.services.runtime import mavlink_dialect
-from rssiloc.services.runtime.counters import Counters
-from rssiloc.services.runtime.signing_key import load_key
+from rssiloc.services.runtime.bus.counters import Counters
+from rssiloc.services.runtime.mavlink import dialect as mavlink_dialect
+from rssiloc.services.runtime.mavlink.signing_key import load_key
 
 MOD = mavlink_dialect.load()
 KEY = hashlib.sha256(b"correct horse battery staple").digest()

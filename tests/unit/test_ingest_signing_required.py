@@ -14,7 +14,7 @@ from rssiloc.schemas.messages import RssiSample
 from rssiloc.services.ingest.decoder import Decoder
 from rssiloc.services.ingest.reader import MessageReader
 from rssiloc.services.ingest.signing import SignatureChecker
-from rssiloc.services.runtime.counters import Counters
+from rssiloc.services.runtime.bus.counters import Counters
 from tests.support.signed_flight import KEY, LAT0, LON0, T0_US, flight, mav, off_track_m
 
 

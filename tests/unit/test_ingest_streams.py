@@ -1,4 +1,4 @@
-"""Stream requests to a real autopilot (services/runtime/stream_requests.py), on stock pymavlink messages."""
+"""Stream requests to a real autopilot (services/runtime/mavlink/stream_requests.py), on stock pymavlink messages."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mav
 
-from rssiloc.services.runtime.stream_requests import NEEDED, RETRY_S, STALE_S, StreamRequests
+from rssiloc.services.runtime.mavlink.stream_requests import NEEDED, RETRY_S, STALE_S, StreamRequests
 
 M = mav.MAVLink(None, srcSystem=1, srcComponent=1)
 

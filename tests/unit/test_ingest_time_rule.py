@@ -12,7 +12,7 @@ from rssiloc.schemas.messages import T_NS_MAX, RssiSample
 from rssiloc.services.ingest.clock import BootClock, Update
 from rssiloc.services.ingest.decoder import MAX_SYSTEMS, Decoder
 from rssiloc.services.ingest.validate import TIME_CONFIRM, TimeGuard
-from rssiloc.services.runtime.counters import Counters
+from rssiloc.services.runtime.bus.counters import Counters
 
 NO = 32767
 NOPOS = 2147483647

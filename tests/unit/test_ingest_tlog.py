@@ -11,7 +11,7 @@ from rssiloc.schemas.messages import VehiclePosition
 from rssiloc.services.ingest.decoder import Decoder
 from rssiloc.services.ingest.reader import MessageReader
 from rssiloc.services.ingest.sources import TlogSource
-from rssiloc.services.runtime.counters import Counters
+from rssiloc.services.runtime.bus.counters import Counters
 
 DATA = Path(__file__).resolve().parents[1] / "data"
 

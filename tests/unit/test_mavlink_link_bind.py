@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import socket
 
-from rssiloc.services.runtime.mavlink_link import bind_outgoing, open_link
-from rssiloc.services.runtime.processes import free_port
+from rssiloc.services.runtime.bus.processes import free_port
+from rssiloc.services.runtime.mavlink.link import bind_outgoing, open_link
 
 
 def test_udpout_to_loopback_listens_on_loopback_only() -> None:

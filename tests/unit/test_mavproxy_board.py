@@ -6,7 +6,7 @@ from __future__ import annotations
 import pytest
 
 from rssiloc.services.mavproxy.board import EstimateBoard, Heard
-from rssiloc.services.runtime.gcs_wire import ICAO_BASE
+from rssiloc.services.runtime.mavlink.gcs_wire import ICAO_BASE
 
 LINE = "RSSI ch2 35.728067,-78.697304 r95 18m"
 

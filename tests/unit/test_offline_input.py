@@ -15,7 +15,7 @@ from rssiloc.services.estimator import ml
 from rssiloc.services.estimator.engine import MIN_SHORT_TRACK, Beacon, EngineConfig, Estimator, FixedCalibration
 from rssiloc.services.offline import estimate as offline
 from rssiloc.services.offline.loaders import MAX_ROW_CHARS, Columns, Loaded, load
-from rssiloc.services.runtime.geo import geodesic_distance_m
+from rssiloc.services.runtime.geo.frame import geodesic_distance_m
 from tests.support.synthetic import circle_xy, flight
 
 pytestmark = pytest.mark.timeout(120)
@@ -199,7 +199,7 @@ def test_offline_bulk_path_equals_the_live_engine(case: str) -> None:
 
 def test_ml_fits_a_bounded_number_of_samples() -> None:
     f = flight(*TX, n=3000, sigma_db=4.0, seed=2)
-    from rssiloc.services.runtime.geo import LocalFrame
+    from rssiloc.services.runtime.geo.frame import LocalFrame
 
     x, y = LocalFrame(*TX).to_local(f.lat, f.lon)
     whole = ml.ml_estimate(ml.Readings(x, y, f.rel_alt_m, f.rssi_dbm, sample_interval_s=1.0), ml.weak_prior())

@@ -17,7 +17,7 @@ from rssiloc.services.estimator.ml import FitOptions, Readings, ml_estimate, wea
 from rssiloc.services.offline.join import MAX_GAP_S, attitude_at, fit_offset, join
 from rssiloc.services.offline.rssi_logs import RssiLog, load_rssi_log, parse_timezone
 from rssiloc.services.offline.tracks import Track, load_track
-from rssiloc.services.runtime.geo import LocalFrame
+from rssiloc.services.runtime.geo.frame import LocalFrame
 from rssiloc.services.sensor.bands import parse_band
 
 BIN = Path(__file__).resolve().parents[1] / "data" / "sitl_copter_lawnmower.bin"

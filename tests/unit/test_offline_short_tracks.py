@@ -8,7 +8,7 @@ import pytest
 
 from rssiloc.schemas.messages import Estimate
 from rssiloc.services.estimator.engine import MIN_SHORT_TRACK, EngineConfig, Estimator
-from rssiloc.services.runtime.geo import haversine_m
+from rssiloc.services.runtime.geo.frame import haversine_m
 from tests.support.synthetic import flight
 
 

@@ -16,7 +16,7 @@ from pyulog import ULog
 from scipy.spatial.transform import Rotation
 
 from rssiloc.services.offline.tracks import load_track
-from rssiloc.services.runtime.geo import LocalFrame
+from rssiloc.services.runtime.geo.frame import LocalFrame
 
 DATA = Path(__file__).resolve().parents[1] / "data"
 BIN = DATA / "sitl_copter_lawnmower.bin"

@@ -22,8 +22,8 @@ from rssiloc.schemas.messages import (
 from rssiloc.services.planner.machine import HANDBACK_WAIT_S, Inputs, Planner, PlannerConfig
 from rssiloc.services.planner.search_state import ChannelView, Decision, SampleTrack, SearchState
 from rssiloc.services.runtime.airframes import MULTIROTOR
-from rssiloc.services.runtime.fence import Fence, parse_fence
-from rssiloc.services.runtime.geo import LocalFrame
+from rssiloc.services.runtime.geo.fence import Fence, parse_fence
+from rssiloc.services.runtime.geo.frame import LocalFrame
 
 NS = 1_000_000_000
 T0 = 1_700_000_000 * NS

@@ -8,8 +8,8 @@ import pytest
 from rssiloc.schemas.messages import AutopilotState, VehiclePosition, Waypoint
 from rssiloc.services.planner import safety
 from rssiloc.services.runtime.airframes import FIXED_WING, MULTIROTOR
-from rssiloc.services.runtime.fence import Fence, parse_fence
-from rssiloc.services.runtime.geo import LocalFrame
+from rssiloc.services.runtime.geo.fence import Fence, parse_fence
+from rssiloc.services.runtime.geo.frame import LocalFrame
 
 NS = 1_000_000_000
 T0 = 1_700_000_000 * NS

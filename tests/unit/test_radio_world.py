@@ -68,7 +68,7 @@ class _Side:
     """The companion link's part the follower uses: attitudes and the scans sent."""
 
     def __init__(self) -> None:
-        from rssiloc.services.runtime.attitude_track import AttitudeTrack
+        from rssiloc.services.runtime.mavlink.attitude_track import AttitudeTrack
 
         self.attitudes = AttitudeTrack()
         self.sent: list[int] = []
@@ -78,7 +78,7 @@ class _Side:
 
 
 def test_a_fix_dated_a_year_ahead_costs_one_step_not_a_year_of_reads() -> None:
-    from rssiloc.services.runtime.fix_track import Fix, FixTrack
+    from rssiloc.services.runtime.mavlink.fix_track import Fix, FixTrack
     from rssiloc.services.simulator.follow import Follower
 
     world = RadioWorld(build("afar", 0), 0)

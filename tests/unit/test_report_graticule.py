@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from rssiloc.services.offline.report.graticule import edge_ticks, format_lat, format_lon, graticule
-from rssiloc.services.runtime.geo import LocalFrame
+from rssiloc.services.runtime.geo.frame import LocalFrame
 
 pytestmark = pytest.mark.timeout(30)
 

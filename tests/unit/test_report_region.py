@@ -11,7 +11,7 @@ import pytest
 
 from rssiloc.schemas.messages import Estimate
 from rssiloc.services.offline.report.region import region95
-from rssiloc.services.runtime.geo import LocalFrame
+from rssiloc.services.runtime.geo.frame import LocalFrame
 
 CHI2_2_95 = 5.991464547107979
 RTOL = 2e-3  # the rings are the exported geometry, rounded to 1e-7 deg (~1 cm of axes of tens of metres)

@@ -18,8 +18,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from rssiloc.services.offline.report.basemap import choose_zoom, warp
-from rssiloc.services.runtime.geo import LocalFrame
-from rssiloc.services.runtime.tiles import USER_AGENT, MBTiles, UrlTiles, decode_tile, open_tiles
+from rssiloc.services.runtime.geo.frame import LocalFrame
+from rssiloc.services.runtime.geo.tiles import USER_AGENT, MBTiles, UrlTiles, decode_tile, open_tiles
 from tests.support.tiles import colour_of, make_mbtiles, png_tile, xyz_tile
 
 pytestmark = pytest.mark.timeout(60)

@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from rssiloc.services.offline.rssi_logs import load_rssi_log
-from rssiloc.services.runtime.companion_link import Scan
-from rssiloc.services.runtime.counters import Counters
+from rssiloc.services.runtime.bus.counters import Counters
+from rssiloc.services.runtime.mavlink.companion_link import Scan
 from rssiloc.services.sensor.csv_log import CsvLog, utc_stamp
 
 

@@ -12,11 +12,11 @@ import pytest
 
 from rssiloc.schemas.messages import RssiSample
 from rssiloc.services.ingest.decoder import Decoder
-from rssiloc.services.runtime import mavlink_dialect
-from rssiloc.services.runtime.companion_link import INT16_MAX, MavlinkSide, SideConfig, centi
-from rssiloc.services.runtime.counters import Counters
-from rssiloc.services.runtime.fix_track import FixTrack
-from rssiloc.services.runtime.mavlink_clock import SourceClock
+from rssiloc.services.runtime.bus.counters import Counters
+from rssiloc.services.runtime.mavlink import dialect as mavlink_dialect
+from rssiloc.services.runtime.mavlink.clock import SourceClock
+from rssiloc.services.runtime.mavlink.companion_link import INT16_MAX, MavlinkSide, SideConfig, centi
+from rssiloc.services.runtime.mavlink.fix_track import FixTrack
 from rssiloc.services.sensor.windows import Scan
 from tests.harness import wait_until
 
@@ -94,7 +94,7 @@ def test_sensor_hears_the_autopilot_and_ingest_reads_its_scans() -> None:
 @pytest.mark.timeout(30)
 def test_signed_frames_pass_ingests_signature_check(tmp_path: Any) -> None:
     from rssiloc.services.ingest.signing import SignatureChecker
-    from rssiloc.services.runtime.signing_key import load_key
+    from rssiloc.services.runtime.mavlink.signing_key import load_key
 
     path = tmp_path / "key"
     path.write_bytes(b"  correct horse battery staple\n")  # a passphrase: the key file both services read

@@ -6,8 +6,8 @@ import math
 
 import pytest
 
-from rssiloc.services.runtime.fix_track import Fix, FixTrack, Miss
-from rssiloc.services.runtime.mavlink_clock import SourceClock
+from rssiloc.services.runtime.mavlink.clock import SourceClock
+from rssiloc.services.runtime.mavlink.fix_track import Fix, FixTrack, Miss
 from rssiloc.services.sensor.windows import Windower
 
 S = 10**9
@@ -92,9 +92,9 @@ def test_positions_interpolate_wait_and_gap() -> None:
 
 
 def test_attitude_on_the_wire_in_degrees_yaw_the_short_way_none_in_a_gap() -> None:
-    """The companion's attitudes (runtime/attitude_track.py, ingest's own rule) as the sensor's RssiSample carries
-    them: degrees to 0.1, yaw interpolated the short way across +-180, none across a gap."""
-    from rssiloc.services.runtime.attitude_track import Attitude, AttitudeTrack, wire_degrees
+    """The companion's attitudes (runtime/mavlink/attitude_track.py, ingest's own rule) as the sensor's RssiSample
+    carries them: degrees to 0.1, yaw interpolated the short way across +-180, none across a gap."""
+    from rssiloc.services.runtime.mavlink.attitude_track import Attitude, AttitudeTrack, wire_degrees
 
     track = AttitudeTrack()
     assert track.at(T0) is None

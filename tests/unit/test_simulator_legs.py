@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from rssiloc.schemas.messages import SimTruth, TransmitterTruth
-from rssiloc.services.runtime import mavlink_dialect
+from rssiloc.services.runtime.mavlink import dialect as mavlink_dialect
 from rssiloc.services.simulator import guidance
 from rssiloc.services.simulator import plan as P
 from rssiloc.services.simulator.api import simulate

@@ -17,7 +17,7 @@ import numpy as np
 import numpy.typing as npt
 import pytest
 
-from rssiloc.services.runtime import mavlink_dialect
+from rssiloc.services.runtime.mavlink import dialect as mavlink_dialect
 from rssiloc.services.simulator.api import SimResult, simulate
 from rssiloc.services.simulator.mavlink_out import Encoders, send
 from tests.support.pinned import check_pinned

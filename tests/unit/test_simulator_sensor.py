@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rssiloc.services.runtime.geo import geodesic_distance_m
+from rssiloc.services.runtime.geo.frame import geodesic_distance_m
 from rssiloc.services.simulator.api import SimResult, simulate
 from rssiloc.services.simulator.sensor import SensorModel, add_noise, quantise, window_max
 
@@ -59,7 +59,7 @@ def test_scans_are_1hz_quantised_and_in_range(demo: SimResult) -> None:
 def test_scan_positions_are_gps_positions_near_the_truth(demo: SimResult) -> None:
     tr, s = demo.trajectory, demo.scans
     steps = np.round((s.t_ns - demo.truth["t0_ns"]) / 1e8).astype(int)
-    from rssiloc.services.runtime.geo import LocalFrame
+    from rssiloc.services.runtime.geo.frame import LocalFrame
     home = demo.truth["home"]
     lat, lon = LocalFrame(home["lat"], home["lon"]).to_geodetic(tr.x[steps], tr.y[steps])
     err = geodesic_distance_m(s.lat, s.lon, lat, lon)

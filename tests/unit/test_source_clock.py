@@ -1,11 +1,11 @@
-"""The source clock (services/runtime/source_clock.py): a lone wild timestamp is refused, a real jump followed."""
+"""The source clock (services/runtime/bus/source_clock.py): a lone wild timestamp is refused, a real jump followed."""
 
 from __future__ import annotations
 
 from hypothesis import given
 from hypothesis import strategies as st
 
-from rssiloc.services.runtime.source_clock import CONFIRM, JUMP_S, NS, SourceClock
+from rssiloc.services.runtime.bus.source_clock import CONFIRM, JUMP_S, NS, SourceClock
 
 T0 = 1_750_000_000 * NS
 YEAR = 365 * 86_400 * NS

@@ -16,7 +16,7 @@ from rssiloc.services.planner import posterior, safety, strategy
 from rssiloc.services.planner.baselines import STEP_M, HillClimb
 from rssiloc.services.planner.search_state import ChannelView, SampleTrack, SearchState
 from rssiloc.services.runtime.airframes import FIXED_WING, MULTIROTOR
-from rssiloc.services.runtime.fence import parse_fence
+from rssiloc.services.runtime.geo.fence import parse_fence
 from rssiloc.services.runtime.information import expected_information
 from tests.support.planner_state import FRAME, box_fence, estimate, ll, local, position, state
 

@@ -22,8 +22,8 @@ from rssiloc.schemas.messages import (
     VehiclePosition,
     Waypoint,
 )
-from rssiloc.services.runtime.foxglove_fix import color_hex
-from rssiloc.services.runtime.foxglove_geojson import CHI2_2_95, collection, feature, lonlat_offset, point
+from rssiloc.services.runtime.foxglove.fix import color_hex
+from rssiloc.services.runtime.foxglove.geojson import CHI2_2_95, collection, feature, lonlat_offset, point
 from rssiloc.services.view import front, map_state
 from rssiloc.services.view.map_state import MapState
 

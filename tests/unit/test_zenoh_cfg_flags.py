@@ -8,8 +8,8 @@ from pathlib import Path
 
 import pytest
 
-from rssiloc.services.runtime import router
-from rssiloc.services.runtime.zenoh_flags import build_config, config_from_args
+from rssiloc.services.runtime.bus import router
+from rssiloc.services.runtime.bus.zenoh_flags import build_config, config_from_args
 from tests.support.zenoh_configs import SERVICES, get
 
 

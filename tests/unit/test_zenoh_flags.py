@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from rssiloc.services.runtime.zenoh_flags import add_zenoh_args, build_config, config_from_args
+from rssiloc.services.runtime.bus.zenoh_flags import add_zenoh_args, build_config, config_from_args
 
 
 def conf_json(conf: object, key: str) -> object:

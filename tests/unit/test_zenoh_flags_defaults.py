@@ -9,8 +9,8 @@ from pathlib import Path
 
 import pytest
 
-from rssiloc.services.runtime import router
-from rssiloc.services.runtime.zenoh_flags import add_zenoh_args, build_config, config_from_args
+from rssiloc.services.runtime.bus import router
+from rssiloc.services.runtime.bus.zenoh_flags import add_zenoh_args, build_config, config_from_args
 from tests.support.zenoh_configs import SERVICES, get
 
 
@@ -31,7 +31,7 @@ def is_loopback(endpoint: str) -> bool:
 def test_every_service_without_flags_is_loopback_only_and_does_not_scout(module: str) -> None:
     conf = config_from_args(parse(SERVICES[module], module))
     mode = get(conf, "mode")
-    assert mode == ("router" if module == "rssiloc.services.runtime.router" else "peer")
+    assert mode == ("router" if module == "rssiloc.services.runtime.bus.router" else "peer")
     assert get(conf, "scouting/multicast/enabled") is False
     assert get(conf, "scouting/gossip/enabled") is False
     endpoints = listen_for(conf, mode)

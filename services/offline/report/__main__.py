@@ -31,9 +31,9 @@ from rssiloc.services.offline.report.data import ReportInput, load_report_input
 from rssiloc.services.offline.report.exports import write_exports
 from rssiloc.services.offline.report.figure import render
 from rssiloc.services.offline.report.html import render_html
-from rssiloc.services.runtime.fence import load_fence
-from rssiloc.services.runtime.service import add_common_args, one_line_errors, setup_logging
-from rssiloc.services.runtime.tiles import TileSource, default_cache_dir, open_tiles
+from rssiloc.services.runtime.bus.service import add_common_args, one_line_errors, setup_logging
+from rssiloc.services.runtime.geo.fence import load_fence
+from rssiloc.services.runtime.geo.tiles import TileSource, default_cache_dir, open_tiles
 
 log = logging.getLogger("rssiloc.report")
 DEFAULT_METHODS = (DEFAULT_METHOD, "svd", "paper")

@@ -14,8 +14,8 @@ from rssiloc.services.estimator.paper import Iteration, cluster_labels
 from rssiloc.services.offline.estimate import self_calibrations
 from rssiloc.services.offline.report.data import ReportInput
 from rssiloc.services.offline.report.guidance import Guidance, guidance_by_vehicle
-from rssiloc.services.runtime.fence import Fence
-from rssiloc.services.runtime.geo import LocalFrame, haversine_m
+from rssiloc.services.runtime.geo.fence import Fence
+from rssiloc.services.runtime.geo.frame import LocalFrame, haversine_m
 
 Array = npt.NDArray[np.float64]
 

@@ -15,8 +15,8 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from rssiloc.services.runtime.geo import LocalFrame
-from rssiloc.services.runtime.tiles import RGBA, TILE_PX
+from rssiloc.services.runtime.geo.frame import LocalFrame
+from rssiloc.services.runtime.geo.tiles import RGBA, TILE_PX
 
 Array = npt.NDArray[np.float64]
 MAX_TILES = 48  # tiles one map may need (a tile server's fair use; the zoom drops until it fits)

@@ -19,9 +19,9 @@ from rssiloc.schemas.messages import (
 )
 from rssiloc.schemas.validation import MessageError
 from rssiloc.services.offline.loaders import load
-from rssiloc.services.runtime import foxglove_topics as topics
-from rssiloc.services.runtime.fence import Fence, parse_fence
-from rssiloc.services.runtime.foxglove_geojson_wire import geojson_text
+from rssiloc.services.runtime.foxglove import topics
+from rssiloc.services.runtime.foxglove.geojson_wire import geojson_text
+from rssiloc.services.runtime.geo.fence import Fence, parse_fence
 from rssiloc.services.runtime.recording import RecordingScan, read_recording
 
 

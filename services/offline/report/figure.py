@@ -36,7 +36,7 @@ from rssiloc.services.offline.report.basemap import Basemap, choose_zoom, warp
 from rssiloc.services.offline.report.graticule import edge_ticks, graticule
 from rssiloc.services.offline.report.guidance import Guidance
 from rssiloc.services.offline.report.region import region95
-from rssiloc.services.runtime.tiles import TileSource
+from rssiloc.services.runtime.geo.tiles import TileSource
 
 log = logging.getLogger("rssiloc.report")
 

@@ -16,8 +16,8 @@ import numpy as np
 import numpy.typing as npt
 
 from rssiloc.schemas.messages import Estimate
-from rssiloc.services.runtime.foxglove_geojson import DECIMALS
-from rssiloc.services.runtime.foxglove_region import region_of
+from rssiloc.services.runtime.foxglove.geojson import DECIMALS
+from rssiloc.services.runtime.foxglove.region import region_of
 
 Array = npt.NDArray[np.float64]
 

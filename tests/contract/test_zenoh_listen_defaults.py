@@ -1,4 +1,4 @@
-"""What the processes really bind with no network flags (issue 12, item 8): `rssiloc router` listens on
+"""What the processes really bind with no network flags: `rssiloc router` listens on
 tcp/127.0.0.1:7447 and a peer on a loopback port, and neither opens a UDP (multicast scouting) socket. The sockets
 are read from /proc (the process's file descriptors matched against the kernel's tcp/udp tables), not from config.
 A control with --multicast-scouting shows the check sees the scouting socket when there is one."""
@@ -57,7 +57,8 @@ def sockets_of(pid: int) -> list[Sock]:
 
 
 def start(tmp_path: Path, name: str, *flags: str) -> Proc:
-    proc = spawn(name, ["rssiloc.services.runtime.router", "--instance", name, "--log-level", "INFO", *flags], tmp_path)
+    proc = spawn(name, ["rssiloc.services.runtime.bus.router", "--instance", name, "--log-level", "INFO", *flags],
+                 tmp_path)
     wait_until(lambda: "ready (rssiloc/alive/" in proc.log(), 20, lambda: f"{name} never ready:\n{proc.log()}",
                [proc])
     return proc

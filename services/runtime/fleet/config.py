@@ -6,7 +6,7 @@
 
 Every `${NAME}` of the template but `${VEHICLE}` is filled from `--set NAME=VALUE`; the vehicle's rules, subject and
 policy are copied for each id of `--vehicles`, each tied to its own certificate CN and its own keys
-(runtime/fleet_acl.py). zenoh parses the result before it is written (a template zenoh would refuse is an error
+(runtime/fleet/acl.py). zenoh parses the result before it is written (a template zenoh would refuse is an error
 here, not at the router's start). The file is JSON (valid JSON5) with the template's settings that differ from
 zenoh's defaults, and the access control whole (its meaning never hangs on a default); the template keeps the
 comments that say why. An existing --out is never overwritten (exit 2); `-` writes to stdout.
@@ -23,8 +23,8 @@ from pathlib import Path
 
 import zenoh
 
-from rssiloc.services.runtime import fleet_acl
-from rssiloc.services.runtime.service import arg_error, one_line_errors
+from rssiloc.services.runtime.bus.service import arg_error, one_line_errors
+from rssiloc.services.runtime.fleet import acl as fleet_acl
 
 PROG = "rssiloc fleet-config"
 

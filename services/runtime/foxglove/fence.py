@@ -12,7 +12,7 @@ import math
 from pathlib import Path
 from typing import Any
 
-from rssiloc.services.runtime.foxglove_geojson import collection, feature
+from rssiloc.services.runtime.foxglove.geojson import collection, feature
 
 MAX_FENCE_BYTES = 10 * 1024 * 1024  # a fence of a few thousand vertices is ~100 kB
 FENCE_STYLE = {"color": "#d62728", "weight": 2, "fillOpacity": 0.0, "dashArray": "6 4"}

@@ -1,7 +1,7 @@
 """MAVLink 2 signing of what the sensor sends, with the key file ingest reads (`--signing-key`): with ingest's
 `--signing-key`, an unsigned RSSI_SCAN is rejected, so the sensor signs with the same secret.
 
-The key file convention is the shared one (services/runtime/signing_key.py, also what ingest reads): exactly 32
+The key file convention is the shared one (services/runtime/mavlink/signing_key.py, also what ingest reads): exactly 32
 bytes is the raw secret, 64 hex digits that secret in hex, anything else a passphrase whose SHA-256 is the secret
 (MAVProxy's `signing setup`). The signature's timestamp (10 us units since 2015-01-01) follows the host clock and
 never goes back, so ingest's replay check accepts every frame once.
@@ -12,7 +12,7 @@ from __future__ import annotations
 import time
 from typing import Any
 
-from rssiloc.services.runtime.signing_key import KEY_LEN, load_key
+from rssiloc.services.runtime.mavlink.signing_key import KEY_LEN, load_key
 
 EPOCH_2015_S = 1_420_070_400
 LINK_ID = 191 & 0xFF  # one signing stream per (link id, system, component): ours, whatever the autopilot uses

@@ -11,7 +11,7 @@ from typing import Any
 
 from rssiloc.schemas.messages import Estimate, GuidancePlan, SimTruth, VehiclePosition
 from rssiloc.schemas.validation import MessageError, decode
-from rssiloc.services.runtime.bus import key_mismatch, schema_name
+from rssiloc.services.runtime.bus.zenoh_bus import key_mismatch, schema_name
 
 MAPPED: dict[str, type] = {cls.__name__: cls for cls in (VehiclePosition, Estimate, SimTruth, GuidancePlan)}
 

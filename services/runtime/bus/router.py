@@ -12,8 +12,8 @@ import sys
 import threading
 from collections.abc import Sequence
 
-from rssiloc.services.runtime.bus import Bus
-from rssiloc.services.runtime.service import Ready, add_common_args, service_main
+from rssiloc.services.runtime.bus.service import Ready, add_common_args, service_main
+from rssiloc.services.runtime.bus.zenoh_bus import Bus
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -29,7 +29,7 @@ import zenoh.ext as zext
 
 from rssiloc.schemas import keys
 from rssiloc.schemas.validation import MessageError, decode, encode
-from rssiloc.services.runtime.counters import Counters
+from rssiloc.services.runtime.bus.counters import Counters
 
 T = TypeVar("T")
 log = logging.getLogger(__name__)

@@ -21,7 +21,7 @@ import msgspec
 
 from rssiloc.schemas.messages import GuidanceCommand
 from rssiloc.schemas.validation import encode
-from rssiloc.services.runtime.signing_key import load_key
+from rssiloc.services.runtime.mavlink.signing_key import load_key
 
 DOMAIN = b"rssiloc GuidanceCommand HMAC-SHA256 v1\n"
 
@@ -47,7 +47,7 @@ def verify(cmd: GuidanceCommand, key: bytes) -> bool:
 
 
 def load_command_key(path: Path | None) -> bytes | None:
-    """The shared command key of `--command-key FILE` (runtime/signing_key.py's file convention), None without
+    """The shared command key of `--command-key FILE` (runtime/mavlink/signing_key.py's file convention), None without
     one; ValueError with one line for a file that is not a key."""
     if path is None:
         return None

@@ -19,15 +19,15 @@ import time
 from dataclasses import dataclass
 from typing import Any
 
-from rssiloc.services.runtime import mavlink_dialect
-from rssiloc.services.runtime import mavlink_signing as signing
-from rssiloc.services.runtime.attitude_track import Attitude, AttitudeTrack
-from rssiloc.services.runtime.attitude_track import valid as valid_attitude
-from rssiloc.services.runtime.counters import Counters
-from rssiloc.services.runtime.fix_track import Fix, FixTrack
-from rssiloc.services.runtime.mavlink_clock import SourceClock
-from rssiloc.services.runtime.mavlink_link import open_link
-from rssiloc.services.runtime.stream_requests import StreamRequests
+from rssiloc.services.runtime.bus.counters import Counters
+from rssiloc.services.runtime.mavlink import dialect as mavlink_dialect
+from rssiloc.services.runtime.mavlink import signing
+from rssiloc.services.runtime.mavlink.attitude_track import Attitude, AttitudeTrack
+from rssiloc.services.runtime.mavlink.attitude_track import valid as valid_attitude
+from rssiloc.services.runtime.mavlink.clock import SourceClock
+from rssiloc.services.runtime.mavlink.fix_track import Fix, FixTrack
+from rssiloc.services.runtime.mavlink.link import open_link
+from rssiloc.services.runtime.mavlink.stream_requests import StreamRequests
 
 log = logging.getLogger("rssiloc.sensor.mavlink")
 INT16_MAX, INT32_MAX = 2**15 - 1, 2**31 - 1
@@ -86,7 +86,7 @@ class MavlinkSide:
         self.send_scans = config.send_scans or self.out is not None
         self._enc = self._encoder()
         self._next_heartbeat = 0.0
-        # on a port of its own, a real autopilot streams nothing until asked (runtime/stream_requests.py)
+        # on a port of its own, a real autopilot streams nothing until asked (runtime/mavlink/stream_requests.py)
         self.streams = StreamRequests(enabled=config.request_streams)
 
     def _encoder(self) -> Any:

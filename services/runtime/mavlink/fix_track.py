@@ -1,18 +1,18 @@
 """The autopilot's GLOBAL_POSITION_INT fixes -> the vehicle's position at a scan's time, no I/O.
 
-The interpolation is ingest's (services/runtime/positions.py: linear between the two fixes that bracket the time, at
-most MAX_GAP_S apart, the short way across the antimeridian). What the sensor adds: fixes heard out of order are
-skipped (ingest rejects them before its track), a fix far behind the newest starts a new timeline (a restarted
-simulator or autopilot), and a scan newer than every fix always waits for the next one (`PENDING`), else has a
-position or none (`NONE`).
+The interpolation is ingest's (services/runtime/mavlink/positions.py: linear between the two fixes that bracket the
+time, at most MAX_GAP_S apart, the short way across the antimeridian). What the sensor adds: fixes heard out of order
+are skipped (ingest rejects them before its track), a fix far behind the newest starts a new timeline (a restarted
+simulator or autopilot), and a scan newer than every fix always waits for the next one (`PENDING`), else has a position
+or none (`NONE`).
 """
 
 from __future__ import annotations
 
 import enum
 
-from rssiloc.services.runtime.positions import MAX_GAP_S, Fix, PositionTrack
-from rssiloc.services.runtime.positions import Miss as TrackMiss
+from rssiloc.services.runtime.mavlink.positions import MAX_GAP_S, Fix, PositionTrack
+from rssiloc.services.runtime.mavlink.positions import Miss as TrackMiss
 
 NEW_TIMELINE_NS = round(MAX_GAP_S * 1e9 * 5)  # a fix this far behind the newest: the source started over
 

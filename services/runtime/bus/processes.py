@@ -164,7 +164,8 @@ class LocalBus:
     @classmethod
     def start_router(cls, log_dir: Path) -> Self:
         endpoint = f"tcp/127.0.0.1:{free_port()}"
-        router = cls.spawn("router", ["rssiloc.services.runtime.router", "--listen", endpoint, *LOCAL_FLAGS], log_dir)
+        router = cls.spawn("router", ["rssiloc.services.runtime.bus.router", "--listen", endpoint, *LOCAL_FLAGS],
+                           log_dir)
         try:
             session = zenoh.open(client_config(endpoint))
         except Exception:

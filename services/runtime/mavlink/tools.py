@@ -21,9 +21,9 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from rssiloc.services.runtime import mavlink_dialect
-from rssiloc.services.runtime.arg_types import positive
-from rssiloc.services.runtime.service import arg_error, one_line_errors
+from rssiloc.services.runtime.bus.arg_types import positive
+from rssiloc.services.runtime.bus.service import arg_error, one_line_errors
+from rssiloc.services.runtime.mavlink import dialect as mavlink_dialect
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -57,9 +57,9 @@ def push_fence(args: argparse.Namespace) -> int:
     """`rssiloc mavlink fence`: upload, read back and compare, enable; exit 1 if the autopilot refused or differs."""
     from pymavlink import mavutil
 
-    from rssiloc.services.runtime.fence import FenceError, load_fence
-    from rssiloc.services.runtime.fence_items import fence_items
-    from rssiloc.services.runtime.fence_upload import FenceLink, FenceUploadError
+    from rssiloc.services.runtime.geo.fence import FenceError, load_fence
+    from rssiloc.services.runtime.geo.fence_items import fence_items
+    from rssiloc.services.runtime.geo.fence_upload import FenceLink, FenceUploadError
 
     try:
         items = fence_items(load_fence(args.fence))

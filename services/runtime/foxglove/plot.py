@@ -11,7 +11,7 @@ import json
 from typing import Any
 
 from rssiloc.schemas.messages import Estimate
-from rssiloc.services.runtime.foxglove_region import Region
+from rssiloc.services.runtime.foxglove.region import Region
 
 REGION_STATS_SCHEMA: dict[str, Any] = {
     "$schema": "https://json-schema.org/draft/2020-12/schema",

@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from rssiloc.schemas.messages import Estimate
-from rssiloc.services.runtime.foxglove_geojson import (
+from rssiloc.services.runtime.foxglove.geojson import (
     CHI2_2_95,
     circle_offsets,
     ellipse_offsets,

@@ -12,7 +12,7 @@ from typing import Any
 
 from pymavlink import mavutil
 
-from rssiloc.services.runtime import mavlink_dialect
+from rssiloc.services.runtime.mavlink import dialect as mavlink_dialect
 
 
 def dialect() -> Any:

@@ -20,11 +20,11 @@ from typing import Any
 from foxglove.messages import GeoJson, LocationFix
 
 from rssiloc.schemas.messages import Estimate, GuidancePlan, SimTruth, VehiclePosition
-from rssiloc.services.runtime import foxglove_topics as topics
-from rssiloc.services.runtime.foxglove_fix import color_hex, estimate_fix, vehicle_fix
-from rssiloc.services.runtime.foxglove_geojson import GEOD, collection, feature, line, point
-from rssiloc.services.runtime.foxglove_plot import SCHEMA_BYTES, region_stats
-from rssiloc.services.runtime.foxglove_region import circle_at, region_of
+from rssiloc.services.runtime.foxglove import topics
+from rssiloc.services.runtime.foxglove.fix import color_hex, estimate_fix, vehicle_fix
+from rssiloc.services.runtime.foxglove.geojson import GEOD, collection, feature, line, point
+from rssiloc.services.runtime.foxglove.plot import SCHEMA_BYTES, region_stats
+from rssiloc.services.runtime.foxglove.region import circle_at, region_of
 
 MAX_TRACK_POINTS = 500  # ~13 kB of GeoJSON: cheap to send every few seconds for 50 vehicles
 TRACK_SPACING_M = 5.0  # a fixed-wing at 20 m/s and 5 Hz moves 4 m per fix

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from rssiloc.services.runtime.fence import Fence
+from rssiloc.services.runtime.geo.fence import Fence
 
 MAV_MISSION_TYPE_FENCE = 1
 MAV_FRAME_GLOBAL = 0

@@ -17,7 +17,7 @@ from foxglove.messages import Color, KeyValuePair, LocationFix, Timestamp, Vecto
 from foxglove.messages import LocationFixPositionCovarianceType as CovType
 
 from rssiloc.schemas.messages import Estimate, VehiclePosition
-from rssiloc.services.runtime.foxglove_geojson import CHI2_2_95
+from rssiloc.services.runtime.foxglove.geojson import CHI2_2_95
 
 RGBA = tuple[float, float, float, float]
 VEHICLE_RGBA: RGBA = (0.12, 0.47, 0.71, 1.0)

@@ -25,9 +25,9 @@ from typing import NoReturn, Protocol
 import zenoh
 
 from rssiloc.schemas import keys
-from rssiloc.services.runtime.bus import Bus
-from rssiloc.services.runtime.counters import Counters
-from rssiloc.services.runtime.zenoh_flags import add_zenoh_args, config_from_args
+from rssiloc.services.runtime.bus.counters import Counters
+from rssiloc.services.runtime.bus.zenoh_bus import Bus
+from rssiloc.services.runtime.bus.zenoh_flags import add_zenoh_args, config_from_args
 
 # service_main ends the process itself once a service that opened a session has shut down (exit_now); False
 # leaves that to the caller

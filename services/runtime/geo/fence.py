@@ -7,12 +7,11 @@ such Feature as the fence; in a FeatureCollection, further polygon Features whos
 markers) are ignored and counted. Rings must be closed (first position = last), have >= 3 distinct corners, not
 cross themselves or each other, and holes must lie inside the fence; anything else is a FenceError with one line.
 
-Geometry is plain numpy on the fence's own transverse Mercator frame (runtime.geo.LocalFrame, centred on the fence):
-a point is inside by the even-odd rule over every ring (fence and holes); a straight segment is inside with margin m
-when both ends are inside and its distance to every edge is >= m (> 0 when m = 0: it touches nothing); a circle of
-radius r when its centre is inside and the centre's distance to every edge is >= r + m (the disc misses every
-boundary: conservative for a circle about a hole, which is refused). Vectorised over points and edges: (N, E).
-"""
+Geometry is plain numpy on the fence's own transverse Mercator frame (runtime.geo.frame.LocalFrame, centred on the
+fence): a point is inside by the even-odd rule over every ring (fence and holes); a straight segment is inside with
+margin m when both ends are inside and its distance to every edge is >= m (> 0 when m = 0: it touches nothing); a circle
+of radius r when its centre is inside and the centre's distance to every edge is >= r + m (the disc misses every
+boundary: conservative for a circle about a hole, which is refused). Vectorised over points and edges: (N, E)."""
 
 from __future__ import annotations
 
@@ -27,8 +26,8 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from rssiloc.services.runtime import fence_formats
-from rssiloc.services.runtime.geo import LocalFrame, circular_mean_deg
+from rssiloc.services.runtime.geo import fence_formats
+from rssiloc.services.runtime.geo.frame import LocalFrame, circular_mean_deg
 
 Array = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]

@@ -10,7 +10,7 @@ from __future__ import annotations
 import time
 from typing import Any
 
-from rssiloc.services.runtime.fence_items import FENCE_TYPE_POLYGON, MAV_MISSION_TYPE_FENCE, FenceItem
+from rssiloc.services.runtime.geo.fence_items import FENCE_TYPE_POLYGON, MAV_MISSION_TYPE_FENCE, FenceItem
 
 MAV_MISSION_ACCEPTED = 0
 MAV_PARAM_TYPE_REAL32 = 9  # ArduPilot stores each parameter in its own type whatever is sent

@@ -3,7 +3,7 @@
 Generated code is a build product, never committed and never written at run time by an installed package:
 - building the package (`pip install .`, `pip wheel .`, `python -m build`: setup.py's build_py) generates it into
   the wheel as `rssiloc/services/runtime/_generated/rssiloc_mavlink.py`, beside the SHA-256 of the XML it came from;
-- in a source checkout (`make setup`, `pip install -e .`, `python -m rssiloc.services.runtime.mavlink_dialect`) it is
+- in a source checkout (`make setup`, `pip install -e .`, `python -m rssiloc.services.runtime.mavlink.dialect`) it is
   generated into the checkout's git-ignored `services/runtime/_generated/`.
 
 `load()` imports that module. In a source checkout whose XML (or pymavlink's common.xml) changed since, it regenerates
@@ -31,7 +31,7 @@ from types import ModuleType
 import pymavlink
 from pymavlink.generator import mavgen
 
-HERE = Path(__file__).resolve().parent  # services/runtime (checkout) or site-packages/rssiloc/services/runtime
+HERE = Path(__file__).resolve().parents[1]  # services/runtime (checkout) or site-packages/rssiloc/services/runtime
 ROOT = HERE.parents[1]  # the checkout, or site-packages/rssiloc: schemas/ is beside services/ in both
 XML = ROOT / "schemas" / "mavlink" / "rssiloc.xml"
 OUT_DIR = HERE / "_generated"
