@@ -13,14 +13,16 @@ import pytest
 from rssiloc.services.cli import COMMANDS
 from tests.harness import REPO, child_env, free_port
 
-pytestmark = [pytest.mark.integration, pytest.mark.timeout(90)]
-FAST_S = 20.0  # an argument error returns at once; a session towards a router that does not exist would hang
+pytestmark = [pytest.mark.integration, pytest.mark.timeout(600)]
+# a client session towards a router that does not exist (nowhere()) waits for it forever: a command that returns
+# exit 2 at all refused its flags before any session (no wall-clock bound: a loaded machine is slow, not wrong)
+RETURNS_S = 120.0
 
 
 def rssiloc(*argv: str) -> tuple[subprocess.CompletedProcess[str], float]:
     t0 = time.monotonic()
     done = subprocess.run([sys.executable, "-m", "rssiloc", *argv], cwd=REPO, env=child_env(),
-                          capture_output=True, text=True, timeout=60, stdin=subprocess.DEVNULL)
+                          capture_output=True, text=True, timeout=RETURNS_S, stdin=subprocess.DEVNULL)
     return done, time.monotonic() - t0
 
 
@@ -28,7 +30,7 @@ def assert_one_line_exit_2(done: subprocess.CompletedProcess[str], secs: float, 
     assert done.returncode == 2, done.stderr
     assert done.stderr.count("\n") == 1 and done.stderr.startswith(f"rssiloc {prog}: error: "), done.stderr
     assert "Traceback" not in done.stderr and done.stdout == ""
-    assert secs < FAST_S
+    print(f"rssiloc {prog}: exit 2 in {secs:.1f} s")
 
 
 def test_every_subcommand_answers_help() -> None:

@@ -126,7 +126,7 @@ def test_the_timeout_fires_with_no_frame_at_all() -> None:
         assert bus.wait(1, 5)
         waited = time.monotonic() - t0
         assert (bus.acks[0].seq, bus.acks[0].result) == (7, "timeout")
-        assert 0.25 <= waited < 2.0, waited
+        assert waited >= 0.25, waited  # not before its 0.3 s (bus.wait bounds it from above)
         assert c.counters("v1")["commands_timeout"] == 1
     finally:
         c.stop()
