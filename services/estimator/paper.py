@@ -33,8 +33,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
-from sklearn.cluster import KMeans
-from threadpoolctl import threadpool_limits
 
 from rssiloc.services.estimator.multilateration import solve
 from rssiloc.services.estimator.pathloss import PathLoss, horizontal_range_sq, rssi_to_distance
@@ -95,6 +93,10 @@ def cluster_labels(x_m: Array, y_m: Array, k: int, seed: int, n_init: int = 1) -
     """K-means labels (N,) in 0..k-1 of positions x, y (N,) local metres (k-means++, seeded: deterministic)."""
     if k == 1:
         return np.zeros(x_m.size, dtype=np.intp)
+    # imported here: scikit-learn takes 0.8 s to import, and every process that imports the engine paid it
+    from sklearn.cluster import KMeans
+    from threadpoolctl import threadpool_limits
+
     with threadpool_limits(1):  # 2 shared cores: OpenMP oversubscription made K-means 30-50x slower
         labels = KMeans(n_clusters=k, n_init=n_init, random_state=seed).fit_predict(np.column_stack((x_m, y_m)))
     return np.asarray(labels, dtype=np.intp)

@@ -10,7 +10,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
-from scipy.signal import lfilter
 
 from rssiloc.services.simulator.flight import Trajectory
 
@@ -45,6 +44,8 @@ class Fixes:
 def _gauss_markov(rng: np.random.Generator, n: int, std: float, rho: float) -> Array:
     e = rng.standard_normal(n) * std * np.sqrt(1.0 - rho * rho)
     e[0] = rng.standard_normal() * std  # start in the stationary distribution
+    from scipy.signal import lfilter  # here: scipy.signal takes 0.76 s to import, paid by every simulator process
+
     return np.asarray(lfilter([1.0], [1.0, -rho], e), dtype=float)
 
 

@@ -13,7 +13,6 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 import numpy.typing as npt
-from scipy.special import ndtri
 
 Array = npt.NDArray[np.float64]
 
@@ -82,4 +81,6 @@ def dropped(report_t_s: npt.ArrayLike, model: SensorModel) -> npt.NDArray[np.boo
     omega = rng.standard_cauchy(DROPOUT_FEATURES) / model.dropout_burst_s  # the spectrum of exp(-|dt| / burst)
     phase = rng.uniform(0.0, 2.0 * np.pi, DROPOUT_FEATURES)
     g = np.cos(np.multiply.outer(t, omega) + phase).sum(axis=-1) * math.sqrt(2.0 / DROPOUT_FEATURES)
+    from scipy.special import ndtri  # here: scipy.special takes 0.18 s to import
+
     return np.asarray(g > float(ndtri(1.0 - model.dropout_fraction)), dtype=bool)
