@@ -31,10 +31,11 @@ lint: setup
 
 typecheck: lint
 
-# two workers for most of the suite (services and flights waiting on source time, not CPU), niced, and beside them
+# three workers for most of the suite (services and flights mostly wait on source time: two kept ~1.4 of the 2
+# cores busy), niced, and beside them
 # the network namespace tests in order at normal priority: their radio is real time and a loaded neighbour starved
 # it once (a history query over the 57.6 kbit/s link timed out); scripts/run_suite.sh
-TEST_WORKERS ?= 2
+TEST_WORKERS ?= 3
 
 test: setup lint
 	scripts/ensure_net_tools.sh
