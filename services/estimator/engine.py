@@ -1,26 +1,7 @@
 """The estimator's logic, with no Zenoh: samples and calibrations in, estimates (and fitted calibrations) out.
 
-`Estimator.on_sample(sample)` / `on_calibration(cal)` return an `Outputs` of what to publish. State is per
-(vehicle, channel). Iteration i of a channel happens when its i*every-th sample arrives and uses exactly samples
-[0, i*every): so the same samples in the same order give the same estimates, live or replayed, whenever the
-calibration arrived (a calibration that arrives late, or changes, replays the iterations so far with it).
-
-Calibration per channel, best first: a Calibration received on the bus; the --p0/--d0/--n flags; the first-loiter
-fit on the beacon channel (published for every target channel: the targets are assumed to be the same hardware as
-the beacon, the paper's assumption). Until one exists, a channel's svd/paper estimates wait; nothing is dropped.
-The "ml" method (ml.py) fits P0 and n itself, with the calibration as a prior when there is one, so it never waits.
-
-Fusion: with `fuse` set, samples of a channel from every vehicle go into one track and one estimate whose vehicle
-field is the fuse group id (the fleet measures one transmitter; the channel plan is shared).
-
-Bounded state: at most `max_tracks` (vehicle, channel) tracks, and as many beacon tracks and loiter fits (one per
-vehicle); the least recently fed is evicted (counted in `evicted_tracks`), so a stream of made-up vehicle ids costs
-a fixed amount of memory. An evicted track that comes back starts afresh.
-Inputs the engine cannot use (a time or position outside what the schemas allow, when called directly rather than
-from the bus) raise `Rejected` with a reason; the service counts it and goes on.
-One wild fix cannot spoil a track: a sample more than MAX_TRACK_RADIUS_M from its track's first sample is not of that
-track (`Rejected("far_from_track")`); RESTART_AFTER of them in a row (a new flight elsewhere under the same id, or a
-track that began with the wild fix) start the track afresh on them, calibration kept.
+Entry: `Estimator.on_sample(s)` / `on_calibration(cal)` -> `Outputs` to publish; unusable input raises `Rejected`.
+Rationale and rules: docs/ARCHITECTURE.md, "Module notes".
 """
 
 from __future__ import annotations

@@ -1,30 +1,7 @@
 """The seed's method (section III), as written, with its ambiguous points made parameters.
 
-One iteration every `every` (50) samples, over ALL samples so far:
-1. kappa = max_ij H(p_i, p_j) / m_a (H = haversine; the max is the convex hull's diameter, not an N x N matrix);
-   K = kappa rounded (`k_rounding`), at least 1 and at most N.
-2. K-means (scikit-learn, k-means++, fixed `seed`) on the samples' LOCAL METRIC positions (east, north m): never on
-   raw degrees, which are anisotropic away from the equator.
-3. Each cluster's node is its strongest-RSSI sample (its position and its RSSI).
-4. Clusters with no more than R_thresh members are dropped (R_thresh = the iteration number unless given).
-5. The kept nodes' linear system (multilateration.py) is solved by SVD; error = ||A theta - b|| (m^2).
-6. The estimate is the iteration with the smallest error so far.
-
-Ambiguities and the choices made (all parameters of `PaperParams`):
-- 3 kept nodes make a determined system whose error is 0 whatever the noise, so a literal minimum locks on the first
-  such iteration. `min_nodes` (default 4) is the fewest nodes for an iteration to compete for "best"; iterations with
-  3 nodes are still solved and reported, and are used only while no iteration has `min_nodes` (min_nodes=3 is the
-  literal reading).
-- Residual norms of systems of different size are not comparable: the raw norm grows with the number of rows.
-  `error_norm="raw"` is the paper's ||A theta - b||; `"rms"` divides by sqrt(M - 3) (per degree of freedom), which is
-  comparable across M. The default is the paper's ("raw"); the "paper-rms" method uses "rms".
-- Nodes (nearly) on a line cannot tell which side of the line the transmitter is on: the system is rank-deficient
-  and its tiny residual would win the minimum with a mirrored or runaway position (early iterations along the first
-  survey leg do exactly this). An iteration whose nodes' spread across their principal axis is below
-  `min_spread_ratio` (default 0.05) of the spread along it is reported as no solution (0 = the literal reading).
-- kappa is not an integer: `k_rounding` = "round" (default), "floor" or "ceil".
-- The strongest RSSI of a cluster is biased upward (a max of noisy readings), so its range is biased short; the paper
-  does not correct it and neither does this method.
+Entry: `paper_iteration(...)` (one iteration), `PaperTrack.add` (the best so far); the choices are `PaperParams`.
+Rationale and rules: docs/ARCHITECTURE.md, "Module notes".
 """
 
 from __future__ import annotations

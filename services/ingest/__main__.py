@@ -1,24 +1,7 @@
 """rssiloc ingest: MAVLink from the aircraft -> RSSI samples and positions on Zenoh.
 
-Consumes: MAVLink (RSSI_SCAN, GLOBAL_POSITION_INT, SYSTEM_TIME, ATTITUDE, HEARTBEAT) from `--mavlink CONN`:
-udpin:/udp:/udpout:HOST:PORT, tcp:/tcpin:HOST:PORT, a serial DEVICE[,BAUD], or a .tlog file (`--rate
-asfast|realtime`).
-Produces: RssiSample on rssiloc/{vehicle}/rssi/{channel} (an AdvancedPublisher with a cache of `--cache` samples
-per key), VehiclePosition on rssiloc/{vehicle}/position (plain, at map rate), AutopilotState on
-rssiloc/{vehicle}/autopilot (each autopilot HEARTBEAT), ServiceStatus (the counters) on
-rssiloc/{vehicle}/status/ingest every `--status-period-s` of wall time and once at exit: each vehicle's status has
-that vehicle's own counters, plus the counters of the link that belong to no vehicle (framing, CRC, signing, other
-systems), prefixed `link_`.
-
-With `--accept-commands` (a live link only) it also sends each GuidanceCommand of rssiloc/{vehicle}/guidance/command
-to the vehicle's autopilot on the same link and publishes the answer as a GuidanceAck on
-rssiloc/{vehicle}/guidance/ack (commander.py, commands.py, goto.py), each command checked first against the
-envelope of `--fence`, `--alt-min-m`/`--alt-max-m` and the airframe (gate.py: what fails is never sent and its ack
-says why); without it, ingest never subscribes commands and
-never sends a command (the only frame it ever writes is udpout:'s GCS HEARTBEAT, which tells the remote where to send).
-
-Live inputs run until SIGINT/SIGTERM; a .tlog input is a one-shot conversion that exits 0 at the end of the file.
-Nothing in the input can stop the service: every rejected byte, frame and value is counted by reason and logged.
+Entry: `main(argv)`; `run(bus, args, stop, ready)` is the service (until SIGINT/SIGTERM, or a .tlog's end).
+Rationale and rules: docs/ARCHITECTURE.md, "Module notes".
 """
 
 from __future__ import annotations

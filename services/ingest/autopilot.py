@@ -1,17 +1,7 @@
 """The autopilot's HEARTBEAT -> AutopilotState: who the autopilot is, its flight mode, and whether it takes guided
 go-to commands (no I/O).
 
-- The autopilot of a system is the sender of HEARTBEAT from component 1 (MAV_COMP_ID_AUTOPILOT1) whose type is not
-  MAV_TYPE_GCS and whose autopilot is not MAV_AUTOPILOT_INVALID; the onboard computer (191), a camera, a ground
-  station or a MAVProxy are not. RSSI_SCAN may come from any component of the system.
-- Mode names are pymavlink's own tables (`mavutil.AP_MAV_TYPE_MODE_MAP_DEFAULT` chosen by MAV_TYPE for ArduPilot,
-  `mavutil.interpret_px4_mode` for PX4); the built-in tables, never the user's ~/.pymavlink override, so a mode
-  means the same on every machine. A name the tables do not have is UNKNOWN (the number is in custom_mode).
-- guided: ArduPilot in GUIDED (ArduPlane custom_mode 15, ArduCopter 4, by MAV_TYPE), with
-  MAV_MODE_FLAG_CUSTOM_MODE_ENABLED set (without it custom_mode means nothing). PX4: AUTO.LOITER ("Hold", main
-  mode 4, sub mode 3: custom_mode = sub << 24 | main << 16), because PX4 executes MAV_CMD_DO_REPOSITION (the go-to
-  ingest sends it) in Hold; OFFBOARD needs a setpoint stream at >= 2 Hz that nothing here sends, so it is not
-  guided. Every other autopilot: not guided (ingest never commands an autopilot it cannot read).
+Entry: `state(t_ns, vehicle, m)`, `is_guided`, `mode_name`. Rationale and rules: docs/ARCHITECTURE.md, "Module notes".
 """
 
 from __future__ import annotations

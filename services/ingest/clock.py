@@ -1,19 +1,7 @@
 """Autopilot boot time -> UNIX time, from SYSTEM_TIME.
 
-GLOBAL_POSITION_INT carries only `time_boot_ms`. SYSTEM_TIME pairs `time_unix_usec` with `time_boot_ms`, so their
-difference maps boot time to UNIX time. Autopilots send `time_unix_usec = 0` until they know the time (GPS): such
-SYSTEM_TIME messages are ignored (`UNSET`), and one after 2100-01-01 is `BAD`. The offset follows the newest
-SYSTEM_TIME, so the slow drift of the autopilot's crystal against GPS time (tens of ppm) does not accumulate over a
-long flight.
-
-One wild SYSTEM_TIME must not move the offset (it would misplace every fix mapped with it): a SYSTEM_TIME whose
-offset differs from the current one by more than STEP_TOLERANCE_S is `HELD` as the candidate of a clock jump, and
-the offset moves to it only when CONFIRM consecutive SYSTEM_TIMEs agree with each other within that tolerance
-(`JUMPED`: a GPS week fix, a time source that really changed). The first usable SYSTEM_TIME (or the first after a
-reboot) is taken as it is: the fixes before it are held, not lost, and a wrong first one is corrected after CONFIRM.
-
-Before the first usable SYSTEM_TIME the clock is unknown (`to_unix_ns` returns None): the caller holds the fixes
-(see `decoder`) and maps them once the clock is known.
+Entry: `BootClock.update(time_unix_usec, time_boot_ms)` -> `Update`; `to_unix_ns(time_boot_ms)` (None until known).
+Rationale and rules: docs/ARCHITECTURE.md, "Module notes".
 """
 
 from __future__ import annotations

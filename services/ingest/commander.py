@@ -1,15 +1,7 @@
 """`rssiloc ingest --accept-commands`: GuidanceCommands from the bus -> MAVLink frames on the autopilot's link, and the
 autopilot's answers -> GuidanceAcks on the bus.
 
-One thread of its own owns the command state (`commands.CommandBook`), packs and signs the frames and writes them to
-the link, so that sending never costs a received frame: the reader loop and Zenoh's callback threads only append an
-event to a queue (`heard_autopilot`, `heard_answer`, `watch`, a command) and return. The thread wakes for an event
-or the next ack deadline, so a timeout fires when no frame comes at all.
-
-It subscribes rssiloc/{vehicle}/guidance/command for each vehicle ingest reads (as vehicles appear; the `--vehicle`
-one from the start; at most MAX_VEHICLES), publishes rssiloc/{vehicle}/guidance/ack, and signs every frame it sends
-when ingest has a signing key (MAVLink 2 signing, the timestamp following the wall clock as the signing protocol
-defines it, link id 0).
+Entry: `Commander` (one thread of its own). Rationale and rules: docs/ARCHITECTURE.md, "Module notes".
 """
 
 from __future__ import annotations

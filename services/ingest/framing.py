@@ -1,21 +1,7 @@
 """MAVLink framing that never lets one bad byte cost a good frame.
 
-pymavlink's parser keeps one buffer for the whole link and, after a CRC failure, skips the whole length the broken
-header claimed: garbage in one UDP datagram then eats the valid frames of the next ones (measured). Here:
-
-- a UDP datagram (or a .tlog record) is a unit (`Framer.unit`): parsing starts afresh at its first byte and whatever
-  is left unparsed at its end is dropped and counted, never carried into the next unit;
-- a byte stream (serial, TCP) keeps only an incomplete tail (`Framer.feed`), and after a CRC failure resynchronises
-  on the next start byte after the failed one, so a corrupted length byte costs at most the frame it hit; when the
-  stream goes quiet (`Framer.flush`), the tail is parsed as a unit, so such a frame never holds back later ones.
-
-A frame is accepted when its CRC (with the dialect's CRC_EXTRA) matches. A frame of a message id the dialect does not
-know cannot be checked: it is passed on (and counted as unknown by the caller) only when it ends exactly at the end
-of the unit or right before another start byte, and no CRC-valid frame starts inside it; otherwise its start byte is
-treated as garbage. (Without the last condition a stray start byte before a valid frame, whose header bytes read as
-an unknown id, swallowed the valid frames it claimed: found by the fuzz test.) On a stream, such a frame is decided
-only once MAX_FRAME bytes after it have arrived (or the stream goes quiet: `flush`), so that the check can see whole
-frames, not the chunk boundary.
+Entry: `Framer.unit(datagram)`, `feed(stream bytes)`, `flush()` -> `Frame`s; a frame is accepted on its CRC.
+Rationale and rules: docs/ARCHITECTURE.md, "Module notes".
 """
 
 from __future__ import annotations

@@ -1,26 +1,7 @@
 """A GuidanceCommand -> the MAVLink messages that fly the autopilot there (no I/O; packing and signing are the
 commander's).
 
-`mission-item` (ArduPlane, ArduCopter: ArduPilot's documented guided go-to): MISSION_ITEM_INT with current = 2
-(ArduPilot: "a guided mode waypoint, not for the mission"), MAV_CMD_NAV_WAYPOINT, frame
-MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, mission_type MISSION, seq 0, autocontinue 0; x = latitude degE7, y = longitude
-degE7 (MAVLink's order; the wiki's prose has them swapped, its examples do not), z = altitude above home, m;
-param1 = 0 (no hold), param2 = 0 (the autopilot's acceptance radius), param3 = the loiter radius (MAVLink's
-NAV_WAYPOINT orbit radius, positive = clockwise; ArduPlane stores it as the pass-by distance and its GUIDED mode
-loiters at WP_LOITER_RAD, or at the radius the last DO_REPOSITION set), param4 = NaN (yaw unchanged; ArduPilot's
-sanity check allows NaN in NAV_WAYPOINT's param4 only). ArduPilot answers MISSION_ACK (MAV_MISSION_ACCEPTED, or
-MAV_MISSION_ERROR when the vehicle is not in GUIDED).
-A speed goes first as COMMAND_LONG MAV_CMD_DO_CHANGE_SPEED: param1 speed type (0 airspeed for a fixed wing, whose
-ground-speed type is ArduPlane's *minimum* ground speed; 1 ground speed otherwise), param2 m/s, param3 -1 (throttle
-unchanged); ArduPilot keeps it until the mode changes, and answers COMMAND_ACK.
-
-`reposition` (PX4; ArduPilot takes it too): COMMAND_INT MAV_CMD_DO_REPOSITION, frame MAV_FRAME_GLOBAL_INT with z
-the altitude above mean sea level = home's AMSL altitude (GLOBAL_POSITION_INT alt - relative_alt) + the altitude
-above home: PX4 reads z as AMSL whatever the frame (PX4-Autopilot issue 10246), ArduPilot honours GLOBAL_INT.
-param1 = ground speed (-1: default), param2 = 0 (no MAV_DO_REPOSITION_FLAGS_CHANGE_MODE: ingest never changes the
-mode), param3 = loiter radius (ArduPlane and PX4 fixed wings; 0: their default), param4 = 0 for a fixed wing
-(clockwise loiter; ArduPlane reads any non-zero, NaN too, as counter-clockwise) and NaN otherwise (yaw unchanged).
-The autopilot answers COMMAND_ACK (MAV_RESULT).
+Entry: `messages(mod, cmd, to, style, home_amsl_m)`. Rationale and rules: docs/ARCHITECTURE.md, "Module notes".
 """
 
 from __future__ import annotations

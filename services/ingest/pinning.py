@@ -1,18 +1,7 @@
 """The autopilot's address is pinned (`rssiloc ingest --accept-commands`; no I/O).
 
-On UDP every datagram says where it came from, and anyone who can reach ingest's port can send the autopilot's own
-HEARTBEAT (same system and component ids). Ingest used to send each command to wherever the newest heartbeat came
-from, and took its mode from any of them: a stranger's heartbeat took the next MISSION_ITEM_INT, a forged GUIDED
-after the pilot's switch to LOITER let a command through. Now:
-
-- the first autopilot HEARTBEAT (autopilot.is_autopilot) of each (system, component) pins the address it came from,
-  or `--autopilot-address HOST:PORT` when given (then not even the first heartbeat may come from elsewhere);
-- a HEARTBEAT, MISSION_ACK or COMMAND_ACK of that autopilot from any other address is dropped before it is decoded
-  into a mode or an answer (`rejected_autopilot_address`), unless the link is signed (`--signing-key`: every frame
-  ingest decodes then carries a verified MAVLink 2 signature, and unsigned ones never get this far, so only signed
-  heartbeats count for mode) or `--autopilot-may-move` is given: then the pin moves (`autopilot_moves`);
-- commands go to the pinned address.
-Streams (TCP, serial) have one peer and no address (None): the pin is None and never moves.
+Entry: `AddressPins.admit(msg, sender)` (None, or the rejection reason) and `send_to(sysid, compid)`.
+Rationale and rules: docs/ARCHITECTURE.md, "Module notes".
 """
 
 from __future__ import annotations

@@ -1,20 +1,7 @@
 """Bytes -> CRC-checked, signature-checked, decoded MAVLink messages of the kinds ingest uses.
 
-Framing is `framing.Framer`; decoding is pymavlink's generated dialect (`MAVLink.decode` of one verified frame).
-Only RSSI_SCAN, GLOBAL_POSITION_INT, SYSTEM_TIME and ATTITUDE (the readings), HEARTBEAT (the autopilot's mode),
-MISSION_ACK and COMMAND_ACK (answers to commands) are decoded; every other frame is counted (`frames_other`,
-`frames_unknown` for ids the dialect does not know) and dropped without the cost of decoding it.
-
-Signing (`checker` given): every decoded frame, so every frame that places a reading (RSSI_SCAN,
-GLOBAL_POSITION_INT, ATTITUDE, SYSTEM_TIME) or steers commanding (HEARTBEAT: the mode, and where commands go;
-MISSION_ACK, COMMAND_ACK), must be signed with the key (`rejected_unsigned` otherwise); a signed frame of any kind
-whose signature is wrong is rejected (`rejected_bad_signature`, `rejected_replayed`). An unsigned position or clock
-from the vehicle's system id would otherwise move signed scans (measured: 48 of 99 placed 50 km away), and an
-unsigned HEARTBEAT could claim GUIDED or move where commands go (UDP: pinning.py), so a signed
-link must sign the autopilot's stream too (ArduPilot: SIGNING with the same key). Frames of other kinds are not
-decoded, so they are not checked.
-
-No frame raises: an exception in framing or decoding is one counted rejection (`internal_error`, `decode_error`).
+Entry: `MessageReader.unit(datagram)`, `feed(stream bytes)`, `flush()` -> decoded messages; no frame raises.
+Rationale and rules: docs/ARCHITECTURE.md, "Module notes".
 """
 
 from __future__ import annotations

@@ -1,19 +1,7 @@
 """MAVLink inputs: UDP (datagrams), TCP and serial (byte streams), .tlog files (records).
 
-Each source is opened by `open_source(conn)` from a pymavlink-style connection string and read with
-`read(timeout_s) -> list[bytes] | None`: a list of chunks (possibly empty after a quiet timeout), or None when a
-file has ended. `units` says whether each chunk is self-contained (a UDP datagram, a .tlog record) or a slice of a
-byte stream; `generation` grows each time a stream link is reopened, so the caller drops a partial frame.
-
-Writing (only `rssiloc ingest --accept-commands` writes commands): `write(data, address)` sends one frame on the same
-link, from the caller's thread, never the reader's: UDP to `address` (where the autopilot's datagrams come from;
-`senders` lists the sender of each datagram of the last `read`) or udpout's remote; a stream to its open handle,
-giving up after WRITE_TIMEOUT_S (a peer that stops reading must not hold the writer forever). It raises OSError
-when the frame cannot go (no address, the link is down, the timeout).
-
-Silence and reconnects: UDP needs nothing (a sender that stops and starts again is simply heard again). A TCP
-connection that drops, a TCP client that goes away, or a serial device that disappears is closed, logged, counted
-(`link_errors`) and reopened every RECONNECT_S until it is back.
+Entry: `open_source(conn)`; each source's `read(timeout_s)`, `write(data, address)`, `close()`.
+Rationale and rules: docs/ARCHITECTURE.md, "Module notes".
 """
 
 from __future__ import annotations

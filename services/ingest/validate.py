@@ -1,16 +1,7 @@
 """What ingest refuses to publish, and why: each check returns None (fine) or a rejection reason.
 
-Reasons (counted as `rejected_<reason>`): `nan`, `rssi_range`, `lat_lon_range`, `polar`, `null_island`,
-`alt_range`, `position_jump`, `bad_time`, `time_ahead`, `time_backwards`, `duplicate`.
-
-Time rule (`TimeGuard`, one per stream: a vehicle's scans, its fixes). A time before 2015-01-01 or after
-2100-01-01 (`schemas.messages.T_NS_MAX`) is `bad_time`, always. Within those bounds a stream's time may grow by up
-to TIME_AHEAD_S from the newest accepted time; a time further ahead is held as the candidate of a clock jump and
-rejected (`time_ahead`), and a time behind is rejected (`time_backwards`; the repeat of a recent time is a
-`duplicate`). TIME_CONFIRM consecutive candidates that agree with each other (each 0 < step <= TIME_AHEAD_S after
-the one before), whether all more than TIME_AHEAD_S ahead or all more than TIME_BACK_S behind, are a real jump (a
-new boot, a GPS week change, a rewound log): the last of them is accepted as the new timeline (counted
-`time_jumps`). So one wild time is never adopted, and a real jump costs TIME_CONFIRM - 1 readings.
+Entry: `check_rssi`, `check_position`, `check_time`, `TimeGuard` (one per stream), `JumpGuard`.
+Rationale and rules: docs/ARCHITECTURE.md, "Module notes".
 """
 
 from __future__ import annotations

@@ -1,16 +1,7 @@
 """`rssiloc demo --closed-loop`: the afar search flown twice by real processes on this machine, then a comparison.
 
-Both flights: a Zenoh router on a free loopback port, the recorder, one estimator (`onboard`, ml, an estimate every
-EVERY samples, calibrated at the first loiter on the truth's beacon, as `rssiloc report` is) and ingest as
-processes, clients of the router with multicast scouting off. The closed loop adds `ingest --accept-commands`,
-`rssiloc planner --engage --after-found refine` (the flight box as its fence, multirotor, 40 m) and the simulator
-with `--accept-commands --guided-after GUIDED_AFTER_S`: the simulated pilot switches to GUIDED and the planner flies
-the aircraft. The lawnmower flight is the same seed flown on the scenario's own 30 m survey, never GUIDED, with no
-planner. Printed: for each, the ml estimate's error and 95% radius 3 and 10 minutes after the flight's start, the
-time the planner declared the transmitter found (its plan's `found`), the time to verified found (the first estimate
-with radius95_m <= 20 m and a true error <= 20 m), the commands sent, the MCAP files, and the `rssiloc report`
-command that recomputes the same estimates from the closed loop's recording. When the planner went stale because
-the estimator fell behind the clock, it says the figures are not valid and exits 3.
+Entry: `run_closed_loop(args)` (exit 3 when the figures are not valid).
+Rationale and rules: docs/ARCHITECTURE.md, "Module notes".
 """
 
 from __future__ import annotations

@@ -1,20 +1,7 @@
 """The coverage strategy (`rssiloc planner --strategy survey`): the survey's coverage first, flown faster and coarse
 to fine, then new ground about the estimate; never an orbit.
 
-Why: with shadowing correlated over tens of metres, readings along a tight orbit share a few shadowing cells and are
-worth far fewer than their count, while a lawnmower's readings spread over many independent cells at every range and
-bearing (issue 23: on a channel this project did not write, circling the TRUE transmitter ended at 38 m against the
-survey's 20 m). So the passes are:
-1. the fence's box in lanes PASS_SPACING_M apart (the whole area seen early: the 3-minute fix);
-2. the same lanes offset by half a spacing, flown back (together: the lawnmower's own coverage, LANE_SPACING_M);
-3. then, until the time is spent, lanes LOCAL_SPACING_M apart, north-south and east-west, over a square about the
-   newest estimate of the unfound channel with the widest region (side LOCAL_SIDE_FACTOR x its 95% radius,
-   clamped): the lane being flown is finished, else the nearest lane not yet covered by readings is flown: new
-   ground near the transmitter, at new ranges and bearings; once all are covered, the information strategy.
-`choose(state, now_ns)` is pure and keeps no memory between calls: progress is read from where readings were taken
-(a survey lane end counts as reached once a reading lies within REACH_M of it after the previous end was reached; a
-local lane is covered by the readings near it), so a replay or a restarted planner flies on alike. The fence, the
-altitude band and the turn checks are the safety gate's, as for every strategy.
+Entry: `choose(state, now_ns)` (pure). Rationale and rules: docs/ARCHITECTURE.md, "Module notes".
 """
 
 from __future__ import annotations

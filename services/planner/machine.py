@@ -1,26 +1,8 @@
 """The planner's state machine: one planning step turns the inputs at a source time into a GuidancePlan and, when
 engaged and every gate (safety.py) passes, one GuidanceCommand. Pure: no Zenoh, no MAVLink, no wall clock.
 
-States of the plan (GuidancePlan.state):
-  advisory  --advisory: the plan is published, nothing is commanded
-  engaged   --engage and the autopilot is in GUIDED: the first waypoint is commanded (when it changed, at most one
-            command per --min-command-interval-s)
-  holding   --engage but the autopilot is not in GUIDED (or its heartbeat is stale), or the strategy failed: nothing
-            is commanded; the pilot's switch into GUIDED is what starts the planner commanding
-  found     the step a channel is first found: CONFIRM_ESTIMATES estimates in a row (ml's first fits on a short
-            track can be confidently wrong) with a 95% radius <= --found-radius-m, none ambiguous, each within
-            --found-radius-m of the one before; nothing commanded this step; the next steps search the next channel
-  stale     positions or estimates are too old: nothing commanded (the autopilot's failsafe owns a lost link)
-  refused   the strategy's path failed the fence or altitude gate, or the aircraft is outside the fence: nothing
-            commanded, no waypoint published
-  done      every channel with an estimate is found (--after-found hand-back, the default), or the time budget is
-            spent: the hand-back. With --after-found refine a search team keeps the aircraft: once every channel is
-            found the plans go on (engaged) shrinking the found channels' regions until the budget is spent
-
-The hand-back: one last command to hold over the last found channel's estimate (a fixed-wing loiters about it at its
-loiter radius, a multirotor hovers above it at --alt-m), or over the aircraft's own position when that path is
-refused; then nothing more, ever. Never RTL and never any mode change: the pilot takes the aircraft back by
-switching out of GUIDED (or the autopilot's failsafe does), as ArduPilot's own GUIDED mode expects.
+Entry: `Planner.step(inputs)` -> `Step`; states: advisory, engaged, holding, found, stale, refused, done.
+Rationale and rules: docs/ARCHITECTURE.md, "Module notes".
 """
 
 from __future__ import annotations

@@ -1,19 +1,8 @@
 """The safety gate: what must hold before the planner may publish a guidance command. Pure functions of the data and
 its source time (no clock of this computer), so a replay gates exactly as the flight did.
 
-- Commands only while the autopilot's newest HEARTBEAT (AutopilotState) says GUIDED and is at most
-  AUTOPILOT_STALE_S old; the service asks again just before it publishes, so a switch out of GUIDED stops commands
-  from the heartbeat that reports it (ArduPilot sends 1 Hz: within 1 s of the switch). The planner never sends a
-  mode change: leaving GUIDED is the pilot's way to take the aircraft back.
-- Fresh data: the newest position at most POSITION_STALE_S old, and the newest estimate (any channel; before the
-  first, the first sample) at most ESTIMATE_STALE_S old; otherwise the plan is `stale` and nothing is commanded (the
-  autopilot's own failsafe is what acts on a lost link).
-- Every waypoint in the altitude band, the straight path from the aircraft through every waypoint, and every
-  waypoint's whole loiter circle inside the fence by the airframe's margin; a fixed-wing's loiter circle no tighter
-  than its turn radius; a multirotor's turn onto the first waypoint (out to its stopping point along its velocity,
-  then to the waypoint) inside the fence too, as a fast multirotor swings out before it follows a new target. What
-  fails is refused: never commanded, never published as a plan's waypoint.
-- At most one command per min-command-interval of source time.
+Entry: `guided_reason`, `stale_reason`, `path_reason`, `interval_reason` (None, or why not).
+Rationale and rules: docs/ARCHITECTURE.md, "Module notes".
 """
 
 from __future__ import annotations

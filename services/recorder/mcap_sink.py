@@ -1,19 +1,7 @@
 """Write Zenoh samples into MCAP files: one channel per key, the schema taken from the sample's encoding.
 
-`application/json;<Name>` payloads get MCAP message encoding `json` and a `jsonschema` schema named <Name> whose data
-is the JSON Schema of that rssiloc message (Foxglove and the `mcap` CLI read both). Other payloads are written with
-no schema and their Zenoh encoding as the message encoding, so nothing on the bus is lost. `write_map` adds the
-Foxglove map topics derived from them (runtime.foxglove_map), each with the schema foxglove-sdk publishes.
-
-log_time is the receive time (this host's clock, what the recorder saw); publish_time is the message's own `t_ns`
-(the source time), which replay uses to reproduce the live run; a t_ns that MCAP cannot hold (not an int in
-[0, 2^64)) or a payload too large or deep to parse falls back to the log time.
-
-A record is written whole or not at all: everything the mcap Writer will pack for a message (and for its channel and
-schema) is packed first into a scratch buffer, so a payload that cannot be written raises RecordRejected before the
-file's chunk is touched and the file always reads to its end. Files are created exclusively ('x'): an existing file
-is never opened for writing; a name taken is replaced by the next free one (`flight.mcap` -> `flight-1.mcap`,
-`flight-2.mcap`, ...), also for split files.
+Entry: `McapSink.write(key, encoding, payload, log_time_ns)`, `write_map`, `flush`, `close`; times in ns.
+Rationale and rules: docs/ARCHITECTURE.md, "Module notes".
 """
 
 from __future__ import annotations

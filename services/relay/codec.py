@@ -1,22 +1,7 @@
 """The radio encoding of the aircraft-to-GCS hop: one compact binary batch per scan instead of one JSON message per
 sample (~190 bytes each). Pure (no Zenoh).
 
-A batch holds the RssiSamples of one vehicle as rows: one row per scan (the samples that share t_ns, position and
-attitude, as ingest makes them from one RSSI_SCAN) with the RSSI of each of its channels. Every number is a zigzag
-LEB128 varint, the first row's absolute and each later row's the difference to the row before, so a 1 Hz scan of
-8 channels with attitude takes ~62 bytes where MAVLink needs 52 for RSSI_SCAN and 40 more for ATTITUDE.
-msgspec's MessagePack of the same columns took 90 bytes for one scan (its per-value type tags and absolute
-first values), hence this format.
-
-Values travel at the resolution the MAVLink link carried them: lat/lon 1e-7 deg (degE7), altitudes 1 mm, RSSI
-0.01 dB, attitude 0.01 deg; a value ingest decoded from MAVLink integers comes back bit-identical (decoding repeats
-ingest's division), an interpolated one is rounded to that resolution. Other messages (calibration, truth) ride
-along as (key, schema, JSON payload). Every batch decodes alone, so history can be fetched in any order.
-
-Layout: version, seq, n_rows, rows..., n_extras, extras...
-  row   = dt_ns, dlat, dlon, dalt_mm, drel_alt_mm, attitude_flags, [roll, pitch, yaw centi-deg as present],
-          mask of channels 0-7, n_other, [channel, centi-dBm] per other channel, centi-dBm per channel in the mask
-  extra = len key, key, len schema, schema, len payload, payload (UTF-8 / bytes)
+Entry: `encode_batch`, `decode_batch`. Rationale and rules: docs/ARCHITECTURE.md, "Module notes".
 """
 
 from __future__ import annotations

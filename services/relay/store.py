@@ -1,16 +1,7 @@
 """A bounded, persistent store of radio batches by sequence number: the onboard source of truth, and the GCS's copy.
 
-Append-only segment files `seg-<first seq>.bin` in one directory, each record `<u32 length><u32 crc32><u64 seq>
-<payload>` (little-endian). Opening a store reads every segment and checks each record's CRC: a record that fails
-(a flipped bit, a write cut short by a full disk) is skipped and the reader resyncs at the next valid record
-(`dropped_corrupt`); only a torn tail after the last valid record is cut (a crash mid-write, `dropped_torn`). So
-after any restart it holds every batch that was completely written, and numbering goes on after the last. When the
-store is over its byte bound the oldest segment is deleted (counted); a full disk deletes the oldest segment too
-and the write is tried once more (`dropped_disk_full`), and a write that still fails is counted (`write_errors`)
-and reported to the caller, which keeps its live data flowing: size the bound to the flight (60 bytes a scan:
-256 MB is a thousand hours).
-Writes are flushed to the OS at once (a crash of the process loses nothing) and fsynced every `sync_s` seconds
-(a power cut loses at most that much).
+Entry: `BatchStore.append(seq, payload)`, `get(seq)`, `range(first, last, max_bytes)`, `next_seq()`.
+Rationale and rules: docs/ARCHITECTURE.md, "Module notes".
 """
 
 from __future__ import annotations

@@ -1,20 +1,7 @@
 """Expected information of candidate measurement paths: what the next readings would tell ml about the position.
 
-For the planner (which may import only rssiloc.schemas and rssiloc.services.runtime, hence here) and the estimator
-alike. Pure numpy, no I/O, batched over candidates: no Python loop over candidates or readings.
-
-Model (ml's own, services/estimator/ml/problem.py): rssi = P0 - 10 n log10(d / d0) [+ tilt * 10 log10(cos^2 el)] + e,
-d the slant range from the reading (x, y, dz) to the transmitter (x_t, y_t), floored at MIN_RANGE_M; e Gaussian
-shadowing of std sigma dB, independent between readings, or (corr_m > 0) exponentially correlated along each
-candidate path, exp(-s / corr_m) over the 3-D path length s between readings: an AR(1) chain with
-phi_k = exp(-step_k / corr_m), the chain ml whitens by. Unknowns theta = (x_t, y_t, P0, n) [, tilt].
-
-Linearised at the current solution, candidate c's K readings add the Fisher information
-F_c = sum_k w_ck w_ck' / (sigma^2 * inflation), w the whitened Jacobian rows (C, K, p); the posterior information is
-prior_info + F_c (p, p), and its inverse's (x, y) block is the expected posterior covariance: P0, n (and tilt)
-marginalised, i.e. the position information is the Schur complement of their block. What it leaves out: the
-correlation between the new readings and the old ones (they share shadowing where the paths cross), Huber's ~5%
-efficiency loss, the mirror ambiguity, and the linearisation itself (a candidate that moves the solution far).
+Entry: `expected_information(candidates, sol, prior_info)` -> `ExpectedInformation`; lengths in m, RSSI in dB.
+Rationale and rules: docs/ARCHITECTURE.md, "Module notes".
 """
 
 from __future__ import annotations

@@ -1,18 +1,7 @@
 """Reading rssiloc MCAP recordings safely: every chunk's CRC checked, a damaged chunk skipped, never a traceback.
 
-Shared by replay, recover, the offline estimator and the report, so that every reader of a recording sees the same
-thing. The file is walked record by record from its start (it need not have a summary: a crashed recorder leaves
-none). A chunk whose CRC, compression or records are wrong is counted and skipped, and reading resumes at the next
-valid chunk record (found by its length or, if that is garbage too, by scanning for a chunk record that parses and
-whose CRC holds), so the intact chunks after a bad one are read too. Schemas and channels come from the chunks and,
-when the file has a valid footer, from its summary (so messages after a lost chunk that defined their channel are
-still readable). Messages come in file order (the order the recorder wrote them, that is received them), sorted by
-log time within a chunk.
-
-`read_recording` is strict: a file that is not an MCAP, is empty or holds no message raises RecordingError before
-anything is yielded; a damaged one (a bad chunk, garbage, a truncated tail or no footer: what a crashed recorder
-leaves) yields every intact message and then raises RecordingError, one line naming the file and `rssiloc recover`.
-`RecordingScan` is the same walk without the final verdict, for `rssiloc recover`.
+Entry: `read_recording(path, key_filters)` (strict: raises RecordingError), `RecordingScan` (for recover).
+Rationale and rules: docs/ARCHITECTURE.md, "Module notes".
 """
 
 from __future__ import annotations

@@ -1,17 +1,7 @@
 """rssiloc sensor: a real receiver on the companion computer -> one RSSI_SCAN per window on MAVLink, and/or
 RssiSample on Zenoh.
 
-Sources (one): `--serial DEVICE[,BAUD]` (a microcontroller printing one reading per line, `--line-format` or
-`--line-regex`), `--rtl-power -|FILE` (rtl_power CSV, channels by `--channel CH=CENTER:WIDTH`), `--iq -|FILE` (raw
-IQ, cu8 as rtl_sdr writes or cf32, with `--sample-rate` and `--center-freq`), `--sdr rtlsdr|soapy` (a live SDR when
-its binding is installed). Readings are grouped into `--window-s` windows reduced by `--reduce` (the paper's max).
-Consumes (MAVLink on `--mavlink CONN`): the autopilot's HEARTBEAT (system id), SYSTEM_TIME (time),
-GLOBAL_POSITION_INT (for `--with-position` and `--zenoh-publish`) and ATTITUDE (for `--zenoh-publish`).
-Produces: RSSI_SCAN as component 191 on `--mavlink` (or `--mavlink-out`); with `--zenoh-publish`, RssiSample on
-rssiloc/{vehicle}/rssi/{channel}; with `--csv-log FILE`, its windows as CSV for `rssiloc join`; ServiceStatus on
-rssiloc/{vehicle}/status/sensor; liveliness rssiloc/alive/sensor/{instance}. A file input is converted as fast
-as it reads and the service exits 0 at its end; standard input that closes ends the service the same way (a FIFO
-is held open: a restarted writer is read again).
+Entry: `main(argv)`; `run(bus, args, stop, ready)`. Rationale and rules: docs/ARCHITECTURE.md, "Module notes".
 """
 
 from __future__ import annotations

@@ -1,15 +1,7 @@
 """`rtl_power` CSV lines -> channel power, no I/O.
 
-rtl_power (osmocom rtl-sdr, and its forks) prints one line per tuning hop and integration interval:
-`date, time, Hz low, Hz high, Hz step, samples, dB, dB, ...`, e.g.
-`2024-05-01, 09:00:01, 433000000, 434000000, 976.56, 2048, -38.25, -38.61, ...`: the host's LOCAL time to the
-second (strftime "%Y-%m-%d, %H:%M:%S"), the hop's edges in integer Hz, the bin width ("%.2f" or "%i" by version),
-the number of FFTs averaged, then one value per bin, 10 log10 of the bin's mean power ("%.2f"; with `-L` linear
-power instead, "%.5g"). The values are relative to the dongle's full scale, not dBm.
-
-A channel's power is integrated from the bins IN LINEAR POWER: P_band = sum_i w_i 10^(v_i / 10), w_i the fraction
-of bin i inside the band (the hop's span [Hz low, Hz high] cut into as many equal bins as there are values), then
-10 log10. A band must lie inside one hop: a hop that covers only part of a band gives no reading of it.
+Entry: `parse_line(line)` -> `Hop`, `band_powers_db(hop, bands)`; dB relative to full scale, not dBm.
+Rationale and rules: docs/ARCHITECTURE.md, "Module notes".
 """
 
 from __future__ import annotations

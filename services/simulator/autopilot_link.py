@@ -1,22 +1,7 @@
 """The simulated autopilot's ear: MAVLink bytes from the link -> what ArduPilot would do with them, and its answers.
 
-Handled as ArduPilot's GCS_MAVLINK does (ArduPlane / ArduCopter), for messages addressed to system 1 (component 1
-or 0; target system 0 is a broadcast):
-- MISSION_ITEM_INT / MISSION_ITEM with current = 2 (a guided-mode go-to, not stored in the mission):
-  MAV_CMD_NAV_WAYPOINT in MAV_FRAME_GLOBAL(_INT) (z above mean sea level) or MAV_FRAME_GLOBAL_RELATIVE_ALT(_INT)
-  (z above home); param3 the loiter radius (|.|; 0: the airframe's default). Answered with MISSION_ACK:
-  MAV_MISSION_ACCEPTED, MAV_MISSION_ERROR when not in GUIDED, MAV_MISSION_UNSUPPORTED_FRAME,
-  MAV_MISSION_UNSUPPORTED (another command), MAV_MISSION_INVALID_PARAM5_X / PARAM6_Y (a latitude or longitude out
-  of range). A mission item with another `current` is not a mission upload this simulator takes: MAV_MISSION_ERROR.
-- COMMAND_INT MAV_CMD_DO_REPOSITION (frames as above; param1 ground speed, -1 or 0 keeps it; param2 bit 0
-  MAV_DO_REPOSITION_FLAGS_CHANGE_MODE switches to GUIDED first; param3 loiter radius): COMMAND_ACK ACCEPTED, or
-  DENIED (ArduCopter) / FAILED (ArduPlane) when not in GUIDED and the flag is clear.
-- SET_MODE (custom mode, base_mode with MAV_MODE_FLAG_CUSTOM_MODE_ENABLED) and COMMAND_LONG / COMMAND_INT
-  MAV_CMD_DO_SET_MODE (param1 base mode, param2 custom mode): COMMAND_ACK (command 11 for SET_MODE, as ArduPilot
-  answers it) ACCEPTED, or FAILED for a mode the simulator does not fly.
-- COMMAND_LONG / COMMAND_INT MAV_CMD_DO_CHANGE_SPEED (param2 m/s, > 0): kept until the mode changes; ACCEPTED.
-- Any other COMMAND_LONG / COMMAND_INT to us: COMMAND_ACK UNSUPPORTED. Everything else is ignored.
-Bytes that are no valid frame are counted (bad_frames) and skipped; nothing a peer sends raises.
+Entry: `AutopilotLink.receive(data, datagram)` -> the answers; nothing a peer sends raises.
+Rationale and rules: docs/ARCHITECTURE.md, "Module notes".
 """
 
 from __future__ import annotations

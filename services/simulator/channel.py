@@ -1,18 +1,7 @@
 """The radio channel between a ground transmitter and the UAV's receiver, vectorised over receiver positions.
 
-Received power (dBm) = P0(d0) - 10 n log10(d / d0)        log-distance path loss on the SLANT range d
-                       + S(x, y)                         spatially correlated log-normal shadowing (Gudmundson)
-                       - L_nlos(x, y)                    excess loss inside NLOS patches (buildings, terrain)
-                       + G_rx(attitude, direction) - G_rx,max   receiver antenna pattern relative to its peak
-                       [+ S2(x, y) + G_2ray + G_tx]       a world family's terms (worlds.py): a second shadowing
-                                                          scale, ground reflection, the transmitter's pattern
-                       + F                               fast fading (Rician K, Rayleigh K = 0), per sensor read
-P0 comes from Friis at d0 (transmit power, gains, wavelength) plus a per-unit tolerance, so n = 2 is free space.
-
-Shadowing is a stationary Gaussian field with covariance sigma^2 exp(-|dr|/D), drawn by random Fourier features:
-the spectral measure of exp(-|r|/D) in 2-D is a bivariate Cauchy of scale 1/D (a Gaussian over |N(0,1)| * D), so
-S(r) = sigma sqrt(2/M) sum_m cos(k_m . r + phase_m) has exactly that covariance in expectation, is defined at
-any point of any area (no grid), and a revisit of the same place sees the same value, as in the real world.
+Entry: `received_power_dbm(link, shadow, rng, rx)`; `Link` is one transmitter; powers in dBm, lengths in m.
+Rationale and rules: docs/ARCHITECTURE.md, "Module notes".
 """
 
 from __future__ import annotations

@@ -1,19 +1,7 @@
 """`LiveFlight`: a simulated flight advanced one physics step (DT_S = 0.1 s) at a time, that obeys guided commands
 as ArduPilot does. Pure (no Zenoh, no sockets), deterministic for a seed.
 
-The numbers are the batch path's (`api.simulate`): the same flight stepper, the same random streams drawn in the
-same order and amounts (the gusts, the GPS error of every fix and the channel's fading and noise of every read are
-drawn up front for the longest flight the budget allows), the same 1 s sensor windows reported with the fix of
-that instant, the same attitude. So a LiveFlight left alone outputs exactly the samples and fixes of
-`simulate(scenario, seed, duration)` whenever that flight is still in the air at its end (afar's 10 minutes; a
-fixed-wing scenario given a duration shorter than its plan and its trip home); under guidance the trajectory
-changes and the measurement models stay.
-
-Modes: inside the simulator they are ArduPlane's numbers (guidance.MODE_*); `modes.py` reports a multirotor's in
-ArduCopter's. GUIDED entered with no command holds where the aircraft is (a fixed-wing circles it at its default
-loiter radius, a multirotor hovers); a command is accepted only in GUIDED; AUTO resumes the plan at its current
-leg from where the aircraft is; LOITER holds where it is; RTL flies home (a multirotor lands there: the flight is
-then over, a fixed-wing circles home).
+Entry: `LiveFlight.step()`, `command(cmd)`, `set_mode`. Rationale and rules: docs/ARCHITECTURE.md, "Module notes".
 """
 
 from __future__ import annotations

@@ -1,26 +1,7 @@
 """Named scenarios: site, aircraft, wind, radio environment, transmitters, beacon and flight plan, by seed.
 
-| name       | site                           | area        | character                                         |
-|------------|--------------------------------|-------------|---------------------------------------------------|
-| demo       | GTU campus, Gebze              | ~0.5 km^2   | 1 target + beacon, ~8 min: for `make demo`, tests |
-| gtu-sim    | GTU campus                     | pi km^2     | the paper's simulation: near free space (n = 2)   |
-| gtu-flight | GTU campus                     | 0.95 km^2   | heavy shadowing, NLOS patches, LOS <= ~150 m      |
-| konya      | Konya 3rd Main Jet Base        | 70.51 km^2  | open, line of sight beyond 7 km                   |
-| line       | GTU campus                     | 4 km line   | one straight pass: a target and its mirror across |
-|            |                                |             | the line read alike (the estimator's ambiguity)   |
-| afar       | AERPAW Lake Wheeler, Raleigh   | 300 x 270 m | multirotor, AERPAW "Find a Rover" shaped: 10 min  |
-|            |                                |             | at 40 m, the rover anywhere in a 280 x 285 m box  |
-|            |                                |             | partly outside the flight box; gtu-flight-like    |
-|            |                                |             | shadowing and NLOS; a 30 m lawnmower              |
-| afar-twin  | as afar                        | 300 x 270 m | afar in the environment MEASURED from the four    |
-|            |                                |             | AERPAW AFAR runs (bench/bench_afar_environment):  |
-|            |                                |             | n 2.0, shadowing 1.5 dB over 20 m, no NLOS        |
-| afar-hover | as afar                        | 300 x 270 m | the lawnmower, then a hover at its last point for |
-|            |                                |             | the rest of the 10 minutes (the hover trap)       |
-The seed draws the target positions, NLOS patches, random waypoints, wind gusts, GPS error, shadowing and fading;
-the beacon (known position, channel 7) sits beside the first loiter, offset from its centre so that the loiter
-sees a spread of ranges (P0 and n are both identifiable from it). Every transmitter, the beacon included, is the
-same hardware: the same Pt and gains, so P0 at d0 agrees within the unit tolerance (`p0_tolerance_db`).
+Entry: `build(name, seed, world)` -> `Scenario`: demo, gtu-sim, gtu-flight, konya, line, afar, afar-twin, afar-hover.
+Rationale and rules: docs/ARCHITECTURE.md, "Module notes".
 """
 
 from __future__ import annotations

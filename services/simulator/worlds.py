@@ -2,26 +2,7 @@
 the transmitter's place) in channels this project's estimator does not assume, so a method is judged on worlds it
 was not built for. `--world FAMILY` on `rssiloc simulate`, `bench_search --worlds`, `bench_accuracy --worlds`.
 
-Families (parameters drawn per seed; the source of each figure after the dash):
-- log-distance: n U(1.6, 3.5), 2 dB shadowing over 20 m, nothing else - Rappaport, Wireless Communications,
-  table 4.2 (n 2 in free space to 3.5 in shadowed urban)
-- two-scale: 6 dB over 40 m (clutter) + 3 dB over 150 m (terrain), n U(2.0, 3.0) - issue 23's independent world;
-  Gudmundson's 4-8 dB over tens of m, terrain over hundreds
-- nlos: 3-8 patches 25-70 m in radius, 8-18 dB, on 4 dB / 25 m shadowing, n 2.5 - the gtu-flight campus
-- two-ray: flat-ground reflection, relative permittivity U(4, 30), v or h polarisation, the transmitter 0.5-3 m up -
-  ITU-R P.527 (dry ground 4 to wet ground 30); the AFAR rover's antenna height
-- patterns: the receiver's dipole with the aircraft's attitude, and the transmitter's vertical dipole (null overhead)
-- receiver: an AGC step of +-3-8 dB above -70..-50 dBm, saturation at -55..-40 dBm, 1 or 2 dB quantisation -
-  SI4463 / RTL-SDR gain stages; ADC clipping near the transmitter
-- outside: the transmitter 30-150 m outside the flight box - AFAR's rover box reaches beyond its flight box
-- dropout: 10-40% of reports lost in bursts of 3-20 s - serial and telemetry dropouts of field logs
-- the families not given a base above: n U(1.9, 2.3) and 1.5 dB over 20 m - the four AERPAW AFAR runs
-  (bench_afar_environment), i.e. afar-twin's channel
-- mixed: a base of n U(1.8, 3.2) and U(1, 6) dB over U(15, 60) m, then each term above with probability 1/2
-
-Everything stays a pure, vectorised, seeded function (channel.py, sensor.py): a world is parameters, drawn from the
-seed's own stream (SeedSequence child 6, after the scenario's six), so a scenario's flight and transmitter are the
-same in every family and a paired comparison across families sees only the channel change.
+Entry: `draw(family, seed, area)` -> `World`, `world_link`. Rationale and rules: docs/ARCHITECTURE.md, "Module notes".
 """
 
 from __future__ import annotations

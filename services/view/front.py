@@ -1,16 +1,7 @@
 """`rssiloc view`'s front door on `--host:--port`: the browser map (GET `/`, `/state.json`) and the Foxglove WebSocket
 protocol under both of its subprotocol names, relayed to foxglove-sdk's own server on a loopback port.
 
-Why a relay: foxglove-sdk 0.30.3's server accepts the subprotocols `foxglove.sdk.v1` and `foxglove.sdk.v1.1` only
-(an upgrade offering `foxglove.websocket.v1` alone, as Lichtblick and @foxglove/ws-protocol do, gets HTTP 400
-"Missing expected sec-websocket-protocol header"), `start_server` has no option for the list, and a plain HTTP GET
-gets no answer at all. So an upgrade is passed to the SDK with its request head as sent, except that an offer with
-no `foxglove.sdk.*` name but `foxglove.websocket.v1` is offered as `foxglove.sdk.v1`, and the SDK's answer names
-`foxglove.websocket.v1` back (Sec-WebSocket-Accept depends on the key only: it stays valid). After the 101 the
-bytes go both ways unchanged: a client written to the foxglove.websocket.v1 spec reads foxglove.sdk.v1's frames
-(tests/support/foxglove_ws.py). A slow browser stalls only its own relay; the SDK then drops that client's oldest
-messages, as it would without the relay. Every other GET is the map page or its JSON (MapState), a basemap tile
-(`/tiles/{z}/{x}/{y}`: runtime.geo.tiles, from --tiles, so the page itself never loads anything from elsewhere), or 404.
+Entry: `FrontDoor` (`start`, `stop`, `port`). Rationale and rules: docs/ARCHITECTURE.md, "Module notes".
 """
 
 from __future__ import annotations

@@ -1,17 +1,7 @@
 """What `rssiloc view` does with one Zenoh sample, without Zenoh: validate it, forward it to Foxglove on its own
 topic, and forward the map messages derived from it (runtime.foxglove_map).
 
-An rssiloc message goes out on a channel named by its key (`rssiloc/{vehicle}/...`), JSON encoding, with its
-JSON Schema (schemas/*.schema.json, which Foxglove's parser takes) as schema `<MessageName>`; its payload is the
-bytes as published, after the same validation every consumer applies (the schemas codec; ids agree with the key).
-A rejected payload is counted (`rejected_bad_message`, `rejected_key_mismatch`) and not forwarded. Map topics go out
-with foxglove-sdk's schemas (foxglove.LocationFix, foxglove.GeoJSON: protobuf) and rssiloc.RegionStats (JSON).
-
-Channels are declared lazily on a foxglove.Context (a server's own, so nothing else in the process is published),
-at most MAX_TOPICS (past it the one published longest ago is closed, `evicted_topics`). The latest message of every
-topic is kept and sent again when a client subscribes to the topic (`relog`), so a viewer that connects mid-flight
-sees the fence, the truth, the plan and each estimate at once instead of at their next update. The same messages
-feed the browser map's MapState when one is given. Not thread-safe: one thread calls it.
+Entry: `ViewHub.handle(key, encoding, payload)`. Rationale and rules: docs/ARCHITECTURE.md, "Module notes".
 """
 
 from __future__ import annotations

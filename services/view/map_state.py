@@ -1,15 +1,8 @@
 """The browser map's state (`rssiloc view`'s `/state.json`): the latest of what the Foxglove map topics carry, as
 one JSON document the page draws without further geometry, no I/O.
 
-`MapState.on_message(msg)` takes a decoded, validated rssiloc message (the hub's) and keeps, per vehicle, its last
-position and its track (foxglove_map.Track: the same thinning as /map/{vehicle}/track), its latest plan (waypoints,
-state, found channels) and its truth (transmitters, first loiter); per (vehicle, channel, site, method), the latest
-estimate with its 95% region (foxglove_region.region_of: the ellipse of cov_ee/en/nn_m2, both mirror candidates, or
-the circle of radius95_m). The fence is a FeatureCollection text (foxglove_fence); `basemap` says where the page
-finds tiles (`url` with {z}, {x}, {y}, `attribution`, `min_zoom`, `max_zoom`), or is None. `snapshot()` is the
-document: positions [lon, lat] degrees WGS84, lengths in metres, times in UNIX epoch ns (source time), every
-geometry GeoJSON. Bounded: at most MAX_VEHICLES vehicles and MAX_ESTIMATES estimates, the least recently updated
-dropped. Thread-safe: the view's worker writes, the HTTP threads read (the serialised document is cached per change).
+Entry: `MapState.on_message(msg)`, `snapshot()`: [lon, lat] degrees, metres, UNIX epoch ns; thread-safe.
+Rationale and rules: docs/ARCHITECTURE.md, "Module notes".
 """
 
 from __future__ import annotations

@@ -1,16 +1,7 @@
 """The receiving antenna's gain toward a candidate transmitter, from the aircraft's attitude.
 
-A fixed-wing's RSSI receiver usually has a vertical dipole or monopole under the fuselage: its axis is the body z
-axis, its null points along it. In level flight a distant transmitter is near the broadside (0 dB); overhead it
-falls into the null; a 30-45 deg bank swings the null out of the turn, toward the ground on the outside: on a
-loiter, a transmitter inside the circle is seen near broadside and one outside it several dB down, and every turn
-of a survey changes the gain toward the transmitter by as much as the path loss over hundreds of metres. With the
-attitude (MAVLink ATTITUDE, carried on each RssiSample) that gain is computable for every sample and every
-candidate position, and the fit can take it out instead of treating it as shadowing.
-
-Half-wave dipole power pattern: G(a) = (cos(pi/2 cos a) / sin a)^2, a the angle between the axis and the direction
-to the transmitter; in dB relative to broadside, floored at FLOOR_DB (a real null is filled by the airframe's
-reflections). Frames: local east/north/up metres for positions, NED for the axis; angles in radians.
+Entry: `dipole_gain_db(...)` (dB relative to broadside, floored at FLOOR_DB), `body_z_ned(roll, pitch, yaw)`.
+Units: ENU metres, the axis NED, radians. Rationale and rules: docs/ARCHITECTURE.md, "Module notes".
 """
 
 from __future__ import annotations

@@ -1,20 +1,7 @@
 """ml's 95% region from a posterior over the transmitter's position under correlated shadowing (issue 23).
 
-The sandwich covariance is a local, one-mode answer, and it treats the shadowing left after whitening as nearly
-independent: where the shadowing is correlated over tens of metres, or the closed loop has sampled where it believes
-the transmitter is, the truth falls outside it far more often than 5%. Here the readings are binned into cells
-(mean dB at the mean position), the bins' errors are a Gaussian process, C = v (f exp(-d / L) + (1 - f) / k_i)
-(k_i readings in bin i: the correlated part does not average down inside a bin, the independent part does), and for
-each candidate position P0, n and the pattern term are integrated out in closed form under ml's prior (the model
-is linear in them). The posterior over a coarse grid over the survey (and beyond it) and a fine grid about ml's
-point gives the circle about the point that holds 95%, the second moment about it, the 95% highest-density area and
-its pieces.
-
-The hyperparameters come from ml's residuals by evidence, with L and f clipped from below (CORR_MIN_M, SHARE_MIN):
-a fit absorbs part of the shadowing into the position, P0 and n, so residuals understate it, most of all on the
-short, adaptive tracks where honesty matters. The position has a weak prior about the survey (PRIOR_SPANS).
-Cost (BIN_MAX bins B, G grid points): B^2 G for the triangular solves of the features, len(CORR_FACTORS) x
-len(SHARES) Cholesky factorisations for the hyperparameters; ~10 ms at N = 3,600 (bench_estimator's flight).
+Entry: `posterior_region(pb, th, radius_hint_m)` -> `Region` (95% circle, second moment, 95% HPD area and pieces).
+Rationale and rules: docs/ARCHITECTURE.md, "Module notes".
 """
 
 from __future__ import annotations

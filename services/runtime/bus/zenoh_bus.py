@@ -1,19 +1,7 @@
 """A typed message bus over one Zenoh session: validated publish/subscribe of schema messages, and liveliness.
 
-Payloads are JSON with encoding `application/json;<MessageName>`, which the recorder turns into the MCAP schema.
-Subscribers decode and validate every payload; one that fails is counted (`rejected_bad_message`) and logged by the
-service's Counters, never raised into Zenoh's callback thread. Identity is the key: a message whose ids (vehicle,
-channel, site, service) disagree with the key it arrived on is rejected (`rejected_key_mismatch`), so a publisher
-allowed only under its own keys cannot speak for another vehicle.
-
-Delivery is the key registry's (`keys.REGISTRY`), never the caller's: `publish(key, msg)` finds the key's row and
-declares a plain Publisher or an AdvancedPublisher with the row's cache depth (`set_cache` overrides a row's depth
-for this bus: ingest's `--cache`); `subscribe(expr, ...)` gives the subscriber the row's history (the publishers'
-caches at join) and recovery (gap retransmission). Every AdvancedSubscriber has a sample-miss listener: samples it
-could not recover are counted as `missed_samples` and `missed_samples_<row>` in the service's status. For every row
-that says `on_get`, the bus also answers a plain zenoh `get` (no zenoh-ext needed) with the latest payload it
-published on each key of that row, its encoding and a timestamp: a stranger's `get("rssiloc/**")` returns the
-current calibrations, estimates, statuses, positions and truth.
+Entry: `Bus.open(config)`, `publish(key, msg)`, `subscribe(expr, cls, callback)`, `declare_alive`.
+Rationale and rules: docs/ARCHITECTURE.md, "Module notes".
 """
 
 from __future__ import annotations

@@ -1,15 +1,7 @@
 """A ground router's access control for N vehicles, from the rules written once for one vehicle `${VEHICLE}`.
 
-deploy/tls/gcs-router.json5.template holds the rules of one vehicle: its subject (the certificate CN `${VEHICLE}`)
-and the rules that hold it to `rssiloc/${VEHICLE}/**`. For a fleet every vehicle needs its own copy of those, tied
-to its own CN only (one subject listing every CN under the same rules would let v1 publish under rssiloc/v2/**).
-`expand` makes the copies mechanically: each rule and subject whose text names the vehicle is copied once per
-vehicle with the id filled in and `-{vehicle}` appended to its `id`; each policy that uses any of them is copied once
-per vehicle, pointing at that vehicle's copies (and at the shared rules/subjects as before); what names no vehicle
-(the local services' rules, a wildcard control rule) stays as it is, once. Pure: dicts in, dicts out.
-
-`minimal` keeps of a full zenoh configuration (as `str(zenoh.Config)` prints it) only what differs from zenoh's
-defaults, so a rendered file holds the template's own settings and nothing zenoh would have chosen anyway.
+Entry: `expand(acl, vehicles)` (one vehicle's rules -> every vehicle's) and `minimal(full, defaults)`.
+Rationale and rules: docs/ARCHITECTURE.md, "Module notes".
 """
 
 from __future__ import annotations

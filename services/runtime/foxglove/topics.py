@@ -1,20 +1,7 @@
 """The Foxglove topics rssiloc derives from its messages, in recordings (the recorder) and live (`rssiloc view`).
 
-They start with `/map/` (Foxglove's convention of a leading slash), so they never collide with a Zenoh key (a key
-expression cannot start with '/'): the recording readers' key filters never match them, and replay, which publishes
-rssiloc keys, leaves them out (a viewer of a replay derives them again from the republished messages).
-
-| topic | schema | from |
-|---|---|---|
-| `/map/{vehicle}/position` | foxglove.LocationFix | VehiclePosition (covariance type UNKNOWN) |
-| `/map/{vehicle}/track` | foxglove.GeoJSON | VehiclePosition: the flight so far, a LineString |
-| `/map/{vehicle}/estimate/{channel}/{site}/{method}` | foxglove.LocationFix | Estimate (ENU covariance) |
-| `/map/{vehicle}/estimate/{channel}/{site}/{method}/region95` | foxglove.GeoJSON | Estimate: its 95% region |
-| `/map/{vehicle}/estimate/{channel}/{site}/{method}/stats` | rssiloc.RegionStats (json) | Estimate: radii to plot |
-| `/map/{vehicle}/loiter` | foxglove.GeoJSON | SimTruth: the first-loiter circle |
-| `/map/{vehicle}/truth` | foxglove.GeoJSON | SimTruth: the transmitters |
-| `/map/{vehicle}/plan` | foxglove.GeoJSON | GuidancePlan: the planner's waypoints |
-| `/map/fence` | foxglove.GeoJSON | `--fence FILE` (the planner's geofence) |
+Topic names: `position`, `track`, `estimate`, `region95`, `stats`, `loiter`, `truth`, `plan`; `is_map_topic`.
+Rationale and rules: docs/ARCHITECTURE.md, "Module notes".
 """
 
 from __future__ import annotations

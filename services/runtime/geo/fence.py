@@ -1,17 +1,8 @@
 """The geofence: a GeoJSON polygon (RFC 7946, positions [lon, lat]) whose holes are no-go zones, and closed-form
 containment of points, straight paths and loiter circles in a local metric frame.
 
-Accepted files: a Polygon, a single-part MultiPolygon, a Feature of either, or a FeatureCollection with exactly one
-such Feature as the fence; in a FeatureCollection, further polygon Features whose properties say
-`"rssiloc": "no-go"` are no-go zones (as holes); Features with other geometries (points, lines: an operator's
-markers) are ignored and counted. Rings must be closed (first position = last), have >= 3 distinct corners, not
-cross themselves or each other, and holes must lie inside the fence; anything else is a FenceError with one line.
-
-Geometry is plain numpy on the fence's own transverse Mercator frame (runtime.geo.frame.LocalFrame, centred on the
-fence): a point is inside by the even-odd rule over every ring (fence and holes); a straight segment is inside with
-margin m when both ends are inside and its distance to every edge is >= m (> 0 when m = 0: it touches nothing); a circle
-of radius r when its centre is inside and the centre's distance to every edge is >= r + m (the disc misses every
-boundary: conservative for a circle about a hole, which is refused). Vectorised over points and edges: (N, E)."""
+Entry: `load_fence(path)` -> `Fence`. Rationale and rules: docs/ARCHITECTURE.md, "Module notes".
+"""
 
 from __future__ import annotations
 

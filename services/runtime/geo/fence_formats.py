@@ -1,15 +1,7 @@
 """Fences from the field's ground-station files, as the GeoJSON the planner's fence reads (RFC 7946: [lon, lat]).
 
-| suffix       | tool                     | what is read                                                             |
-|--------------|--------------------------|--------------------------------------------------------------------------|
-| .plan        | QGroundControl           | geoFence.polygons / circles: the inclusion one is the fence, exclusion    |
-|              |                          | ones no-go zones (a circle as a CIRCLE_VERTICES-gon)                      |
-| .poly        | Mission Planner          | one "lat lon" per line (# comments), the polygon                          |
-| .fen         | Mission Planner (legacy) | "lat lon" per line: the return point first, then the closed polygon       |
-| .kml / .kmz  | Google Earth, QGC        | the first Polygon (outer boundary; inner boundaries are no-go zones),     |
-|              |                          | further Polygons named or described "no-go" also no-go zones              |
-Anything else is read as GeoJSON. Every reader raises ValueError with one line for a file it cannot read; the
-fence's own checks (closed, simple, holes inside) then apply as for GeoJSON.
+Entry: `fence_geojson(data, suffix)`: .plan, .poly, .fen, .kml/.kmz; anything else is read as GeoJSON.
+Rationale and rules: docs/ARCHITECTURE.md, "Module notes".
 """
 
 from __future__ import annotations

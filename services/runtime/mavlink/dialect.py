@@ -1,17 +1,7 @@
 """The rssiloc MAVLink dialect: generated from `schemas/mavlink/rssiloc.xml` by pymavlink's mavgen.
 
-Generated code is a build product, never committed and never written at run time by an installed package:
-- building the package (`pip install .`, `pip wheel .`, `python -m build`: setup.py's build_py) generates it into
-  the wheel as `rssiloc/services/runtime/_generated/rssiloc_mavlink.py`, beside the SHA-256 of the XML it came from;
-- in a source checkout (`make setup`, `pip install -e .`, `python -m rssiloc.services.runtime.mavlink.dialect`) it is
-  generated into the checkout's git-ignored `services/runtime/_generated/`.
-
-`load()` imports that module. In a source checkout whose XML (or pymavlink's common.xml) changed since, it regenerates
-the module first if the checkout's `_generated/` is writable, and otherwise raises DialectError telling to run
-`make setup`: a checkout cannot run with a dialect that differs from its XML (both ends of a link must use the
-identical XML, or CRC_EXTRA rejects every RSSI_SCAN). An installed package never writes: it imports what was built.
-
-Wire protocol 2.0 is required: with 1.0, message ids above 255 (RSSI_SCAN is 51000) are silently dropped.
+Entry: `load()` (the generated module, regenerated in a checkout when stale), `build()`; wire protocol 2.0 only.
+Rationale and rules: docs/ARCHITECTURE.md, "Module notes".
 """
 
 from __future__ import annotations

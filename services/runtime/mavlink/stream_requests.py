@@ -2,15 +2,7 @@
 stream almost nothing until a ground station or companion requests rates (issue 25: ingest against ArduCopter SITL
 saw 124 heartbeats and nothing else).
 
-Per autopilot (a HEARTBEAT from a flight controller, not a GCS), for each needed message (NEEDED: message id ->
-the rate ingest needs, Hz): while it has not been heard for STALE_S of wall time (none yet, a reboot, a link that
-dropped its rates) a request is sent every RETRY_S: MAV_CMD_SET_MESSAGE_INTERVAL (COMMAND_LONG 511) at the needed
-rate, and after an autopilot answered it unsupported or denied (or twice left it unanswered), the older
-REQUEST_DATA_STREAM for the stream group that carries the message. A message that already arrives is never
-requested again, so a ground station's faster rate is never lowered (ArduPilot's rates are per link: on a port of
-its own this touches nobody else's). `missing()` names what has not arrived, for the service's status.
-Pure: frames as (name, fields) for the link to encode; wall time passed in (the rates are the link's, not the
-source's).
+Entry: `StreamRequests` (`on_message`, `due`, `missing`). Rationale and rules: docs/ARCHITECTURE.md, "Module notes".
 """
 
 from __future__ import annotations
