@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The whole suite as `make test` runs it, in about the time of its longest part. The network-namespace tests
 # (tests/e2e: real-time flights over a shaped 57.6 kbit/s link, little CPU) run beside the rest; the rest runs at a
-# lower CPU priority, so that however busy it keeps the machine, the real-time radio keeps its share (a starved
+# lower CPU priority (nice 5: a third of the e2e processes' CPU weight each, not a tenth, so that a job elsewhere on
+# the machine does not starve it either), so that however busy it keeps the machine, the real-time radio keeps its share (a starved
 # history query over that link once timed out). Usage: scripts/run_suite.sh VENV WORKERS
 set -uo pipefail
 venv=$1
@@ -11,7 +12,7 @@ e2e_log="$e2e_tmp.log"
 "$venv/bin/pytest" -q --durations=5 -p no:cacheprovider --basetemp="$e2e_tmp" tests/e2e >"$e2e_log" 2>&1 &
 e2e_pid=$!
 trap 'kill "$e2e_pid" 2>/dev/null' EXIT INT TERM
-nice -n 10 "$venv/bin/pytest" -q -n "$workers" --dist loadgroup --durations=10 --ignore=tests/e2e
+nice -n 5 "$venv/bin/pytest" -q -n "$workers" --dist loadgroup --durations=10 --ignore=tests/e2e
 rest_rc=$?
 wait "$e2e_pid"
 e2e_rc=$?
