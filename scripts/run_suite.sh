@@ -1,9 +1,9 @@
 #!/usr/bin/env bash
 # The whole suite as `make test` runs it, in about the time of its longest part. The network-namespace tests
-# (tests/e2e: real-time flights over a shaped 57.6 kbit/s link, little CPU) run beside the rest; the rest runs at a
-# lower CPU priority (nice 5: a third of the e2e processes' CPU weight each, not a tenth, so that a job elsewhere on
-# the machine does not starve it either), so that however busy it keeps the machine, the real-time radio keeps its share (a starved
-# history query over that link once timed out). Usage: scripts/run_suite.sh VENV WORKERS
+# (tests/e2e: real-time flights over a shaped 57.6 kbit/s link, little CPU) run beside the rest, and the rest runs
+# at a lower CPU priority, so that however busy it keeps the machine the real-time radio keeps its share (a starved
+# history query over that link once timed out). nice 5, not more: each e2e process keeps three times the weight,
+# and a job elsewhere on the machine does not starve the rest. Usage: scripts/run_suite.sh VENV WORKERS
 set -uo pipefail
 venv=$1
 workers=$2
