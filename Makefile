@@ -47,7 +47,7 @@ unit: setup
 	scripts/ensure_mavproxy.sh $(PY)
 	$(VENV)/bin/pytest -q tests/unit tests/contract
 
-# the edit loop: lint, types, unit and contract tests on two workers, the hypothesis fuzzers left to `make test`
+# the edit loop: lint, types, unit and contract tests on the test workers, the hypothesis fuzzers left to `make test`
 # (CONTRIBUTING.md gives its duration)
 check: setup lint
 	scripts/ensure_mavproxy.sh $(PY)
