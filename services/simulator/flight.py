@@ -176,8 +176,9 @@ class _Pilot:
 
 
 class Stepping:
-    """What every airframe's step-by-step flight shares: the guided override, the step counter, the first loiter's
-    times. A subclass sets ac, mem, dt, index, n_steps, over, override and mode_override in its __init__."""
+    """What every airframe's step-by-step flight shares: the wind's gusts, the pilot, the aircraft's state, the guided
+    override, the step counter, the first loiter's times. A subclass sets its airframe's own terms, then calls
+    `_start`."""
 
     ac: Aircraft
     mem: LegMemory
@@ -187,6 +188,23 @@ class Stepping:
     over: bool
     override: Leg | None
     mode_override: int | None
+
+    def _start(self, plan: Plan, wind: Wind, rng: np.random.Generator, limit_s: float, pilot: _Pilot) -> None:
+        """The state every flight starts from: gust noise for every step of `limit_s` s (the flight's only draw from
+        `rng`), `pilot` flying `plan`, the aircraft at take-off heading, step 0, no override."""
+        self.w_e0, self.w_n0 = wind.steady_en()
+        self.rho = math.exp(-self.dt / wind.gust_tau_s)
+        gust_k = wind.gust_std * math.sqrt(1.0 - self.rho * self.rho)
+        self.n_steps = round(limit_s / self.dt) + 1
+        self.gust_noise = rng.standard_normal((self.n_steps, 2)) * gust_k
+        self.pilot = pilot
+        self.ac = Aircraft(psi=math.radians(plan.takeoff.heading_deg))
+        self.mem = LegMemory()
+        self.ge = self.gn = 0.0
+        self.index = 0  # the next step to fly
+        self.over = False
+        self.override = None
+        self.mode_override = None
 
     def set_override(self, leg: Leg | None, mode: int | None = None) -> None:
         """Fly `leg` (None: back to the plan's current leg, from where the aircraft is) reporting `mode`."""
@@ -223,20 +241,8 @@ class FixedWingFlight(Stepping):
         self.af, self.dt = af, dt
         self.bank_max = math.radians(af.bank_max_deg)
         self.roll_step = math.radians(af.roll_rate_deg) * dt
-        self.w_e0, self.w_n0 = wind.steady_en()
-        self.rho = math.exp(-dt / wind.gust_tau_s)
-        gust_k = wind.gust_std * math.sqrt(1.0 - self.rho * self.rho)
-        limit = duration_s if duration_s is not None else max_s
-        self.n_steps = round(limit / dt) + 1
-        self.gust_noise = rng.standard_normal((self.n_steps, 2)) * gust_k
-        self.pilot = _Pilot(plan, duration_s, af.v_cruise)
-        self.ac = Aircraft(psi=math.radians(plan.takeoff.heading_deg))
-        self.mem = LegMemory()
-        self.ge = self.gn = 0.0
-        self.index = 0  # the next step to fly
-        self.over = False
-        self.override: Leg | None = None
-        self.mode_override: int | None = None
+        self._start(plan, wind, rng, duration_s if duration_s is not None else max_s,
+                    _Pilot(plan, duration_s, af.v_cruise))
 
     def step(self) -> StepRecord | None:
         """Fly one physics step; the record of the state at its start (None once the flight is over)."""

@@ -23,7 +23,6 @@ from rssiloc.services.simulator.guidance import (
     MODE_GUIDED,
     MODE_LOITER,
     MODE_TAKEOFF,
-    Aircraft,
     G,
     Guidance,
     LegMemory,
@@ -125,22 +124,10 @@ class MultirotorFlight(Stepping):
         af = airframe
         self.af, self.dt = af, dt
         self.tilt_max = math.radians(af.tilt_max_deg)
-        self.w_e0, self.w_n0 = wind.steady_en()
-        self.rho = math.exp(-dt / wind.gust_tau_s)
-        gust_k = wind.gust_std * math.sqrt(1.0 - self.rho * self.rho)
-        limit = duration_s if duration_s is not None else max_s
-        self.n_steps = round(limit / dt) + 1
-        self.gust_noise = rng.standard_normal((self.n_steps, 2)) * gust_k  # drawn as the fixed-wing's: same stream
-        self.pilot = _RotorPilot(plan, duration_s, af.v_cruise)
-        self.ac = Aircraft(psi=math.radians(plan.takeoff.heading_deg))
+        self._start(plan, wind, rng, duration_s if duration_s is not None else max_s,
+                    _RotorPilot(plan, duration_s, af.v_cruise))  # the gusts drawn as the fixed-wing's: same stream
         self.ve = self.vn = 0.0
         self.theta = 0.0
-        self.mem = LegMemory()
-        self.ge = self.gn = 0.0
-        self.index = 0
-        self.over = False
-        self.override: Leg | None = None
-        self.mode_override: int | None = None
 
     def step(self) -> StepRecord | None:
         """Fly one physics step; the record of the state at its start (None once the flight is over)."""
