@@ -109,11 +109,23 @@ class Calibration(_Message, frozen=True):
     n_from_prior: Annotated[bool, doc("n was taken from the configured prior, not fitted")] = False
 
 
+MAX_REGION_PLACES = 8  # an Estimate's region_places at most (ml sends up to 4)
+
+
+class RegionPlace(_Message, frozen=True):
+    """One part of an estimate's 95% region: where it is, how likely, how wide."""
+
+    lat: Annotated[Lat, doc("latitude of the part's centre of mass, degrees WGS84")]
+    lon: Annotated[Lon, doc("longitude of the part's centre of mass, degrees WGS84")]
+    mass: Annotated[Probability, doc("posterior probability that the transmitter is in this part, 0-1")]
+    radius_m: Annotated[NonNeg, doc("radius of the circle about the centre holding 95% of the part's probability, m")]
+
+
 class Estimate(_Message, frozen=True):
     """A transmitter position estimate of one channel, by one method, at one site (onboard, gcs, ...)."""
 
     ADDED_FIELDS: ClassVar[tuple[str, ...]] = ("region_area_m2", "region_pieces", "region_top_mass",
-                                               "shadowing_corr_m")
+                                               "shadowing_corr_m", "region_places")
 
     t_ns: Annotated[TNs, doc("source time of the newest sample used, UNIX epoch ns")]
     vehicle: Annotated[Id, doc("vehicle id (or fused group id)")]
@@ -152,6 +164,9 @@ class Estimate(_Message, frozen=True):
     shadowing_corr_m: Annotated[NonNeg | None, doc("the shadowing's correlation distance the region assumed, m "
                                                    "(fitted, at least 30 m): readings closer than this share "
                                                    "much of their error")] = None
+    region_places: Annotated[Annotated[tuple[RegionPlace, ...], Meta(max_length=MAX_REGION_PLACES)] | None,
+                             doc("the region's largest parts, largest first (ml: at most 4; where region_pieces > 1, "
+                                 "the places the transmitter may be)")] = None
 
 
 class ServiceStatus(_Message, frozen=True):

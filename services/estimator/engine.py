@@ -20,17 +20,18 @@ from typing import TypeVar
 import numpy as np
 
 from rssiloc.schemas import keys
-from rssiloc.schemas.messages import T_NS_MAX, Calibration, Estimate, RssiSample
+from rssiloc.schemas.messages import T_NS_MAX, Calibration, Estimate, RegionPlace, RssiSample
 from rssiloc.services.estimator.calibration import D0_M, fit_pathloss
 from rssiloc.services.estimator.hull import hull_vertices, max_pairwise_haversine_m
 from rssiloc.services.estimator.loiter import LoiterParams, detect_first_loiter
 from rssiloc.services.estimator.ml import FitOptions, MLSolution, Prior, Readings, ml_estimate, weak_prior
+from rssiloc.services.estimator.ml.region import Region
 from rssiloc.services.estimator.multilateration import LinearSolution
 from rssiloc.services.estimator.paper import PaperParams, PaperTrack, paper_iteration, spread_ratio
 from rssiloc.services.estimator.pathloss import PathLoss
 from rssiloc.services.estimator.svd import svd_estimate
 from rssiloc.services.estimator.track import Track
-from rssiloc.services.runtime.geo.frame import geodesic_distance_m, haversine_m
+from rssiloc.services.runtime.geo.frame import LocalFrame, geodesic_distance_m, haversine_m
 
 log = logging.getLogger(__name__)
 
@@ -447,7 +448,19 @@ class Estimator:
             region_pieces=None if reg is None else reg.pieces,
             region_top_mass=None if reg is None else float(np.clip(reg.top_mass, 0.0, 1.0)),
             shadowing_corr_m=None if reg is None else reg.corr_m,
+            region_places=None if reg is None else _places(frame, reg),
         )
+
+
+def _places(frame: LocalFrame, reg: Region) -> tuple[RegionPlace, ...]:
+    """The region's places (ml/region.Place, local m) in WGS84; a place whose centre does not convert is left out."""
+    if not reg.places:
+        return ()
+    lat, lon = frame.to_geodetic([p.x for p in reg.places], [p.y for p in reg.places])
+    return tuple(RegionPlace(lat=float(la), lon=float(lo), mass=float(np.clip(p.mass, 0.0, 1.0)),
+                             radius_m=float(p.radius_m))
+                 for la, lo, p in zip(lat, lon, reg.places, strict=True)
+                 if np.isfinite(la) and np.isfinite(lo) and abs(la) <= 90.0 and np.isfinite(p.radius_m))
 
 
 # -- the method table ---------------------------------------------------------------------------------------------

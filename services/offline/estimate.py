@@ -264,7 +264,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"rssiloc estimate: no {sk.method} estimate for channel {sk.channel}"
               f"{'' if sk.vehicle == 'file' else f' of {sk.vehicle}'}: {sk.reason}", file=sys.stderr)
     if args.json:
-        rows = [{k: v for k, v in msgspec.structs.asdict(e).items() if k != "site"} for e in estimates]
+        rows = [{k: v for k, v in msgspec.to_builtins(e).items() if k != "site"} for e in estimates]
         json.dump({"estimates": rows, "skipped": [dataclasses.asdict(sk) for sk in result.skipped],
                    "rejected": dict(sorted(rejected.items()))}, sys.stdout)
         sys.stdout.write("\n")

@@ -37,6 +37,9 @@ P0_SD_DB = 2.0  # what the samples so far leave unknown of P0 and n (an Estimate
 N_SD = 0.2
 TILT_SD = 0.5  # the elevation pattern's coefficient, marginalised: readings near overhead (antenna nulls, the tilt
 # ml fits) locate less than the bare path-loss model says, so a plan does not hang above the estimate
+REVISIT_CORR_MIN_M = 100.0  # revisit_weights' correlation distance at least: the region fits L up to 120 m, but
+# shadowing also varies over 150 m and more (two-scale worlds), and a plan that spreads its readings wider averages it
+# out (bench_search, 4 worlds x 16 seeds: paired 10-min ratio geo-mean 0.72 against 0.77 at the fitted L)
 CORR_M = 30.0  # shadowing correlation distance along a path, m, where the Estimate carries none (shadowing_corr_m)
 TX_HEIGHT_M = 1.5  # transmitters' antenna height above home assumed, m
 READING_INTERVAL_S = 1.0  # the sensor reports once a second
@@ -54,6 +57,7 @@ MIN_SEARCH_SAMPLES = 60  # the exploration loop goes on until an estimate has th
 # on a short arc are erratic (95% radii of 20 m 200 m off in the simulator), and a plan about a wrong point confirms it
 MAX_SCALE_M = 400.0  # the candidate rings' scale is the 95% radius clamped to [MIN_SCALE_M, MAX_SCALE_M]
 MIN_SCALE_M = 40.0
+PLAN_ON_PLACES = True  # plan on the estimate's region places where it carries them (places_linearisation)
 REFINE_FRACTION = 0.5  # --after-found refine: the found channels' regions are shrunk on toward this x found radius
 
 
@@ -130,6 +134,9 @@ class _Lin:
     r95: float
     hypotheses: tuple[tuple[float, float], ...] = ()  # the estimate, its mirror, the grid posterior's other modes
     weights: tuple[float, ...] = ()  # of each of sols, summing to 1
+    priors: tuple[Array, ...] = ()  # per solution its own prior information (empty: `prior` for each)
+    caps: tuple[float, ...] = ()  # per solution the cap on its gain (empty: `cap` on the weighted sum)
+    scales: tuple[float, ...] = ()  # per hypothesis the candidate rings' scale, m (empty: r95)
 
 
 def linearisation(ch: ChannelView, frame: LocalFrame, found_radius_m: float, box: Array | None = None,
@@ -140,14 +147,11 @@ def linearisation(ch: ChannelView, frame: LocalFrame, found_radius_m: float, box
     transmitter) farther from the estimate than its 95% radius, weighted by their mass. Weights sum to 1."""
     est = ch.estimate
     assert est is not None and est.cov_ee_m2 is not None and est.cov_en_m2 is not None and est.cov_nn_m2 is not None
+    if PLAN_ON_PLACES and est.region_places:
+        return places_linearisation(ch, frame, found_radius_m)
     x, y = frame.to_local([est.lat], [est.lon])
     cov = _psd(np.array([[est.cov_ee_m2, est.cov_en_m2], [est.cov_en_m2, est.cov_nn_m2]], dtype=float))
-    cal = ch.calibration
-    sigma = est.iteration_error if est.method == "ml" and est.iteration_error else (
-        cal.sigma_db if cal is not None and cal.sigma_db > 0 else DEFAULT_SIGMA_DB)
-    base = Solution(float(x[0]), float(y[0]), float(est.p0_dbm if est.p0_dbm is not None else -40.0),
-                    float(est.n if est.n is not None else 2.0), float(max(sigma, 0.5)),
-                    float(est.d0_m or D0_M), float(est.shadowing_corr_m or CORR_M))
+    base = _base_solution(ch, float(x[0]), float(y[0]))
     pts: list[tuple[float, float]] = [(base.x_m, base.y_m)]
     wts = [1.0]
     hyp = [pts[0]]
@@ -183,11 +187,76 @@ def linearisation(ch: ChannelView, frame: LocalFrame, found_radius_m: float, box
                 hyp.append((mx_, my_))
     total_w = sum(wts)
     sols = tuple(Solution(px, py, base.p0_dbm, base.n, base.sigma_db, base.d0_m, base.corr_m) for px, py in pts)
+    return _Lin(sols, _prior(ch, cov), _gain_cap(r95, found_radius_m), r95, tuple(hyp),
+                tuple(w / total_w for w in wts))
+
+
+def _base_solution(ch: ChannelView, x: float, y: float) -> Solution:
+    """The channel's path loss and shadowing (the estimate's, else its calibration's, else defaults) at x, y m."""
+    est, cal = ch.estimate, ch.calibration
+    assert est is not None
+    sigma = est.iteration_error if est.method == "ml" and est.iteration_error else (
+        cal.sigma_db if cal is not None and cal.sigma_db > 0 else DEFAULT_SIGMA_DB)
+    return Solution(x, y, float(est.p0_dbm if est.p0_dbm is not None else -40.0),
+                    float(est.n if est.n is not None else 2.0), float(max(sigma, 0.5)),
+                    float(est.d0_m or D0_M), float(est.shadowing_corr_m or CORR_M))
+
+
+def _prior(ch: ChannelView, cov_xy: Array) -> Array:
+    """The prior information (5, 5) of a position covariance cov_xy (2, 2) m^2 with what the channel's calibration
+    leaves unknown of P0 and n (at least P0_SD_DB, N_SD) and the pattern's TILT_SD."""
+    cal = ch.calibration
     p0_sd = max(cal.p0_se_db or 0.0, P0_SD_DB) if cal is not None else P0_SD_DB
     n_sd = max(cal.n_se or 0.0, N_SD) if cal is not None else N_SD
-    cap = max(4.0 * math.log(max(r95, 1e-6) / (FOUND_MARGIN * found_radius_m)), 0.05)
-    return _Lin(sols, prior_information(cov, p0_sd, n_sd, TILT_SD), cap, r95, tuple(hyp),
-                tuple(w / total_w for w in wts))
+    return prior_information(cov_xy, p0_sd, n_sd, TILT_SD)
+
+
+def _gain_cap(r95_m: float, found_radius_m: float) -> float:
+    """Nats worth buying about a place of 95% radius r95_m: shrinking it below FOUND_MARGIN x found counts nothing."""
+    return max(4.0 * math.log(max(r95_m, 1e-6) / (FOUND_MARGIN * found_radius_m)), 0.05)
+
+
+def places_linearisation(ch: ChannelView, frame: LocalFrame, found_radius_m: float) -> _Lin:
+    """The linearisation on the estimate's region places (Estimate.region_places: the parts of its posterior's 95%
+    set): each place a hypothesis weighted by its probability, with a prior as wide as the place itself (its 95%
+    radius over 2.45, the 95% radius of a 2-D Gaussian's sd) and its own cap; the place holding the estimate is
+    linearised at the estimate and, when wide, its +-1 sd sigma points (as `linearisation`)."""
+    est = ch.estimate
+    assert est is not None and est.region_places
+    places = est.region_places
+    px, py = frame.to_local([p.lat for p in places], [p.lon for p in places])
+    ex, ey = frame.to_local([est.lat], [est.lon])
+    base = _base_solution(ch, float(ex[0]), float(ey[0]))
+    home = int(np.argmin(np.hypot(px - base.x_m, py - base.y_m) / np.maximum([p.radius_m for p in places], 1.0)))
+    total = sum(p.mass for p in places) or 1.0
+    pts: list[tuple[float, float]] = []
+    wts: list[float] = []
+    priors: list[Array] = []
+    caps: list[float] = []
+    hyp: list[tuple[float, float]] = []
+    scales: list[float] = []
+    order = [home] + [i for i in range(len(places)) if i != home]
+    for i in order:
+        r = max(float(places[i].radius_m), 1.0)
+        sd = r / 2.45
+        prior = _prior(ch, np.diag([sd * sd, sd * sd]))
+        cx, cy = (base.x_m, base.y_m) if i == home else (float(px[i]), float(py[i]))
+        here = [(cx, cy)]
+        split = [1.0]
+        if r > 2.0 * found_radius_m:  # far from found: the linearisation point itself is uncertain
+            here += [(cx + sd, cy), (cx - sd, cy), (cx, cy + sd), (cx, cy - sd)]
+            split = [0.5, 0.125, 0.125, 0.125, 0.125]
+        m = places[i].mass / total
+        pts += here
+        wts += [m * f for f in split]
+        priors += [prior] * len(here)
+        caps += [_gain_cap(r, found_radius_m)] * len(here)
+        hyp.append((cx, cy))
+        scales.append(r)
+    sols = tuple(Solution(qx, qy, base.p0_dbm, base.n, base.sigma_db, base.d0_m, base.corr_m) for qx, qy in pts)
+    r95 = float(est.radius95_m if est.radius95_m is not None else places[home].radius_m)
+    return _Lin(sols, priors[0], _gain_cap(r95, found_radius_m), r95, tuple(hyp), tuple(wts), tuple(priors),
+                tuple(caps), tuple(scales))
 
 
 def revisit_weights(paths_xy: Array, past_xy: Array | None, corr_m: float = CORR_M) -> Array:
@@ -225,6 +294,7 @@ def score_paths(paths_xy: Array, dz_m: float, lins: dict[int, _Lin], past_xy: Ar
     c3 = np.concatenate((paths_xy, np.full((*paths_xy.shape[:2], 1), dz_m)), axis=-1)
     # the longest correlation any channel's region found: readings closer than it add little to any of them
     corr = max((lin.sols[0].corr_m for lin in lins.values() if lin.sols), default=CORR_M)
+    corr = max(corr, REVISIT_CORR_MIN_M)
     weights = revisit_weights(paths_xy, past_xy, corr)
     total = np.zeros(paths_xy.shape[0])
     per: dict[int, tuple[Array, Array]] = {}
@@ -233,8 +303,8 @@ def score_paths(paths_xy: Array, dz_m: float, lins: dict[int, _Lin], past_xy: Ar
         radius = np.zeros(paths_xy.shape[0])
         wts = lin.weights or (1.0 / len(lin.sols),) * len(lin.sols)
         for j, (sol, wj) in enumerate(zip(lin.sols, wts, strict=True)):
-            g, r = expected_gain(c3, sol, lin.prior, weights, radius=j == 0)
-            gains += wj * g
+            g, r = expected_gain(c3, sol, lin.priors[j] if lin.priors else lin.prior, weights, radius=j == 0)
+            gains += wj * (np.minimum(g, lin.caps[j]) if lin.caps else g)
             if j == 0:
                 radius = r
         g = np.minimum(gains, lin.cap)
@@ -246,8 +316,9 @@ def score_paths(paths_xy: Array, dz_m: float, lins: dict[int, _Lin], past_xy: Ar
 def _search(state: SearchState, here: Array, box: Array, live: dict[int, ChannelView], alt: float) -> Decision:
     af, frame = state.airframe, state.fence.frame
     lins = {c: linearisation(ch, frame, state.found_radius_m, box, alt - TX_HEIGHT_M) for c, ch in live.items()}
-    centres = [(hx, hy, float(min(max(lin.r95, MIN_SCALE_M), MAX_SCALE_M)))
-               for lin in lins.values() for hx, hy in lin.hypotheses]
+    centres = [(hx, hy, float(min(max(r, MIN_SCALE_M), MAX_SCALE_M)))
+               for lin in lins.values()
+               for (hx, hy), r in zip(lin.hypotheses, lin.scales or (lin.r95,) * len(lin.hypotheses), strict=True)]
     h = (float(here[0]), float(here[1]))
     targets = cand.target_points(centres, box.reshape(2, 2), h)
     multirotor = af.hovers

@@ -23,6 +23,7 @@ from rssiloc.schemas.messages import (
     MESSAGES,
     Estimate,
     GuidancePlan,
+    RegionPlace,
     SimTruth,
     TransmitterTruth,
     VehiclePosition,
@@ -97,6 +98,26 @@ def test_the_mirror_pair_is_drawn_with_the_candidates_mean_covariance() -> None:
     np.testing.assert_allclose(mahalanobis(e.lon, e.lat, here, mean), CHI2_2_95, rtol=1e-3)
     np.testing.assert_allclose(mahalanobis(mirror_lon, mirror_lat, there, mean), CHI2_2_95, rtol=1e-3)
     assert ccw(here) and ccw(there)
+
+
+def test_a_region_in_places_is_a_disc_about_each_place_and_one_place_keeps_the_ellipse() -> None:
+    places = (RegionPlace(lat=40.8, lon=29.36, mass=0.6, radius_m=80.0),
+              RegionPlace(lat=40.803, lon=29.365, mass=0.3, radius_m=50.0))
+    e = est(cov_ee_m2=COV[0, 0], cov_en_m2=COV[0, 1], cov_nn_m2=COV[1, 1], radius95_m=400.0, region_pieces=2,
+            region_places=places)
+    region = region_of(e)
+    assert region is not None and region.shape == "places" and region.geometry["type"] == "MultiPolygon"
+    assert len(region.geometry["coordinates"]) == 2
+    for poly, place in zip(region.geometry["coordinates"], places, strict=True):
+        dist = [math.hypot(*lonlat_offset(place.lon, place.lat, lon, lat)) for lon, lat in poly[0]]
+        assert max(abs(r - place.radius_m) for r in dist) < 0.02 and ccw(poly[0])
+    assert region.semi_major_m == region.semi_minor_m == 80.0  # the most probable place's
+    one = region_of(est(cov_ee_m2=COV[0, 0], cov_en_m2=COV[0, 1], cov_nn_m2=COV[1, 1], region_places=places[:1]))
+    assert one is not None and one.shape == "ellipse"
+    # a place too wide to draw: the other rules decide, never an error
+    wide = (places[0], RegionPlace(lat=40.9, lon=29.4, mass=0.3, radius_m=1e300))
+    fallback = region_of(est(cov_ee_m2=COV[0, 0], cov_en_m2=COV[0, 1], cov_nn_m2=COV[1, 1], region_places=wide))
+    assert fallback is not None and fallback.shape == "ellipse"
 
 
 def test_radius_only_is_a_circle_and_nothing_is_no_region() -> None:

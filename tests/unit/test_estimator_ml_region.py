@@ -90,6 +90,14 @@ def test_a_straight_track_gives_two_pieces_one_each_side() -> None:
     assert reg is not None
     assert reg.pieces >= 2 and 0.3 < reg.top_mass < 0.8
     assert reg.radius95_m > 2 * tx[1] - 40.0  # reaches the mirror at (40, -120)
+    # its places: one about the truth, one about the mirror, their masses those of the pieces
+    assert 2 <= len(reg.places) <= R.MAX_PLACES
+    assert [p.mass for p in reg.places] == sorted((p.mass for p in reg.places), reverse=True)
+    assert reg.places[0].mass == pytest.approx(reg.top_mass)
+    assert sum(p.mass for p in reg.places) <= R.PROB + 0.05
+    near = [min(np.hypot(p.x - cx, p.y - cy) for p in reg.places[:2]) for cx, cy in ((40.0, 120.0), (40.0, -120.0))]
+    assert max(near) < 60.0, near
+    assert all(0 < p.radius_m < 200.0 for p in reg.places[:2])
 
 
 def test_the_estimate_carries_the_region_and_the_flag_turns_it_off() -> None:
@@ -113,7 +121,15 @@ def test_the_estimate_carries_the_region_and_the_flag_turns_it_off() -> None:
     assert with_region.region_top_mass is not None and 0.0 < with_region.region_top_mass <= 1.0
     assert with_region.shadowing_corr_m is not None and with_region.shadowing_corr_m >= R.CORR_MIN_M
     assert with_region.radius95_m is not None and with_region.radius95_m > 0
-    assert without.region_pieces is None and without.shadowing_corr_m is None
+    assert with_region.region_places is not None and len(with_region.region_places) == min(
+        with_region.region_pieces, R.MAX_PLACES)
+    top = with_region.region_places[0]
+    assert top.mass == pytest.approx(with_region.region_top_mass)
+    top_x, top_y = frame.to_local([top.lat], [top.lon])
+    est_x, est_y = frame.to_local([with_region.lat], [with_region.lon])
+    # the largest place is about ml's point, and reaches it
+    assert np.hypot(top_x[0] - est_x[0], top_y[0] - est_y[0]) <= top.radius_m
+    assert without.region_pieces is None and without.shadowing_corr_m is None and without.region_places is None
     assert (with_region.lat, with_region.lon) == (without.lat, without.lon)  # the point is ml's either way
 
 

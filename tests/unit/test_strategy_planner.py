@@ -10,6 +10,7 @@ import msgspec
 import numpy as np
 import pytest
 
+from rssiloc.schemas.messages import RegionPlace
 from rssiloc.services.estimator.ml import COVERAGE_INFLATION
 from rssiloc.services.planner import candidates as cand
 from rssiloc.services.planner import posterior, safety, strategy
@@ -33,6 +34,28 @@ pytestmark = pytest.mark.timeout(60)
 
 
 
+
+
+def test_the_plan_buys_information_about_each_region_place_by_its_probability() -> None:
+    """An estimate whose region is two places (0.6 about the estimate, 0.35 far east): the linearisation holds
+    both, weighted by their probability; a pass across the far place scores more than one about as far from the
+    estimate and far from both; the rings are placed about each place at its own scale."""
+    est = estimate(0.0, 0.0, (150.0**2, 0.0, 60.0**2), 330.0)
+    places = tuple(RegionPlace(lat=la, lon=lo, mass=m, radius_m=r)
+                   for (la, lo), m, r in ((ll(5.0, 0.0), 0.6, 70.0), (ll(300.0, 0.0), 0.35, 50.0)))
+    est = msgspec.structs.replace(est, region_pieces=2, region_top_mass=0.6, region_places=places)
+    lin = strategy.linearisation(ChannelView(0, est, None, SampleTrack.empty()), FRAME, 20.0)
+    assert len(lin.hypotheses) == 2 and lin.scales == (70.0, 50.0)
+    assert lin.hypotheses[0] == pytest.approx((0.0, 0.0), abs=1e-6)  # the place holding the estimate: at it
+    assert lin.hypotheses[1] == pytest.approx((300.0, 0.0), abs=1e-6)
+    assert sum(lin.weights) == pytest.approx(1.0)
+    far = [w for sol, w in zip(lin.sols, lin.weights, strict=True) if sol.x_m > 150.0]
+    assert sum(far) == pytest.approx(0.35 / 0.95)
+    s = np.linspace(-60.0, 60.0, 13)
+    across_far = np.stack((np.full_like(s, 330.0), s), axis=-1)
+    elsewhere = np.stack((np.full_like(s, 150.0), s - 330.0), axis=-1)  # about as far from the estimate, far from both
+    total, _per = strategy.score_paths(np.stack((across_far, elsewhere)), 38.5, {0: lin})
+    assert total[0] > total[1]
 
 
 def test_crossing_the_long_axis_beats_crossing_the_short_one() -> None:

@@ -40,6 +40,18 @@ FEATURE_BLOCK = 16_384  # (bin, candidate) pairs per block of _features: ~64 kB 
 # with a lower n) holds ~5% of the mass over a huge area and the 95% circle doubled (afar's lawnmower at 10 min:
 # median radius 511 m over 30 seeds without it, 302 m over 16 with it, for a 41-46 m median error; every truth inside)
 PRIOR_SPANS = 1.0
+MAX_PLACES = 4  # the region's largest parts reported (Region.places), largest first
+
+
+@dataclass(frozen=True)
+class Place:
+    """One part of the 95% set: its centre of mass x, y (local m), its posterior probability, and the radius (m)
+    of the circle about that centre holding PROB of the part's own mass."""
+
+    x: float
+    y: float
+    mass: float
+    radius_m: float
 
 
 @dataclass(frozen=True)
@@ -59,6 +71,8 @@ class Region:
     bins: int
     mean_x: float = float("nan")  # the posterior mean, local m
     mean_y: float = float("nan")
+    places: tuple[Place, ...] = ()  # the largest parts of the 95% set (at most MAX_PLACES), largest first
+
 
 
 @dataclass(frozen=True)
@@ -312,8 +326,20 @@ def summarise(post: Posterior, x: float, y: float, prob: float = PROB) -> Region
     area95 = float(post.area[hpd].sum())
     n_pieces, labels = _pieces(post.px[hpd], post.py[hpd], 0.5 * np.sqrt(post.area[hpd]))
     piece_mass = np.bincount(labels, weights=mass[hpd], minlength=n_pieces)
+    places = tuple(_place(post, hpd[labels == k], prob) for k in np.argsort(-piece_mass)[:MAX_PLACES])
     return Region(radius, cov, area95, n_pieces, float(piece_mass.max()), post.corr_m, post.share, post.bins,
-                  float(mass @ post.px), float(mass @ post.py))
+                  float(mass @ post.px), float(mass @ post.py), places)
+
+
+def _place(post: Posterior, cells: npt.NDArray[np.intp], prob: float) -> Place:
+    """The Place of the posterior's cells `cells` (indices into post): centre of mass, mass, and its PROB circle."""
+    m = post.mass[cells]
+    total = float(m.sum())
+    x, y = float(m @ post.px[cells]) / total, float(m @ post.py[cells]) / total
+    dist = np.hypot(post.px[cells] - x, post.py[cells] - y)
+    order = np.argsort(dist)
+    k = min(int(np.searchsorted(np.cumsum(m[order]), prob * total)), order.size - 1)
+    return Place(x, y, total, float(dist[order[k]]) + 0.5 * float(np.sqrt(post.area[cells[order[k]]])))
 
 
 def _pieces(x: Array, y: Array, half: Array) -> tuple[int, npt.NDArray[np.intp]]:

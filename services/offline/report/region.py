@@ -24,8 +24,8 @@ Array = npt.NDArray[np.float64]
 
 @dataclass(frozen=True)
 class Region:
-    """kind: ellipse | mirror | circle; geometry: its RFC 7946 Polygon or MultiPolygon; rings: the exterior rings as
-    closed (lat (K,), lon (K,)) degrees, one per polygon."""
+    """kind: ellipse | mirror | places | circle; geometry: its RFC 7946 Polygon or MultiPolygon; rings: the exterior
+    rings as closed (lat (K,), lon (K,)) degrees, one per polygon."""
 
     kind: str
     geometry: dict[str, Any]

@@ -23,7 +23,8 @@ REGION_STATS_SCHEMA: dict[str, Any] = {
         "radius95_m": {"type": "number", "description": "radius of the 95% circle about the estimate, m"},
         "semi_major95_m": {"type": "number", "description": "semi-major axis of a candidate's 95% ellipse, m"},
         "semi_minor95_m": {"type": "number", "description": "semi-minor axis of a candidate's 95% ellipse, m"},
-        "shape": {"type": "string", "description": "ellipse, mirror (two candidates) or circle"},
+        "shape": {"type": "string", "description": "ellipse, mirror (two candidates), places (a disc about each of "
+                                                    "several places) or circle"},
         "n_samples": {"type": "integer", "description": "samples the estimate used"},
     },
     "required": ["t_ns", "radius95_m", "semi_major95_m", "semi_minor95_m", "shape", "n_samples"],

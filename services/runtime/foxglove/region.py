@@ -5,6 +5,9 @@
 - Ambiguous (the mirror candidate fits as well): both candidates' ellipses, a MultiPolygon. The Estimate's covariance
   is the second moment of the even mixture of the two, C = (C1 + Cm + d d') / 2 with d the mirror's offset, so the
   candidates' mean covariance (C1 + Cm) / 2 = C - d d' / 2 is recovered exactly and drawn about each of them.
+- Several places (an Estimate whose region_places holds more than one part: the posterior's 95% set is in pieces):
+  a circle of each place's radius about its centre, a MultiPolygon, shape "places". A MultiPolygon of 1-4 discs
+  says "here or there", which one ellipse over all of them cannot.
 - Only a 95% radius: the circle of that radius. Neither: no region.
 
 A region wider than MAX_REGION_M (or whose positions are not finite) is not drawn: it says nothing a map can show,
@@ -35,7 +38,8 @@ MAX_REGION_M = 1_000_000.0  # a 95% region 1000 km across locates nothing on a m
 
 @dataclass(frozen=True)
 class Region:
-    """`shape` ellipse | mirror | circle; `geometry` GeoJSON; semi-axes of one candidate's 95% ellipse, m."""
+    """`shape` ellipse | mirror | places | circle; `geometry` GeoJSON; semi-axes of one candidate's 95% ellipse, m
+    (places: the most probable place's disc)."""
 
     shape: str
     geometry: dict[str, Any]
@@ -71,7 +75,23 @@ def _ellipse_at(lon: float, lat: float, cov: np.ndarray) -> dict[str, Any] | Non
     return _ring_at(lon, lat, ellipse_offsets(cov))
 
 
+def _places_region(est: Estimate) -> Region | None:
+    """The "places" Region of an estimate with two or more region places (None when any is not drawable)."""
+    places = est.region_places or ()
+    if len(places) < 2:
+        return None
+    discs = [circle_at(p.lon, p.lat, p.radius_m) for p in places]
+    if any(d is None for d in discs):
+        return None
+    top = max(places, key=lambda p: p.mass)
+    return Region("places", multipolygon([d for d in discs if d is not None]), top.radius_m, top.radius_m)
+
+
 def region_of(est: Estimate) -> Region | None:
+    """The estimate's 95% region as the map draws it (the module docstring's rules, in that order), or None."""
+    by_place = _places_region(est)
+    if by_place is not None:
+        return by_place
     cov = covariance(est)
     if cov is not None and float(np.max(np.abs(cov))) <= MAX_REGION_M**2:  # else sigma > 1000 km: nothing to draw
         if est.ambiguous and est.mirror_lat is not None and est.mirror_lon is not None:
