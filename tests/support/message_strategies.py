@@ -4,6 +4,7 @@ or message is covered without touching the tests; JSON values and numbers at the
 
 from __future__ import annotations
 
+import functools
 import re
 from typing import Any
 
@@ -61,11 +62,15 @@ def _value(t: mi.Type) -> st.SearchStrategy[Any]:
     return st.one_of(st.none(), base) if nullable else base
 
 
+@functools.cache
 def struct_fields(cls: type) -> tuple[mi.Field, ...]:
     info = mi.type_info(cls)
     assert isinstance(info, mi.StructType)
     return info.fields
 
 
+# built once per class: strategies are immutable and reusable, and building one (msgspec.inspect, typing's
+# annotation evaluation, st.builds' validation) cost more than drawing from it, the fuzzers building one per example
+@functools.cache
 def message(cls: type) -> st.SearchStrategy[Any]:
     return st.builds(cls, **{f.name: _value(f.type) for f in struct_fields(cls)})

@@ -10,6 +10,7 @@ field or message is fuzzed without touching this file.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import logging
 import string
@@ -166,6 +167,7 @@ def bus_callback(cls: type) -> tuple[Any, Counters, list[tuple[str, Any]]]:
     return bus._decoder(cls, lambda k, m: delivered.append((k, m))), counters, delivered
 
 
+@functools.cache  # one strategy per class, not one per example: building it cost more than drawing from it
 def payloads(cls: type) -> st.SearchStrategy[tuple[str, bytes]]:
     """(key, payload): valid on their own key, valid on another message's key, mutated, random JSON, random bytes."""
     valid = message(cls).map(lambda m: (key_for(m), encode(m)))
