@@ -1,5 +1,10 @@
 """Every command's flags are checked before any session opens or file is touched (exit 2, one line,
-no traceback); every subcommand answers --help."""
+no traceback); every subcommand answers --help.
+
+The services' flags go to real processes (the proof that no session opened is that the process returned at all); the
+offline commands' (estimate, report) run in this process (tests/support/cli_run.py: their interpreter's start-up was
+most of the time), with one case each through the console entry. Each command's --help through the console entry is
+tests/integration/test_cli.py::test_help."""
 
 from __future__ import annotations
 
@@ -12,6 +17,7 @@ import pytest
 
 from rssiloc.services.cli import COMMANDS
 from tests.harness import REPO, child_env, free_port
+from tests.support.cli_run import run_in_process
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(600)]
 # a client session towards a router that does not exist (nowhere()) waits for it forever: a command that returns
@@ -35,7 +41,7 @@ def assert_one_line_exit_2(done: subprocess.CompletedProcess[str], secs: float, 
 
 def test_every_subcommand_answers_help() -> None:
     for name in COMMANDS:
-        done, _ = rssiloc(name, "--help")
+        done = run_in_process(name, "--help")
         assert done.returncode == 0, (name, done.stderr)
         assert done.stdout.startswith(f"usage: rssiloc {name}"), name
 
@@ -69,13 +75,29 @@ def test_demo_bad_flags_exit_2_before_anything_starts(flags: list[str]) -> None:
     assert_one_line_exit_2(done, secs, "demo")
 
 
+def offline(*argv: str) -> tuple[subprocess.CompletedProcess[str], float]:
+    """An offline command in this process, and how long it took."""
+    t0 = time.monotonic()
+    done = run_in_process(*argv)
+    return done, time.monotonic() - t0
+
+
 @pytest.mark.parametrize("command", ["estimate", "report"])
 @pytest.mark.parametrize("flags", [["--p0", "nan"], ["--d0", "inf"], ["--n-prior", "nan"], ["--every", "0"],
                                    ["--beacon", "0,nan,29"], ["--tx-height", "nan"]])
 def test_offline_bad_flags_exit_2(command: str, flags: list[str], tmp_path: Path) -> None:
     csv = tmp_path / "f.csv"
     csv.write_text("time_s,lat,lon,alt_m,channel,rssi_dbm\n1,40.8,29.3,100,0,-60\n")
-    done, secs = rssiloc(command, str(csv), *flags)
+    done, secs = offline(command, str(csv), *flags)
+    assert_one_line_exit_2(done, secs, command)
+    assert not (tmp_path / "report.html").exists()
+
+
+@pytest.mark.parametrize("command", ["estimate", "report"])
+def test_offline_bad_flags_exit_2_through_the_console_entry(command: str, tmp_path: Path) -> None:
+    csv = tmp_path / "f.csv"
+    csv.write_text("time_s,lat,lon,alt_m,channel,rssi_dbm\n1,40.8,29.3,100,0,-60\n")
+    done, secs = rssiloc(command, str(csv), "--p0", "nan")
     assert_one_line_exit_2(done, secs, command)
     assert not (tmp_path / "report.html").exists()
 
@@ -83,9 +105,9 @@ def test_offline_bad_flags_exit_2(command: str, flags: list[str], tmp_path: Path
 def test_estimate_exit_status_says_whether_an_estimate_was_made(tmp_path: Path) -> None:
     csv = tmp_path / "f.csv"
     csv.write_text("time_s,lat,lon,alt_m,channel,rssi_dbm\n1,40.8,29.3,100,0,-60\n")
-    done, _ = rssiloc("estimate", str(csv))
+    done, _ = offline("estimate", str(csv))
     assert done.returncode == 1 and "no ml estimate for channel 0" in done.stderr
-    done, _ = rssiloc("estimate", "--help")
+    done, _ = offline("estimate", "--help")
     assert "exit status: 0 at least one estimate; 1 no estimate" in done.stdout
 
 
