@@ -1,6 +1,10 @@
 """Commands as a user runs them: bad recorder flags exit 2 before any file or network work; recover
 never writes onto its input or an existing file and refuses what is not a recording; estimate / report / replay on a
 file that is not a whole recording print one line naming the file and `rssiloc recover`, exit non-zero, no traceback.
+
+The recorder and replay (services) run as processes; the offline commands (recover, estimate, report) mostly in this
+process (tests/support/cli_run.py: an interpreter's start-up was most of their time), each with a case through the
+console entry.
 """
 
 from __future__ import annotations
@@ -20,9 +24,11 @@ from rssiloc.schemas.messages import RssiSample
 from rssiloc.schemas.validation import encode
 from rssiloc.services.recorder.mcap_sink import McapSink
 from tests.harness import REPO, child_env, free_port
+from tests.support.cli_run import run_in_process
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(300)]
 T0 = 1_714_554_000_000_000_000
+CONSOLE_CASE = "truncated"  # the file estimate and report read through the console entry; the others in-process
 
 
 def rssiloc(*argv: str, timeout: float = 60) -> subprocess.CompletedProcess[str]:
@@ -87,9 +93,9 @@ def test_recover_onto_its_input_is_refused(recording: Path) -> None:
 def test_recover_onto_an_existing_out_needs_force(recording: Path, tmp_path: Path) -> None:
     existing = tmp_path / "other.mcap"
     existing.write_bytes(b"another flight")
-    proc = rssiloc("recover", str(recording), "--out", str(existing))
+    proc = run_in_process("recover", str(recording), "--out", str(existing))
     assert proc.returncode == 2 and "--force" in proc.stderr and existing.read_bytes() == b"another flight"
-    proc = rssiloc("recover", str(recording), "--out", str(existing), "--force")
+    proc = run_in_process("recover", str(recording), "--out", str(existing), "--force")
     assert proc.returncode == 0 and "recovered 90 messages" in proc.stdout, proc.stderr
 
 
@@ -116,7 +122,7 @@ def not_whole_recordings(recording: Path, tmp: Path) -> dict[str, Path]:
 def test_recover_of_what_is_not_a_recording_exits_1(recording: Path, tmp_path: Path) -> None:
     files = not_whole_recordings(recording, tmp_path)
     for name in ("zero-length", "random", "csv"):
-        proc = rssiloc("recover", str(files[name]))
+        proc = run_in_process("recover", str(files[name]))
         assert proc.returncode == 1, (name, proc.stdout, proc.stderr)
         assert proc.stderr.count("\n") == 1 and str(files[name]) in proc.stderr and "Traceback" not in proc.stderr
         assert not files[name].with_suffix(".recovered.mcap").exists()
@@ -124,11 +130,11 @@ def test_recover_of_what_is_not_a_recording_exits_1(recording: Path, tmp_path: P
 
 @pytest.mark.parametrize("command", ["estimate", "report"])
 def test_readers_on_files_that_are_not_whole_recordings(recording: Path, tmp_path: Path, command: str) -> None:
-    ok = rssiloc(command, str(recording), *(["--out", str(tmp_path / "ok.html")] if command == "report" else []))
+    ok = run_in_process(command, str(recording), *(["--out", str(tmp_path / "ok.html")] if command == "report" else []))
     assert "rssiloc recover" not in ok.stderr, ok.stderr
     for name, path in not_whole_recordings(recording, tmp_path).items():
         extra = ["--out", str(tmp_path / f"{name}.html")] if command == "report" else []
-        proc = rssiloc(command, str(path), *extra)
+        proc = (rssiloc if name == CONSOLE_CASE else run_in_process)(command, str(path), *extra)
         lines = proc.stderr.strip().splitlines()
         assert proc.returncode != 0, (name, proc.stdout, proc.stderr)
         assert "Traceback" not in proc.stderr and len(lines) == 1, (name, proc.stderr)
