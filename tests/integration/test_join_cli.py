@@ -1,7 +1,9 @@
 """`rssiloc join` as a user runs it (issue 26 item 7): a real ArduCopter SITL DataFlash log (tests/data) and an
 rtl_power CSV logged on another host's clock (37.4 s behind, stamped in UTC+02:00 local time; seeded synthetic
 readings of a transmitter 134 m from the survey's centre) -> a CSV with the clock offset estimated and stated,
-which `rssiloc estimate` then locates; OUT is never overwritten; bad input is one line and exit 2."""
+which `rssiloc estimate` then locates; OUT is never overwritten; bad input is one line and exit 2 (in this process,
+tests/support/cli_run.py: eight interpreters' start-up was most of that test's time; one case through the console
+entry)."""
 
 from __future__ import annotations
 
@@ -15,11 +17,13 @@ import pytest
 
 from rssiloc.services.runtime.geo.frame import geodesic_distance_m
 from tests.harness import REPO, child_env
+from tests.support.cli_run import run_in_process
 from tests.support.rtl_power_synth import BIN, rtl_power_log
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(120)]
 OFFSET_S = 37.4
 LOCAL = timezone(timedelta(hours=2))
+CONSOLE_CASE = "overlap"  # the bad input that goes through the console entry; the others run in this process
 
 
 def run(*argv: str) -> subprocess.CompletedProcess[str]:
@@ -64,7 +68,7 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path: Path) -> None:
         (["join", str(BIN), str(scan), "--max-offset-s", "1e9", "-o", str(tmp_path / "g.csv")], "search window"),
         (["join", str(BIN), str(scan), "--channel", "0=915M:20k", "-o", str(tmp_path / "h.csv")], "covers"),
     ):
-        res = run(*argv)
+        res = (run if says == CONSOLE_CASE else run_in_process)(*argv)
         assert res.returncode == 2, (argv, res.stderr)
         assert says in res.stderr and len(res.stderr.strip().splitlines()) == 1, res.stderr
     assert not list(tmp_path.glob("?.csv"))
