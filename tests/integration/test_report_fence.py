@@ -1,12 +1,12 @@
 """`rssiloc report` draws the planner's geofence (issue 26: no fence on a closed-loop map): the one a recording
 carries on /map/fence (`rssiloc recorder --fence`, as `rssiloc demo --closed-loop` records it), or `--fence FILE`;
-a fence file that is not one is a clear error (exit 2)."""
+a fence file that is not one is a clear error (exit 2). The reports run in this process (tests/support/cli_run.py:
+four interpreters' start-up was a fifth of the test's time); test_report.py runs report through the console entry."""
 
 from __future__ import annotations
 
 import json
 import subprocess
-import sys
 from pathlib import Path
 from typing import Any
 
@@ -21,7 +21,7 @@ from rssiloc.services.recorder.mcap_sink import McapSink
 from rssiloc.services.runtime.foxglove.map import MapTopics
 from rssiloc.services.runtime.geo.frame import offset_deg
 from rssiloc.services.simulator.api import simulate
-from tests.harness import REPO, child_env
+from tests.support.cli_run import run_in_process
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(180)]
 VEHICLE = "v1"
@@ -42,9 +42,7 @@ def fence_collection(home: dict[str, Any]) -> dict[str, Any]:
 
 
 def report(path: Path, out: Path, *extra: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "rssiloc", "report", str(path), "--out", str(out), "--method", "ml",
-                           "--log-level", "WARNING", *extra],
-                          cwd=REPO, env=child_env(), capture_output=True, text=True, timeout=150)
+    return run_in_process("report", str(path), "--out", str(out), "--method", "ml", "--log-level", "WARNING", *extra)
 
 
 def test_the_recorded_fence_and_a_fence_file_are_drawn(tmp_path: Path) -> None:
