@@ -29,11 +29,12 @@ from rssiloc.services.runtime.mavlink import dialect as mavlink_dialect
 from tests.harness import REPO, LocalBus
 from tests.support.scan_tlog import SCANS, write_scan_tlog
 
+# one worker for the module (make test's --dist loadgroup): `installed` is module-scoped, so each worker that ran one of
+# these tests built the wheel and its venv again
+pytestmark = pytest.mark.xdist_group("install-wheel")
 USER = "nobody"
 COPY_IGNORE = shutil.ignore_patterns(".git", ".venv", "out", "build", "*.egg-info", "_generated", "__pycache__",
                                      ".*_cache", ".hypothesis", "*.mcap", "*.tlog")
-
-
 
 
 def tree_state(root: Path) -> dict[str, tuple[int, int]]:
