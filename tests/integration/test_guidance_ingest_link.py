@@ -41,6 +41,11 @@ GUIDED, RTL = 15, 11  # ArduPlane custom_mode
 FENCE_HALF_M = 2000.0  # the commands' target (40.81, 29.365) is 270 m north of the start
 
 
+# one worker for this module under make test's --dist loadgroup: otherwise each worker that ran one of its tests
+# built the module-scoped stock dialect (mavgen) again
+pytestmark = pytest.mark.xdist_group("guidance-ingest-link")
+
+
 @pytest.fixture(scope="module")
 def stock(tmp_path_factory: pytest.TempPathFactory) -> ModuleType:
     return build_stock_dialect(tmp_path_factory.mktemp("stock"))

@@ -87,6 +87,11 @@ def dist_m(a: tuple[float, float], b: tuple[float, float]) -> float:
     return math.hypot(dn, de)
 
 
+# one worker for this module under make test's --dist loadgroup: otherwise each worker that ran one of its tests
+# built the module-scoped stock dialect (mavgen) again
+pytestmark = pytest.mark.xdist_group("guided-sim-process")
+
+
 @pytest.fixture(scope="module")
 def stock(tmp_path_factory: pytest.TempPathFactory) -> ModuleType:
     return build_stock_dialect(tmp_path_factory.mktemp("stock"), "stock_guided")

@@ -27,7 +27,9 @@ from rssiloc.services.runtime.bus.zenoh_bus import Bus
 from rssiloc.services.runtime.foxglove.topics import is_map_topic
 from tests.harness import local_bus
 
-pytestmark = [pytest.mark.integration, pytest.mark.timeout(240)]
+# one worker for this module under make test's --dist loadgroup: otherwise each worker that ran one of its tests
+# built the module-scoped flight (the demo pipeline as processes, ~20 s of CPU) again
+pytestmark = [pytest.mark.integration, pytest.mark.timeout(240), pytest.mark.xdist_group("pipeline")]
 REPLAYED_METHODS = ("ml", "svd")
 
 

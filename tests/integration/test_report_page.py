@@ -32,7 +32,9 @@ from tests.harness import REPO, child_env
 from tests.support.chromium import DevTools, screenshot
 from tests.support.tiles import make_mbtiles, png_tile
 
-pytestmark = [pytest.mark.integration, pytest.mark.timeout(180)]
+# one worker for this module under make test's --dist loadgroup: otherwise each worker that ran one of its tests
+# built the module-scoped flight and its report on a basemap again
+pytestmark = [pytest.mark.integration, pytest.mark.timeout(180), pytest.mark.xdist_group("report-page")]
 VEHICLE = "v1"
 TILE_ZOOM = 15
 

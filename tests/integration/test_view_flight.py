@@ -32,7 +32,9 @@ from tests.harness import LocalBus, free_port, local_bus
 from tests.support.foxglove_ws import FoxgloveClient, Received
 from tests.support.view_page import assert_track_and_region, get, render
 
-pytestmark = [pytest.mark.integration, pytest.mark.timeout(180)]
+# one worker for this module under make test's --dist loadgroup: otherwise each worker that ran one of its tests
+# built the module-scoped flight (a pipeline flight beside the view server) again
+pytestmark = [pytest.mark.integration, pytest.mark.timeout(180), pytest.mark.xdist_group("view-flight")]
 DEG = 1e-7  # the tolerance: what the map shows is the estimate on Zenoh
 FENCE = {"type": "Feature", "properties": {}, "geometry": {"type": "Polygon", "coordinates": [
     [[29.30, 40.76], [29.42, 40.76], [29.42, 40.84], [29.30, 40.84], [29.30, 40.76]]]}}

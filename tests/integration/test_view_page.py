@@ -30,7 +30,9 @@ from tests.support.foxglove_ws import FoxgloveClient, Received
 from tests.support.tiles import colour_of, make_mbtiles, png_tile
 from tests.support.view_page import assert_track_and_region, get, render
 
-pytestmark = [pytest.mark.integration, pytest.mark.timeout(180)]
+# one worker for this module under make test's --dist loadgroup: otherwise each worker that ran one of its tests
+# built the module-scoped bus with its view server and published flight again
+pytestmark = [pytest.mark.integration, pytest.mark.timeout(180), pytest.mark.xdist_group("view-page")]
 T0 = 1_760_000_000_000_000_000
 TRACK = [(29.300 + 0.0004 * i, 40.800 + 0.00002 * i) for i in range(30)]  # ~1 km east, 34 m apart
 ESTIMATE = Estimate(t_ns=T0 + 30_000_000_000, vehicle="v1", channel=0, site="gcs", method="ml", lat=40.8025,

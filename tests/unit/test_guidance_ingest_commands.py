@@ -27,6 +27,11 @@ HOME_AMSL = 412.5
 S = 1_000_000_000
 
 
+# one worker for this module under make test's --dist loadgroup: otherwise each worker that ran one of its tests
+# built the module-scoped stock dialect (mavgen) again
+pytestmark = pytest.mark.xdist_group("guidance-ingest-commands")
+
+
 @pytest.fixture(scope="module")
 def stock(tmp_path_factory: pytest.TempPathFactory) -> ModuleType:
     return build_stock_dialect(tmp_path_factory.mktemp("stock"))

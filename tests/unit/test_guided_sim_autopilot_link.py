@@ -18,6 +18,10 @@ from rssiloc.services.simulator.live import LiveFlight
 from rssiloc.services.simulator.plan import Guided
 from tests.stock_mavlink import build_stock_dialect
 
+# one worker for this module under make test's --dist loadgroup: otherwise each worker that ran one of its tests
+# built the module-scoped stock dialect (mavgen) again
+pytestmark = pytest.mark.xdist_group("guided-sim-autopilot-link")
+
 
 @pytest.fixture(scope="module")
 def stock(tmp_path_factory: pytest.TempPathFactory) -> ModuleType:

@@ -22,6 +22,11 @@ from tests.stock_mavlink import build_stock_dialect
 REPO = Path(__file__).resolve().parents[2]
 
 
+# one worker for this module under make test's --dist loadgroup: otherwise each worker that ran one of its tests
+# built the module-scoped stock dialect (mavgen) and flight again
+pytestmark = pytest.mark.xdist_group("simulator-mavlink")
+
+
 @pytest.fixture(scope="module")
 def stock(tmp_path_factory: pytest.TempPathFactory) -> ModuleType:
     return build_stock_dialect(tmp_path_factory.mktemp("stock_dialect"))

@@ -37,6 +37,11 @@ def test_noise_dominates_only_below_the_noise_floor() -> None:
     assert np.nanmean(10 ** (weak / 10)) == pytest.approx(10 ** (m.noise_dbm / 10), rel=0.1)
 
 
+# one worker for this module under make test's --dist loadgroup: otherwise each worker that ran one of its tests
+# built the module-scoped demo flight again
+pytestmark = pytest.mark.xdist_group("simulator-sensor")
+
+
 @pytest.fixture(scope="module")
 def demo() -> SimResult:
     return simulate("demo", seed=3)
