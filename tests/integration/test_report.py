@@ -1,4 +1,6 @@
-"""`rssiloc report` on a simulated flight: the HTML, the map PNG and the GeoJSON a person (and QGIS) would open."""
+"""`rssiloc report` on a simulated flight: the HTML, the map PNG and the GeoJSON a person (and QGIS) would open,
+through the console entry; its error and --json contracts in this process (tests/support/cli_run.py: report's
+interpreter start-up is 1.3 s of CPU)."""
 
 from __future__ import annotations
 
@@ -12,6 +14,7 @@ import pytest
 
 from rssiloc.services.simulator.api import simulate
 from tests.harness import REPO, child_env
+from tests.support.cli_run import run_in_process
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(120)]
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
@@ -52,8 +55,7 @@ def test_report_of_a_simulated_csv(tmp_path: Path) -> None:
 
 
 def test_report_of_a_missing_file_is_a_clear_error(tmp_path: Path) -> None:
-    run = subprocess.run([sys.executable, "-m", "rssiloc", "report", str(tmp_path / "nope.mcap")],
-                         cwd=REPO, env=child_env(), capture_output=True, text=True, timeout=60)
+    run = run_in_process("report", str(tmp_path / "nope.mcap"))
     assert run.returncode == 2 and "no such file" in run.stderr
 
 
@@ -63,10 +65,9 @@ def test_report_json_gives_the_final_estimates_and_their_errors(tmp_path: Path) 
     result.write_csv(csv_path)
     truth_path.write_text(json.dumps(result.truth))
     out = tmp_path / "report.html"
-    run = subprocess.run([sys.executable, "-m", "rssiloc", "report", str(csv_path), "--truth", str(truth_path),
-                          "--out", str(out), "--method", "ml", "--json", "--log-level", "WARNING",
-                          "--kml", str(tmp_path / "map.kmz"), "--mission", str(tmp_path / "search.plan")],
-                         cwd=REPO, env=child_env(), capture_output=True, text=True, timeout=100)
+    run = run_in_process("report", str(csv_path), "--truth", str(truth_path), "--out", str(out), "--method", "ml",
+                         "--json", "--log-level", "WARNING", "--kml", str(tmp_path / "map.kmz"),
+                         "--mission", str(tmp_path / "search.plan"))
     assert run.returncode == 0, run.stderr
     doc = json.loads(run.stdout)
     assert doc["report"] == str(out) and out.is_file() and doc["every"] == 50
