@@ -164,6 +164,13 @@ def test_region_is_the_real_95_percent_ellipse(flight: Flight) -> None:
         if feature["properties"]["shape"] == "ellipse":
             assert feature["geometry"]["type"] == "Polygon"
             _ring_checks(feature["geometry"]["coordinates"][0], est)
+        elif feature["properties"]["shape"] == "places":  # the posterior in pieces: a disc about each place
+            assert est.region_places is not None and len(est.region_places) >= 2
+            polys = feature["geometry"]["coordinates"]
+            assert feature["geometry"]["type"] == "MultiPolygon" and len(polys) == len(est.region_places)
+            for poly, place in zip(polys, est.region_places, strict=True):
+                dist = [math.hypot(*lonlat_offset(place.lon, place.lat, lon, lat)) for lon, lat in poly[0]]
+                assert max(abs(d - place.radius_m) for d in dist) < 0.05
         else:  # the mirror pair: each candidate drawn with their mean covariance
             assert feature["properties"]["shape"] == "mirror" and est.ambiguous
             assert feature["geometry"]["type"] == "MultiPolygon"

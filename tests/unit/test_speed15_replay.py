@@ -22,7 +22,8 @@ EVERY = 100
 
 
 def fields(e: Estimate) -> dict[str, Any]:
-    return {k: v for k, v in msgspec.structs.asdict(e).items() if k != "compute_ms"}
+    # as JSON gives it back (nested messages as objects, tuples as lists)
+    return {k: v for k, v in json.loads(msgspec.json.encode(e)).items() if k != "compute_ms"}
 
 
 def dense_samples() -> list[RssiSample]:
