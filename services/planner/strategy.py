@@ -58,6 +58,7 @@ MIN_SEARCH_SAMPLES = 60  # the exploration loop goes on until an estimate has th
 MAX_SCALE_M = 400.0  # the candidate rings' scale is the 95% radius clamped to [MIN_SCALE_M, MAX_SCALE_M]
 MIN_SCALE_M = 40.0
 PLAN_ON_PLACES = True  # plan on the estimate's region places where it carries them (places_linearisation)
+MAX_PLACE_RADIUS_M = 100_000.0  # a place's radius is clipped to this (an Estimate may carry any non-negative one)
 REFINE_FRACTION = 0.5  # --after-found refine: the found channels' regions are shrunk on toward this x found radius
 
 
@@ -227,8 +228,10 @@ def places_linearisation(ch: ChannelView, frame: LocalFrame, found_radius_m: flo
     px, py = frame.to_local([p.lat for p in places], [p.lon for p in places])
     ex, ey = frame.to_local([est.lat], [est.lon])
     base = _base_solution(ch, float(ex[0]), float(ey[0]))
-    home = int(np.argmin(np.hypot(px - base.x_m, py - base.y_m) / np.maximum([p.radius_m for p in places], 1.0)))
-    total = sum(p.mass for p in places) or 1.0
+    home = int(np.argmin(np.hypot(px - base.x_m, py - base.y_m)
+                         / np.clip([p.radius_m for p in places], 1.0, MAX_PLACE_RADIUS_M)))
+    masses = [p.mass for p in places] if sum(p.mass for p in places) > 0 else [1.0] * len(places)
+    total = sum(masses)
     pts: list[tuple[float, float]] = []
     wts: list[float] = []
     priors: list[Array] = []
@@ -237,7 +240,7 @@ def places_linearisation(ch: ChannelView, frame: LocalFrame, found_radius_m: flo
     scales: list[float] = []
     order = [home] + [i for i in range(len(places)) if i != home]
     for i in order:
-        r = max(float(places[i].radius_m), 1.0)
+        r = float(np.clip(places[i].radius_m, 1.0, MAX_PLACE_RADIUS_M))
         sd = r / 2.45
         prior = _prior(ch, np.diag([sd * sd, sd * sd]))
         cx, cy = (base.x_m, base.y_m) if i == home else (float(px[i]), float(py[i]))
@@ -246,7 +249,7 @@ def places_linearisation(ch: ChannelView, frame: LocalFrame, found_radius_m: flo
         if r > 2.0 * found_radius_m:  # far from found: the linearisation point itself is uncertain
             here += [(cx + sd, cy), (cx - sd, cy), (cx, cy + sd), (cx, cy - sd)]
             split = [0.5, 0.125, 0.125, 0.125, 0.125]
-        m = places[i].mass / total
+        m = masses[i] / total
         pts += here
         wts += [m * f for f in split]
         priors += [prior] * len(here)

@@ -58,6 +58,19 @@ def test_the_plan_buys_information_about_each_region_place_by_its_probability() 
     assert total[0] > total[1]
 
 
+@pytest.mark.parametrize("places", [
+    ((5.0, 0.6, 1e300), (300.0, 0.3, 50.0)),  # a place as wide as the numbers go
+    ((5.0, 0.0, 0.0), (300.0, 0.0, 0.0)),  # no probability and no width anywhere
+    ((5.0, 1.0, 1e-300),),
+])
+def test_odd_region_places_still_give_a_finite_decision(places: tuple[tuple[float, float, float], ...]) -> None:
+    """Whatever valid places an Estimate carries (any mass 0-1, any radius >= 0), choose decides, finitely."""
+    pl = tuple(RegionPlace(lat=ll(x, 0.0)[0], lon=ll(x, 0.0)[1], mass=m, radius_m=r) for x, m, r in places)
+    est = msgspec.structs.replace(estimate(0.0, 0.0, (150.0**2, 0.0, 60.0**2), 330.0), region_places=pl)
+    d = strategy.choose(state({0: est}, position(0.0, -150.0)), 10**18)
+    assert d.waypoints and d.information_gain is not None and math.isfinite(d.information_gain)
+
+
 def test_crossing_the_long_axis_beats_crossing_the_short_one() -> None:
     """An ellipse long east-west (sd 80 m) and narrow north-south (sd 15 m). RSSI measures range, so a reading
     informs along its line of sight to the transmitter: a pass crossing the long axis (north-south, beyond its end)
