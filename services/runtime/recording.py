@@ -29,6 +29,7 @@ log = logging.getLogger("rssiloc.recording")
 
 MAGIC = b"\x89MCAP0\r\n"
 OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK, OP_DATA_END = 0x02, 0x03, 0x04, 0x05, 0x06, 0x0F
+OP_CHUNK_INDEX, OP_STATISTICS = 0x08, 0x0B
 KNOWN_OPCODES = frozenset(range(0x01, 0x10))
 CHUNK_LIMIT = 512 * 1024 * 1024  # bytes a chunk may decompress to (the recorder's are 256 kB): above, it is garbage
 FOOTER_LEN = 1 + 8 + 20 + len(MAGIC)  # footer record (opcode, length, 8+8+4 bytes) and the closing magic
@@ -51,6 +52,8 @@ class ScanReport:
     bad_chunks: int = 0  # chunks skipped: CRC mismatch, bad compression, records that do not parse
     skipped_bytes: int = 0  # garbage stepped over to reach the next valid chunk
     orphans: int = 0  # messages whose channel record was lost (they cannot be interpreted)
+    missing_chunks: int = 0  # chunks the intact summary indexes that the walk never met
+    missing_messages: int = 0  # an unchunked file: messages the intact summary counts that the walk never met
     truncated_at: int | None = None  # the file ends inside the record that starts here
     complete: bool = False  # data-end record, footer and closing magic present
     bad_summary: bool = False  # the summary section fails its CRC (the index other tools use is broken)
@@ -58,7 +61,8 @@ class ScanReport:
 
     @property
     def damaged(self) -> bool:
-        return bool(self.bad_chunks or self.skipped_bytes or self.orphans or self.bad_summary or not self.complete)
+        return bool(self.bad_chunks or self.skipped_bytes or self.orphans or self.missing_chunks
+                    or self.missing_messages or self.bad_summary or not self.complete)
 
     def summary(self) -> str:
         parts = []
@@ -68,6 +72,10 @@ class ScanReport:
             parts.append(f"{self.skipped_bytes} bytes of garbage skipped")
         if self.orphans:
             parts.append(f"{self.orphans} messages without a channel record")
+        if self.missing_chunks:
+            parts.append(f"{self.missing_chunks} chunk(s) the summary indexes not found")
+        if self.missing_messages:
+            parts.append(f"{self.missing_messages} messages the summary counts not found")
         if self.bad_summary:
             parts.append("summary section corrupted")
         if self.truncated_at is not None:
@@ -148,6 +156,12 @@ class RecordingScan:
         self.schemas: dict[int, Schema] = {}
         self.channels: dict[int, Channel] = {}
         self._chunked = False  # a chunk was seen: messages outside chunks are then not trusted
+        # what an intact summary says the data section holds: a record whose opcode byte flipped to another known
+        # record's (a chunk read as a message index, a data-end) keeps its length, so only this shows it is gone
+        self._indexed_chunks: set[int] = set()  # chunk_start_offset of every chunk index
+        self._counted_messages: int | None = None  # the statistics record's message_count
+        self._seen_chunks: set[int] = set()
+        self._summary_start: int | None = None  # where an intact footer says the summary starts (after data end)
 
     def _fail(self, why: str) -> RecordingError:
         return RecordingError(f"{self.path}: {why}")
@@ -167,6 +181,7 @@ class RecordingScan:
             with mmap.mmap(stream.fileno(), 0, access=mmap.ACCESS_READ) as mm:
                 self._read_summary(mm, size)
                 yield from self._walk(mm, size)
+                self._account()
 
     def _read_summary(self, mm: Any, size: int) -> None:
         """Schemas and channels of the summary section, when the footer and the summary's CRC are valid."""
@@ -184,8 +199,27 @@ class RecordingScan:
         if crc and zlib.crc32(mm[start:foot + 25]) != crc:
             self.report.bad_summary = True  # not trusted: the chunks are read all the same
             return
+        self._summary_start = start
         for op, body, end in _split_records(mm, start, foot) or []:
-            self._define(op, mm[body:end])
+            if op == OP_CHUNK_INDEX and end - body >= 24:
+                self._indexed_chunks.add(_u64(mm, body + 16))  # after message start and end time
+            elif op == OP_STATISTICS and end - body >= 8:
+                self._counted_messages = _u64(mm, body)
+            else:
+                self._define(op, mm[body:end])
+
+    def _account(self) -> None:
+        """After the walk: chunks (unchunked: messages) the summary lists that the walk did not meet."""
+        rep = self.report
+        missing = sorted(self._indexed_chunks - self._seen_chunks)
+        if missing:
+            rep.missing_chunks = len(missing)
+            rep._problem(f"byte {missing[0]}: chunk listed in the summary not found ({len(missing)} in all)")
+        elif not self._chunked and self._counted_messages is not None:
+            lost = self._counted_messages - rep.messages - rep.orphans
+            if lost > 0:
+                rep.missing_messages = lost
+                rep._problem(f"{lost} of the {self._counted_messages} messages the summary counts not found")
 
     def _define(self, op: int, body: bytes) -> bool:
         """Take a schema or channel record; False when it does not parse."""
@@ -230,6 +264,8 @@ class RecordingScan:
         pos = len(MAGIC)
         while pos < size:
             op = mm[pos]
+            if op == OP_CHUNK:
+                self._seen_chunks.add(pos)
             length = _u64(mm, pos + 1) if pos + 9 <= size else None
             end = pos + 9 + length if length is not None else size + 1
             if op not in KNOWN_OPCODES or end > size:
@@ -276,6 +312,8 @@ class RecordingScan:
                 row = self._message(bytes(mm[body:end]))
                 if row is not None:
                     yield row
+            elif op == OP_DATA_END and self._summary_start is not None and end < self._summary_start:
+                rep._problem(f"byte {pos}: a data-end record before the summary's start; read on")  # a flipped opcode
             elif op == OP_DATA_END:
                 tail = size - FOOTER_LEN
                 rep.complete = tail >= end and mm[tail] == OP_FOOTER and mm[size - len(MAGIC):size] == MAGIC

@@ -13,6 +13,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from mcap.reader import make_reader
+from mcap.writer import Writer
 
 from rssiloc.schemas import keys
 from rssiloc.schemas.messages import RssiSample
@@ -52,6 +53,16 @@ def chunk_spans(path: Path) -> list[tuple[int, int]]:
         summary = make_reader(f).get_summary()
     assert summary is not None
     return sorted((c.chunk_start_offset, c.chunk_length) for c in summary.chunk_indexes)
+
+
+def record_offsets(data: bytes) -> dict[int, list[int]]:
+    """opcode -> offsets of the top-level records of an intact MCAP file, in order."""
+    out: dict[int, list[int]] = {}
+    pos = 8
+    while pos + 9 <= len(data):
+        out.setdefault(data[pos], []).append(pos)
+        pos += 9 + int.from_bytes(data[pos + 1:pos + 9], "little")
+    return out
 
 
 def digest(path: Path) -> str:
@@ -216,6 +227,42 @@ def test_corrupted_summary_is_reported_and_every_message_still_read(recording: t
     assert error is not None and "summary section corrupted" in error
     out = tmp_path / "fixed.mcap"
     assert recover(path, out).messages == len(got) and times_in(out) == got
+
+@pytest.mark.parametrize("opcode", [0x07, 0x0F, 0x03, 0x0C])  # message index, data end, schema, metadata
+def test_a_chunk_whose_opcode_names_another_record_is_reported_not_silently_lost(
+        recording: tuple[Path, list[list[int]]], tmp_path: Path, opcode: int) -> None:
+    # the chunk keeps its length, so the file still parses record by record: only the summary's chunk index shows
+    # that the third chunk is gone (the case hypothesis found: one bit flipped 0x06 -> 0x07)
+    path, groups = recording
+    start, _length = chunk_spans(path)[2]
+    data = bytearray(path.read_bytes())
+    data[start] = opcode
+    path.write_bytes(bytes(data))
+    got, error = read_until_error(path)
+    assert set(got) < {t for g in groups for t in g} and set(groups[2]).isdisjoint(got)
+    assert error is not None and "1 chunk(s) the summary indexes not found" in error, error
+    out = tmp_path / "fixed.mcap"
+    result = recover(path, out)
+    assert not result.complete and times_in(out) == got
+
+
+def test_an_unchunked_file_missing_a_message_is_reported(tmp_path: Path) -> None:
+    path = tmp_path / "plain.mcap"
+    with open(path, "wb") as f:
+        w = Writer(f, use_chunking=False)
+        w.start()
+        channel = w.register_channel(keys.rssi("v1", 0), "json", w.register_schema("RssiSample", "jsonschema", b"{}"))
+        for i in range(3):
+            w.add_message(channel, t_of(i), encode(RssiSample(t_of(i), "v1", 0, 40.8, 29.36, 150.0, 100.0, -70.0)),
+                          t_of(i))
+        w.finish()
+    assert read_until_error(path) == ([t_of(i) for i in range(3)], None)
+    data = bytearray(path.read_bytes())
+    data[record_offsets(bytes(data))[0x05][0]] = 0x0C  # the first message now reads as metadata of the same length
+    path.write_bytes(bytes(data))
+    got, error = read_until_error(path)
+    assert got == [t_of(1), t_of(2)]
+    assert error is not None and "1 messages the summary counts not found" in error, error
 
 
 _PRISTINE: dict[str, tuple[bytes, list[list[int]], list[tuple[int, int]]]] = {}
