@@ -390,7 +390,10 @@ def test_a_flood_of_commands_costs_no_received_rssi_frame(bus: LocalBus, peer_ud
     proc = start_ingest(bus, peer_udp, "--accept-commands")
     fly_until_guided(peer_udp, watch, proc, seconds=1)
     wait_until(watch.ingest_listens, 20, "ingest never subscribed the command key", watch=[proc])
-    base = len(watch.samples.items)
+    # the flight's one scan, counted before the flood: its sample may reach us after the GUIDED state did (two keys,
+    # no order between them), and a base read too early counted it in the flood (3001 of 3000, once under load)
+    base = 1
+    assert watch.samples.wait(lambda: len(watch.samples.items) == base, 20), proc.log()
     for i in range(n_scans):  # 1000 scans per source second: however far the peer runs ahead of ingest (a window of
         # 400 scans), a command waiting for the previous one's answer stays within 5 s of the newest data
         t_ns = peer_udp.scan(10 + i, step_us=1_000)
