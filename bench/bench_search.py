@@ -67,8 +67,12 @@ SCENARIO_SETUP = {  # airframe, altitude above home m, the pilot's switch to GUI
 # GUIDED on, it shows what ml makes of readings taken where they are most informative (not in the default set)
 # survey: services/planner/coverage.py (the survey's coverage coarse to fine, then new ground about the estimate),
 # with --after-found refine; explore-first: survey while a region is several places, then info (explore_first.py),
-# with --after-found refine
-STRATEGIES = ("info", "info-refine", "lawnmower", "hill-climb", "oracle-circle", "survey", "explore-first")
+# with --after-found refine; lawnmower-cross is no strategy but a reference: the same survey (lines, spacing,
+# extent) flown at right angles, so its paired ratio over the lawnmower is how far two equally good surveys of one
+# world differ seed by seed (the spread any other path's ratio carries before it is better or worse)
+STRATEGIES = ("info", "info-refine", "lawnmower", "hill-climb", "oracle-circle", "survey", "explore-first",
+              "lawnmower-cross")
+SURVEYS = ("lawnmower", "lawnmower-cross")  # flown as a mission, never GUIDED, the same at any estimate lag
 DEFAULT_STRATEGIES = ("info", "info-refine", "lawnmower", "hill-climb")
 ORACLE_RADIUS_M = 50.0
 
@@ -142,6 +146,22 @@ class _Tracks:
         return SampleTrack(np.array([x[0] for x in r], dtype=np.int64), a[:, 1], a[:, 2], a[:, 3], a[:, 4], a[:, 5])
 
 
+def crossed(sc: Any) -> Any:
+    """Scenario `sc` with its lawnmower survey flown at right angles: passes along x (east) instead of y, the
+    survey's extent and line spacing kept. ValueError for a survey that is not one plain lawnmower."""
+    from rssiloc.services.simulator import plan as P
+
+    legs = sc.plan.survey
+    if not legs or not all(isinstance(leg, P.Waypoint) for leg in legs):
+        raise ValueError(f"{sc.name}: its survey is not a plain lawnmower")
+    xs, ys = np.array([leg.x for leg in legs]), np.array([leg.y for leg in legs])
+    lines = np.unique(np.round(xs, 3))
+    spacing = float(np.min(np.diff(lines))) if lines.size > 1 else float(np.ptp(ys))
+    survey = P.lawnmower(float(xs.mean()), float(ys.mean()), float(np.ptp(ys)), float(np.ptp(xs)), spacing,
+                         legs[0].alt_m, heading_deg=90.0, speed_mps=legs[0].speed_mps)
+    return dataclasses.replace(sc, plan=dataclasses.replace(sc.plan, survey=tuple(survey)))
+
+
 def fly(scenario: str, seed: int, strat: str, every: int = 10, world: str = "none", lag_s: float = 0.0,
         posterior_region: bool = True) -> Flight:
     """Fly one seed with one strategy (module docstring) in `world` (a world family, "none": the scenario's own
@@ -152,8 +172,9 @@ def fly(scenario: str, seed: int, strat: str, every: int = 10, world: str = "non
     t_wall = time.perf_counter()
     af_name, alt, guided_after = SCENARIO_SETUP[scenario]
     airframe = AIRFRAMES[af_name]
-    fl = LiveFlight(build(scenario, seed, None if world == "none" else world), seed, airframe=af_name,
-                    guided_after_s=None if strat == "lawnmower" else guided_after,
+    sc = build(scenario, seed, None if world == "none" else world)
+    fl = LiveFlight(crossed(sc) if strat == "lawnmower-cross" else sc, seed, airframe=af_name,
+                    guided_after_s=None if strat in SURVEYS else guided_after,
                     duration_s=BUDGET_S + 1.0)
     t0 = fl.t_ns
     targets = {t.channel: t for t in fl.truth.transmitters if t.role == "target"}
@@ -217,7 +238,7 @@ def fly(scenario: str, seed: int, strat: str, every: int = 10, world: str = "non
         while pending and now - pending[0].t_ns >= lag_s * NS:  # the estimate reaches the planner lag_s later
             e = pending.pop(0)
             latest[e.channel] = e
-        if strat == "lawnmower" or now < next_plan:
+        if strat in SURVEYS or now < next_plan:
             continue
         next_plan = now + int(PLAN_EVERY_S * NS)
         views = {c: ChannelView(c, latest.get(c), None, tracks.track(c)) for c in targets if c in tracks.rows}
@@ -374,7 +395,7 @@ def main(argv: list[str] | None = None) -> int:
         p.error(f"unknown scenario, strategy or world: {', '.join(bad)}")
     jobs = [(sc, seed, st, args.every, w, lag, args.posterior_region) for sc in scen for w in worlds for lag in lags
             for seed in range(args.first_seed, args.first_seed + args.seeds) for st in strats
-            if not (st == "lawnmower" and lag != lags[0])]  # the lawnmower never reads an estimate: fly it once
+            if not (st in SURVEYS and lag != lags[0])]  # a survey never reads an estimate: fly it once
     t0 = time.perf_counter()
     if args.jobs > 1:
         with Pool(args.jobs) as pool:

@@ -259,6 +259,16 @@ class RecordingScan:
         self.report._problem(f"byte {bad}: {why}; resumed at byte {nxt}")
         return nxt
 
+    def _after_bad_chunk(self, mm: Any, pos: int, end: int, size: int, why: str) -> int | None:
+        """Where reading resumes after the corrupted chunk at pos (its record ends at `end` if its length is
+        intact), counting it; None when nothing readable follows."""
+        self.report.bad_chunks += 1
+        log.debug("%s: corrupted chunk at byte %d (%s): skipped", self.path, pos, why)
+        if self._valid_chunk_at(mm, end, size) or (end < size and mm[end] in (0x07, OP_DATA_END)):
+            self.report._problem(f"byte {pos}: corrupted chunk ({why}) skipped")
+            return end  # its length was intact: go on right after it
+        return self._skip_to(mm, pos, size, f"corrupted chunk ({why})")
+
     def _walk(self, mm: Any, size: int) -> Iterator[tuple[Schema | None, Channel, int, int, int, bytes]]:
         rep = self.report
         pos = len(MAGIC)
@@ -287,16 +297,10 @@ class RecordingScan:
                 parsed = _parse_chunk(mm, body, end)
                 rows = self._chunk_messages(parsed[0]) if not isinstance(parsed, str) else parsed
                 if isinstance(rows, str):
-                    rep.bad_chunks += 1
-                    log.debug("%s: corrupted chunk at byte %d (%s): skipped", self.path, pos, rows)
-                    if self._valid_chunk_at(mm, end, size) or (end < size and mm[end] in (0x07, OP_DATA_END)):
-                        rep._problem(f"byte {pos}: corrupted chunk ({rows}) skipped")
-                        pos = end  # its length was intact: go on right after it
-                    else:
-                        nxt = self._skip_to(mm, pos, size, f"corrupted chunk ({rows})")
-                        if nxt is None:
-                            return
-                        pos = nxt
+                    nxt = self._after_bad_chunk(mm, pos, end, size, rows)
+                    if nxt is None:
+                        return
+                    pos = nxt
                     continue
                 yield from rows
             elif op in (OP_SCHEMA, OP_CHANNEL):
