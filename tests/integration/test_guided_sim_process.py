@@ -237,7 +237,8 @@ def test_over_tcp_the_simulator_reads_the_stream_it_sends_on(bus: LocalBus, stoc
         wait_for(lambda m: m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1, 30)
         frame = mod.MAVLink_set_mode_message(1, mod.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, GUIDED_COPTER).pack(enc)
         conn.sendall(b"\x00junk" + frame[:7])  # junk, then a frame split over two writes
-        time.sleep(0.05)
+        # the simulator's next heartbeat between them: its loop ran and read the first part on its own
+        wait_for(lambda m: m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1, 10)
         conn.sendall(frame[7:])
         ack = wait_for(lambda m: m.get_type() == "COMMAND_ACK", 10)
         assert (ack.command, ack.result) == (11, mod.MAV_RESULT_ACCEPTED)

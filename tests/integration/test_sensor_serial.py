@@ -136,9 +136,14 @@ def test_serial_lines_to_rssi_scan_and_samples(tmp_path: Path, autopilot: Autopi
 
         wait_until(lambda: counter("fixes") > 0 and counter("system_times") > 0, 20, "no autopilot", [sensor])
         written = pty.write(b"hello from the bootloader\r\n\xff\xfe\x00junk\r\n" + b"9" * 600 + b"\r\n")
+        def window_closed(k: int) -> None:  # one burst per window: the next waits for this one's readings
+            got = samples.wait(lambda: {(0, -(60.0 + k)), (1, -(40.0 + k))} <=
+                               {(s.channel, s.rssi_dbm) for _k, s in samples.items}, 10)
+            assert got, f"burst {k} was never published"
+
         for k in range(3):
             written += burst(pty, k)
-            time.sleep(GROUP_S)  # the data's own pace: one burst per window
+            window_closed(k)
         written += pty.write(b"1,-8")  # the start of a line, then the cable is pulled
         wait_until(lambda: counter("bytes") == written, 10, "the partial line was not read", [sensor])
         pty.close()
@@ -147,7 +152,7 @@ def test_serial_lines_to_rssi_scan_and_samples(tmp_path: Path, autopilot: Autopi
         wait_until(lambda: counter("reopens") == 1, 10, "not reopened", [sensor])
         for k in range(3, 6):
             burst(pty, k)
-            time.sleep(GROUP_S)
+            window_closed(k)
         want = {(0, -(60.0 + k)) for k in range(6)} | {(1, -(40.0 + k)) for k in range(6)}
         assert samples.wait(lambda: {(s.channel, s.rssi_dbm) for _k, s in samples.items} >= want, 10), \
             sorted((s.channel, s.rssi_dbm) for _k, s in samples.items)
