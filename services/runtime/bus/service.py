@@ -152,6 +152,7 @@ def service_main(name: str, parser: argparse.ArgumentParser, run: RunFn, argv: S
     except (ValueError, argparse.ArgumentTypeError) as exc:
         return arg_error(parser.prog, str(exc))
     setup_logging(args.log_level)
+    zenoh.try_init_log_from_env()  # RUST_LOG=zenoh=debug (or zenoh_ext=trace): zenoh's own log on stderr
     log = logging.getLogger(f"rssiloc.{name}")
     stop = threading.Event()
     install_stop_handlers(stop)
