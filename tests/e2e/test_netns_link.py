@@ -3,21 +3,25 @@
 One flight of the `demo` scenario (seed 2, real time) per router implementation (`rssiloc router`, and zenohd
 with the same configs when it is on PATH) through the deployment of deploy/README.md in two network
 namespaces (tests/e2e/netns.py). During the flight, in this order:
-1. restart: the GCS estimator is SIGKILLed and started again; it recovers the history from ingest's AdvancedPublisher
-   cache over the radio, and each estimate it then publishes equals the onboard (uninterrupted) estimator's estimate
-   of the same iteration within 1 m;
-2. outage: the radio link is down for 30 s, then up; the routers redial, the
-   AdvancedSubscribers at the GCS recover the missed samples from the caches.
+1. restart: once the GCS estimator has published (its first estimate comes with the calibration, at the 200-sample
+   iteration: ~200 s of flight), it is SIGKILLed and started again; it recovers the history from ingest's
+   AdvancedPublisher cache over the radio, and each estimate it then publishes equals the onboard (uninterrupted)
+   estimator's estimate of the same iteration within 1 m;
+2. outage: as soon as the restarted estimator is up, while that history is crossing the radio, the link is down
+   for 30 s, then up; the routers redial, and the GCS subscribers fetch again what the cut queries did not bring
+   (services/runtime/bus/history_subscriber.py: a publisher back before anything of it arrived gets its history
+   afresh) and recover the missed samples from the caches. Before that, this cut lost the history: the restarted
+   estimator kept 28 of 500 samples in 1 fresh-clone run of 5.
 After the flight, the GCS has 100% of the samples the simulated sensor produced, the recording has no gap, and the
 GCS's final estimate equals the onboard one within 1 m.
 
 Sizing: the flight produces 2 samples/s on 2 channel keys plus 1 position/s; ingest's cache (3600 per key) holds
-the whole flight, so it covers both the 30 s outage (30 samples per key) and the restart's full history (~165 per
-key). The binding limit is zenoh-ext's fixed 10 s timeout on an AdvancedSubscriber's history query: the restart's
-history (~60 kB of JSON, compressed on the link) must cross the 57600 bit/s radio within it while the live stream
-goes on. It flew at 2x until every sample carried the attitude (+30% bytes): at 2x the live stream then left too
-little of the radio, one key's history query timed out, and that key's samples never reached the restarted
-estimator. Real time is what an aircraft flies.
+the whole flight, so it covers both the 30 s outage (30 samples per key) and the restart's full history (~200 per
+key). The binding limit is zenoh-ext's fixed 10 s timeout on a history query: the restart's history (~70 kB of
+JSON, compressed on the link) must cross the 57600 bit/s radio within it while the live stream goes on. It flew at
+2x until every sample carried the attitude (+30% bytes): at 2x the live stream then left too little of the radio,
+one key's history query timed out, and that key's samples never reached the restarted estimator. Real time is what
+an aircraft flies.
 """
 
 from __future__ import annotations
@@ -33,6 +37,7 @@ from pathlib import Path
 import pytest
 from mcap.reader import make_reader
 
+from rssiloc.schemas import keys
 from rssiloc.schemas.messages import Estimate, RssiSample
 from rssiloc.schemas.validation import decode
 from rssiloc.services.runtime.geo.frame import geodesic_distance_m
@@ -43,12 +48,12 @@ from tests.harness import spawn
 pytestmark = [pytest.mark.integration]
 
 SPEED = 1.0
-DURATION_S = 250.0  # flight seconds: the first loiter (calibration), then the survey with the restart and outage
-# (link back at 220 s: the recovery of what the outage missed goes on after the flight, as on a real landing)
+DURATION_S = 270.0  # flight seconds: the first loiter (calibration), then the survey with the restart and outage
+# (link back at ~235 s, with room for a slow restart: the recovery of what the outage missed may go on after the
+# flight, as on a real landing)
 SCENARIO = ("--scenario", "demo", "--seed", "2", "--duration", str(DURATION_S))
 OUTAGE_S = 30.0
-RESTART_AT_S = 165.0  # flight seconds: after the first loiter's calibration (ends at 153 s), the first estimates
-OUTAGE_AT_S = 190.0  # flight seconds: mid-survey, after the restarted estimator has caught up
+RESTART_AT_S = 165.0  # flight seconds, at least: after the first loiter (ends at 153 s), once the GCS has estimated
 METHODS = "svd,paper"
 MATCH_M = 1.0
 
@@ -127,9 +132,11 @@ def fly(hosts: TwoHosts, work: Path, router: str = "rssiloc") -> Flight:
         res.restart_at = time.monotonic()
         est_gcs2 = stack.start(gcs, "estimator-gcs-2", "rssiloc.services.estimator", *estimator_args("gcs", beacon))
 
-        # 2. outage: the radio link down for OUTAGE_S, then up
-        wait_for(lambda: flight_s() >= OUTAGE_AT_S, (OUTAGE_AT_S - RESTART_AT_S) / SPEED + 60,
-                 "flight did not reach the outage", [sim, est_gcs2])
+        # 2. outage: the radio link down for OUTAGE_S as soon as the restarted estimator is up, then up
+        restarted = keys.alive("estimator", "estimator-gcs-2")
+        wait_for(lambda: restarted in stack.gcs_obs.watch.alive, 60, "the restarted GCS estimator is not up",
+                 [sim, est_gcs2])
+        assert flight_s() + OUTAGE_S < DURATION_S - 10, flight_s()  # the link comes back before the flight ends
         hosts.link_down()
         t_down = time.monotonic()
         time.sleep(OUTAGE_S)  # the outage itself: wall time during which the radio carries nothing
