@@ -5,10 +5,10 @@ first query reaches. So each AdvancedPublisher on the expression is given an Adv
 key, declared once the publisher is known: by its liveliness token (zenoh-ext's publisher detection; those present
 at the start too), or by a first sample that came ahead of the token. The token can also arrive before the route to
 the publisher's cache, and a history query sent then finds nothing: the publisher's subscriber is declared once the
-cache answers a probe. A plain subscriber on the expression passes the samples of plain publishers, notices unknown
-ones, and holds what it sees of a publisher until the publisher's subscriber hands on its first sample (a cache
-shallower than what was published meanwhile loses nothing then). Each AdvancedPublisher's samples reach `callback`
-from its own subscriber only, once and in sequence order, its gaps recovered there (heartbeats) when `recover`.
+cache answers a probe. A plain subscriber on the expression passes the samples of plain publishers and notices
+unknown ones; the ledger hands on each AdvancedPublisher's samples once, in sequence order: from whichever
+subscriber brings the next in sequence (a new publisher's first samples at once, even if it is gone before its own
+subscriber is up), and with its gaps as its own subscriber recovers or reports them (heartbeats, when `recover`).
 """
 
 from __future__ import annotations
@@ -21,6 +21,7 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
+from types import SimpleNamespace
 from typing import Any
 
 import zenoh
@@ -34,6 +35,7 @@ log = logging.getLogger(__name__)
 CACHE_WAIT_S = 10.0  # how long a new publisher's cache may take to become reachable (zenoh-ext's query timeout)
 CACHE_PROBE_S = 1.0  # one probe's timeout (s)
 CACHE_POLL_S = 0.05  # between probes that found nothing
+WHOLE = "*"  # the expression's plain subscriber, in the ledger (a publisher's own subscriber is named key#n)
 ATTEMPTS = 3  # subscribers declared for one publisher's history before its first sample is taken as it comes
 
 
@@ -86,7 +88,8 @@ class HistorySubscriber:
         key = str(sample.key_expr)
         if self._ledger.owner(source) is None:  # a sample ahead of its publisher's token
             self._want(key, source, f"{key}{ADV_PUB}{source[0]}/{source[1]}/**")
-        self._ledger.hold(source, int(info.source_sn), sample)  # until its own subscriber hands on its first
+        for item in self._ledger.admit(WHOLE, source, int(info.source_sn), sample) or []:  # at its turn, or held
+            self._callback(item)
 
     def _on_token(self, sample: zenoh.Sample) -> None:
         named = source_of_token(str(sample.key_expr))
@@ -100,8 +103,8 @@ class HistorySubscriber:
         another publisher's history.)"""
         self._claim(Wanted(f"{key}#{next(self._serial)}", key, cache_key, source))
 
-    def _claim(self, wanted: Wanted) -> None:
-        if self._ledger.claim_if_empty(wanted.source, wanted.owner):
+    def _claim(self, wanted: Wanted, only_if_empty: bool = True) -> None:
+        if self._ledger.claim(wanted.source, wanted.owner, only_if_empty):
             with self._pending_lock:
                 self._pending[wanted.owner] = wanted
             self._wanted.put(wanted)
@@ -110,15 +113,20 @@ class HistorySubscriber:
         info = sample.source_info
         if info is None:
             return
-        items = self._ledger.admit(owner, source_id(info.source_id), int(info.source_sn), sample)
+        source = source_id(info.source_id)
+        items = self._ledger.admit(owner, source, int(info.source_sn), sample)
         if items is None:  # this subscriber lost the history: another one
             with self._pending_lock:
                 lost = self._pending.get(owner)
             if lost is not None:
                 log.info("subscriber of %s started after its history (attempt %d): another one", lost.key,
                          lost.attempt)
-                self._claim(replace(lost, owner=f"{lost.key}#{next(self._serial)}", attempt=lost.attempt + 1))
+                self._claim(replace(lost, owner=f"{lost.key}#{next(self._serial)}", attempt=lost.attempt + 1),
+                            only_if_empty=False)
             return
+        missed = self._ledger.take_unreported(source)
+        if missed:
+            self._on_miss(SimpleNamespace(source=info.source_id, nb=missed))  # zenoh-ext's Miss, as ours
         for item in items:
             self._callback(item)
 
