@@ -23,14 +23,6 @@ def samples() -> list[RssiSample]:
             for i in range(N)]
 
 
-def by_key(items: list[tuple[str, RssiSample]]) -> dict[str, list[RssiSample]]:
-    """Each key's messages, in their order."""
-    out: dict[str, list[RssiSample]] = {}
-    for key, msg in items:
-        out.setdefault(key, []).append(msg)
-    return out
-
-
 def test_record_then_replay_reproduces_the_stream(bus: LocalBus, tmp_path: Path) -> None:
     out = tmp_path / "rec.mcap"
     recorder, me, status = start_recorder(bus, out)
@@ -44,11 +36,9 @@ def test_record_then_replay_reproduces_the_stream(bus: LocalBus, tmp_path: Path)
     with open(out, "rb") as f:
         rows = list(make_reader(f).iter_messages(log_time_order=True))
     rssi_rows = [(c.topic, m) for s, c, m in rows if "/rssi/" in c.topic]
-    # each key's stream in order, on its own topic (the order across keys is their arrival's: each publisher's
-    # first samples wait for its history, services/runtime/bus/history_subscriber.py)
-    assert by_key([(t, decode(RssiSample, m.data)) for t, m in rssi_rows]) == by_key(
-        [(keys.rssi(s.vehicle, s.channel), s) for s in sent])
+    assert [decode(RssiSample, m.data) for _t, m in rssi_rows] == sent
     assert all(m.publish_time == decode(RssiSample, m.data).t_ns for _t, m in rssi_rows)
+    assert [t for t, _m in rssi_rows] == [keys.rssi("v1", s.channel) for s in sent]
     junk = [m.data for s, c, m in rows if c.topic == "rssiloc/v1/junk"]
     assert junk == [b"\x00not json"]
 
@@ -58,8 +48,8 @@ def test_record_then_replay_reproduces_the_stream(bus: LocalBus, tmp_path: Path)
                               *bus.client_flags()], tmp_path)
     assert replay.wait(60) == 0, replay.log()
     assert got.wait(lambda: len(got.items) >= N, 30), len(got.items)
-    assert [m for _k, m in got.items] == [decode(RssiSample, m.data) for _t, m in rssi_rows]  # the recording's order
-    assert [encode(m) for _k, m in got.items] == [m.data for _t, m in rssi_rows]
+    assert [m for _k, m in got.items] == sent
+    assert [encode(m) for _k, m in got.items] == [encode(s) for s in sent]
 
     # a key nobody subscribes to costs the wait budget once, then goes out regardless, and replay ends
     lonely = spawn("replay-lonely", ["rssiloc.services.recorder.replay", str(out), "--max", "--wait-s", "0.5",

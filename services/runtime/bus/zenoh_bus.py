@@ -18,7 +18,6 @@ import zenoh.ext as zext
 from rssiloc.schemas import keys
 from rssiloc.schemas.validation import MessageError, decode, encode
 from rssiloc.services.runtime.bus.counters import Counters
-from rssiloc.services.runtime.bus.history_subscriber import HistorySubscriber
 
 T = TypeVar("T")
 log = logging.getLogger(__name__)
@@ -212,18 +211,16 @@ class Bus:
         else:
             late = recover = history
         sub: Any
-        row = spec.name if spec else "other"
-        if late:  # history of late publishers too, each in order (history_subscriber.py)
-            sub = HistorySubscriber(self.session, key_expr, callback, self._miss_counter(row), recover)
-            self._declared.append(sub)
-        elif recover:
+        if late or recover:
             sub = zext.declare_advanced_subscriber(
                 self.session, key_expr, callback,
-                recovery=zext.RecoveryConfig(periodic_queries=None, heartbeat=True), subscriber_detection=True,
+                history=zext.HistoryConfig(detect_late_publishers=True) if late else None,
+                recovery=zext.RecoveryConfig(periodic_queries=None, heartbeat=True) if recover else None,
+                subscriber_detection=True,
             )
             self._declared.append(sub)
+            row = spec.name if spec else "other"
             self._declared.append(sub.sample_miss_listener(self._miss_counter(row)))
-        if late or recover:
             for name in ("missed_samples", f"missed_samples_{row}"):
                 self.counters.add(name, 0)  # in the status from the start: 0 is news too
         else:
