@@ -5,7 +5,8 @@
 # starved history query over that link once timed out): 5 nice steps, each e2e process three times the rest's weight.
 # As root (CI) the e2e tests are raised (nice -5) and the rest keeps the priority it was given; otherwise the rest
 # is lowered (nice 5). Lowered, the rest also yields to every other job on the machine: with one core kept busy
-# by another job it took 14.5 minutes that way, 9 with the e2e tests raised instead (CONTRIBUTING.md). Usage: scripts/run_suite.sh VENV WORKERS
+# by another job it took 14.5 minutes that way, 9 with the e2e tests raised instead (CONTRIBUTING.md).
+# Usage: scripts/run_suite.sh VENV WORKERS
 set -uo pipefail
 venv=$1
 workers=$2

@@ -13,7 +13,7 @@ namespaces (tests/e2e/netns.py). During the flight, in this order:
 After the flight, the GCS has 100% of the samples the simulated sensor produced, the recording has no gap, and the
 GCS's final estimate equals the onboard one within 1 m.
 
-The order matters, and is waited for by data. Until this session the outage began at a fixed 190 s of flight, which
+The order matters, and is waited for by data. Until 2026-12-24 the outage began at a fixed 190 s of flight, which
 came before the restart (~200 s): the link went down a few seconds after the new estimator started, while its
 history crossed the radio, and in 1 fresh-clone run of 5 the restarted estimator kept 28 of 500 samples. That is a
 limit of zenoh-ext's AdvancedSubscriber, not of this deployment: a publisher it meets late (here: back after the
@@ -58,7 +58,7 @@ DURATION_S = 270.0  # flight seconds: the first loiter (calibration), then the s
 SCENARIO = ("--scenario", "demo", "--seed", "2", "--duration", str(DURATION_S))
 OUTAGE_S = 30.0
 RESTART_AT_S = 165.0  # flight seconds, at least: after the first loiter (ends at 153 s), once the GCS has estimated
-CATCH_UP_S = 90.0  # wall seconds the restarted estimator may take to receive the flight so far over the radio
+CATCH_UP_S = 90.0  # wall seconds the restarted estimator may take to receive, over the radio, what was flown before it
 METHODS = "svd,paper"
 MATCH_M = 1.0
 
