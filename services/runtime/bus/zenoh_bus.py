@@ -56,6 +56,7 @@ class Bus:
         self.session = session
         self.counters = counters if counters is not None else Counters(log)
         self._publishers: dict[str, Any] = {}
+        self._put_locks: dict[str, threading.Lock] = {}  # key -> held around each put of its publisher
         self._lock = threading.Lock()
         self._declared: list[Any] = []
         self._cache: dict[str, int] = {}  # row name -> cache depth, where this bus overrides the registry
@@ -106,6 +107,7 @@ class Bus:
                         key, encoding=encoding_for(cls), congestion_control=zenoh.CongestionControl.BLOCK
                     )
                 self._publishers[key] = pub
+                self._put_locks[key] = threading.Lock()
                 self._declare_queryable(key)
             return pub
 
@@ -140,7 +142,10 @@ class Bus:
 
     def _put(self, key: str, cls: type | str, payload: bytes, cache: int | None) -> None:
         pub = self.declare_publisher(key, cls, cache)
-        pub.put(payload)
+        # one put at a time per publisher: zenoh-ext numbers a sample when its put is built and caches and sends it
+        # after, so two threads' puts could send N+1 before N is cached and a subscriber would count N as missed
+        with self._put_locks[key]:
+            pub.put(payload)
         if key in self._keys_answered:
             with self._latest_lock:
                 self._latest[key] = (payload, pub.encoding, self.session.new_timestamp())
