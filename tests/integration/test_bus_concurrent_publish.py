@@ -49,7 +49,10 @@ def test_two_threads_publishing_one_key_lose_nothing(bus: LocalBus) -> None:
         for t in threads:
             t.join()
         total = 2 * PER_THREAD + 1
-        missed = lambda: sub.counters.snapshot()["missed_samples_rssi"]  # noqa: E731
+
+        def missed() -> int:
+            return int(sub.counters.snapshot()["missed_samples_rssi"])
+
         assert got.wait(lambda: len(got.items) + missed() >= total, 60), f"{len(got.items)} of {total} arrived"
         assert missed() == 0, f"{missed()} missed"
         assert sorted(m.t_ns for _k, m in got.items) == list(range(1, total + 1))
