@@ -55,12 +55,14 @@ def multirotor_paths(here: tuple[float, float], targets: Array, speed_mps: float
 @dataclass(frozen=True)
 class FixedWing:
     """How a fixed-wing flies to a guided point: at speed_mps (m/s), turning no tighter than min_turn_radius_m (m),
-    then loitering about the point at loiter_radius_m (m), clockwise seen from above unless `clockwise` is False."""
+    then loitering about the point at loiter_radius_m (m), clockwise seen from above unless `clockwise` is False, in
+    a wind wind_en (east, north) m/s that carries it (planner/wind.py estimates it)."""
 
     speed_mps: float
     min_turn_radius_m: float
     loiter_radius_m: float
     clockwise: bool = True
+    wind_en: tuple[float, float] = (0.0, 0.0)
 
 
 def fixed_wing_paths(here: tuple[float, float], heading_rad: float, targets: Array, wing: FixedWing, k: int,
@@ -68,8 +70,10 @@ def fixed_wing_paths(here: tuple[float, float], heading_rad: float, targets: Arr
     """The positions (C, k, 2) m at the next k readings of a fixed-wing flying as `wing` says from `here` on
     heading_rad (from north, clockwise) commanded to each target (C, 2): it turns toward the target at a heading rate
     no more than speed / min_turn_radius_m, and within twice the loiter radius steers onto the loiter circle about it
-    (the tangent plus a correction toward the circle), as a guided waypoint is flown."""
+    (the tangent plus a correction toward the circle), as a guided waypoint is flown. heading_rad is the nose's: in
+    wing.wind_en the ground track (air velocity plus wind) is what is steered, and the turn widens downwind."""
     speed_mps = wing.speed_mps
+    we, wn = wing.wind_en
     c = targets.shape[0]
     dt = interval_s / SUB_STEPS
     rate = speed_mps / max(wing.min_turn_radius_m, 1e-6) * dt  # rad per sub-step
@@ -89,10 +93,11 @@ def fixed_wing_paths(here: tuple[float, float], heading_rad: float, targets: Arr
         wx = np.where(far, -ux, tx - corr * ux)
         wy = np.where(far, -uy, ty - corr * uy)
         want = np.arctan2(wx, wy)  # heading from north, clockwise
-        err = (want - psi + math.pi) % (2.0 * math.pi) - math.pi
+        course = np.arctan2(speed_mps * np.sin(psi) + we, speed_mps * np.cos(psi) + wn)  # psi itself in still air
+        err = (want - course + math.pi) % (2.0 * math.pi) - math.pi
         psi = psi + np.clip(err, -rate, rate)
-        px = px + speed_mps * dt * np.sin(psi)
-        py = py + speed_mps * dt * np.cos(psi)
+        px = px + (speed_mps * np.sin(psi) + we) * dt
+        py = py + (speed_mps * np.cos(psi) + wn) * dt
         if (i + 1) % SUB_STEPS == 0:
             j = (i + 1) // SUB_STEPS - 1
             out[:, j, 0], out[:, j, 1] = px, py

@@ -24,6 +24,7 @@ from rssiloc.schemas.messages import (
 from rssiloc.services.planner import safety
 from rssiloc.services.planner.found import is_found
 from rssiloc.services.planner.search_state import ChannelView, Decision, SearchState
+from rssiloc.services.planner.wind import WindEstimate
 from rssiloc.services.runtime.airframes import AirframeLimits
 from rssiloc.services.runtime.geo.fence import Fence
 from rssiloc.services.runtime.geo.frame import geodesic_distance_m
@@ -118,6 +119,8 @@ class Planner:
     _search_channel: int | None = None
     _done_reason: str = ""
     _withheld: bool = False
+    wind: WindEstimate = field(default_factory=WindEstimate)  # a fixed-wing's: its tracks are checked in it
+    _wind_en: tuple[float, float] = (0.0, 0.0)  # this step's estimate
 
     def count(self, name: str, n: int = 1) -> None:
         self.counts[name] = self.counts.get(name, 0) + n
@@ -162,6 +165,9 @@ class Planner:
             self.count("stale_steps")
             return self._plan(now, "stale", (), current, reason=stale)
         position = inputs.position
+        if cfg.airframe.min_turn_radius_m > 0.0:  # a multirotor's checks use its ground velocity: no wind needed
+            self.wind.add(position)
+            self._wind_en = self.wind.wind_en(cfg.airframe.cruise_mps)
         newly = self._update_found(inputs.channels)  # on fresh data: a found is announced, never lost in a stale step
         elapsed_s = (now - (inputs.first_sample_ns if inputs.first_sample_ns is not None else now)) / NS
         time_left_s = cfg.time_budget_s - elapsed_s
@@ -188,7 +194,7 @@ class Planner:
         state = SearchState(vehicle=cfg.vehicle, position=position, channels=inputs.channels,
                             found=frozenset(self.found), airframe=cfg.airframe, fence=cfg.fence, alt_m=cfg.alt_m,
                             alt_min_m=cfg.alt_min_m, alt_max_m=cfg.alt_max_m, time_left_s=time_left_s,
-                            found_radius_m=cfg.found_radius_m, refine=all_found)
+                            found_radius_m=cfg.found_radius_m, refine=all_found, wind_en=self._wind_en)
         return self._search_step(state, now, current, guided, guided_now)
 
     def _search_step(self, state: SearchState, now: int, current: int | None, guided: str | None,
@@ -211,7 +217,8 @@ class Planner:
             return self._plan(now, "engaged" if cfg.engage and guided is None else
                               ("advisory" if not cfg.engage else "holding"), (), channel, radius, decision,
                               reason=decision.reason or "no waypoint")
-        refusal = safety.path_reason(position, waypoints, cfg.fence, cfg.alt_min_m, cfg.alt_max_m, cfg.airframe)
+        refusal = safety.path_reason(position, waypoints, cfg.fence, cfg.alt_min_m, cfg.alt_max_m, cfg.airframe,
+                                     self._wind_en)
         if refusal is not None:
             self.refused += len(waypoints)
             self.count("refused_plans")
@@ -277,7 +284,8 @@ class Planner:
         self._handback_ready = False
 
         def gate(wp: Waypoint, at: VehiclePosition) -> bool:
-            return safety.path_reason(at, (wp,), cfg.fence, cfg.alt_min_m, cfg.alt_max_m, cfg.airframe) is None
+            return safety.path_reason(at, (wp,), cfg.fence, cfg.alt_min_m, cfg.alt_max_m, cfg.airframe,
+                                      self._wind_en) is None
 
         order = [self._search_channel] if self._search_channel is not None else []
         order += sorted(self.found, reverse=True)

@@ -97,20 +97,31 @@ def heading_rad(position: VehiclePosition) -> float:
     return math.radians(position.heading_deg or 0.0)
 
 
-def turn_track_xy(here_xy: Array, heading: float, target_xy: Array, airframe: AirframeLimits) -> Array:
-    """(1, K, 2) m: a fixed-wing's turn-limited track (candidates.fixed_wing_paths, at cruise, 1 s steps) from here to
-    target's loiter circle, long enough to reach it (the distance plus a half turn, at most MAX_TURN_CHECK_S)."""
+def nose_rad(position: VehiclePosition, wind_en: tuple[float, float]) -> float:
+    """The heading a fixed-wing's rollout in wind_en (m/s) starts from: the nose's (the fix's heading) in a wind,
+    else heading_rad (in still air the track is the nose's)."""
+    if wind_en != (0.0, 0.0) and position.heading_deg is not None:
+        return math.radians(position.heading_deg)
+    return heading_rad(position)
+
+
+def turn_track_xy(here_xy: Array, heading: float, target_xy: Array, airframe: AirframeLimits,
+                  wind_en: tuple[float, float] = (0.0, 0.0)) -> Array:
+    """(1, K, 2) m: a fixed-wing's turn-limited track (candidates.fixed_wing_paths, at cruise in wind_en m/s, 1 s
+    steps) from here to target's loiter circle, long enough to reach it (the distance plus a half turn, at most
+    MAX_TURN_CHECK_S)."""
     dist = float(np.hypot(*(target_xy - here_xy)))
     k = int(min(math.ceil((dist + math.pi * airframe.min_turn_radius_m) / airframe.cruise_mps) + 1, MAX_TURN_CHECK_S))
-    wing = cand.FixedWing(airframe.cruise_mps, airframe.min_turn_radius_m, airframe.loiter_radius_m)
+    wing = cand.FixedWing(airframe.cruise_mps, airframe.min_turn_radius_m, airframe.loiter_radius_m, wind_en=wind_en)
     return cand.fixed_wing_paths((float(here_xy[0]), float(here_xy[1])), heading, target_xy[None, :], wing, k, 1.0)
 
 
 def path_reason(position: VehiclePosition, waypoints: Sequence[Waypoint], fence: Fence, alt_min_m: float,
-                alt_max_m: float, airframe: AirframeLimits) -> str | None:
+                alt_max_m: float, airframe: AirframeLimits, wind_en: tuple[float, float] = (0.0, 0.0)) -> str | None:
     """None when the whole path may be flown: from the aircraft's position through each waypoint in turn, every
     waypoint in [alt_min_m, alt_max_m] above home, every straight leg and every loiter circle inside the fence by
-    airframe.fence_margin_m; else the first reason it may not (the plan's reason)."""
+    airframe.fence_margin_m, a fixed-wing's turn-limited track in the wind wind_en (east, north m/s: wind.py) too;
+    else the first reason it may not (the plan's reason)."""
     if not waypoints:
         return "no waypoint"
     margin = airframe.fence_margin_m
@@ -138,7 +149,8 @@ def path_reason(position: VehiclePosition, waypoints: Sequence[Waypoint], fence:
     if airframe.min_turn_radius_m > 0.0:  # a fixed-wing cannot fly the straight leg: its turn-limited track instead
         here = fence.to_local(position.lat, position.lon)[0]
         wp1 = fence.to_local(waypoints[0].lat, waypoints[0].lon)[0]
-        if not bool(tracks_inside(fence, here, turn_track_xy(here, heading_rad(position), wp1, airframe))[0]):
+        track = turn_track_xy(here, nose_rad(position, wind_en), wp1, airframe, wind_en)
+        if not bool(tracks_inside(fence, here, track)[0]):
             return "the turn-limited track to waypoint 1 leaves the fence"
     for i in range(1, len(points) - 1):
         if not fence.contains_path(points[i:i + 2], margin):

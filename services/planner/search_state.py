@@ -73,6 +73,7 @@ class SearchState:
     found_radius_m a channel is found when its 95% radius is at most this, m
     refine         every channel is found and time is left (--after-found refine): go on shrinking the found
                    channels' regions (to REFINE_FRACTION of the found radius) instead of handing back
+    wind_en        the wind (east, north) m/s a fixed-wing's tracks are predicted in (wind.py; still air: 0, 0)
     """
 
     vehicle: str
@@ -87,6 +88,7 @@ class SearchState:
     time_left_s: float
     found_radius_m: float
     refine: bool = False
+    wind_en: tuple[float, float] = (0.0, 0.0)
 
 
 @dataclass(frozen=True)

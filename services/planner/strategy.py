@@ -337,10 +337,8 @@ def _search(state: SearchState, here: Array, box: Array, live: dict[int, Channel
         paths, fly_s = cand.multirotor_paths(h, targets, speed, k, READING_INTERVAL_S)
         denom = fly_s + OVERHEAD_S
     else:
-        heading = safety.heading_rad(pos)
-        paths = cand.fixed_wing_paths(h, heading, targets,
-                                      cand.FixedWing(speed, af.min_turn_radius_m, af.loiter_radius_m), k,
-                                      READING_INTERVAL_S)
+        wing = cand.FixedWing(speed, af.min_turn_radius_m, af.loiter_radius_m, wind_en=state.wind_en)
+        paths = cand.fixed_wing_paths(h, safety.nose_rad(pos, state.wind_en), targets, wing, k, READING_INTERVAL_S)
         ok = _tracks_ok(state, here, paths, targets)
         targets, paths = targets[ok], paths[ok]
         if not len(targets):

@@ -52,9 +52,9 @@ from tests.harness import spawn
 pytestmark = [pytest.mark.integration]
 
 SPEED = 1.0
-DURATION_S = 270.0  # flight seconds: the first loiter (calibration), then the survey with the restart and outage
-# (link back at ~245 s, with room for a slow restart: the recovery of what the outage missed may go on after the
-# flight, as on a real landing)
+DURATION_S = 310.0  # flight seconds: the first loiter (calibration), then the survey with the restart and outage
+# (link back at ~245-265 s: CI's slower machine took until 232 s of flight to catch up after the restart, which a
+# 270 s flight left no room for; the recovery of what the outage missed may go on after the flight, as on a landing)
 SCENARIO = ("--scenario", "demo", "--seed", "2", "--duration", str(DURATION_S))
 OUTAGE_S = 30.0
 RESTART_AT_S = 165.0  # flight seconds, at least: after the first loiter (ends at 153 s), once the GCS has estimated
