@@ -248,6 +248,11 @@ class GuidancePlan(_Message, frozen=True):
     reason: Annotated[Text | None, doc("why the state is what it is (stale, refused, ...)")] = None
     refused: Annotated[Count, doc("waypoints refused by the fence or altitude band so far")] = 0
     commands_sent: Annotated[Count, doc("commands published so far")] = 0
+    wind_e_mps: Annotated[Annotated[float, Meta(ge=-100, le=100)] | None,
+                          doc("the wind a fixed-wing's tracks were checked in, east component, m/s (estimated from "
+                              "its fixes; null: not a fixed-wing)")] = None
+    wind_n_mps: Annotated[Annotated[float, Meta(ge=-100, le=100)] | None,
+                          doc("the same wind's north component, m/s")] = None
 
 
 class GuidanceCommand(_Message, frozen=True):

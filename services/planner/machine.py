@@ -357,12 +357,14 @@ class Planner:
         self.count(f"plans_{state}")
         gain = decision.information_gain if decision is not None else None
         pred = decision.predicted_radius95_m if decision is not None else None
+        wind = self._wind_en if self.config.airframe.min_turn_radius_m > 0.0 else None
         plan = GuidancePlan(
             t_ns=now, vehicle=self.config.vehicle, state=state, waypoints=waypoints, channel=channel,
             radius95_m=_finite_nonneg(radius), predicted_radius95_m=_finite_nonneg(pred),
             information_gain=gain if gain is not None and math.isfinite(gain) else None,
             found=tuple(sorted(self.found)), reason=(reason or None) and reason[:256], refused=self.refused,
-            commands_sent=self.commands_sent)
+            commands_sent=self.commands_sent, wind_e_mps=None if wind is None else round(wind[0], 2),
+            wind_n_mps=None if wind is None else round(wind[1], 2))
         return Step(plan, command)
 
 

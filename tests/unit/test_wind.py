@@ -12,9 +12,11 @@ import pytest
 from rssiloc.schemas.messages import VehiclePosition
 from rssiloc.services.planner import candidates as cand
 from rssiloc.services.planner import safety
+from rssiloc.services.planner.machine import Inputs, Planner
 from rssiloc.services.planner.wind import MAX_WIND_FRACTION, MIN_FIXES, WindEstimate, fit_wind
 from rssiloc.services.runtime.airframes import FIXED_WING
 from rssiloc.services.simulator.api import simulate
+from tests.unit.test_planner_machine import T0, Script, World, config
 from tests.unit.test_planner_safety import at, pos, square
 
 NS = 1_000_000_000
@@ -120,3 +122,25 @@ def test_the_gate_refuses_a_turn_the_wind_carries_out_of_the_fence() -> None:
         "the turn-limited track to waypoint 1 leaves the fence")
     inner = msgspec.structs.replace(pos(frame, -400.0, 0.0), ve_mps=-25.0, heading_deg=270.0)
     assert safety.path_reason(inner, (wp,), fence, 20.0, 100.0, FIXED_WING, (-5.0, 0.0)) is None
+
+
+def test_the_planner_estimates_the_wind_for_a_fixed_wing_and_says_it_in_the_plan() -> None:
+    """A fixed-wing circling in WIND: from its tenth fix on, the plan carries the wind and the strategy plans in it;
+    a multirotor's plan carries none."""
+    world = World()
+    script = Script(target=lambda t: (100.0, 100.0))
+    planner = Planner(config(airframe=FIXED_WING, alt_min_m=20.0, alt_max_m=100.0, engage=False), script)
+    plans = []
+    for k in range(20):
+        base = world.inputs(float(k))
+        yaw = 0.35 * k
+        assert base.position is not None
+        p = msgspec.structs.replace(base.position, ve_mps=20.0 * math.sin(yaw) + WIND[0],
+                                    vn_mps=20.0 * math.cos(yaw) + WIND[1], heading_deg=math.degrees(yaw) % 360.0)
+        plans.append(planner.step(Inputs(base.now_ns, p, base.autopilot, base.channels, T0)).plan)
+    assert plans[0].wind_e_mps == 0.0 and plans[0].wind_n_mps == 0.0  # too few fixes yet: still air
+    assert plans[-1].wind_e_mps == pytest.approx(WIND[0], abs=0.01)
+    assert plans[-1].wind_n_mps == pytest.approx(WIND[1], abs=0.01)
+    assert script.calls[-1].wind_en == pytest.approx(WIND, abs=1e-6)
+    multirotor = Planner(config(), Script())
+    assert multirotor.step(world.inputs(0.0)).plan.wind_e_mps is None
