@@ -52,13 +52,16 @@ from tests.harness import spawn
 pytestmark = [pytest.mark.integration]
 
 SPEED = 1.0
-DURATION_S = 310.0  # flight seconds: the first loiter (calibration), then the survey with the restart and outage
-# (link back at ~245-265 s: CI's slower machine took until 232 s of flight to catch up after the restart, which a
-# 270 s flight left no room for; the recovery of what the outage missed may go on after the flight, as on a landing)
-SCENARIO = ("--scenario", "demo", "--seed", "2", "--duration", str(DURATION_S))
 OUTAGE_S = 30.0
 RESTART_AT_S = 165.0  # flight seconds, at least: after the first loiter (ends at 153 s), once the GCS has estimated
+FIRST_ESTIMATE_S = 205.0  # flight seconds by which the GCS's first estimate (the 200-sample iteration) is out
 CATCH_UP_S = 90.0  # wall seconds the restarted estimator may take to receive, over the radio, what was flown before it
+# flight seconds the flight must last: the restart, the slowest catch-up waited for, the outage, and 10 s of link
+# before the landing (CI's slower machine caught up at 232 s, which the 270 s flight of before left no room for; the
+# recovery of what the outage missed may go on after the flight, as on a landing)
+FLIGHT_NEEDED_S = FIRST_ESTIMATE_S + CATCH_UP_S * SPEED + OUTAGE_S * SPEED + 10.0
+DURATION_S = 420.0  # asked for: the pilot turns home when the landing just fits (seed 2 lands at 351 s; 310 -> 270 s)
+SCENARIO = ("--scenario", "demo", "--seed", "2", "--duration", str(DURATION_S))
 METHODS = "svd,paper"
 MATCH_M = 1.0
 
@@ -105,6 +108,8 @@ def fly(hosts: TwoHosts, work: Path, router: str = "rssiloc") -> Flight:
     b = res.truth["beacon"]
     beacon = f"{b['channel']},{b['lat']},{b['lon']},{b.get('height_m', 0.0)}"
     t0 = int(res.truth["t0_ns"])
+    flight_end_s = float(res.csv_rows[-1]["time_s"]) - t0 / 1e9  # the last reading, on landing
+    assert flight_end_s >= FLIGHT_NEEDED_S, f"the flight lands at {flight_end_s:.0f} s: no room for the outage"
 
     stack: Stack = start_routers(hosts, DEPLOY / "uav-router.json5", DEPLOY / "gcs-router.json5", impl=router)
     try:
@@ -144,7 +149,7 @@ def fly(hosts: TwoHosts, work: Path, router: str = "rssiloc") -> Flight:
         wait_for(lambda: stack.gcs_obs.counter("estimator-gcs-2", "samples") >= before_restart, CATCH_UP_S,
                  lambda: f"the restarted GCS estimator has {stack.gcs_obs.counter('estimator-gcs-2', 'samples')} of "
                          f"the {before_restart} samples flown before its restart", [sim, est_gcs2])
-        assert flight_s() + OUTAGE_S < DURATION_S - 10, flight_s()  # the link comes back before the flight ends
+        assert flight_s() + OUTAGE_S * SPEED <= flight_end_s - 10, flight_s()  # the link is back before the end
         hosts.link_down()
         t_down = time.monotonic()
         time.sleep(OUTAGE_S)  # the outage itself: wall time during which the radio carries nothing
