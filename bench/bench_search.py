@@ -232,7 +232,10 @@ def fly(scenario: str, seed: int, strat: str, every: int = 10, world: str = "non
                 rec.guided_fixes += 1
                 x, y, _h = fl.position_xy()  # the true position, not the noisy fix
                 tla, tlo = fl.frame.to_geodetic([x], [y])
-                rec.violations += not fence.contains_point(float(tla[0]), float(tlo[0]))
+                outside = not fence.contains_point(float(tla[0]), float(tlo[0]))
+                rec.violations += outside
+                if TRACE and outside:
+                    print(f"{(now - t0) / NS:6.0f} OUTSIDE the fence at ({x:.0f}, {y:.0f})")
         if out.autopilot is not None:
             ap = out.autopilot
         while pending and now - pending[0].t_ns >= lag_s * NS:  # the estimate reaches the planner lag_s later
@@ -245,7 +248,7 @@ def fly(scenario: str, seed: int, strat: str, every: int = 10, world: str = "non
         step = planner.step(Inputs(now, pos, ap, views, first_sample))
         if TRACE:
             print(f"{(now - t0) / NS:6.0f} {step.plan.state:>9} {'cmd' if step.command else '   '} "
-                  f"{step.plan.reason} | {fl.position_xy()}")
+                  f"{step.plan.reason} | {fl.position_xy()} | wind {step.plan.wind_e_mps}, {step.plan.wind_n_mps}")
         for c in step.plan.found:
             rec.declared_found.setdefault(c, (now - t0) / NS)
         if step.command is not None:
@@ -346,6 +349,9 @@ def summarise(flights: list[Flight]) -> None:
                 r = np.asarray(ratios)
                 print(f"\n{st} / lawnmower at 10 min, paired: median {np.median(r):.2f}, "
                       f"p90 {np.quantile(r, 0.9):.2f}, worse by > 1.25x on {np.mean(r > 1.25):.0%} of {r.size}")
+        breaches = [f"{f.strategy} seed {f.seed}: {f.violations}" for f in fs if f.violations]
+        if breaches:
+            print(f"\nfence violations by flight: {'; '.join(breaches)}")
         if lawn is not None:
             print(f"\nthe lawnmower's 10-minute median error: {goal:.1f} m; median error curve (every 60 s):")
             for st, c in curves.items():

@@ -22,6 +22,11 @@ Array = npt.NDArray[np.float64]
 MAX_TURN_CHECK_S = 120  # a fixed-wing's turn-limited track to waypoint 1 is checked this far at most (s at cruise)
 
 NS = 1_000_000_000
+# the share of fence_margin_m a fixed-wing's predicted turn-limited track keeps inside: the track models the turn,
+# the other half is for what it misses (gtu-sim mixed, 30 seeds: fixes outside 16 at 0, 0 at 0.5 and at 1; the
+# planner's paired ratio to the lawnmower 0.84 at 0.5, 0.92 at 1: a wider margin keeps it from the edges)
+TRACK_MARGIN_SHARE = 0.5
+ALONG_EDGE_SLACK_M = 1.0  # a track along the edge may come this much nearer than the aircraft is: a fix's noise
 POSITION_STALE_S = 3.0  # ingest forwards fixes at >= 1 Hz: three missed ones is a lost link or a lost GPS
 AUTOPILOT_STALE_S = 3.0  # ArduPilot's HEARTBEAT is 1 Hz: three missed ones and its mode is unknown
 # ml publishes every `--every` samples (default 50, at 1 Hz scans 50 s): one late estimate is not an outage, two are
@@ -73,21 +78,28 @@ def stopping_point_xy(here_xy: npt.ArrayLike, velocity_en: npt.ArrayLike, airfra
     return np.asarray(here + vel / speed * ahead, dtype=float)
 
 
-def tracks_inside(fence: Fence, here_xy: Array, paths_xy: Array) -> npt.NDArray[np.bool_]:
-    """(C,) each predicted track (C, K, 2) m from here_xy (2,) m stays inside the fence. A point at least half a step
-    from every edge has the whole disc of that radius inside, so both steps through it are: tracks whose every point
-    passes that (most) need no segment test; the others (near the edge, where the aircraft may fly along it) get the
-    exact test of each segment at margin 0 (5x cheaper than testing every segment against every edge)."""
+def tracks_inside(fence: Fence, here_xy: Array, paths_xy: Array, margin_m: float = 0.0) -> npt.NDArray[np.bool_]:
+    """(C,) each predicted track (C, K, 2) m from here_xy (2,) m stays inside the fence, margin_m from every edge (or,
+    from an aircraft already nearer than that, no nearer than it is, within ALONG_EDGE_SLACK_M). A point at least
+    half a step more than the margin from every edge has the whole disc of that radius inside, so both steps through
+    it are: tracks whose every point passes that (most) need no segment test; the others (near the edge, where the
+    aircraft may fly along it) get the exact test of each segment (5x cheaper than every segment against every edge)."""
     c, k = paths_xy.shape[:2]
+    margin = max(0.0, min(margin_m, float(fence.edge_distance_xy(here_xy[None])[0]) - ALONG_EDGE_SLACK_M))
     pts = np.concatenate((np.broadcast_to(here_xy, (c, 1, 2)), paths_xy), axis=1)
     step = float(np.hypot(*np.diff(pts, axis=1).reshape(-1, 2).T).max())
-    ok = np.asarray(fence.points_inside_xy(pts.reshape(-1, 2), max(0.5 * step, 1e-6)).reshape(c, k + 1).all(axis=1),
-                    dtype=bool)
+    ok = np.asarray(fence.points_inside_xy(pts.reshape(-1, 2), max(0.5 * step + margin, 1e-6))
+                    .reshape(c, k + 1).all(axis=1), dtype=bool)
     near = np.flatnonzero(~ok)
     if near.size:
-        seg = fence.segments_inside_xy(pts[near, :-1].reshape(-1, 2), pts[near, 1:].reshape(-1, 2), 0.0)
+        seg = fence.segments_inside_xy(pts[near, :-1].reshape(-1, 2), pts[near, 1:].reshape(-1, 2), margin)
         ok[near] = seg.reshape(near.size, k).all(axis=1)
     return ok
+
+
+def track_margin_m(airframe: AirframeLimits) -> float:
+    """How far (m) inside the fence a fixed-wing's predicted turn-limited track must stay."""
+    return TRACK_MARGIN_SHARE * airframe.fence_margin_m
 
 
 def heading_rad(position: VehiclePosition) -> float:
@@ -120,8 +132,8 @@ def path_reason(position: VehiclePosition, waypoints: Sequence[Waypoint], fence:
                 alt_max_m: float, airframe: AirframeLimits, wind_en: tuple[float, float] = (0.0, 0.0)) -> str | None:
     """None when the whole path may be flown: from the aircraft's position through each waypoint in turn, every
     waypoint in [alt_min_m, alt_max_m] above home, every straight leg and every loiter circle inside the fence by
-    airframe.fence_margin_m, a fixed-wing's turn-limited track in the wind wind_en (east, north m/s: wind.py) too;
-    else the first reason it may not (the plan's reason)."""
+    airframe.fence_margin_m, a fixed-wing's turn-limited track by track_margin_m both in still air and in the wind
+    wind_en (east, north m/s: wind.py); else the first reason it may not (the plan's reason)."""
     if not waypoints:
         return "no waypoint"
     margin = airframe.fence_margin_m
@@ -146,12 +158,6 @@ def path_reason(position: VehiclePosition, waypoints: Sequence[Waypoint], fence:
                     "the fence: no turn now")
         if not bool(fence.segments_inside_xy(stop, wp1, 0.0)[0]):
             return "the turn to waypoint 1 from its stopping point leaves the fence"
-    if airframe.min_turn_radius_m > 0.0:  # a fixed-wing cannot fly the straight leg: its turn-limited track instead
-        here = fence.to_local(position.lat, position.lon)[0]
-        wp1 = fence.to_local(waypoints[0].lat, waypoints[0].lon)[0]
-        track = turn_track_xy(here, nose_rad(position, wind_en), wp1, airframe, wind_en)
-        if not bool(tracks_inside(fence, here, track)[0]):
-            return "the turn-limited track to waypoint 1 leaves the fence"
     for i in range(1, len(points) - 1):
         if not fence.contains_path(points[i:i + 2], margin):
             return f"the path from waypoint {i} to {i + 1} leaves the fence (margin {margin:g} m)"
@@ -164,6 +170,17 @@ def path_reason(position: VehiclePosition, waypoints: Sequence[Waypoint], fence:
                     f"{airframe.min_turn_radius_m:.0f} m turn")
         if not fence.contains_circle(wp.lat, wp.lon, radius, margin):
             return f"waypoint {i + 1}: its {radius:.0f} m loiter circle leaves the fence (margin {margin:g} m)"
+    if airframe.min_turn_radius_m > 0.0:  # last, the costliest: a fixed-wing flies its turn-limited track instead
+        here = fence.to_local(position.lat, position.lon)[0]
+        wp1 = fence.to_local(waypoints[0].lat, waypoints[0].lon)[0]
+        # track_margin_m inside: the autopilot's guidance turns wider than the model (gtu-sim mixed, at margin 0:
+        # 16-103 fixes outside). In still air and in the estimated wind: a wrong estimate (a headwind overstated on a
+        # straight leg tightens the predicted upwind turn) never passes what still air refuses
+        for wind in dict.fromkeys(((0.0, 0.0), wind_en)):
+            track = turn_track_xy(here, nose_rad(position, wind), wp1, airframe, wind)
+            if not bool(tracks_inside(fence, here, track, track_margin_m(airframe))[0]):
+                return "the turn-limited track to waypoint 1 leaves the fence" + (
+                    f" in the {math.hypot(*wind):.1f} m/s wind" if wind != (0.0, 0.0) else "")
     return None
 
 

@@ -340,6 +340,10 @@ def _search(state: SearchState, here: Array, box: Array, live: dict[int, Channel
         wing = cand.FixedWing(speed, af.min_turn_radius_m, af.loiter_radius_m, wind_en=state.wind_en)
         paths = cand.fixed_wing_paths(h, safety.nose_rad(pos, state.wind_en), targets, wing, k, READING_INTERVAL_S)
         ok = _tracks_ok(state, here, paths, targets)
+        if state.wind_en != (0.0, 0.0):  # as the gate checks it: in still air too
+            calm = dataclasses.replace(wing, wind_en=(0.0, 0.0))
+            still = cand.fixed_wing_paths(h, safety.heading_rad(pos), targets, calm, k, READING_INTERVAL_S)
+            ok &= safety.tracks_inside(state.fence, here, still, safety.track_margin_m(af))
         targets, paths = targets[ok], paths[ok]
         if not len(targets):
             return Decision([], None, reason="no candidate track inside the fence")
@@ -414,7 +418,7 @@ def _legs_ok(state: SearchState, here: Array, targets: Array) -> npt.NDArray[np.
 
 def _tracks_ok(state: SearchState, here: Array, paths: Array, targets: Array) -> npt.NDArray[np.bool_]:
     """(C,) a fixed-wing's predicted track (C, K, 2) m and its whole loiter circle about each target stay inside."""
-    ok = safety.tracks_inside(state.fence, here, paths)
+    ok = safety.tracks_inside(state.fence, here, paths, safety.track_margin_m(state.airframe))
     r = max(state.airframe.loiter_radius_m, state.airframe.min_turn_radius_m)
     return np.asarray(ok & state.fence.circles_inside_xy(targets, r, state.airframe.fence_margin_m))
 

@@ -3,6 +3,7 @@ and loiter circle, and the command interval, all in source time."""
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from rssiloc.schemas.messages import AutopilotState, VehiclePosition, Waypoint
@@ -85,7 +86,8 @@ def test_path_inside_fence_band_and_circles() -> None:
 def test_loiter_circles_fixed_wing() -> None:
     fence, frame = square(500.0)
     here = pos(frame, 0, 0)
-    # the default 60 m loiter + 20 m margin needs 80 m of room: 420 m out is the limit
+    # the default 60 m loiter + 20 m margin needs 80 m of room: 420 m out is the limit (the track flown there, a
+    # 61.2 m orbit, keeps its 10 m track margin)
     assert safety.path_reason(here, [at(frame, 419, 0)], fence, 30, 50, FIXED_WING) is None
     assert "loiter circle" in (safety.path_reason(here, [at(frame, 421, 0)], fence, 30, 50, FIXED_WING) or "")
     assert safety.path_reason(here, [at(frame, 421, 0)], fence, 30, 50, MULTIROTOR) is None  # hovers
@@ -95,6 +97,23 @@ def test_loiter_circles_fixed_wing() -> None:
     assert safety.path_reason(here, [big], fence, 30, 50, MULTIROTOR) is None  # 490 + its 5 m margin fit in 500
     assert "loiter circle" in (safety.path_reason(here, [at(frame, 0, 0, radius=496)], fence, 30, 50, MULTIROTOR)
                                or "")
+
+
+def test_tracks_keep_the_margin_or_come_no_nearer_than_the_aircraft_is() -> None:
+    """A predicted track must stay margin_m from every edge; from an aircraft already nearer than that, it may go on
+    no nearer than the aircraft is (a plane flying along the edge is not trapped), and never nearer."""
+    fence, _ = square()  # edges at +-500 m (within centimetres: the ring is drawn in degrees)
+    distances = fence.edge_distance_xy([[0.0, 0.0], [490.0, 0.0], [510.0, 30.0]])
+    assert distances == pytest.approx([500.0, 10.0, 10.0], abs=0.05)
+    north = np.stack([np.zeros(20), np.linspace(10.0, 200.0, 20)], axis=1)[None]  # (1, 20, 2): 10 m steps north
+
+    def inside(x0: float, dx: float = 0.0, margin: float = 20.0) -> bool:
+        track = north + np.array([x0 + dx * np.linspace(0.0, 1.0, 20), np.zeros(20)]).T
+        return bool(safety.tracks_inside(fence, np.array([x0, 0.0]), track, margin)[0])
+
+    assert inside(400.0) and inside(400.0, dx=79.0) and not inside(400.0, dx=81.0)  # 20 m in at most
+    assert inside(495.0) and inside(495.0, dx=0.9) and not inside(495.0, dx=1.1)  # along the edge 5 m in: no nearer
+    assert inside(400.0, dx=81.0, margin=0.0)  # margin 0: the fence itself
 
 
 def test_interval() -> None:

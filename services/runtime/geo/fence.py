@@ -61,6 +61,11 @@ class Fence:
             inside &= _point_segment_distance(p, a, b).min(axis=1) >= margin_m
         return inside
 
+    def edge_distance_xy(self, xy: npt.ArrayLike) -> Array:
+        """(N, 2) metres -> (N,) metres to the nearest edge of any ring (inside or out)."""
+        a, b = self.edges
+        return np.asarray(_point_segment_distance(_points(xy), a, b).min(axis=1))
+
     def segments_inside_xy(self, start_xy: npt.ArrayLike, end_xy: npt.ArrayLike, margin_m: float = 0.0) -> BoolArray:
         """(N, 2), (N, 2) metres -> (N,) the straight segment from start to end stays inside, margin_m from every
         edge (touching no edge at margin 0)."""
