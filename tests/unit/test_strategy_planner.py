@@ -286,8 +286,9 @@ def test_refine_flies_on_about_the_found_channels() -> None:
 
 
 def test_fixed_wing_track_check_equals_the_segment_test() -> None:
-    """_tracks_ok tests most track points by a half-step margin instead of every segment: on 100 seeded random
-    fences and 50 random tracks each it agrees with the exact segment-by-segment test (plus the loiter circle)."""
+    """_tracks_ok tests most track points by a half-step margin (plus the track margin) instead of every segment: on
+    100 seeded random fences and 50 random tracks each it agrees with the exact segment-by-segment test at the track
+    margin (plus the loiter circle)."""
     rng = np.random.default_rng(1)
     tested = 0
     for _ in range(100):
@@ -300,7 +301,9 @@ def test_fixed_wing_track_check_equals_the_segment_test() -> None:
         st = state({}, position(float(here[0]), float(here[1])), fence=fence, airframe=FIXED_WING)
         got = strategy._tracks_ok(st, here, paths, paths[:, -1])
         pts = np.concatenate((np.broadcast_to(here, (50, 1, 2)), paths), axis=1)
-        seg = fence.segments_inside_xy(pts[:, :-1].reshape(-1, 2), pts[:, 1:].reshape(-1, 2), 0.0).reshape(50, 60)
+        margin = safety.track_margin_m(FIXED_WING)
+        assert fence.edge_distance_xy(here[None])[0] > margin + safety.ALONG_EDGE_SLACK_M  # the full margin applies
+        seg = fence.segments_inside_xy(pts[:, :-1].reshape(-1, 2), pts[:, 1:].reshape(-1, 2), margin).reshape(50, 60)
         want = seg.all(axis=1) & fence.circles_inside_xy(paths[:, -1], FIXED_WING.loiter_radius_m,
                                                           FIXED_WING.fence_margin_m)
         assert np.array_equal(got, want)
