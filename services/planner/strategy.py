@@ -340,10 +340,11 @@ def _search(state: SearchState, here: Array, box: Array, live: dict[int, Channel
         wing = cand.FixedWing(speed, af.min_turn_radius_m, af.loiter_radius_m, wind_en=state.wind_en)
         paths = cand.fixed_wing_paths(h, safety.nose_rad(pos, state.wind_en), targets, wing, k, READING_INTERVAL_S)
         ok = _tracks_ok(state, here, paths, targets)
-        if state.wind_en != (0.0, 0.0):  # as the gate checks it: in still air too
+        passed = np.flatnonzero(ok)
+        if state.wind_en != (0.0, 0.0) and passed.size:  # as the gate checks it: in still air too, where it passed
             calm = dataclasses.replace(wing, wind_en=(0.0, 0.0))
-            still = cand.fixed_wing_paths(h, safety.heading_rad(pos), targets, calm, k, READING_INTERVAL_S)
-            ok &= safety.tracks_inside(state.fence, here, still, safety.track_margin_m(af))
+            still = cand.fixed_wing_paths(h, safety.heading_rad(pos), targets[passed], calm, k, READING_INTERVAL_S)
+            ok[passed] = safety.tracks_inside(state.fence, here, still, safety.track_margin_m(af))
         targets, paths = targets[ok], paths[ok]
         if not len(targets):
             return Decision([], None, reason="no candidate track inside the fence")

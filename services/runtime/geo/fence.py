@@ -58,7 +58,7 @@ class Fence:
         a, b = self.edges
         inside = _even_odd(p, a, b)
         if margin_m > 0:
-            inside &= _point_segment_distance(p, a, b).min(axis=1) >= margin_m
+            inside &= self.edge_distance_xy(p) >= margin_m
         return inside
 
     def edge_distance_xy(self, xy: npt.ArrayLike) -> Array:
