@@ -248,7 +248,9 @@ def fly(scenario: str, seed: int, strat: str, every: int = 10, world: str = "non
         step = planner.step(Inputs(now, pos, ap, views, first_sample))
         if TRACE:
             print(f"{(now - t0) / NS:6.0f} {step.plan.state:>9} {'cmd' if step.command else '   '} "
-                  f"{step.plan.reason} | {fl.position_xy()} | wind {step.plan.wind_e_mps}, {step.plan.wind_n_mps}")
+                  f"{step.plan.reason} | at {_xy(fl.position_xy())} | wind {step.plan.wind_e_mps}, "
+                  f"{step.plan.wind_n_mps}" + (f" | to {_xy(fence.to_local(step.command.lat, step.command.lon)[0])}"
+                                               if step.command else ""))
         for c in step.plan.found:
             rec.declared_found.setdefault(c, (now - t0) / NS)
         if step.command is not None:
@@ -261,6 +263,11 @@ def fly(scenario: str, seed: int, strat: str, every: int = 10, world: str = "non
     rec.gate_refused = planner.refused
     rec.wall_s = time.perf_counter() - t_wall
     return rec
+
+
+def _xy(p: Any) -> str:
+    """(x, y) m as text."""
+    return f"({float(p[0]):.0f}, {float(p[1]):.0f})"
 
 
 # -- figures ----------------------------------------------------------------------------------------------------------

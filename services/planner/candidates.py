@@ -15,6 +15,10 @@ import numpy.typing as npt
 
 Array = npt.NDArray[np.float64]
 SUB_STEPS = 4  # kinematic sub-steps per reading interval for the fixed-wing rollout (heading rate limit)
+# a target further off the course than this may be turned to either way: the autopilot's guidance decides, not the
+# model (gtu-sim outside seed 7: the model turned left toward the circle's centre 161 deg off, the simulator's L1
+# pursuit of a point on the circle turned right, and out of the fence; ArduPlane's loiter capture aims at the centre)
+AMBIGUOUS_TURN_RAD = math.radians(120.0)
 
 
 def target_points(centres: list[tuple[float, float, float]], area_xy: Array | None, here: tuple[float, float],
@@ -65,13 +69,49 @@ class FixedWing:
     wind_en: tuple[float, float] = (0.0, 0.0)
 
 
+def _steer(px: Array, py: Array, targets: Array, r_l: float, sign: float) -> Array:
+    """(C,) the ground track (rad from north, clockwise) a fixed-wing at (px, py) (C,) m steers for each target's
+    loiter circle of radius r_l m: straight at it from beyond twice the radius, else the circle's tangent (clockwise
+    seen from above for sign = +1) plus a correction toward the circle."""
+    rx, ry = px - targets[:, 0], py - targets[:, 1]
+    d = np.maximum(np.hypot(rx, ry), 1e-9)
+    ux, uy = rx / d, ry / d  # outward unit vector
+    tx, ty = sign * uy, -sign * ux
+    corr = np.clip((d - r_l) / r_l, -1.0, 1.0) * 2.0
+    far = d > 2.0 * r_l
+    return np.asarray(np.arctan2(np.where(far, -ux, tx - corr * ux), np.where(far, -uy, ty - corr * uy)), dtype=float)
+
+
+def _course(psi: Array, wing: FixedWing) -> Array:
+    """(C,) the ground track (rad) of a nose on psi (C,) rad at the wing's airspeed in its wind."""
+    we, wn = wing.wind_en
+    return np.asarray(np.arctan2(wing.speed_mps * np.sin(psi) + we, wing.speed_mps * np.cos(psi) + wn), dtype=float)
+
+
+def _wrap(a: Array) -> Array:
+    return np.asarray((a + math.pi) % (2.0 * math.pi) - math.pi, dtype=float)
+
+
+def ambiguous_turns(here: tuple[float, float], heading_rad: float, targets: Array, wing: FixedWing
+                    ) -> npt.NDArray[np.bool_]:
+    """(C,) the turn toward each target (C, 2) m starts more than AMBIGUOUS_TURN_RAD off the course: the autopilot
+    may take it either way (fixed_wing_paths' `turn`)."""
+    r_l = max(wing.loiter_radius_m, wing.min_turn_radius_m)
+    c = targets.shape[0]
+    want = _steer(np.full(c, float(here[0])), np.full(c, float(here[1])), targets, r_l,
+                  1.0 if wing.clockwise else -1.0)
+    return np.asarray(np.abs(_wrap(want - _course(np.full(c, float(heading_rad)), wing))) > AMBIGUOUS_TURN_RAD)
+
+
 def fixed_wing_paths(here: tuple[float, float], heading_rad: float, targets: Array, wing: FixedWing, k: int,
-                     interval_s: float = 1.0) -> Array:
+                     interval_s: float = 1.0, turn: float = 0.0) -> Array:
     """The positions (C, k, 2) m at the next k readings of a fixed-wing flying as `wing` says from `here` on
     heading_rad (from north, clockwise) commanded to each target (C, 2): it turns toward the target at a heading rate
     no more than speed / min_turn_radius_m, and within twice the loiter radius steers onto the loiter circle about it
     (the tangent plus a correction toward the circle), as a guided waypoint is flown. heading_rad is the nose's: in
-    wing.wind_en the ground track (air velocity plus wind) is what is steered, and the turn widens downwind."""
+    wing.wind_en the ground track (air velocity plus wind) is what is steered, and the turn widens downwind. `turn`
+    +1 (right) or -1 (left): while the steering direction is more than AMBIGUOUS_TURN_RAD off the course, the turn
+    goes that way (0: always the shorter way)."""
     speed_mps = wing.speed_mps
     we, wn = wing.wind_en
     c = targets.shape[0]
@@ -84,17 +124,9 @@ def fixed_wing_paths(here: tuple[float, float], heading_rad: float, targets: Arr
     sign = 1.0 if wing.clockwise else -1.0
     out = np.empty((c, k, 2))
     for i in range(k * SUB_STEPS):
-        rx, ry = px - targets[:, 0], py - targets[:, 1]
-        d = np.maximum(np.hypot(rx, ry), 1e-9)
-        ux, uy = rx / d, ry / d  # outward unit vector
-        tx, ty = sign * uy, -sign * ux  # the circle's tangent (clockwise seen from above for sign = +1)
-        corr = np.clip((d - r_l) / r_l, -1.0, 1.0) * 2.0
-        far = d > 2.0 * r_l
-        wx = np.where(far, -ux, tx - corr * ux)
-        wy = np.where(far, -uy, ty - corr * uy)
-        want = np.arctan2(wx, wy)  # heading from north, clockwise
-        course = np.arctan2(speed_mps * np.sin(psi) + we, speed_mps * np.cos(psi) + wn)  # psi itself in still air
-        err = (want - course + math.pi) % (2.0 * math.pi) - math.pi
+        err = _wrap(_steer(px, py, targets, r_l, sign) - _course(psi, wing))  # _course is psi itself in still air
+        if turn:
+            err = np.where(np.abs(err) > AMBIGUOUS_TURN_RAD, turn * np.abs(err), err)
         psi = psi + np.clip(err, -rate, rate)
         px = px + (speed_mps * np.sin(psi) + we) * dt
         py = py + (speed_mps * np.cos(psi) + wn) * dt

@@ -122,10 +122,36 @@ def turn_track_xy(here_xy: Array, heading: float, target_xy: Array, airframe: Ai
     """(1, K, 2) m: a fixed-wing's turn-limited track (candidates.fixed_wing_paths, at cruise in wind_en m/s, 1 s
     steps) from here to target's loiter circle, long enough to reach it (the distance plus a half turn, at most
     MAX_TURN_CHECK_S)."""
+    return cand.fixed_wing_paths((float(here_xy[0]), float(here_xy[1])), heading, target_xy[None, :],
+                                 _wing(airframe, wind_en), _turn_check_steps(here_xy, target_xy, airframe), 1.0)
+
+
+def _wing(airframe: AirframeLimits, wind_en: tuple[float, float]) -> cand.FixedWing:
+    return cand.FixedWing(airframe.cruise_mps, airframe.min_turn_radius_m, airframe.loiter_radius_m, wind_en=wind_en)
+
+
+def _turn_check_steps(here_xy: Array, target_xy: Array, airframe: AirframeLimits) -> int:
     dist = float(np.hypot(*(target_xy - here_xy)))
-    k = int(min(math.ceil((dist + math.pi * airframe.min_turn_radius_m) / airframe.cruise_mps) + 1, MAX_TURN_CHECK_S))
-    wing = cand.FixedWing(airframe.cruise_mps, airframe.min_turn_radius_m, airframe.loiter_radius_m, wind_en=wind_en)
-    return cand.fixed_wing_paths((float(here_xy[0]), float(here_xy[1])), heading, target_xy[None, :], wing, k, 1.0)
+    return int(min(math.ceil((dist + math.pi * airframe.min_turn_radius_m) / airframe.cruise_mps) + 1,
+                   MAX_TURN_CHECK_S))
+
+
+def turn_tracks_inside(fence: Fence, here_xy: Array, heading: float, targets: Array, paths_xy: Array,
+                       wing: cand.FixedWing, interval_s: float, margin_m: float) -> npt.NDArray[np.bool_]:
+    """(C,) a fixed-wing's predicted tracks paths_xy (C, K, 2) m to each target (C, 2) (candidates.fixed_wing_paths
+    from here_xy on heading, as `wing` flies, a reading every interval_s) stay margin_m inside (tracks_inside), and so
+    do the same target's tracks turning right and turning left where the turn starts so far off the course that the
+    autopilot may take it either way (candidates.ambiguous_turns)."""
+    ok = tracks_inside(fence, here_xy, paths_xy, margin_m)
+    h = (float(here_xy[0]), float(here_xy[1]))
+    both = np.flatnonzero(ok)
+    both = both[cand.ambiguous_turns(h, heading, targets[both], wing)]
+    for turn in (1.0, -1.0):
+        if both.size:
+            other = cand.fixed_wing_paths(h, heading, targets[both], wing, paths_xy.shape[1], interval_s, turn)
+            ok[both] = tracks_inside(fence, here_xy, other, margin_m)
+            both = both[ok[both]]
+    return ok
 
 
 def path_reason(position: VehiclePosition, waypoints: Sequence[Waypoint], fence: Fence, alt_min_m: float,
@@ -177,8 +203,10 @@ def path_reason(position: VehiclePosition, waypoints: Sequence[Waypoint], fence:
         # 16-103 fixes outside). In still air and in the estimated wind: a wrong estimate (a headwind overstated on a
         # straight leg tightens the predicted upwind turn) never passes what still air refuses
         for wind in dict.fromkeys(((0.0, 0.0), wind_en)):
-            track = turn_track_xy(here, nose_rad(position, wind), wp1, airframe, wind)
-            if not bool(tracks_inside(fence, here, track, track_margin_m(airframe))[0]):
+            nose = nose_rad(position, wind)
+            track = turn_track_xy(here, nose, wp1, airframe, wind)
+            if not bool(turn_tracks_inside(fence, here, nose, wp1[None, :], track, _wing(airframe, wind), 1.0,
+                                           track_margin_m(airframe))[0]):
                 return "the turn-limited track to waypoint 1 leaves the fence" + (
                     f" in the {math.hypot(*wind):.1f} m/s wind" if wind != (0.0, 0.0) else "")
     return None

@@ -338,13 +338,15 @@ def _search(state: SearchState, here: Array, box: Array, live: dict[int, Channel
         denom = fly_s + OVERHEAD_S
     else:
         wing = cand.FixedWing(speed, af.min_turn_radius_m, af.loiter_radius_m, wind_en=state.wind_en)
-        paths = cand.fixed_wing_paths(h, safety.nose_rad(pos, state.wind_en), targets, wing, k, READING_INTERVAL_S)
-        ok = _tracks_ok(state, here, paths, targets)
+        nose = safety.nose_rad(pos, state.wind_en)
+        paths = cand.fixed_wing_paths(h, nose, targets, wing, k, READING_INTERVAL_S)
+        ok = _tracks_ok(state, here, nose, paths, targets, wing)
         passed = np.flatnonzero(ok)
         if state.wind_en != (0.0, 0.0) and passed.size:  # as the gate checks it: in still air too, where it passed
             calm = dataclasses.replace(wing, wind_en=(0.0, 0.0))
             still = cand.fixed_wing_paths(h, safety.heading_rad(pos), targets[passed], calm, k, READING_INTERVAL_S)
-            ok[passed] = safety.tracks_inside(state.fence, here, still, safety.track_margin_m(af))
+            ok[passed] = safety.turn_tracks_inside(state.fence, here, safety.heading_rad(pos), targets[passed], still,
+                                                   calm, READING_INTERVAL_S, safety.track_margin_m(af))
         targets, paths = targets[ok], paths[ok]
         if not len(targets):
             return Decision([], None, reason="no candidate track inside the fence")
@@ -417,9 +419,13 @@ def _legs_ok(state: SearchState, here: Array, targets: Array) -> npt.NDArray[np.
     return np.asarray(ok)
 
 
-def _tracks_ok(state: SearchState, here: Array, paths: Array, targets: Array) -> npt.NDArray[np.bool_]:
-    """(C,) a fixed-wing's predicted track (C, K, 2) m and its whole loiter circle about each target stay inside."""
-    ok = safety.tracks_inside(state.fence, here, paths, safety.track_margin_m(state.airframe))
+def _tracks_ok(state: SearchState, here: Array, nose: float, paths: Array, targets: Array, wing: cand.FixedWing
+              ) -> npt.NDArray[np.bool_]:
+    """(C,) a fixed-wing's predicted track (C, K, 2) m from here on nose (rad), as `wing` flies (either way where
+    the turn may go either way: safety.turn_tracks_inside), and its whole loiter circle about each target stay
+    inside."""
+    ok = safety.turn_tracks_inside(state.fence, here, nose, targets, paths, wing, READING_INTERVAL_S,
+                                   safety.track_margin_m(state.airframe))
     r = max(state.airframe.loiter_radius_m, state.airframe.min_turn_radius_m)
     return np.asarray(ok & state.fence.circles_inside_xy(targets, r, state.airframe.fence_margin_m))
 

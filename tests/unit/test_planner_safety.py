@@ -116,6 +116,26 @@ def test_tracks_keep_the_margin_or_come_no_nearer_than_the_aircraft_is() -> None
     assert inside(400.0, dx=81.0, margin=0.0)  # margin 0: the fence itself
 
 
+def test_a_target_behind_is_checked_turning_either_way() -> None:
+    """A plane flying north 100 m inside the east edge, commanded to a point behind it: the model turns the short way
+    (left, away from the edge) and stays inside, but the autopilot may turn right (the L1 pursuit of a point on the
+    clockwise loiter circle does, ArduPlane's capture of the centre does not), and its 58 m turn goes 16 m past the
+    edge: refused. A point ahead has one way to turn and passes; so does the point behind with room both ways."""
+    fence, frame = square()
+    p = pos(frame, 400, 0)
+    north = VehiclePosition(p.t_ns, "v1", p.lat, p.lon, 100.0, 40.0, vn_mps=20.0, heading_deg=0.0)
+    here, behind = np.array([400.0, 0.0]), np.array([300.0, -300.0])
+    short_way = safety.turn_track_xy(here, 0.0, behind, FIXED_WING)
+    assert short_way[0, :, 0].max() < 401.0  # the model's own track turns left
+    assert bool(safety.tracks_inside(fence, here, short_way, safety.track_margin_m(FIXED_WING))[0])
+    assert "turn-limited track" in (safety.path_reason(north, [at(frame, 300, -300)], fence, 30, 50, FIXED_WING)
+                                    or "")
+    assert safety.path_reason(north, [at(frame, 300, 300)], fence, 30, 50, FIXED_WING) is None
+    mid = pos(frame, 0, 0)
+    middle = VehiclePosition(mid.t_ns, "v1", mid.lat, mid.lon, 100.0, 40.0, vn_mps=20.0, heading_deg=0.0)
+    assert safety.path_reason(middle, [at(frame, -100, -300)], fence, 30, 50, FIXED_WING) is None  # room both ways
+
+
 def test_interval() -> None:
     assert safety.interval_reason(T0, None, 2.0) is None
     assert safety.interval_reason(T0 + 2 * NS - 1, T0, 2.0) is not None

@@ -162,6 +162,25 @@ def test_airframe_limits() -> None:
     assert d.waypoints[0].rel_alt_m == 40.0
 
 
+def test_a_target_behind_may_be_turned_to_either_way() -> None:
+    """Heading north: a point ahead or beside is not ambiguous, and forcing a turn direction changes nothing there; a
+    point more than 120 deg off the course is, and its forced right and left turns go east and west first, each at no
+    more than the turn rate, both ending on the same loiter circle."""
+    wing = cand.FixedWing(20.0, 58.0, 60.0)
+    targets = np.array([[100.0, 300.0], [400.0, 0.0], [-100.0, -300.0], [100.0, -300.0]])
+    assert cand.ambiguous_turns((0.0, 0.0), 0.0, targets, wing).tolist() == [False, False, True, True]
+    short, right, left = (cand.fixed_wing_paths((0.0, 0.0), 0.0, targets, wing, 60, 1.0, turn)
+                          for turn in (0.0, 1.0, -1.0))
+    assert np.array_equal(short[:2], right[:2]) and np.array_equal(short[:2], left[:2])
+    assert (right[2:, :5, 0] > 0.0).all() and (left[2:, :5, 0] < 0.0).all()
+    assert np.array_equal(short[2], left[2]) and np.array_equal(short[3], right[3])  # the short way is one of them
+    for p in (right, left):
+        step = np.diff(np.concatenate((np.zeros((4, 1, 2)), p), axis=1), axis=1)
+        heading = np.unwrap(np.arctan2(step[..., 0], step[..., 1]), axis=1)
+        assert np.abs(np.diff(heading, axis=1)).max() <= 20.0 / 58.0 + 1e-9
+        assert np.hypot(*(p[2:, -1] - targets[2:]).T) == pytest.approx([60.0, 60.0], abs=15.0)
+
+
 def test_found_channels_are_left_and_all_found_is_no_waypoint() -> None:
     small = estimate(-100.0, 0.0, (36.0, 0.0, 36.0), 15.0, channel=0)
     big = estimate(200.0, 100.0, (90.0**2, 0.0, 90.0**2), 220.0, channel=1)
@@ -286,9 +305,9 @@ def test_refine_flies_on_about_the_found_channels() -> None:
 
 
 def test_fixed_wing_track_check_equals_the_segment_test() -> None:
-    """_tracks_ok tests most track points by a half-step margin (plus the track margin) instead of every segment: on
-    100 seeded random fences and 50 random tracks each it agrees with the exact segment-by-segment test at the track
-    margin (plus the loiter circle)."""
+    """safety.tracks_inside tests most track points by a half-step margin (plus the track margin) instead of every
+    segment: on 100 seeded random fences and 50 random tracks each it agrees with the exact segment-by-segment test
+    at the track margin."""
     rng = np.random.default_rng(1)
     tested = 0
     for _ in range(100):
@@ -298,14 +317,12 @@ def test_fixed_wing_track_check_equals_the_segment_test() -> None:
         fence = parse_fence({"type": "Polygon", "coordinates": [[[lon, lat] for lat, lon in [*ring, ring[0]]]]})
         here = rng.uniform(-300.0, 300.0, 2)
         paths = here + np.cumsum(rng.normal(0.0, 20.0, (50, 60, 2)), axis=1)
-        st = state({}, position(float(here[0]), float(here[1])), fence=fence, airframe=FIXED_WING)
-        got = strategy._tracks_ok(st, here, paths, paths[:, -1])
+        got = safety.tracks_inside(fence, here, paths, safety.track_margin_m(FIXED_WING))
         pts = np.concatenate((np.broadcast_to(here, (50, 1, 2)), paths), axis=1)
         margin = safety.track_margin_m(FIXED_WING)
         assert fence.edge_distance_xy(here[None])[0] > margin + safety.ALONG_EDGE_SLACK_M  # the full margin applies
         seg = fence.segments_inside_xy(pts[:, :-1].reshape(-1, 2), pts[:, 1:].reshape(-1, 2), margin).reshape(50, 60)
-        want = seg.all(axis=1) & fence.circles_inside_xy(paths[:, -1], FIXED_WING.loiter_radius_m,
-                                                          FIXED_WING.fence_margin_m)
+        want = seg.all(axis=1)
         assert np.array_equal(got, want)
         tested += int(want.sum())
     assert tested > 100  # both outcomes occur
