@@ -60,13 +60,15 @@ def multirotor_paths(here: tuple[float, float], targets: Array, speed_mps: float
 class FixedWing:
     """How a fixed-wing flies to a guided point: at speed_mps (m/s), turning no tighter than min_turn_radius_m (m),
     then loitering about the point at loiter_radius_m (m), clockwise seen from above unless `clockwise` is False, in
-    a wind wind_en (east, north) m/s that carries it (planner/wind.py estimates it)."""
+    a wind wind_en (east, north) m/s that carries it (planner/wind.py estimates it), flying on straight for
+    response_s (s) before it turns (a roll reversal: AirframeLimits.response_s)."""
 
     speed_mps: float
     min_turn_radius_m: float
     loiter_radius_m: float
     clockwise: bool = True
     wind_en: tuple[float, float] = (0.0, 0.0)
+    response_s: float = 0.0
 
 
 def _steer(px: Array, py: Array, targets: Array, r_l: float, sign: float) -> Array:
@@ -127,7 +129,8 @@ def fixed_wing_paths(here: tuple[float, float], heading_rad: float, targets: Arr
         err = _wrap(_steer(px, py, targets, r_l, sign) - _course(psi, wing))  # _course is psi itself in still air
         if turn:
             err = np.where(np.abs(err) > AMBIGUOUS_TURN_RAD, turn * np.abs(err), err)
-        psi = psi + np.clip(err, -rate, rate)
+        if (i + 1) * dt > wing.response_s:
+            psi = psi + np.clip(err, -rate, rate)
         px = px + (speed_mps * np.sin(psi) + we) * dt
         py = py + (speed_mps * np.cos(psi) + wn) * dt
         if (i + 1) % SUB_STEPS == 0:

@@ -127,7 +127,8 @@ def turn_track_xy(here_xy: Array, heading: float, target_xy: Array, airframe: Ai
 
 
 def _wing(airframe: AirframeLimits, wind_en: tuple[float, float]) -> cand.FixedWing:
-    return cand.FixedWing(airframe.cruise_mps, airframe.min_turn_radius_m, airframe.loiter_radius_m, wind_en=wind_en)
+    return cand.FixedWing(airframe.cruise_mps, airframe.min_turn_radius_m, airframe.loiter_radius_m, wind_en=wind_en,
+                          response_s=airframe.response_s)
 
 
 def _turn_check_steps(here_xy: Array, target_xy: Array, airframe: AirframeLimits) -> int:

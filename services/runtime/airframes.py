@@ -23,7 +23,8 @@ class AirframeLimits:
                       GPS error plus the overshoot of the autopilot's guidance
     brake_mps2        a multirotor's braking deceleration, m/s^2 (0: not modelled; a fixed-wing never stops): with
     response_s        its velocity loop's lag, s, where a turn carries the aircraft before it follows a new target:
-                      the stopping point, v * response_s + v^2 / (2 brake_mps2) ahead (safety.stopping_point_xy)
+                      a multirotor's stopping point, v * response_s + v^2 / (2 brake_mps2) ahead
+                      (safety.stopping_point_xy); a fixed-wing flies on this long before it turns (candidates.FixedWing)
     """
 
     name: str
@@ -51,7 +52,11 @@ MULTIROTOR = AirframeLimits("multirotor", cruise_mps=8.0, min_speed_mps=0.0, max
                             min_turn_radius_m=0.0, loiter_radius_m=0.0, fence_margin_m=5.0, brake_mps2=2.0,
                             response_s=1.0)
 # the simulator's fixed-wing (services/simulator/flight.py: 15-25 m/s, cruise 20, bank 35 deg -> 58 m at cruise);
-# ArduPlane's WP_LOITER_RAD default is 60 m; the margin covers the L1 controller's overshoot onto a circle
+# ArduPlane's WP_LOITER_RAD default is 60 m; the margin covers the L1 controller's overshoot onto a circle. Its
+# response: a roll reversal, 35 deg one way to 35 deg the other at the simulator's 60 deg/s, 1.17 s (ArduPlane's roll
+# time constant RLL2SRV_TCONST is 0.5 s), in which it flies on about straight (gtu-sim mixed seed 20: the turn the
+# model began at once began 27 m later, 5 m past the edge)
 FIXED_WING = AirframeLimits("fixed-wing", cruise_mps=20.0, min_speed_mps=15.0, max_speed_mps=25.0,
-                            min_turn_radius_m=_turn_radius_m(20.0, 35.0), loiter_radius_m=60.0, fence_margin_m=20.0)
+                            min_turn_radius_m=_turn_radius_m(20.0, 35.0), loiter_radius_m=60.0, fence_margin_m=20.0,
+                            response_s=2.0 * 35.0 / 60.0)
 AIRFRAMES: dict[str, AirframeLimits] = {a.name: a for a in (MULTIROTOR, FIXED_WING)}

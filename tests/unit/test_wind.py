@@ -110,17 +110,18 @@ def test_tracks_in_wind_keep_airspeed_and_turn_rate_in_the_air() -> None:
 
 
 def test_the_gate_refuses_a_turn_the_wind_carries_out_of_the_fence() -> None:
-    """85 m inside the west edge, flying west at 20 m/s air speed, a waypoint behind it to the north: in still air its
-    right turn (58 m radius) keeps its 10 m track margin (30 m in); a 5 m/s tailwind carries the same turn to 5 m
-    from the edge, and the gate says so; further in, it passes in the wind too."""
+    """110 m inside the west edge, flying west at 20 m/s air speed, a waypoint behind it to the north: in still air
+    its right turn (58 m radius, begun after its 1.17 s roll reversal) keeps its 10 m track margin (35 m in); a
+    5 m/s tailwind carries the same turn to 5 m from the edge, and the gate says so; further in, it passes in the wind
+    too."""
     fence, frame = square()  # 1000 m square about the origin
-    wp = at(frame, -355.0, 150.0, 40.0, FIXED_WING.loiter_radius_m)
-    here = msgspec.structs.replace(pos(frame, -415.0, 0.0), ve_mps=-20.0, heading_deg=270.0)
+    wp = at(frame, -330.0, 150.0, 40.0, FIXED_WING.loiter_radius_m)
+    here = msgspec.structs.replace(pos(frame, -390.0, 0.0), ve_mps=-20.0, heading_deg=270.0)
     assert safety.path_reason(here, (wp,), fence, 20.0, 100.0, FIXED_WING) is None
     blown = msgspec.structs.replace(here, ve_mps=-25.0)
     assert safety.path_reason(blown, (wp,), fence, 20.0, 100.0, FIXED_WING, (-5.0, 0.0)) == (
         "the turn-limited track to waypoint 1 leaves the fence in the 5.0 m/s wind")
-    inner = msgspec.structs.replace(pos(frame, -375.0, 0.0), ve_mps=-25.0, heading_deg=270.0)
+    inner = msgspec.structs.replace(pos(frame, -350.0, 0.0), ve_mps=-25.0, heading_deg=270.0)
     assert safety.path_reason(inner, (wp,), fence, 20.0, 100.0, FIXED_WING, (-5.0, 0.0)) is None
 
 
