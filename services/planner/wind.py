@@ -26,6 +26,8 @@ WINDOW_S = 30.0  # fixes this old or newer: long enough for most of a turn, shor
 MIN_FIXES = 10  # fewer and the wind is taken as still air
 PRIOR_FIXES = 5.0  # the airspeed prior (A = cruise) weighs as much as this many fixes
 MIN_GROUND_MPS = 5.0  # slower fixes (on the ground, taking off) say nothing of the air
+# faster fixes are no small UAV's (a corrupt velocity: one finite 1e300 m/s fix held the wind at its cap for 30 s)
+MAX_GROUND_MPS = 150.0
 MAX_WIND_FRACTION = 0.6  # of cruise: a stronger estimate is clipped to this (beyond it the model's pursuit fails)
 
 
@@ -49,12 +51,18 @@ class WindEstimate:
     def __init__(self, window_s: float = WINDOW_S) -> None:
         self.window_ns = int(window_s * NS)
         self._fixes: deque[tuple[int, float, float, float]] = deque()
+        self.implausible = 0  # fixes left out for a ground speed above MAX_GROUND_MPS
 
     def add(self, position: VehiclePosition) -> None:
-        """Keep a fix that carries a heading and moves; drop those older than the window behind it."""
+        """Keep a fix that carries a heading and moves at a plausible speed; drop those older than the window
+        behind it."""
         if self._fixes and position.t_ns <= self._fixes[-1][0]:
             return  # the same fix again (a planning step without a new one), or one out of order
-        if position.heading_deg is None or math.hypot(position.ve_mps, position.vn_mps) < MIN_GROUND_MPS:
+        ground = math.hypot(position.ve_mps, position.vn_mps)
+        if ground > MAX_GROUND_MPS:
+            self.implausible += 1
+            return
+        if position.heading_deg is None or ground < MIN_GROUND_MPS:
             return
         self._fixes.append((position.t_ns, position.ve_mps, position.vn_mps, math.radians(position.heading_deg)))
         while self._fixes and self._fixes[0][0] < position.t_ns - self.window_ns:

@@ -72,6 +72,18 @@ def test_estimate_window_and_still_air_rules() -> None:
     assert math.hypot(*gale.wind_en(20.0)) == pytest.approx(MAX_WIND_FRACTION * 20.0)
 
 
+def test_an_implausible_velocity_is_left_out_and_counted() -> None:
+    """A fix with a finite but absurd velocity (1e300 m/s east: a corrupt field) changes nothing: the wind is the one
+    the other fixes give, and the fix is counted."""
+    clean, poisoned = WindEstimate(), WindEstimate()
+    for i in range(20):
+        clean.add(fix(i, 0.3 * i))
+        poisoned.add(fix(i, 0.3 * i) if i != 12 else msgspec.structs.replace(fix(i, 0.3 * i), ve_mps=1e300))
+    assert poisoned.implausible == 1 and clean.implausible == 0
+    assert math.hypot(*(np.subtract(poisoned.wind_en(20.0), WIND))) < 1e-6
+    assert math.hypot(*(np.subtract(clean.wind_en(20.0), WIND))) < 1e-6
+
+
 def test_estimate_on_the_simulators_windy_fixed_wing() -> None:
     """gtu-sim seed 27: 3 m/s from 45 degrees with 0.8 m/s gusts, its mission's loiters and turns at 20 m/s, fixes as
     the planner sees them (one per 1 s step): after the first window, the median error is under 1 m/s."""
