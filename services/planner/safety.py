@@ -123,10 +123,11 @@ def turn_track_xy(here_xy: Array, heading: float, target_xy: Array, airframe: Ai
     steps) from here to target's loiter circle, long enough to reach it (the distance plus a half turn, at most
     MAX_TURN_CHECK_S)."""
     return cand.fixed_wing_paths((float(here_xy[0]), float(here_xy[1])), heading, target_xy[None, :],
-                                 _wing(airframe, wind_en), _turn_check_steps(here_xy, target_xy, airframe), 1.0)
+                                 fixed_wing_of(airframe, wind_en), _turn_check_steps(here_xy, target_xy, airframe), 1.0)
 
 
-def _wing(airframe: AirframeLimits, wind_en: tuple[float, float]) -> cand.FixedWing:
+def fixed_wing_of(airframe: AirframeLimits, wind_en: tuple[float, float]) -> cand.FixedWing:
+    """How the airframe flies to a guided point (candidates.FixedWing) at cruise in the wind wind_en (m/s)."""
     return cand.FixedWing(airframe.cruise_mps, airframe.min_turn_radius_m, airframe.loiter_radius_m, wind_en=wind_en,
                           response_s=airframe.response_s)
 
@@ -206,7 +207,7 @@ def path_reason(position: VehiclePosition, waypoints: Sequence[Waypoint], fence:
         for wind in dict.fromkeys(((0.0, 0.0), wind_en)):
             nose = nose_rad(position, wind)
             track = turn_track_xy(here, nose, wp1, airframe, wind)
-            if not bool(turn_tracks_inside(fence, here, nose, wp1[None, :], track, _wing(airframe, wind), 1.0,
+            if not bool(turn_tracks_inside(fence, here, nose, wp1[None, :], track, fixed_wing_of(airframe, wind), 1.0,
                                            track_margin_m(airframe))[0]):
                 return "the turn-limited track to waypoint 1 leaves the fence" + (
                     f" in the {math.hypot(*wind):.1f} m/s wind" if wind != (0.0, 0.0) else "")

@@ -337,8 +337,7 @@ def _search(state: SearchState, here: Array, box: Array, live: dict[int, Channel
         paths, fly_s = cand.multirotor_paths(h, targets, speed, k, READING_INTERVAL_S)
         denom = fly_s + OVERHEAD_S
     else:
-        wing = cand.FixedWing(speed, af.min_turn_radius_m, af.loiter_radius_m, wind_en=state.wind_en,
-                              response_s=af.response_s)
+        wing = safety.fixed_wing_of(af, state.wind_en)  # at cruise: _speed's for a fixed-wing
         nose = safety.nose_rad(pos, state.wind_en)
         paths = cand.fixed_wing_paths(h, nose, targets, wing, k, READING_INTERVAL_S)
         ok = _tracks_ok(state, here, nose, paths, targets, wing)

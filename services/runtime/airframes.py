@@ -55,7 +55,7 @@ MULTIROTOR = AirframeLimits("multirotor", cruise_mps=8.0, min_speed_mps=0.0, max
 # ArduPlane's WP_LOITER_RAD default is 60 m; the margin covers the L1 controller's overshoot onto a circle. Its
 # response: a roll reversal, 35 deg one way to 35 deg the other at the simulator's 60 deg/s, 1.17 s (ArduPlane's roll
 # time constant RLL2SRV_TCONST is 0.5 s), in which it flies on about straight (gtu-sim mixed seed 20: the turn the
-# model began at once began 27 m later, 5 m past the edge)
+# model began at once began 27 m later, 12 m past the edge)
 FIXED_WING = AirframeLimits("fixed-wing", cruise_mps=20.0, min_speed_mps=15.0, max_speed_mps=25.0,
                             min_turn_radius_m=_turn_radius_m(20.0, 35.0), loiter_radius_m=60.0, fence_margin_m=20.0,
                             response_s=2.0 * 35.0 / 60.0)
