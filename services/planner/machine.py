@@ -194,7 +194,8 @@ class Planner:
         state = SearchState(vehicle=cfg.vehicle, position=position, channels=inputs.channels,
                             found=frozenset(self.found), airframe=cfg.airframe, fence=cfg.fence, alt_m=cfg.alt_m,
                             alt_min_m=cfg.alt_min_m, alt_max_m=cfg.alt_max_m, time_left_s=time_left_s,
-                            found_radius_m=cfg.found_radius_m, refine=all_found, wind_en=self._wind_en)
+                            found_radius_m=cfg.found_radius_m, refine=all_found, wind_en=self._wind_en,
+                            commanded=self._commanded(guided))
         return self._search_step(state, now, current, guided, guided_now)
 
     def _search_step(self, state: SearchState, now: int, current: int | None, guided: str | None,
@@ -263,6 +264,13 @@ class Planner:
                 self.found.add(ch)
                 newly.append(ch)
         return newly
+
+    def _commanded(self, guided: str | None) -> Waypoint | None:
+        """The point the autopilot flies to on the planner's command: accepted, and still in GUIDED (else None)."""
+        t = self._last_target
+        if t is None or guided is not None or not self._was_guided or not self._last_ack_ok:
+            return None
+        return Waypoint(t.lat, t.lon, t.rel_alt_m, t.loiter_radius_m)
 
     def _current(self, channels: Mapping[int, ChannelView]) -> int | None:
         if self._search_channel is not None and self._search_channel not in self.found:

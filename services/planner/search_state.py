@@ -74,6 +74,8 @@ class SearchState:
     refine         every channel is found and time is left (--after-found refine): go on shrinking the found
                    channels' regions (to REFINE_FRACTION of the found radius) instead of handing back
     wind_en        the wind (east, north) m/s a fixed-wing's tracks are predicted in (wind.py; still air: 0, 0)
+    commanded      the point the autopilot was last commanded to and accepted, while it is in GUIDED (None: none, or
+                   advisory): a strategy may keep to it (strategy.COMMIT_MARGIN)
     """
 
     vehicle: str
@@ -89,6 +91,7 @@ class SearchState:
     found_radius_m: float
     refine: bool = False
     wind_en: tuple[float, float] = (0.0, 0.0)
+    commanded: Waypoint | None = None
 
 
 @dataclass(frozen=True)

@@ -49,6 +49,10 @@ FOUND_MARGIN = 0.7  # information beyond a 95% radius of 0.7 x the found radius 
 OVERHEAD_S = 4.0  # per command: a multirotor's acceleration and stop, a fixed-wing's turn-in
 EDGE_MARGIN_M = 15.0  # a multirotor's targets at least this far inside the fence: its overshoot and GPS error
 KEEP_BONUS = 0.15  # score bonus (fraction) of a candidate straight along the current velocity
+# a fixed-wing keeps the point it was commanded to unless another scores this much (fraction) more: without it, it
+# turned back and forth between far-apart points every 2 s near the fence (gtu-sim outside seed 7: 470 m south,
+# then 1,700 m north), flying neither
+COMMIT_MARGIN = 0.25
 EXPLORE_FRACTION = 0.6  # the exploration loop's size, as a fraction of the fence's box about its centre
 EXPLORE_LOOKAHEAD_M = 80.0  # the exploration carrot's distance ahead along the loop
 TEMPER = 4.0  # the grid posterior's readings count once per this many correlation distances of track
@@ -325,6 +329,7 @@ def _search(state: SearchState, here: Array, box: Array, live: dict[int, Channel
     h = (float(here[0]), float(here[1]))
     targets = cand.target_points(centres, box.reshape(2, 2), h)
     multirotor = af.hovers
+    keep: int | None = None  # the commanded point's index among the passed candidates
     horizon = min(HORIZON_S["multirotor" if multirotor else "fixed-wing"], max(state.time_left_s, READING_INTERVAL_S))
     k = max(int(horizon / READING_INTERVAL_S), 1)
     pos = state.position
@@ -337,16 +342,25 @@ def _search(state: SearchState, here: Array, box: Array, live: dict[int, Channel
         paths, fly_s = cand.multirotor_paths(h, targets, speed, k, READING_INTERVAL_S)
         denom = fly_s + OVERHEAD_S
     else:
+        committed = _commanded_xy(state)
+        if committed is not None:  # the last candidate: scored as the others, kept unless one is clearly better
+            targets = np.concatenate((targets, committed[None, :]))
         wing = safety.fixed_wing_of(af, state.wind_en)  # at cruise: _speed's for a fixed-wing
         nose = safety.nose_rad(pos, state.wind_en)
-        paths = cand.fixed_wing_paths(h, nose, targets, wing, k, READING_INTERVAL_S)
+        # checked over the whole horizon, scored on the k readings the budget has left: a short budget must not
+        # shorten the check (gtu-sim outside seed 5 at 594 s: a kept point passed 7 s of track, the gate refused it)
+        k_check = max(k, int(HORIZON_S["fixed-wing"] / READING_INTERVAL_S))
+        paths = cand.fixed_wing_paths(h, nose, targets, wing, k_check, READING_INTERVAL_S)
         ok = _tracks_ok(state, here, nose, paths, targets, wing)
+        paths = paths[:, :k]
         passed = np.flatnonzero(ok)
         if state.wind_en != (0.0, 0.0) and passed.size:  # as the gate checks it: in still air too, where it passed
             calm = dataclasses.replace(wing, wind_en=(0.0, 0.0))
-            still = cand.fixed_wing_paths(h, safety.heading_rad(pos), targets[passed], calm, k, READING_INTERVAL_S)
+            still = cand.fixed_wing_paths(h, safety.heading_rad(pos), targets[passed], calm, k_check,
+                                          READING_INTERVAL_S)
             ok[passed] = safety.turn_tracks_inside(state.fence, here, safety.heading_rad(pos), targets[passed], still,
                                                    calm, READING_INTERVAL_S, safety.track_margin_m(af))
+        keep = int(np.count_nonzero(ok)) - 1 if committed is not None and bool(ok[-1]) else None
         targets, paths = targets[ok], paths[ok]
         if not len(targets):
             return Decision([], None, reason="no candidate track inside the fence")
@@ -359,13 +373,16 @@ def _search(state: SearchState, here: Array, box: Array, live: dict[int, Channel
         d = rel / np.maximum(np.hypot(rel[:, 0], rel[:, 1]), 1e-9)[:, None]
         score = score * (1.0 + KEEP_BONUS * np.clip(d @ (vel / vn), 0.0, 1.0))
     best = int(np.argmax(score))
+    kept = 0.0
+    if keep is not None and score[best] <= (1.0 + COMMIT_MARGIN) * score[keep]:
+        best, kept = keep, 1.0
     chan = max(per, key=lambda c: (float(per[c][0][best]), -c))
     r_pred = float(per[chan][1][best])
     reason = (f"most expected information per second: channel {chan} 95% radius {lins[chan].r95:.0f} -> "
               f"{r_pred:.0f} m in {k * READING_INTERVAL_S:.0f} s")
     return Decision([_waypoint(state, targets[best], alt)], chan, r_pred, float(total[best]), reason, speed,
                     {"score_per_s": float(score[best]), "candidates": float(len(targets)),
-                     "horizon_s": float(k * READING_INTERVAL_S)})
+                     "horizon_s": float(k * READING_INTERVAL_S), "kept": kept})
 
 
 # -- helpers --------------------------------------------------------------------------------------------------------
@@ -373,6 +390,14 @@ def _usable(est: Estimate | None) -> bool:
     return (est is not None and est.cov_ee_m2 is not None and est.cov_en_m2 is not None
             and est.cov_nn_m2 is not None
             and all(math.isfinite(v) for v in (est.cov_ee_m2, est.cov_en_m2, est.cov_nn_m2, est.lat, est.lon)))
+
+
+def _commanded_xy(state: SearchState) -> Array | None:
+    """The commanded point (SearchState.commanded) in the fence's frame (2,) m, None without one."""
+    c = state.commanded
+    if c is None:
+        return None
+    return np.asarray(state.fence.to_local(c.lat, c.lon), dtype=float).reshape(2)
 
 
 def past_positions(state: SearchState) -> Array | None:

@@ -326,3 +326,21 @@ def test_hand_back_waits_for_a_fast_multirotor_to_turn_inside() -> None:
     run = fly(Planner(config(time_budget_s=5.0), Script()), racing, 5 + HANDBACK_WAIT_S + 3)
     late = [(t, c) for t, _p, c in run if c is not None and t >= 5]
     assert len(late) <= 1 and all(t >= 5 + HANDBACK_WAIT_S for t, _c in late), late
+
+
+def test_the_strategy_sees_the_point_commanded_while_guided_and_accepted() -> None:
+    """SearchState.commanded: the accepted command's point in GUIDED; None before any, out of GUIDED, or rejected."""
+    script = Script(target=lambda t: (200.0, 0.0))
+    planner = Planner(config(), script)
+    first = commands(fly(planner, World(guided=lambda t: not 5 <= t < 7), 10))
+    assert script.calls[0].commanded is None
+    seen = script.calls[1].commanded
+    assert seen is not None and (seen.lat, seen.lon, seen.rel_alt_m) == (first[0].lat, first[0].lon, 40.0)
+    # out of GUIDED at 5 and 6; at 7 GUIDED again and re-sent after the step: seen from 8 on
+    assert [c.commanded is None for c in script.calls[5:9]] == [True, True, True, False]
+    planner.on_ack(GuidanceAck(T0 + 10 * NS, "v1", first[-1].seq, "rejected", "mission-item", 1))
+    fly(planner, World(), 1, start_s=10)
+    assert script.calls[-1].commanded is None
+    advisory = Script(target=lambda t: (200.0, 0.0))
+    fly(Planner(config(engage=False), advisory), World(), 3)
+    assert all(c.commanded is None for c in advisory.calls)

@@ -10,7 +10,7 @@ import msgspec
 import numpy as np
 import pytest
 
-from rssiloc.schemas.messages import RegionPlace
+from rssiloc.schemas.messages import RegionPlace, Waypoint
 from rssiloc.services.estimator.ml import COVERAGE_INFLATION
 from rssiloc.services.planner import candidates as cand
 from rssiloc.services.planner import posterior, safety, strategy
@@ -326,3 +326,30 @@ def test_fixed_wing_track_check_equals_the_segment_test() -> None:
         assert np.array_equal(got, want)
         tested += int(want.sum())
     assert tested > 100  # both outcomes occur
+
+
+def _commanded(st: SearchState, x: float, y: float) -> SearchState:
+    lat, lon = ll(x, y)
+    return dataclasses.replace(st, commanded=Waypoint(lat, lon, st.alt_m, FIXED_WING.loiter_radius_m))
+
+
+def test_a_fixed_wing_keeps_its_commanded_point_unless_another_is_clearly_better() -> None:
+    """strategy.COMMIT_MARGIN: the commanded point is scored as any candidate and kept unless one scores more than
+    the margin better; a point that no longer passes the fence check, or scores far worse, is left."""
+    est = estimate(150.0, 100.0, (80.0**2, 0.0, 80.0**2), 200.0)
+    st = state({0: est}, position(-300.0, -300.0, ve=20.0), box_fence(800.0, 800.0), FIXED_WING)
+    free = strategy.choose(st, 0)
+    assert free.extra["kept"] == 0.0
+    best = local(free.waypoints[0].lat, free.waypoints[0].lon)
+    near = (best[0] + 30.0, best[1])  # as good as the best, to within the margin: kept, not re-commanded
+    d = strategy.choose(_commanded(st, *near), 0)
+    assert d.extra["kept"] == 1.0 and math.dist(local(d.waypoints[0].lat, d.waypoints[0].lon), near) < 1.0
+    far = (-700.0, 700.0)  # a corner far from the estimate and behind the aircraft: clearly worse
+    d = strategy.choose(_commanded(st, *far), 0)
+    assert d.extra["kept"] == 0.0 and math.dist(local(d.waypoints[0].lat, d.waypoints[0].lon), best) < 1.0
+    outside = (900.0, 0.0)  # outside the fence: never kept
+    d = strategy.choose(_commanded(st, *outside), 0)
+    assert d.extra["kept"] == 0.0 and math.dist(local(d.waypoints[0].lat, d.waypoints[0].lon), best) < 1.0
+    rotor = strategy.choose(dataclasses.replace(_commanded(st, *near), airframe=MULTIROTOR,
+                                                position=position(-300.0, -300.0)), 0)
+    assert rotor.extra.get("kept", 0.0) == 0.0  # a multirotor re-plans freely (its legs are straight and short)
