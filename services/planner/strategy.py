@@ -1,7 +1,7 @@
 """The planner's method: fly where the next readings tell most about the unfound transmitters' positions.
 
-`choose(state, now_ns) -> Decision`, pure and stateless (source time only; the readings in the state are the
-memory, so a replay or a restarted planner decides alike). The method is docs/ARCHITECTURE.md's "The
+`choose(state, now_ns) -> Decision`, pure and stateless (source time only; the readings in the state, and a
+fixed-wing's commanded point, are the memory, so a replay decides alike). The method is docs/ARCHITECTURE.md's "The
 planner's information strategy".
 """
 
