@@ -105,6 +105,17 @@ def ambiguous_turns(here: tuple[float, float], heading_rad: float, targets: Arra
     return np.asarray(np.abs(_wrap(want - _course(np.full(c, float(heading_rad)), wing))) > AMBIGUOUS_TURN_RAD)
 
 
+def reversal_near(here: tuple[float, float], heading_rad: float, targets: Array, wing: FixedWing
+                  ) -> npt.NDArray[np.bool_]:
+    """(C,) the turn toward each target (C, 2) m is ambiguous (ambiguous_turns) while the aircraft is within twice
+    the loiter radius of it: on or near the circle, flying against its direction. There an L1 pursuit of a point
+    ahead on the circle passes behind the aircraft mid-turn and flips its bank, an S-turn wider than either turn
+    alone (gtu-sim outside seed 27: a point 55 m away, the plane turned left 4 s, then right, 77 m past the edge)."""
+    r_l = max(wing.loiter_radius_m, wing.min_turn_radius_m)
+    near = np.hypot(targets[:, 0] - here[0], targets[:, 1] - here[1]) < 2.0 * r_l
+    return np.asarray(near & ambiguous_turns(here, heading_rad, targets, wing))
+
+
 def fixed_wing_paths(here: tuple[float, float], heading_rad: float, targets: Array, wing: FixedWing, k: int,
                      interval_s: float = 1.0, turn: float = 0.0) -> Array:
     """The positions (C, k, 2) m at the next k readings of a fixed-wing flying as `wing` says from `here` on

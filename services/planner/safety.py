@@ -143,9 +143,11 @@ def turn_tracks_inside(fence: Fence, here_xy: Array, heading: float, targets: Ar
     """(C,) a fixed-wing's predicted tracks paths_xy (C, K, 2) m to each target (C, 2) (candidates.fixed_wing_paths
     from here_xy on heading, as `wing` flies, a reading every interval_s) stay margin_m inside (tracks_inside), and so
     do the same target's tracks turning right and turning left where the turn starts so far off the course that the
-    autopilot may take it either way (candidates.ambiguous_turns)."""
+    autopilot may take it either way (candidates.ambiguous_turns); such a turn onto a circle the aircraft is already
+    near is refused outright (candidates.reversal_near: the autopilot's S-turn is not predicted)."""
     ok = tracks_inside(fence, here_xy, paths_xy, margin_m)
     h = (float(here_xy[0]), float(here_xy[1]))
+    ok &= ~cand.reversal_near(h, heading, targets, wing)
     both = np.flatnonzero(ok)
     both = both[cand.ambiguous_turns(h, heading, targets[both], wing)]
     for turn in (1.0, -1.0):
@@ -206,8 +208,12 @@ def path_reason(position: VehiclePosition, waypoints: Sequence[Waypoint], fence:
         # straight leg tightens the predicted upwind turn) never passes what still air refuses
         for wind in dict.fromkeys(((0.0, 0.0), wind_en)):
             nose = nose_rad(position, wind)
+            wing = fixed_wing_of(airframe, wind)
+            if bool(cand.reversal_near((float(here[0]), float(here[1])), nose, wp1[None, :], wing)[0]):
+                return (f"waypoint 1 is {math.dist(here, wp1):.0f} m away, its loiter circle flown against the "
+                        "aircraft's course: a reversal there is an S-turn the model does not predict")
             track = turn_track_xy(here, nose, wp1, airframe, wind)
-            if not bool(turn_tracks_inside(fence, here, nose, wp1[None, :], track, fixed_wing_of(airframe, wind), 1.0,
+            if not bool(turn_tracks_inside(fence, here, nose, wp1[None, :], track, wing, 1.0,
                                            track_margin_m(airframe))[0]):
                 return "the turn-limited track to waypoint 1 leaves the fence" + (
                     f" in the {math.hypot(*wind):.1f} m/s wind" if wind != (0.0, 0.0) else "")

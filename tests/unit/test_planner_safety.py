@@ -3,10 +3,13 @@ and loiter circle, and the command interval, all in source time."""
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
 from rssiloc.schemas.messages import AutopilotState, VehiclePosition, Waypoint
+from rssiloc.services.planner import candidates as cand
 from rssiloc.services.planner import safety
 from rssiloc.services.runtime.airframes import FIXED_WING, MULTIROTOR
 from rssiloc.services.runtime.geo.fence import Fence, parse_fence
@@ -173,3 +176,22 @@ def test_a_fast_multirotor_turns_only_where_its_swing_stays_inside() -> None:
     p = pos(frame, 0, 460)
     west_bound = VehiclePosition(p.t_ns, "v1", p.lat, p.lon, 100.0, 40.0, ve_mps=-20.0)
     assert safety.path_reason(west_bound, inner, fence, 30, 50, FIXED_WING) is None
+
+
+def test_a_reversal_onto_a_near_loiter_circle_is_refused() -> None:
+    """A plane flying west 55 m from a point whose clockwise loiter circle it would fly against: an L1 pursuit of a
+    point on that circle passes behind it mid-turn and flips the bank (an S-turn neither predicted turn covers), so
+    the gate refuses it even in the middle of the fence; the same point flown the circle's way, or from 300 m,
+    passes."""
+    fence, frame = square()
+    p = pos(frame, 32, 45)
+    west = VehiclePosition(p.t_ns, "v1", p.lat, p.lon, 100.0, 40.0, ve_mps=-20.0, heading_deg=270.0)
+    east = VehiclePosition(p.t_ns, "v1", p.lat, p.lon, 100.0, 40.0, ve_mps=20.0, heading_deg=90.0)
+    wing = safety.fixed_wing_of(FIXED_WING, (0.0, 0.0))
+    assert bool(cand.reversal_near((32.0, 45.0), -math.pi / 2, np.array([[0.0, 0.0]]), wing)[0])
+    assert "S-turn" in (safety.path_reason(west, [at(frame, 0, 0)], fence, 30, 50, FIXED_WING) or "")
+    assert safety.path_reason(east, [at(frame, 0, 0)], fence, 30, 50, FIXED_WING) is None
+    far = pos(frame, 32, 345)
+    from_far = VehiclePosition(far.t_ns, "v1", far.lat, far.lon, 100.0, 40.0, ve_mps=-20.0, heading_deg=270.0)
+    assert not bool(cand.reversal_near((32.0, 345.0), -math.pi / 2, np.array([[0.0, 0.0]]), wing)[0])
+    assert safety.path_reason(from_far, [at(frame, 0, 0)], fence, 30, 50, FIXED_WING) is None
