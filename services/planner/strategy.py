@@ -342,26 +342,7 @@ def _search(state: SearchState, here: Array, box: Array, live: dict[int, Channel
         paths, fly_s = cand.multirotor_paths(h, targets, speed, k, READING_INTERVAL_S)
         denom = fly_s + OVERHEAD_S
     else:
-        committed = _commanded_xy(state)
-        if committed is not None:  # the last candidate: scored as the others, kept unless one is clearly better
-            targets = np.concatenate((targets, committed[None, :]))
-        wing = safety.fixed_wing_of(af, state.wind_en)  # at cruise: _speed's for a fixed-wing
-        nose = safety.nose_rad(pos, state.wind_en)
-        # checked over the whole horizon, scored on the k readings the budget has left: a short budget must not
-        # shorten the check (gtu-sim outside seed 5 at 594 s: a kept point passed 7 s of track, the gate refused it)
-        k_check = max(k, int(HORIZON_S["fixed-wing"] / READING_INTERVAL_S))
-        paths = cand.fixed_wing_paths(h, nose, targets, wing, k_check, READING_INTERVAL_S)
-        ok = _tracks_ok(state, here, nose, paths, targets, wing)
-        paths = paths[:, :k]
-        passed = np.flatnonzero(ok)
-        if state.wind_en != (0.0, 0.0) and passed.size:  # as the gate checks it: in still air too, where it passed
-            calm = dataclasses.replace(wing, wind_en=(0.0, 0.0))
-            still = cand.fixed_wing_paths(h, safety.heading_rad(pos), targets[passed], calm, k_check,
-                                          READING_INTERVAL_S)
-            ok[passed] = safety.turn_tracks_inside(state.fence, here, safety.heading_rad(pos), targets[passed], still,
-                                                   calm, READING_INTERVAL_S, safety.track_margin_m(af))
-        keep = int(np.count_nonzero(ok)) - 1 if committed is not None and bool(ok[-1]) else None
-        targets, paths = targets[ok], paths[ok]
+        targets, paths, keep = _fixed_wing_candidates(state, here, targets, k)
         if not len(targets):
             return Decision([], None, reason="no candidate track inside the fence")
         denom = np.full(len(targets), k * READING_INTERVAL_S)
@@ -383,6 +364,31 @@ def _search(state: SearchState, here: Array, box: Array, live: dict[int, Channel
     return Decision([_waypoint(state, targets[best], alt)], chan, r_pred, float(total[best]), reason, speed,
                     {"score_per_s": float(score[best]), "candidates": float(len(targets)),
                      "horizon_s": float(k * READING_INTERVAL_S), "kept": kept})
+
+
+def _fixed_wing_candidates(state: SearchState, here: Array, targets: Array, k: int
+                           ) -> tuple[Array, Array, int | None]:
+    """The targets (T, 2) m whose tracks pass the gate's checks, their predicted paths (T, k, 2) m and the index among
+    them of the commanded point (SearchState.commanded, appended last; None when it has none or it fails)."""
+    af, pos, h = state.airframe, state.position, (float(here[0]), float(here[1]))
+    committed = _commanded_xy(state)
+    if committed is not None:  # the last candidate: scored as the others, kept unless one is clearly better
+        targets = np.concatenate((targets, committed[None, :]))
+    wing = safety.fixed_wing_of(af, state.wind_en)  # at cruise: _speed's for a fixed-wing
+    nose = safety.nose_rad(pos, state.wind_en)
+    # checked over the whole horizon, scored on the k readings the budget has left: a short budget must not
+    # shorten the check (gtu-sim outside seed 5 at 594 s: a kept point passed 7 s of track, the gate refused it)
+    k_check = max(k, int(HORIZON_S["fixed-wing"] / READING_INTERVAL_S))
+    paths = cand.fixed_wing_paths(h, nose, targets, wing, k_check, READING_INTERVAL_S)
+    ok = _tracks_ok(state, here, nose, paths, targets, wing)
+    passed = np.flatnonzero(ok)
+    if state.wind_en != (0.0, 0.0) and passed.size:  # as the gate checks it: in still air too, where it passed
+        calm = dataclasses.replace(wing, wind_en=(0.0, 0.0))
+        still = cand.fixed_wing_paths(h, safety.heading_rad(pos), targets[passed], calm, k_check, READING_INTERVAL_S)
+        ok[passed] = safety.turn_tracks_inside(state.fence, here, safety.heading_rad(pos), targets[passed], still,
+                                               calm, READING_INTERVAL_S, safety.track_margin_m(af))
+    keep = int(np.count_nonzero(ok)) - 1 if committed is not None and bool(ok[-1]) else None
+    return targets[ok], paths[ok, :k], keep
 
 
 # -- helpers --------------------------------------------------------------------------------------------------------
