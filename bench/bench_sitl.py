@@ -1,8 +1,8 @@
 """Closed-loop search on ArduPilot SITL (issue 25 item 5): the planner against the scenario's lawnmower, both flown by
 the real ArduCopter, the radio world following it (tests/support/sitl_flight.py: every piece a real process).
 
-    .venv/bin/python -m bench.bench_sitl [--seeds 10] [--worlds none,two-scale] [--strategies info,lawnmower]
-        [--budget-s 600] [--speedup 5] [--scenario afar|gtu-sim] [--save F] [--load F]
+    .venv/bin/python -m bench.bench_sitl [--seeds 10] [--first-seed 0] [--worlds none,two-scale]
+        [--strategies info,lawnmower] [--budget-s 600] [--speedup 5] [--scenario afar|gtu-sim] [--save F] [--load F]
 
 The planner flies `rssiloc planner --engage` through `ingest --accept-commands`; the lawnmower is the afar survey
 uploaded as a mission and flown in AUTO (ingest never commands). Per flight: the ml estimate's error at 3 and 10
@@ -113,6 +113,8 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="bench_sitl", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--seeds", type=int, default=10)
+    p.add_argument("--first-seed", type=int, default=0, help="fly seeds first-seed .. first-seed + seeds - 1 "
+                   "(to resume a --save, or to add seeds to it)")
     p.add_argument("--worlds", default="none,two-scale")
     p.add_argument("--strategies", default="info,lawnmower")
     p.add_argument("--budget-s", type=float, default=600.0)
@@ -130,7 +132,7 @@ def main(argv: list[str] | None = None) -> int:
         return SKIPPED
     rows: list[dict[str, Any]] = []
     t0 = time.monotonic()
-    for seed in range(args.seeds):
+    for seed in range(args.first_seed, args.first_seed + args.seeds):
         for world in args.worlds.split(","):
             for st in args.strategies.split(","):
                 with tempfile.TemporaryDirectory() as tmp:
