@@ -5,10 +5,13 @@ the real ArduCopter, the radio world following it (tests/support/sitl_flight.py:
         [--strategies info,lawnmower] [--budget-s 600] [--speedup 5] [--scenario afar|gtu-sim] [--save F] [--load F]
 
 The planner flies `rssiloc planner --engage` through `ingest --accept-commands`; the lawnmower is the afar survey
-uploaded as a mission and flown in AUTO (ingest never commands). Per flight: the ml estimate's error at 3 and 10
+uploaded as a mission and flown in AUTO (ingest never commands; its legs only: our simulator's lawnmower first circles
+the beacon, 25-46 s into afar seed 0's flight, airborne at 14 s). Per flight: the ml estimate's error at 3 and 10
 minutes after take-off (the first sample at 90% of the search altitude), the truth inside its 95% circle at both
 marks, commands refused by ArduPilot (a rejected or unanswered go-to) and those ingest's gate did not send (each
-with its reason in the saved rows), FENCE_STATUS breaches, and the wall time. The same seeds on
+with its reason in the saved rows), FENCE_STATUS breaches, and the wall time; a saved row also holds every
+estimate as (s after take-off, error m, 95% radius m) and liftoff_s, the take-off mark's lead over the first sample
+1 m up (bench_search counts from the flight's start). The same seeds on
 the project's own simulator: `bench_search --scenarios afar --worlds ... --strategies info,lawnmower` (the gap
 between the two is our model of the autopilot against the real one). Without the SITL binary it says so and exits
 bench.SKIPPED (3).
@@ -66,6 +69,11 @@ def score(f: SitlFlight) -> list[dict[str, Any]]:
             err = float(haversine_m(e.lat, e.lon, tx.lat, tx.lon))
             row[f"err_{mark:.0f}"] = round(err, 1)
             row[f"cov_{mark:.0f}"] = bool(err <= (e.radius95_m if e.radius95_m is not None else math.inf))
+        # the whole history, for other marks and for bench_search's (counted from about lift-off: liftoff_s earlier)
+        row["liftoff_s"] = round((f.airborne_ns - f.liftoff_ns) / NS, 1)
+        row["hist"] = [[round((e.t_ns - f.airborne_ns) / NS, 1),
+                        round(float(haversine_m(e.lat, e.lon, tx.lat, tx.lon)), 1),
+                        None if e.radius95_m is None else round(e.radius95_m, 1)] for e in ml]
         rows.append(row)
     return rows
 

@@ -49,6 +49,7 @@ class SitlFlight:
     world: str | None
     scenario: str = "afar"
     airborne_ns: int = 0  # source time of the first sample at >= 90% of the search altitude
+    liftoff_ns: int = 0  # ... and of the first sample 1 m above home (our simulator's marks count from about here)
     loiter_ns: int | None = None  # the first AutopilotState in LOITER after the pilot's switch
     truth: SimTruth | None = None
     estimates: list[Estimate] = field(default_factory=list)  # ml, every channel
@@ -143,6 +144,8 @@ def fly_sitl(bus: LocalBus, tmp: Path, strategy: str = "info", seed: int = 0, wo
                 pilot.pump(0.1)
             assert airborne() is not None, f"never airborne with samples\n{procs['simulator'].log()[-2000:]}"
             rec.airborne_ns = int(airborne() or 0)
+            with samples.cond:
+                rec.liftoff_ns = next((s.t_ns for _k, s in samples.items if s.rel_alt_m >= 1.0), rec.airborne_ns)
             pilot.set_mode("LOITER")
             for _ in range(30):  # 3 s of wall: time for a stray command to show
                 pilot.pump(0.1)
