@@ -17,7 +17,8 @@ HERE = Path(__file__).resolve().parent
 # the full runs take long (paper table 20 seeds ~12 min, accuracy 30 seeds ~5 min): run them by hand, as in
 # docs/results.md
 QUICK_ARGS = {"paper_table": ["--quick"], "accuracy": ["--seeds", "5", "--paper-seeds", "1"],
-              "ablation": ["--seeds", "3"], "search": ["--seeds", "1", "--scenarios", "afar"]}
+              "ablation": ["--seeds", "3"], "search": ["--seeds", "1", "--scenarios", "afar"],
+              "point_choice": ["--seeds", "3"]}
 
 
 def main(argv: list[str]) -> int:

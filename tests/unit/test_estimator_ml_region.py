@@ -78,6 +78,17 @@ def test_the_95_percent_set_holds_the_truth_95_percent_of_the_time_on_its_own_mo
     assert 0.85 <= coverage <= 1.0, coverage
 
 
+def test_the_mode_is_the_densest_cell_not_the_heaviest() -> None:
+    """A coarse cell holding the most mass over a large area loses the mode to a small fine cell that is denser;
+    the mean is the mass-weighted centre (closed forms on a hand-built posterior)."""
+    post = R.Posterior(px=np.array([0.0, 100.0, 104.0]), py=np.array([0.0, 0.0, 0.0]),
+                       mass=np.array([0.6, 0.3, 0.1]), area=np.array([400.0, 16.0, 16.0]), corr_m=30.0, share=0.5,
+                       bins=10)
+    reg = R.summarise(post, 0.0, 0.0)
+    assert (reg.mode_x, reg.mode_y) == (100.0, 0.0)
+    assert reg.mean_x == pytest.approx(0.3 * 100.0 + 0.1 * 104.0)
+
+
 def test_a_straight_track_gives_two_pieces_one_each_side() -> None:
     """Readings on one line read alike from a point and its mirror (ml's mirror fit gives the region its place):
     the posterior has a piece each side, neither near all of the probability, and the circle holds both."""

@@ -72,6 +72,8 @@ class Region:
     mean_x: float = float("nan")  # the posterior mean, local m
     mean_y: float = float("nan")
     places: tuple[Place, ...] = ()  # the largest parts of the 95% set (at most MAX_PLACES), largest first
+    mode_x: float = float("nan")  # the densest cell's centre, local m (bench/bench_point_choice.py: not the point)
+    mode_y: float = float("nan")
 
 
 
@@ -328,7 +330,8 @@ def summarise(post: Posterior, x: float, y: float, prob: float = PROB) -> Region
     piece_mass = np.bincount(labels, weights=mass[hpd], minlength=n_pieces)
     places = tuple(_place(post, hpd[labels == k], prob) for k in np.argsort(-piece_mass)[:MAX_PLACES])
     return Region(radius, cov, area95, n_pieces, float(piece_mass.max()), post.corr_m, post.share, post.bins,
-                  float(mass @ post.px), float(mass @ post.py), places)
+                  float(mass @ post.px), float(mass @ post.py), places, float(post.px[by_dens[0]]),
+                  float(post.py[by_dens[0]]))
 
 
 def _place(post: Posterior, cells: npt.NDArray[np.intp], prob: float) -> Place:
