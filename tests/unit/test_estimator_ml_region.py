@@ -1,6 +1,6 @@
 """ml's posterior region under correlated shadowing (services/estimator/ml/region.py): its likelihood against a
 direct dense computation, its coverage on data drawn from its own model (seeded Monte Carlo), two pieces for a
-straight track's mirror, and the Estimate that carries it."""
+straight track's mirror, its densest cell (the mode), and the Estimate that carries it."""
 
 from __future__ import annotations
 
