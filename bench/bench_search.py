@@ -95,6 +95,7 @@ class Flight:
     gate_refused: int = 0
     wall_s: float = 0.0
     declared_found: dict[int, float] = field(default_factory=dict)
+    path_m: float | None = None  # distance flown over the ground, m (None: a record saved before it was kept)
 
 
 def fence_for(scenario: str) -> Fence:
@@ -207,6 +208,7 @@ def fly(scenario: str, seed: int, strat: str, every: int = 10, world: str = "non
     pos: VehiclePosition | None = None
     ap: AutopilotState | None = None
     first_sample: int | None = None
+    last_xy: tuple[float, float] | None = None
     next_plan = t0
     while not fl.done and fl.t_ns - t0 <= BUDGET_S * NS:
         out = fl.step()
@@ -228,6 +230,9 @@ def fly(scenario: str, seed: int, strat: str, every: int = 10, world: str = "non
                 rec.hist[e.channel].append(((e.t_ns - t0) / NS, err, r95))
         if out.position is not None:
             pos = out.position
+            here = fl.position_xy()[:2]
+            rec.path_m = (rec.path_m or 0.0) + (math.dist(here, last_xy) if last_xy is not None else 0.0)
+            last_xy = here
             if ap is not None and ap.guided:
                 rec.guided_fixes += 1
                 x, y, _h = fl.position_xy()  # the true position, not the noisy fix
@@ -294,6 +299,12 @@ def _fmt(v: float) -> str:
     return "never" if math.isinf(v) else ("-" if math.isnan(v) else f"{v:.0f}")
 
 
+def _km(flights: list[Flight]) -> str:
+    """The mean distance flown (km) over the flights that kept it."""
+    kept = [f.path_m for f in flights if f.path_m is not None]
+    return f"{np.mean(kept) / 1000.0:.1f}" if kept else "n/a"
+
+
 def paired_ratios(fs: list[Flight], lawns: list[Flight], st: str, mark_s: float = 600.0) -> list[float]:
     """Per (seed, channel) flown by both: `st`'s error at mark_s over the lawnmower's (the paired comparison)."""
     lawn = {(f.seed, c): at(h, mark_s)[0] for f in lawns for c, h in f.hist.items()}
@@ -319,8 +330,8 @@ def summarise(flights: list[Flight]) -> None:
         print("| strategy | targets | median err 3 min m | p90 3 min | median err 10 min m | p90 10 min | "
               "cover 3 min | cover 10 min | verified found median s | found by 10 min | false found | "
               "time to lawnmower's final median s | fence violations (checks) | commands sent / rejected | "
-              "gate refusals | wall s/flight |")
-        print("|---" * 16 + "|")
+              "gate refusals | wall s/flight | km flown |")
+        print("|---" * 17 + "|")
         curves: dict[str, np.ndarray] = {}
         rows = []
         for st in STRATEGIES:
@@ -348,7 +359,7 @@ def summarise(flights: list[Flight]) -> None:
                   f"{sum(math.isfinite(v) for v in vf)}/{len(vf)} | {false_found} | {_fmt(reach)} | "
                   f"{sum(f.violations for f in g)} ({sum(f.guided_fixes for f in g)}) | "
                   f"{sum(f.sent for f in g)} / {sum(f.rejected for f in g)} | {sum(f.gate_refused for f in g)} | "
-                  f"{np.mean([f.wall_s for f in g]):.1f} |")
+                  f"{np.mean([f.wall_s for f in g]):.1f} | {_km(g)} |")
         lawns = [f for f in flights if (f.scenario, f.world, f.strategy) == (sc, world, "lawnmower")]
         for st, *_rest in rows:
             ratios = paired_ratios(fs, lawns, st)

@@ -71,6 +71,7 @@ def score(f: SitlFlight) -> list[dict[str, Any]]:
             row[f"cov_{mark:.0f}"] = bool(err <= (e.radius95_m if e.radius95_m is not None else math.inf))
         # the whole history, for other marks and for bench_search's (counted from about lift-off: liftoff_s earlier)
         row["liftoff_s"] = round((f.airborne_ns - f.liftoff_ns) / NS, 1)
+        row["path_m"] = round(path_m(f, MARKS_S[-1]), 0)
         row["hist"] = [[round((e.t_ns - f.airborne_ns) / NS, 1),
                         round(float(haversine_m(e.lat, e.lon, tx.lat, tx.lon)), 1),
                         None if e.radius95_m is None else round(e.radius95_m, 1)] for e in ml]
@@ -78,9 +79,22 @@ def score(f: SitlFlight) -> list[dict[str, Any]]:
     return rows
 
 
+def path_m(f: SitlFlight, upto_s: float) -> float:
+    """The distance flown over the ground (m) from the first scan to upto_s after take-off, scan to scan."""
+    t = np.array([p[0] for p in f.track], dtype=np.int64)
+    keep = t <= f.airborne_ns + int(upto_s * NS)
+    lat, lon = (np.array([p[k] for p in f.track], dtype=float)[keep] for k in (1, 2))
+    return float(np.sum(haversine_m(lat[:-1], lon[:-1], lat[1:], lon[1:]))) if lat.size > 1 else 0.0
+
+
 def per_flight(rows: list[dict[str, Any]], key: str) -> int:
     """A flight's count (not a target's) summed over the flights the rows come from."""
     return sum({(r["seed"], r["world"], r["strategy"]): int(r.get(key, 0)) for r in rows}.values())
+
+
+def _km(rows: list[dict[str, Any]]) -> str:
+    kept = [float(r["path_m"]) for r in rows if "path_m" in r]
+    return f"{np.mean(kept) / 1000.0:.1f}" if kept else "n/a"  # rows saved before it was kept: n/a
 
 
 def found(rows: list[dict[str, Any]]) -> str:
@@ -95,8 +109,8 @@ def found(rows: list[dict[str, Any]]) -> str:
 def summarise(rows: list[dict[str, Any]]) -> None:
     print("| world | strategy | targets | median err 3 / 10 min m | p90 10 min | 95% coverage 3 / 10 min | commands "
           "refused by ArduPilot / not sent by ingest's gate | fence breaches | verified found by 10 min (median s) | "
-          "wall s per flight |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+          "wall s per flight | km flown in 10 min |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for world in sorted({r["world"] for r in rows}):
         for st in sorted({r["strategy"] for r in rows}):
             rs = [r for r in rows if r["world"] == world and r["strategy"] == st]
@@ -107,7 +121,8 @@ def summarise(rows: list[dict[str, Any]]) -> None:
                   f"{np.quantile(e10, 0.9):.0f} | {np.mean([r['cov_180'] for r in rs]):.2f} / "
                   f"{np.mean([r['cov_600'] for r in rs]):.2f} | {per_flight(rs, 'autopilot_refused')} / "
                   f"{per_flight(rs, 'not_accepted') - per_flight(rs, 'autopilot_refused')} | "
-                  f"{per_flight(rs, 'breaches')} | {found(rs)} | {np.mean([float(r['wall_s']) for r in rs]):.0f} |")
+                  f"{per_flight(rs, 'breaches')} | {found(rs)} | {np.mean([float(r['wall_s']) for r in rs]):.0f} | "
+                  f"{_km(rs)} |")
         by = {st: {(r["seed"], r.get("channel")): float(r["err_600"]) for r in rows
                    if r["world"] == world and r["strategy"] == st} for st in ("info", "lawnmower")}
         paired = [e / max(by["lawnmower"][k], 1e-9) for k, e in by["info"].items() if k in by["lawnmower"]]

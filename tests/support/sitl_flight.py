@@ -57,6 +57,7 @@ class SitlFlight:
     acks: list[GuidanceAck] = field(default_factory=list)
     plans: list[GuidancePlan] = field(default_factory=list)
     samples: int = 0
+    track: list[tuple[int, float, float, float]] = field(default_factory=list)  # (t_ns, lat, lon, rel alt m) per scan
     fence_status: Any = None  # ArduPilot's last FENCE_STATUS (None: none sent, the fence is off)
     logs: dict[str, str] = field(default_factory=dict)
     wall_s: float = 0.0
@@ -164,5 +165,7 @@ def fly_sitl(bus: LocalBus, tmp: Path, strategy: str = "info", seed: int = 0, wo
         rec.estimates = [e for _k, e in estimates.items if e.method == "ml"]
         rec.plans = [p for _k, p in plans.items]
     rec.samples = len(samples.items)
+    with samples.cond:  # one row per scan: the position is the same on every channel of it
+        rec.track = sorted({(s.t_ns, s.lat, s.lon, s.rel_alt_m) for _k, s in samples.items})
     rec.wall_s = time.monotonic() - t_wall
     return rec
