@@ -88,10 +88,13 @@ def hover(leg: Hover, s: Situation, mem: LegMemory) -> Target:
 
 
 def guided(leg: Guided, s: Situation, mem: LegMemory) -> Target:
-    """GUIDED: to the commanded point at the commanded speed (clamped to v_min..v_max), altitude clamped into the
-    band, then hover there (ArduCopter ignores a loiter radius). Never done."""
+    """GUIDED: to the commanded point at the commanded speed, at most v_cruise (WPNAV_SPEED: ArduCopter flies a
+    GUIDED go-to with WPNav, whose speed DO_CHANGE_SPEED does not raise; on SITL, asked 12 m/s, it flew 10.0 at the
+    90th percentile), altitude clamped into the band, then hover there (ArduCopter ignores a loiter radius). Never
+    done."""
     lo, hi = alt_band(s.af)
-    return Target(leg.x, leg.y, min(hi, max(lo, leg.alt_m)), _speed(leg.speed_mps, s.af), MODE_GUIDED, False)
+    speed = min(_speed(leg.speed_mps, s.af), s.af.v_cruise)
+    return Target(leg.x, leg.y, min(hi, max(lo, leg.alt_m)), speed, MODE_GUIDED, False)
 
 
 def land(leg: Land, s: Situation, mem: LegMemory) -> Target:

@@ -87,7 +87,9 @@ def test_fixed_wing_without_a_radius_circles_at_its_default() -> None:
 
 
 @pytest.mark.timeout(60)
-@pytest.mark.parametrize(("alt", "speed", "want_alt", "max_speed"), [(300.0, 50.0, 100.0, 20.0), (2.0, 0.2, 20.0, 1.0)])
+# above WPNAV_SPEED (v_cruise, 10 m/s) a GUIDED go-to is not faster: ArduCopter SITL, asked 12 m/s, flew 10.0 at p90
+@pytest.mark.parametrize(("alt", "speed", "want_alt", "max_speed"),
+                         [(300.0, 50.0, 100.0, 10.0), (40.0, 12.0, 40.0, 10.0), (2.0, 0.2, 20.0, 1.0)])
 def test_multirotor_clamps_speed_and_altitude_into_its_limits(alt: float, speed: float, want_alt: float,
                                                              max_speed: float) -> None:
     lf = guided_at("multirotor")
@@ -97,7 +99,7 @@ def test_multirotor_clamps_speed_and_altitude_into_its_limits(alt: float, speed:
     track = run(lf, 70.0)
     assert np.all(track[:, 2] <= 100.0 + 0.5) and np.all(track[-100:, 2] >= 20.0 - 0.5)
     assert abs(track[-1, 2] - want_alt) < 1.0
-    assert np.max(track[80:, 3]) <= max_speed + 0.3  # once it has left the cruise speed it flew at
+    assert np.max(track[80:, 3]) <= max_speed + 0.3  # once it has left the speed it flew at before
     assert np.max(track[80:, 3]) > 0.8 * max_speed  # it does fly at the limit
 
 
