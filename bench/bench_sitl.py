@@ -20,6 +20,7 @@ bench.SKIPPED (3).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import os
@@ -32,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from bench import SKIPPED
+from bench.model_gap import model_gap
 from rssiloc.services.runtime.geo.frame import haversine_m
 from tests.harness import LocalBus
 from tests.support.sitl import sitl_dir
@@ -45,6 +47,7 @@ def score(f: SitlFlight) -> list[dict[str, Any]]:
     """The flight's figures (module docstring) per target transmitter, JSON-ready."""
     assert f.truth is not None
     rows: list[dict[str, Any]] = []
+    gap = model_gap(f, MARKS_S[-1])
     for tx in (t for t in f.truth.transmitters if t.role == "target"):
         ml = [e for e in f.estimates if e.channel == tx.channel]
         row: dict[str, Any] = {"scenario": f.scenario, "strategy": f.strategy, "seed": f.seed,
@@ -72,6 +75,8 @@ def score(f: SitlFlight) -> list[dict[str, Any]]:
         # the whole history, for other marks and for bench_search's (counted from about lift-off: liftoff_s earlier)
         row["liftoff_s"] = round((f.airborne_ns - f.liftoff_ns) / NS, 1)
         row["path_m"] = round(path_m(f, MARKS_S[-1]), 0)
+        if gap is not None:  # our simulator's aircraft fed the same go-tos (bench/model_gap.py)
+            row["model_gap"] = {k: round(v, 1) for k, v in dataclasses.asdict(gap).items()}
         row["hist"] = [[round((e.t_ns - f.airborne_ns) / NS, 1),
                         round(float(haversine_m(e.lat, e.lon, tx.lat, tx.lon)), 1),
                         None if e.radius95_m is None else round(e.radius95_m, 1)] for e in ml]
@@ -130,6 +135,15 @@ def summarise(rows: list[dict[str, Any]]) -> None:
             p = np.array(paired)
             print(f"\n{world}: info / lawnmower at 10 min, paired over {len(p)} targets: median {np.median(p):.2f}, "
                   f"worse than 1.25x on {np.mean(p > 1.25):.0%}\n")
+        gaps = list({(r["seed"], r["strategy"]): r["model_gap"] for r in rows
+                     if r["world"] == world and "model_gap" in r}.values())
+        if gaps:
+            med = {k: float(np.median([g[k] for g in gaps])) for k in ("gap_median_m", "gap_p90_m")}
+            print(f"{world}: our simulator's aircraft fed the same go-tos, over {len(gaps)} flights: it flew "
+                  f"{np.mean([g['model_path_m'] for g in gaps]) / 1000:.2f} km against SITL's "
+                  f"{np.mean([g['sitl_path_m'] for g in gaps]) / 1000:.2f} km; the tracks apart by a median "
+                  f"{med['gap_median_m']:.1f} m (p90 {med['gap_p90_m']:.1f}); "
+                  f"{sum(g['rejected'] for g in gaps)} go-tos it refused\n")
 
 
 def main(argv: list[str] | None = None) -> int:
