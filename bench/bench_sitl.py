@@ -179,8 +179,9 @@ def main(argv: list[str] | None = None) -> int:
                                      budget_s=args.budget_s, speedup=args.speedup,
                                      wall_limit_s=args.budget_s / args.speedup * 3 + 60, scenario=args.scenario)
                         got = score(f)
-                    except AssertionError as exc:
-                        got = [{"strategy": st, "seed": seed, "world": world, "failed": str(exc)[:500]}]
+                    except (AssertionError, RuntimeError, OSError, ValueError) as exc:  # a row says why; go on
+                        got = [{"strategy": st, "seed": seed, "world": world,
+                                "failed": f"{type(exc).__name__}: {exc}"[:500]}]
                     finally:
                         bus.close()
                 rows += got

@@ -13,6 +13,9 @@ from typing import Any
 from rssiloc.services.runtime.geo.fence_items import FENCE_TYPE_POLYGON, MAV_MISSION_TYPE_FENCE, FenceItem
 
 MAV_MISSION_ACCEPTED = 0
+# ArduPilot answers an item it did not expect (a duplicate of one it re-requested while ours was in flight) with this,
+# and goes on asking for the one it wants: not the end of the transfer (Mission Planner reads it the same way)
+MAV_MISSION_INVALID_SEQUENCE = 13
 MAV_PARAM_TYPE_REAL32 = 9  # ArduPilot stores each parameter in its own type whatever is sent
 RETRIES = 5  # a request or PARAM_SET sent again this many times before giving up (a lossy link)
 
@@ -53,6 +56,8 @@ class FenceLink:
                                        f"in {self.timeout_s} s")
             if msg.get_type() == "MISSION_ACK":
                 if getattr(msg, "mission_type", mission_type) != mission_type:
+                    continue
+                if msg.type == MAV_MISSION_INVALID_SEQUENCE and sent_any:
                     continue
                 if msg.type != MAV_MISSION_ACCEPTED:
                     raise FenceUploadError(f"the autopilot refused the upload: MISSION_ACK type {msg.type}")
