@@ -22,7 +22,9 @@ class ScriptedAutopilot:
     MISSION_COUNT) -> the frames it sends back (real MAVLink bytes, parsed as a ground station parses them)."""
 
     def __init__(self, script: Any) -> None:
-        self.script, self.inbox, self.items = script, deque(), []
+        self.script = script
+        self.inbox: deque[Any] = deque()
+        self.items: list[int] = []
         self.out = mav2.MAVLink(None, srcSystem=1, srcComponent=1)  # the autopilot's encoder
         self.parser = mav2.MAVLink(None, srcSystem=255, srcComponent=190)
         self.mav = self  # what FenceLink sends through: m.mav.<message>_send
