@@ -162,7 +162,7 @@ def test_a_ten_minute_outage_and_a_gcs_restart_lose_nothing_and_one_copy_crosses
               f"; redial {redial_s:.1f} s wall; live lag after it <= {live_lag_flight_s:.1f} flight s")
         # the history moved at the link's rate: within 2x the physical limit, plus the fixed latency of a query and
         # of writing the batches, which compressing time does not shrink (0.1-0.4 s here; 1.13 s once with the suite
-        # beside two benchmarks on this 2-core machine: the slack is for a loaded machine, the figure is bench_radio's)
+        # beside two benchmarks on this 2-core machine: the slack is for a loaded machine, not a speed figure)
         assert catch_up_s <= 2 * physical_s + 3.0
         assert len(live) > AFTER_S / 4
         assert live_lag_flight_s <= 2.0 * SPEED  # scaled: 2 s of real time
