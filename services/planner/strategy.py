@@ -44,9 +44,9 @@ CORR_M = 30.0  # shadowing correlation distance along a path, m, where the Estim
 TX_HEIGHT_M = 1.5  # transmitters' antenna height above home assumed, m
 READING_INTERVAL_S = 1.0  # the sensor reports once a second
 HORIZON_S = {"multirotor": 30.0, "fixed-wing": 60.0}  # readings predicted per candidate (a fixed-wing turns slowly)
-# multirotor: as fast as ArduCopter flies a GUIDED go-to (WPNAV_SPEED's default: DO_CHANGE_SPEED does not raise it;
-# on SITL, asked 12 m/s, it flew 10.0 at p90), so the readings are predicted where they fall
-SEARCH_SPEED_MPS = 10.0
+# multirotor: faster spreads 1 Hz readings over more independent shadowing, up to what the autopilot flies
+# (AirframeLimits.guided_max_mps), so the readings are predicted where they fall
+SEARCH_SPEED_MPS = 12.0
 FOUND_MARGIN = 0.7  # information beyond a 95% radius of 0.7 x the found radius counts nothing
 OVERHEAD_S = 4.0  # per command: a multirotor's acceleration and stop, a fixed-wing's turn-in
 EDGE_MARGIN_M = 15.0  # a multirotor's targets at least this far inside the fence: its overshoot and GPS error
@@ -427,7 +427,8 @@ def _psd(cov: Array) -> Array:
 def _speed(state: SearchState) -> float:
     af = state.airframe
     if af.hovers:
-        return float(min(max(SEARCH_SPEED_MPS, af.min_speed_mps), af.max_speed_mps))
+        fastest = af.max_speed_mps if af.guided_max_mps is None else min(af.max_speed_mps, af.guided_max_mps)
+        return float(min(max(SEARCH_SPEED_MPS, af.min_speed_mps), fastest))
     return float(af.cruise_mps)
 
 

@@ -7,6 +7,10 @@ import math
 from dataclasses import dataclass
 
 G_MPS2 = 9.80665
+# ArduCopter flies a GUIDED go-to with WPNav at WPNAV_SPEED (this is its default); the DO_CHANGE_SPEED sent before it
+# raises the position controller's limit, not WPNav's: on SITL, asked 12 m/s, it flew 10.0 at the 90th percentile
+# (bench/model_gap.py, docs/planner.md)
+ARDUCOPTER_WPNAV_SPEED_MPS = 10.0
 
 
 @dataclass(frozen=True)
@@ -25,6 +29,7 @@ class AirframeLimits:
     response_s        its velocity loop's lag, s, where a turn carries the aircraft before it follows a new target:
                       a multirotor's stopping point, v * response_s + v^2 / (2 brake_mps2) ahead
                       (safety.stopping_point_xy); a fixed-wing flies on this long before it turns (candidates.FixedWing)
+    guided_max_mps    the fastest the autopilot flies a guided go-to whatever speed is asked (None: as asked)
     """
 
     name: str
@@ -36,6 +41,7 @@ class AirframeLimits:
     fence_margin_m: float
     brake_mps2: float = 0.0
     response_s: float = 0.0
+    guided_max_mps: float | None = None
 
     @property
     def hovers(self) -> bool:
@@ -50,7 +56,7 @@ def _turn_radius_m(speed_mps: float, bank_deg: float) -> float:
 # ArduCopter's default WPNAV_ACCEL (2.5 m/s^2; the rest turns it), a 1 s response (its velocity loop and the link)
 MULTIROTOR = AirframeLimits("multirotor", cruise_mps=8.0, min_speed_mps=0.0, max_speed_mps=20.0,
                             min_turn_radius_m=0.0, loiter_radius_m=0.0, fence_margin_m=5.0, brake_mps2=2.0,
-                            response_s=1.0)
+                            response_s=1.0, guided_max_mps=ARDUCOPTER_WPNAV_SPEED_MPS)
 # the simulator's fixed-wing (services/simulator/flight.py: 15-25 m/s, cruise 20, bank 35 deg -> 58 m at cruise);
 # ArduPlane's WP_LOITER_RAD default is 60 m; the margin covers the L1 controller's overshoot onto a circle. Its
 # response: a roll reversal, 35 deg one way to 35 deg the other at the simulator's 60 deg/s, 1.17 s (ArduPlane's roll

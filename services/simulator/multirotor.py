@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from rssiloc.services.runtime.airframes import ARDUCOPTER_WPNAV_SPEED_MPS
 from rssiloc.services.simulator.flight import Stepping, StepRecord, Wind, _Pilot
 from rssiloc.services.simulator.guidance import (
     MODE_AUTO,
@@ -45,7 +46,7 @@ class Multirotor:
     kind: str = "multirotor"
     v_min: float = 1.0  # m/s: the slowest commanded speed (it hovers at 0 regardless)
     v_max: float = 20.0
-    v_cruise: float = 10.0
+    v_cruise: float = ARDUCOPTER_WPNAV_SPEED_MPS  # WPNAV_SPEED: AUTO's legs, and the fastest GUIDED go-to
     v_approach: float = 5.0
     alt_min_m: float = 20.0
     alt_max_m: float = 100.0
@@ -88,10 +89,9 @@ def hover(leg: Hover, s: Situation, mem: LegMemory) -> Target:
 
 
 def guided(leg: Guided, s: Situation, mem: LegMemory) -> Target:
-    """GUIDED: to the commanded point at the commanded speed, at most v_cruise (WPNAV_SPEED: ArduCopter flies a
-    GUIDED go-to with WPNav, whose speed DO_CHANGE_SPEED does not raise; on SITL, asked 12 m/s, it flew 10.0 at the
-    90th percentile), altitude clamped into the band, then hover there (ArduCopter ignores a loiter radius). Never
-    done."""
+    """GUIDED: to the commanded point at the commanded speed, at most v_cruise (as ArduCopter: see
+    runtime.airframes.ARDUCOPTER_WPNAV_SPEED_MPS), altitude clamped into the band, then hover there (ArduCopter
+    ignores a loiter radius). Never done."""
     lo, hi = alt_band(s.af)
     speed = min(_speed(leg.speed_mps, s.af), s.af.v_cruise)
     return Target(leg.x, leg.y, min(hi, max(lo, leg.alt_m)), speed, MODE_GUIDED, False)

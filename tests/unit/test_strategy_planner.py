@@ -159,6 +159,7 @@ def test_airframe_limits() -> None:
     d = strategy.choose(state({0: est}, position(-200.0, -200.0)), 10**18)
     assert d.waypoints[0].loiter_radius_m == 0.0
     assert d.speed_mps is not None and MULTIROTOR.min_speed_mps <= d.speed_mps <= MULTIROTOR.max_speed_mps
+    assert MULTIROTOR.guided_max_mps is not None and d.speed_mps <= MULTIROTOR.guided_max_mps  # what ArduCopter flies
     assert d.waypoints[0].rel_alt_m == 40.0
 
 
